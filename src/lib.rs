@@ -1,0 +1,7 @@
+//! brickseg: brick/mortar segmentation for a mortar-raking robot, from an Intel RealSense D435.
+//!
+//! The library holds every stage; the `brickseg` binary (src/main.rs, src/cli/) only parses
+//! arguments and wires stages together. The module map, with what each depends on, is in the
+//! README. Libraries log through the `tracing` facade; only the binary installs a subscriber.
+
+pub mod frame;
