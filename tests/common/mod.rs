@@ -1,0 +1,109 @@
+//! Helpers shared by the integration tests: small stream descriptions and frames with
+//! deterministic, non-trivial content.
+#![allow(dead_code)]
+
+use brickseg::frame::*;
+
+/// A D435-like description at a small size, so tests that touch every byte stay fast.
+pub fn small_description(width: u32, height: u32) -> StreamDescription {
+    let depth_i = Intrinsics::pinhole(
+        width,
+        height,
+        424.2 * width as f32 / 848.0,
+        425.42 * width as f32 / 848.0,
+        width as f32 / 2.0,
+        height as f32 / 2.0,
+    );
+    let mut color_i = Intrinsics::pinhole(
+        width,
+        height,
+        600.13 * width as f32 / 848.0,
+        599.74 * width as f32 / 848.0,
+        width as f32 / 2.0 - 0.5,
+        height as f32 / 2.0 + 0.25,
+    );
+    color_i.model = DistortionModel::InverseBrownConrady;
+    color_i.coeffs = [0.10588, -0.03982, -0.00062, 0.00163, -0.58355];
+    StreamDescription {
+        device: DeviceInfo {
+            model: "test".into(),
+            serial: "0000".into(),
+            firmware: "5.16.0.1".into(),
+            usb_speed: UsbSpeed::Super,
+        },
+        depth: StreamInfo { width, height, format: PixelFormat::Z16, fps: 30 },
+        color: StreamInfo { width, height, format: PixelFormat::Rgb8, fps: 30 },
+        depth_units_um: 100.0,
+        depth_intrinsics: depth_i,
+        color_intrinsics: color_i,
+        depth_to_color: Extrinsics {
+            rotation: [1.0, 0.0, 0.0052, 0.0, 1.0, 0.0, -0.0052, 0.0, 1.0],
+            translation: [0.015, 0.0, 0.0003],
+        },
+        baseline_mm: 50.0,
+        settings: CameraSettings {
+            preset: "High Accuracy".into(),
+            depth_table: DepthTable {
+                depth_units_um: 100,
+                depth_clamp_min: 1000,
+                depth_clamp_max: 2460,
+                disparity_shift: 86,
+            },
+            laser_power_mw: Some(150.0),
+        },
+        provenance: vec![("generator".into(), "tests".into())],
+    }
+}
+
+/// Frame `i` of a test session: depth ramps with noise, colour and mask patterns; every third
+/// frame has no mask and every other frame carries metadata, to exercise both flags.
+pub fn test_frame(desc: &StreamDescription, i: u64) -> Frame {
+    let mut state = i.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut rnd = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let depth = (0..desc.depth.pixels())
+        .map(|p| if rnd() % 17 == 0 { 0 } else { 1800 + (p % 97) as u16 + (rnd() % 5) as u16 })
+        .collect();
+    let color = (0..desc.color.frame_bytes()).map(|b| (b as u64 * 7 + rnd() % 3) as u8).collect();
+    let mask = (!i.is_multiple_of(3)).then(|| {
+        (0..desc.color.pixels())
+            .map(|p| {
+                if p % 11 < 2 {
+                    0
+                } else if p % 53 == 0 {
+                    255
+                } else {
+                    1
+                }
+            })
+            .collect()
+    });
+    let metadata = (i.is_multiple_of(2)).then(|| (0..40).map(|b| (b + i) as u8).collect());
+    Frame {
+        counter: 1000 + i,
+        device_timestamp_us: 5_000_000 + i * 33_333,
+        host_timestamp_us: 1_765_000_000_000_000 + i * 33_400,
+        depth,
+        color,
+        mask,
+        metadata,
+    }
+}
+
+/// A whole capture in memory.
+pub fn capture_bytes(
+    desc: &StreamDescription,
+    frames: u64,
+    options: brickseg::capture::WriterOptions,
+    finish: bool,
+) -> Vec<u8> {
+    let mut w = brickseg::capture::CaptureWriter::new(Vec::new(), desc, options).unwrap();
+    for i in 0..frames {
+        w.write_frame(&test_frame(desc, i)).unwrap();
+    }
+    if finish { w.finish().unwrap() } else { w.abandon() }
+}
