@@ -1,0 +1,127 @@
+//! `brickseg capture ...`: inspect, export and import capture files.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use brickseg::capture::{CaptureReader, Ending, IndexSource, IndexedReader};
+use brickseg::frame::Frame;
+use clap::{Args, Subcommand};
+
+#[derive(Debug, Subcommand)]
+pub enum CaptureCommand {
+    /// Print a capture's header, frame count, index state and per-frame statistics.
+    Info(InfoArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    /// The capture file.
+    pub file: PathBuf,
+    /// Also print one line per frame.
+    #[arg(long)]
+    pub frames: bool,
+}
+
+pub fn run(cmd: &CaptureCommand) -> anyhow::Result<()> {
+    match cmd {
+        CaptureCommand::Info(args) => info(args),
+    }
+}
+
+fn info(args: &InfoArgs) -> anyhow::Result<()> {
+    let path = &args.file;
+    let indexed = IndexedReader::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let desc = indexed.description().clone();
+    let file_len = std::fs::metadata(path)?.len();
+    println!("file        {} ({:.2} MB)", path.display(), file_len as f64 / 1e6);
+    println!(
+        "device      {} serial {} firmware {} usb {:?}",
+        desc.device.model, desc.device.serial, desc.device.firmware, desc.device.usb_speed
+    );
+    println!(
+        "depth       {}x{} {} @ {} fps, {} um per unit",
+        desc.depth.width, desc.depth.height, desc.depth.format, desc.depth.fps, desc.depth_units_um
+    );
+    println!(
+        "colour      {}x{} {} @ {} fps",
+        desc.color.width, desc.color.height, desc.color.format, desc.color.fps
+    );
+    for (name, i) in [("depth K", &desc.depth_intrinsics), ("colour K", &desc.color_intrinsics)] {
+        println!(
+            "{name:<11} fx {:.2} fy {:.2} ppx {:.2} ppy {:.2} {:?} {:?}",
+            i.fx, i.fy, i.ppx, i.ppy, i.model, i.coeffs
+        );
+    }
+    println!("depth->col  R {:?} t {:?} m", desc.depth_to_color.rotation, desc.depth_to_color.translation);
+    println!("baseline    {} mm", desc.baseline_mm);
+    let t = &desc.settings.depth_table;
+    println!(
+        "settings    preset {:?}, depth table: units {} um, clamp {}..{}, disparity shift {}",
+        desc.settings.preset, t.depth_units_um, t.depth_clamp_min, t.depth_clamp_max, t.disparity_shift
+    );
+    for (k, v) in &desc.provenance {
+        println!("provenance  {k} = {v}");
+    }
+    let index = match indexed.index_source() {
+        IndexSource::Footer => "footer".to_string(),
+        IndexSource::Scanned { stopped: None } => {
+            "rebuilt by scanning (the writer did not finish)".to_string()
+        }
+        IndexSource::Scanned { stopped: Some(e) } => format!("rebuilt by scanning, stopped at: {e}"),
+    };
+    println!("frames      {} (index: {index})", indexed.len());
+
+    // Stream every frame once for statistics, in constant memory.
+    let mut reader = CaptureReader::open(path)?;
+    let mut frame = Frame::default();
+    let (mut n, mut masks, mut zero, mut pixels, mut errors) = (0u64, 0u64, 0u64, 0u64, 0u64);
+    let (mut first_ts, mut last_ts) = (None, 0u64);
+    loop {
+        match reader.next_frame(&mut frame) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => {
+                errors += 1;
+                println!("damaged     {e}");
+                if reader.ending() == Ending::Broken {
+                    break;
+                }
+                continue;
+            }
+        }
+        let zeros = frame.depth.iter().filter(|&&d| d == 0).count() as u64;
+        zero += zeros;
+        pixels += frame.depth.len() as u64;
+        masks += u64::from(frame.mask.is_some());
+        first_ts.get_or_insert(frame.device_timestamp_us);
+        last_ts = frame.device_timestamp_us;
+        if args.frames {
+            println!(
+                "  #{n:<5} counter {:<8} t {:>12} us  zero depth {:5.1} %  mask {}  metadata {} B",
+                frame.counter,
+                frame.device_timestamp_us,
+                100.0 * zeros as f64 / frame.depth.len().max(1) as f64,
+                if frame.mask.is_some() { "yes" } else { "no" },
+                frame.metadata.as_ref().map_or(0, Vec::len)
+            );
+        }
+        n += 1;
+    }
+    let raw = n as f64 * (desc.depth.frame_bytes() + desc.color.frame_bytes()) as f64;
+    if n > 1 {
+        let span = (last_ts - first_ts.unwrap_or(0)) as f64 * 1e-6;
+        println!(
+            "rate        {:.2} fps over {:.3} s (device timestamps)",
+            (n - 1) as f64 / span.max(1e-9),
+            span
+        );
+    }
+    println!("masks       {masks} of {n} frames");
+    println!("zero depth  {:.2} % of depth pixels", 100.0 * zero as f64 / pixels.max(1) as f64);
+    println!("size        {:.2} of the raw depth+colour bytes", file_len as f64 / raw.max(1.0));
+    println!("ending      {:?}", reader.ending());
+    if errors > 0 {
+        anyhow::bail!("{} has {errors} damaged frame record(s)", path.display());
+    }
+    Ok(())
+}
