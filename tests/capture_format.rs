@@ -318,3 +318,20 @@ fn replay_loops_with_monotonic_time_and_counters() {
     let desc = small_description(16, 12);
     assert_eq!(f.depth, test_frame(&desc, 0).depth);
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+    /// A valid header followed by arbitrary bytes, or arbitrary bytes alone: both readers
+    /// return and deliver no frame (this is the fuzz target's body, run in the normal suite).
+    #[test]
+    fn arbitrary_bytes_after_a_valid_header(tail in prop::collection::vec(any::<u8>(), 0..600), keep_header in any::<bool>()) {
+        let desc = small_description(8, 6);
+        let full = capture_bytes(&desc, 1, WriterOptions::default(), true);
+        let header_end = IndexedReader::new(Cursor::new(&full)).unwrap().entries()[0].offset as usize;
+        let mut bytes = if keep_header { full[..header_end].to_vec() } else { Vec::new() };
+        bytes.extend_from_slice(&tail);
+        let (streamed, indexed) = exercise_readers(&bytes);
+        // Random bytes never pass for a frame record: its CRC would have to match by chance.
+        prop_assert_eq!((streamed, indexed), (0, 0));
+    }
+}
