@@ -6,4 +6,5 @@
 
 pub mod capture;
 pub mod frame;
+pub mod output;
 pub mod source;

@@ -2,6 +2,7 @@
 //! its clap `Args` and a `run` function; this file only lists them.
 
 mod capture;
+mod client;
 
 use clap::{Parser, Subcommand};
 
@@ -21,11 +22,14 @@ pub enum Command {
     /// Inspect, export and import capture files.
     #[command(subcommand)]
     Capture(capture::CaptureCommand),
+    /// Connect to a running brickseg and print (and optionally record) the results it sends.
+    Client(client::ClientArgs),
 }
 
 /// Runs one parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match &cli.command {
         Command::Capture(cmd) => capture::run(cmd),
+        Command::Client(args) => client::run(args),
     }
 }

@@ -1,0 +1,110 @@
+//! The `brickseg` binary, run as a user would.
+
+mod common;
+
+use std::process::Command;
+use std::time::Duration;
+
+use brickseg::capture::{CaptureWriter, WriterOptions};
+use brickseg::frame::Intrinsics;
+use brickseg::output::protocol::{
+    MAX_SERVER_BODY, Message, ResultHeader, SERVER_MAGIC, decode_message, message_len,
+};
+use brickseg::output::server::{Server, ServerConfig};
+use common::{small_description, test_frame};
+
+fn brickseg() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_brickseg"))
+}
+
+#[test]
+fn capture_info_reports_the_header_and_the_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.bsc");
+    let desc = small_description(32, 24);
+    let mut w = CaptureWriter::create(&path, &desc, WriterOptions::default()).unwrap();
+    for i in 0..3 {
+        w.write_frame(&test_frame(&desc, i)).unwrap();
+    }
+    w.finish().unwrap();
+    let out = brickseg().args(["capture", "info", "--frames"]).arg(&path).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("frames      3 (index: footer)"), "{text}");
+    assert!(text.contains("disparity shift 86"), "{text}");
+    assert!(text.contains("counter 1002"), "{text}");
+    assert!(text.contains("masks       2 of 3 frames"), "{text}");
+
+    // A damaged file: the command names the damage and fails.
+    let mut bytes = std::fs::read(&path).unwrap();
+    let len = bytes.len();
+    bytes.truncate(len - 200);
+    std::fs::write(&path, &bytes).unwrap();
+    let out = brickseg().args(["capture", "info"]).arg(&path).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success());
+    assert!(text.contains("truncated in frame 2 at byte"), "{text}");
+
+    let out = brickseg().args(["capture", "info", "/nonexistent/x.bsc"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("opening /nonexistent/x.bsc"));
+}
+
+#[test]
+fn client_prints_and_records_results() {
+    let server = Server::start(&ServerConfig::loopback(0), 8, 4).unwrap();
+    let endpoint = server.endpoint().to_string();
+    let dir = tempfile::tempdir().unwrap();
+    let record = dir.path().join("stream.bin");
+    let child = brickseg()
+        .args(["client", "--connect", &endpoint, "--count", "2", "--record"])
+        .arg(&record)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut publisher = server.publisher();
+    let header = |sequence| ResultHeader {
+        sequence,
+        device_timestamp_us: 0,
+        host_timestamp_us: 0,
+        latency_us: 7_250,
+        flags: 0,
+        dropped: 0,
+        failed_models: 0,
+        intrinsics: Intrinsics::pinhole(8, 4, 6.0, 6.0, 4.0, 2.0),
+        depth_units_um: 100.0,
+        wall_distance_mm: 181.0,
+    };
+    let mask = [1u8; 32];
+    // Publish until the client has had two results (it may connect after the first publish).
+    let mut seq = 0;
+    let out = loop {
+        publisher.publish(&header(seq), &mask, &[]);
+        seq += 1;
+        std::thread::sleep(Duration::from_millis(20));
+        if seq > 500 {
+            panic!("the client never finished");
+        }
+        if std::fs::metadata(&record).map(|m| m.len()).unwrap_or(0) > 0 && seq > 5 {
+            break child.wait_with_output().unwrap();
+        }
+    };
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("hello: 8x4 results"), "{text}");
+    assert_eq!(text.matches("latency   7.25 ms  brick 100.0 %").count(), 2, "{text}");
+    // The recording is the protocol stream: hello, then two results.
+    let bytes = std::fs::read(&record).unwrap();
+    let mut at = 0;
+    let mut kinds = Vec::new();
+    while at < bytes.len() {
+        let len = message_len(&bytes[at..], SERVER_MAGIC, MAX_SERVER_BODY).unwrap().unwrap();
+        kinds.push(match decode_message(&bytes[at..at + len], SERVER_MAGIC, MAX_SERVER_BODY).unwrap() {
+            Message::Hello { .. } => "hello",
+            Message::Result(_) => "result",
+            _ => "other",
+        });
+        at += len;
+    }
+    assert_eq!(kinds, ["hello", "result", "result"]);
+}
