@@ -56,12 +56,9 @@ fn client_prints_and_records_results() {
     let endpoint = server.endpoint().to_string();
     let dir = tempfile::tempdir().unwrap();
     let record = dir.path().join("stream.bin");
-    let child = brickseg()
-        .args(["client", "--connect", &endpoint, "--count", "2", "--record"])
-        .arg(&record)
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let args = ["client", "--connect", &endpoint, "--count", "2", "--record"].map(String::from);
+    let record_arg = record.clone();
+    let child = std::thread::spawn(move || brickseg().args(args).arg(record_arg).output().unwrap());
     let mut publisher = server.publisher();
     let header = |sequence| ResultHeader {
         sequence,
@@ -77,18 +74,15 @@ fn client_prints_and_records_results() {
     };
     let mask = [1u8; 32];
     // Publish until the client has had two results (it may connect after the first publish).
-    let mut seq = 0;
-    let out = loop {
+    for seq in 0.. {
+        if child.is_finished() {
+            break;
+        }
+        assert!(seq < 500, "the client never finished");
         publisher.publish(&header(seq), &mask, &[]);
-        seq += 1;
         std::thread::sleep(Duration::from_millis(20));
-        if seq > 500 {
-            panic!("the client never finished");
-        }
-        if std::fs::metadata(&record).map(|m| m.len()).unwrap_or(0) > 0 && seq > 5 {
-            break child.wait_with_output().unwrap();
-        }
-    };
+    }
+    let out = child.join().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}");
     assert!(text.contains("hello: 8x4 results"), "{text}");
