@@ -7,4 +7,5 @@
 pub mod capture;
 pub mod frame;
 pub mod output;
+pub mod pipeline;
 pub mod source;

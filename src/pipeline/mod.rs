@@ -1,0 +1,342 @@
+//! The real-time pipeline: a frame source, a chain of stages each on its own thread, and a
+//! sink, joined by bounded lock-free channels (crossbeam) carrying frame slots from a
+//! preallocated pool.
+//!
+//! Rules the design keeps, and why:
+//! - **No allocation per frame in steady state.** Slots (the frame and every working buffer)
+//!   are allocated once, travel through the stages and come back to the pool through a return
+//!   channel. Stages write into the slot's buffers. `tests/pipeline_alloc.rs` counts
+//!   allocations around steady-state frames to hold this.
+//! - **Latency never builds up.** When a stage is behind, the stage feeding it does not wait:
+//!   it takes the oldest frame out of the full queue, returns it to the pool, counts it as a
+//!   drop for that link and queues the new one. A controller wants the newest mask.
+//! - **Deterministic.** Stages see frames in source order (one thread per stage), so the same
+//!   capture gives byte-identical masks on every run, whatever the timing; only which frames
+//!   are dropped depends on timing, and replay with `lossless` never drops.
+//! - **Telemetry without locks per frame.** Counters are atomics; each stage thread records its
+//!   latencies in its own histogram and publishes a copy once per health interval.
+
+pub mod stats;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use crossbeam_channel::{Receiver, RecvTimeoutError, SendTimeoutError, Sender, TrySendError, bounded};
+use thiserror::Error;
+
+use crate::frame::{Frame, StreamDescription};
+use crate::source::{FrameSource, SourceError};
+pub use stats::{LatencyRecorder, LatencySummary, PipelineStats, StageStats};
+
+/// One frame in flight with every buffer the stages write.
+#[derive(Debug, Default)]
+pub struct Slot {
+    /// The pipeline's own sequence number (counts every frame the source delivered).
+    pub sequence: u64,
+    /// When the source delivered the frame.
+    pub arrived: Option<Instant>,
+    pub frame: Frame,
+    /// Depth aligned to the colour frame (Z16, colour resolution).
+    pub aligned_depth: Vec<u16>,
+    /// The output mask, one byte per colour pixel: 1 brick, 0 mortar.
+    pub mask: Vec<u8>,
+    /// Fused brick confidence 0..255 per colour pixel.
+    pub confidence: Vec<u8>,
+    /// Bit i: model i was degraded or failed for this frame.
+    pub failed_models: u32,
+    /// Output flags (see `output::protocol`).
+    pub flags: u32,
+    /// The wall distance measured on this frame, millimetres (0 when unknown).
+    pub wall_distance_mm: f32,
+}
+
+impl Slot {
+    /// A slot with every buffer sized for `desc`, so the first frames do not allocate either.
+    pub fn for_stream(desc: &StreamDescription) -> Slot {
+        let color_pixels = desc.color.pixels();
+        Slot {
+            frame: Frame {
+                depth: Vec::with_capacity(desc.depth.pixels()),
+                color: Vec::with_capacity(desc.color.frame_bytes()),
+                mask: Some(Vec::with_capacity(color_pixels)),
+                metadata: Some(Vec::with_capacity(1024)),
+                ..Frame::default()
+            },
+            aligned_depth: Vec::with_capacity(color_pixels),
+            mask: Vec::with_capacity(color_pixels),
+            confidence: Vec::with_capacity(color_pixels),
+            ..Slot::default()
+        }
+    }
+}
+
+/// Why a stage could not process a frame.
+#[derive(Debug, Error)]
+#[error("{stage}: {message}")]
+pub struct StageError {
+    pub stage: &'static str,
+    pub message: String,
+}
+
+/// One step of the pipeline. Lifecycle: built from config, `process` per frame on the
+/// stage's own thread, dropped at stop.
+pub trait Stage: Send {
+    /// A short name for logs and statistics.
+    fn name(&self) -> &'static str;
+    /// Processes one frame in place. An error drops this frame (counted) and the pipeline
+    /// goes on with the next.
+    fn process(&mut self, slot: &mut Slot) -> Result<(), StageError>;
+}
+
+/// Where finished frames go (the result server, a recorder, a test's collector).
+pub trait Sink: Send {
+    fn consume(&mut self, slot: &Slot);
+}
+
+/// Pipeline sizing, from the `[pipeline]` config section.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PipelineConfig {
+    /// Capacity of each queue between stages. 1-2 keeps latency at a frame or two.
+    pub queue_capacity: usize,
+    /// Never drop: a full queue makes its producer wait (offline replay, tests). The daemon
+    /// on the robot runs with `false`.
+    pub lossless: bool,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        PipelineConfig { queue_capacity: 2, lossless: false }
+    }
+}
+
+/// How often blocked threads look at the stop flag.
+const POLL: std::time::Duration = std::time::Duration::from_millis(20);
+
+/// A running pipeline.
+pub struct Pipeline {
+    stop: Arc<AtomicBool>,
+    stats: Arc<PipelineStats>,
+    threads: Vec<JoinHandle<()>>,
+    source_thread: Option<JoinHandle<Result<(), SourceError>>>,
+}
+
+impl Pipeline {
+    /// Starts the source, one thread per stage and the sink. Returns at once.
+    pub fn start(
+        mut source: Box<dyn FrameSource>,
+        stages: Vec<Box<dyn Stage>>,
+        mut sink: Box<dyn Sink>,
+        config: PipelineConfig,
+    ) -> Result<Pipeline, SourceError> {
+        let desc = source.description().clone();
+        let cap = config.queue_capacity.max(1);
+        // Enough slots that the source always finds one: every queue full, every stage and the
+        // sink holding one, and one being filled.
+        let pool_size = cap * (stages.len() + 1) + stages.len() + 2;
+        let (free_tx, free_rx) = bounded::<Box<Slot>>(pool_size);
+        for _ in 0..pool_size {
+            free_tx.send(Box::new(Slot::for_stream(&desc))).expect("pool has room");
+        }
+        let names: Vec<&'static str> = stages.iter().map(|s| s.name()).collect();
+        let stats = Arc::new(PipelineStats::new(&names, pool_size));
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut links = Vec::new();
+        for _ in 0..=stages.len() {
+            links.push(bounded::<Box<Slot>>(cap));
+        }
+        let mut threads = Vec::new();
+        source.start()?;
+        for (i, mut stage) in stages.into_iter().enumerate() {
+            let input = links[i].1.clone();
+            let (out_tx, out_rx) = (links[i + 1].0.clone(), links[i + 1].1.clone());
+            let (free_tx, stats, stop) = (free_tx.clone(), stats.clone(), stop.clone());
+            let handle = std::thread::Builder::new()
+                .name(format!("stage-{}", stage.name()))
+                .spawn(move || {
+                    let st = &stats.stages[i];
+                    let mut busy = LatencyRecorder::new(&st.busy);
+                    while let Some(mut slot) = recv(&input, &stop) {
+                        let t0 = Instant::now();
+                        let result = stage.process(&mut slot);
+                        busy.record(t0.elapsed());
+                        st.processed.fetch_add(1, Ordering::Relaxed);
+                        match result {
+                            Ok(()) => {
+                                let link = Link { tx: &out_tx, rx: &out_rx, free: &free_tx, stop: &stop };
+                                link.forward(slot, &st.dropped_after, config.lossless);
+                            }
+                            Err(err) => {
+                                st.errors.fetch_add(1, Ordering::Relaxed);
+                                tracing::warn!(stage = stage.name(), sequence = slot.sequence, %err, "frame dropped");
+                                let _ = free_tx.send(slot);
+                            }
+                        }
+                    }
+                })
+                .map_err(|e| SourceError::Camera(format!("spawning a stage thread: {e}")))?;
+            threads.push(handle);
+        }
+        {
+            let input = links[links.len() - 1].1.clone();
+            let (free_tx, stats, stop) = (free_tx.clone(), stats.clone(), stop.clone());
+            threads.push(
+                std::thread::Builder::new()
+                    .name("sink".into())
+                    .spawn(move || {
+                        let mut latency = LatencyRecorder::new(&stats.end_to_end);
+                        while let Some(slot) = recv(&input, &stop) {
+                            sink.consume(&slot);
+                            if let Some(arrived) = slot.arrived {
+                                latency.record(arrived.elapsed());
+                            }
+                            // Counted after the slot is back, so "drained" means every slot is home.
+                            let _ = free_tx.send(slot);
+                            stats.frames_out.fetch_add(1, Ordering::SeqCst);
+                        }
+                    })
+                    .map_err(|e| SourceError::Camera(format!("spawning the sink thread: {e}")))?,
+            );
+        }
+        let (first_tx, first_rx) = (links[0].0.clone(), links[0].1.clone());
+        let (stats_s, stop_s) = (stats.clone(), stop.clone());
+        let source_thread = std::thread::Builder::new()
+            .name("source".into())
+            .spawn(move || {
+                let mut sequence = 0u64;
+                let result = loop {
+                    if stop_s.load(Ordering::SeqCst) {
+                        break Ok(());
+                    }
+                    let Some(mut slot) = recv(&free_rx, &stop_s) else { break Ok(()) };
+                    match source.next_frame(&mut slot.frame) {
+                        Ok(true) => {
+                            slot.sequence = sequence;
+                            slot.arrived = Some(Instant::now());
+                            slot.failed_models = 0;
+                            slot.flags = 0;
+                            sequence += 1;
+                            stats_s.frames_in.fetch_add(1, Ordering::SeqCst);
+                            let link = Link { tx: &first_tx, rx: &first_rx, free: &free_tx, stop: &stop_s };
+                            link.forward(slot, &stats_s.dropped_at_input, config.lossless);
+                        }
+                        Ok(false) => break Ok(()),
+                        Err(err) if err.is_recoverable() => {
+                            stats_s.source_errors.fetch_add(1, Ordering::Relaxed);
+                            tracing::warn!(%err, "source: frame skipped");
+                            let _ = free_tx.send(slot);
+                        }
+                        Err(err) => break Err(err),
+                    }
+                };
+                let _ = source.stop();
+                stats_s.source_done.store(true, Ordering::SeqCst);
+                result
+            })
+            .map_err(|e| SourceError::Camera(format!("spawning the source thread: {e}")))?;
+        Ok(Pipeline { stop, stats, threads, source_thread: Some(source_thread) })
+    }
+
+    /// Live statistics.
+    pub fn stats(&self) -> &Arc<PipelineStats> {
+        &self.stats
+    }
+
+    /// True once the source has ended and every frame has left the sink.
+    pub fn is_drained(&self) -> bool {
+        self.stats.is_drained()
+    }
+
+    /// Waits for the source to end and every frame in flight to be finished, then returns
+    /// the source's result. The end cascades: when the source thread ends its sender is
+    /// dropped, the first stage drains its queue and ends, and so on to the sink.
+    pub fn finish(mut self) -> Result<(), SourceError> {
+        let result = self.join_source();
+        for t in self.threads.drain(..) {
+            // A stage that panicked has lost its frame; the others finish theirs.
+            let _ = t.join();
+        }
+        result
+    }
+
+    fn join_source(&mut self) -> Result<(), SourceError> {
+        match self.source_thread.take() {
+            Some(t) => {
+                t.join().unwrap_or_else(|_| Err(SourceError::Camera("the source thread panicked".into())))
+            }
+            None => Ok(()),
+        }
+    }
+
+    /// Stops at once: frames in flight are finished by the stage that holds them, queued
+    /// frames are discarded.
+    pub fn shutdown(&mut self) -> Result<(), SourceError> {
+        self.stop.store(true, Ordering::SeqCst);
+        let result = self.join_source();
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+        result
+    }
+}
+
+impl Drop for Pipeline {
+    fn drop(&mut self) {
+        let _ = self.shutdown();
+    }
+}
+
+/// Receives, waking up to look at the stop flag; `None` when stopping.
+fn recv(rx: &Receiver<Box<Slot>>, stop: &AtomicBool) -> Option<Box<Slot>> {
+    loop {
+        match rx.recv_timeout(POLL) {
+            Ok(slot) => return Some(slot),
+            Err(RecvTimeoutError::Timeout) if !stop.load(Ordering::SeqCst) => {}
+            Err(_) => return None,
+        }
+    }
+}
+
+/// The queue into the next stage, with what a producer needs to drop from it.
+struct Link<'a> {
+    tx: &'a Sender<Box<Slot>>,
+    /// The queue's own receiver, to take the oldest frame out when it is full.
+    rx: &'a Receiver<Box<Slot>>,
+    free: &'a Sender<Box<Slot>>,
+    stop: &'a AtomicBool,
+}
+
+impl Link<'_> {
+    /// Queues `slot`. When the queue is full: in lossless mode wait (until stopped); otherwise
+    /// take the oldest frame out, return it to the pool, count it, and queue the new one.
+    fn forward(&self, mut slot: Box<Slot>, dropped: &AtomicU64, lossless: bool) {
+        loop {
+            if lossless {
+                match self.tx.send_timeout(slot, POLL) {
+                    Ok(()) => return,
+                    Err(SendTimeoutError::Timeout(back)) if !self.stop.load(Ordering::SeqCst) => slot = back,
+                    Err(SendTimeoutError::Timeout(back) | SendTimeoutError::Disconnected(back)) => {
+                        let _ = self.free.send(back);
+                        return;
+                    }
+                }
+                continue;
+            }
+            match self.tx.try_send(slot) {
+                Ok(()) => return,
+                Err(TrySendError::Full(back)) => {
+                    slot = back;
+                    if let Ok(oldest) = self.rx.try_recv() {
+                        dropped.fetch_add(1, Ordering::SeqCst);
+                        let _ = self.free.send(oldest);
+                    }
+                }
+                Err(TrySendError::Disconnected(back)) => {
+                    let _ = self.free.send(back);
+                    return;
+                }
+            }
+        }
+    }
+}

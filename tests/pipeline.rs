@@ -1,0 +1,153 @@
+//! The pipeline framework: determinism, drop-oldest under load, stage errors, accounting.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use brickseg::capture::{CaptureSource, CaptureWriter, Pacing, ReplayOptions, WriterOptions};
+use brickseg::pipeline::{Pipeline, PipelineConfig, Sink, Slot, Stage, StageError};
+use common::{small_description, test_frame};
+
+fn write_capture(dir: &tempfile::TempDir, frames: u64) -> PathBuf {
+    let desc = small_description(32, 24);
+    let path = dir.path().join("p.bsc");
+    let mut w = CaptureWriter::create(&path, &desc, WriterOptions::default()).unwrap();
+    for i in 0..frames {
+        let mut f = test_frame(&desc, i);
+        f.metadata = None;
+        w.write_frame(&f).unwrap();
+    }
+    w.finish().unwrap();
+    path
+}
+
+/// A real, simple segmentation stage: brick where depth is below the frame's mean valid depth
+/// (bricks stand proud of the mortar). Deterministic and allocation-free.
+struct DepthSplit;
+
+impl Stage for DepthSplit {
+    fn name(&self) -> &'static str {
+        "depth-split"
+    }
+    fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
+        let d = &slot.frame.depth;
+        let (sum, n) =
+            d.iter().filter(|&&v| v != 0).fold((0u64, 0u64), |(s, n), &v| (s + u64::from(v), n + 1));
+        if n == 0 {
+            return Err(StageError { stage: "depth-split", message: "no valid depth".into() });
+        }
+        let mean = (sum / n) as u16;
+        slot.mask.clear();
+        slot.mask.extend(d.iter().map(|&v| u8::from(v != 0 && v < mean)));
+        Ok(())
+    }
+}
+
+/// Sleeps in every frame: a stage that cannot keep up.
+struct Slow(Duration);
+
+impl Stage for Slow {
+    fn name(&self) -> &'static str {
+        "slow"
+    }
+    fn process(&mut self, _slot: &mut Slot) -> Result<(), StageError> {
+        std::thread::sleep(self.0);
+        Ok(())
+    }
+}
+
+/// Fails on every frame whose sequence is a multiple of 5.
+struct FailsSometimes;
+
+impl Stage for FailsSometimes {
+    fn name(&self) -> &'static str {
+        "fails"
+    }
+    fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
+        if slot.sequence.is_multiple_of(5) {
+            return Err(StageError { stage: "fails", message: format!("refusing frame {}", slot.sequence) });
+        }
+        Ok(())
+    }
+}
+
+/// (sequence, mask) of every frame that came out.
+type Outputs = Vec<(u64, Vec<u8>)>;
+
+#[derive(Clone, Default)]
+struct Collect(Arc<Mutex<Outputs>>);
+
+impl Sink for Collect {
+    fn consume(&mut self, slot: &Slot) {
+        self.0.lock().unwrap().push((slot.sequence, slot.mask.clone()));
+    }
+}
+
+fn run(
+    path: &Path,
+    stages: Vec<Box<dyn Stage>>,
+    config: PipelineConfig,
+    pacing: Pacing,
+) -> (Vec<(u64, Vec<u8>)>, u64, u64) {
+    let source = CaptureSource::open(path, ReplayOptions { pacing, looping: false }).unwrap();
+    let sink = Collect::default();
+    let p = Pipeline::start(Box::new(source), stages, Box::new(sink.clone()), config).unwrap();
+    let stats = p.stats().clone();
+    p.finish().unwrap();
+    let out = sink.0.lock().unwrap().clone();
+    (out, stats.frames_in.load(std::sync::atomic::Ordering::SeqCst), stats.dropped())
+}
+
+#[test]
+fn the_same_capture_gives_identical_masks_on_every_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_capture(&dir, 12);
+    let config = PipelineConfig { queue_capacity: 1, lossless: true };
+    let (a, n_a, d_a) = run(&path, vec![Box::new(DepthSplit)], config, Pacing::AsFastAsPossible);
+    let (b, _, _) = run(
+        &path,
+        vec![Box::new(DepthSplit), Box::new(Slow(Duration::from_millis(3)))],
+        config,
+        Pacing::AsFastAsPossible,
+    );
+    assert_eq!((n_a, d_a), (12, 0));
+    assert_eq!(a.len(), 12);
+    assert_eq!(a, b, "timing must not change the masks");
+    assert!(a.iter().all(|(_, m)| m.len() == 32 * 24 && m.contains(&1) && m.contains(&0)));
+    assert_eq!(a.iter().map(|(s, _)| *s).collect::<Vec<_>>(), (0..12).collect::<Vec<_>>());
+}
+
+#[test]
+fn a_slow_stage_drops_the_oldest_frames_and_latency_stays_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_capture(&dir, 60);
+    let config = PipelineConfig { queue_capacity: 1, lossless: false };
+    // Source at 30 fps x 4 = one frame per 8.3 ms; the slow stage takes 25 ms.
+    let (out, frames_in, dropped) = run(
+        &path,
+        vec![Box::new(DepthSplit), Box::new(Slow(Duration::from_millis(25)))],
+        config,
+        Pacing::Recorded { speed: 4.0 },
+    );
+    assert_eq!(frames_in, 60);
+    assert!(dropped > 10, "dropped only {dropped}");
+    assert_eq!(out.len() as u64 + dropped, frames_in, "every frame is delivered or counted");
+    let seqs: Vec<u64> = out.iter().map(|(s, _)| *s).collect();
+    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "order kept: {seqs:?}");
+    // The newest frame is never the one dropped.
+    assert_eq!(*seqs.last().unwrap(), 59);
+}
+
+#[test]
+fn a_failing_stage_loses_only_its_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_capture(&dir, 20);
+    let config = PipelineConfig { queue_capacity: 2, lossless: true };
+    let (out, frames_in, dropped) =
+        run(&path, vec![Box::new(FailsSometimes), Box::new(DepthSplit)], config, Pacing::AsFastAsPossible);
+    assert_eq!((frames_in, dropped), (20, 4));
+    let seqs: Vec<u64> = out.iter().map(|(s, _)| *s).collect();
+    assert_eq!(seqs, (0..20).filter(|s| s % 5 != 0).collect::<Vec<_>>());
+}

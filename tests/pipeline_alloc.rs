@@ -1,0 +1,112 @@
+//! No allocation per frame in steady state: a counting global allocator around the frames
+//! that pass through the pipeline after warm-up. Its own test binary, so no other test's
+//! allocations are counted.
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use brickseg::capture::{CaptureSource, CaptureWriter, Pacing, ReplayOptions, WriterOptions};
+use brickseg::pipeline::{Pipeline, PipelineConfig, Sink, Slot, Stage, StageError};
+use common::{small_description, test_frame};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards every call to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: the caller upholds `alloc`'s contract, which we pass on as is.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `System.alloc` with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: as for `realloc`'s contract, passed on.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Writes the mask from depth, in place.
+struct Threshold;
+
+impl Stage for Threshold {
+    fn name(&self) -> &'static str {
+        "threshold"
+    }
+    fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
+        slot.mask.clear();
+        slot.mask.extend(slot.frame.depth.iter().map(|&d| u8::from(d > 1850)));
+        Ok(())
+    }
+}
+
+/// Notes the allocation counter as each frame leaves.
+struct Probe(Arc<Mutex<Vec<u64>>>);
+
+impl Sink for Probe {
+    fn consume(&mut self, _slot: &Slot) {
+        let now = ALLOCATIONS.load(Ordering::SeqCst);
+        // The Vec was sized up front; pushing does not allocate.
+        self.0.lock().unwrap().push(now);
+    }
+}
+
+#[test]
+fn steady_state_frames_allocate_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let desc = small_description(64, 48);
+    let path = dir.path().join("a.bsc");
+    let mut w = CaptureWriter::create(&path, &desc, WriterOptions::default()).unwrap();
+    let frames = 80u64;
+    for i in 0..frames {
+        let mut f = test_frame(&desc, i);
+        // Constant optional parts, as from a camera: metadata on every frame, mask on none.
+        f.metadata = Some(vec![7; 64]);
+        f.mask = None;
+        w.write_frame(&f).unwrap();
+    }
+    w.finish().unwrap();
+
+    let marks = Arc::new(Mutex::new(Vec::with_capacity(frames as usize)));
+    // Paced (20x real time), so every thread waits for each frame from the start, as on the
+    // robot: a thread's first wait sets up its channel context once, which is not per-frame work.
+    let pacing = Pacing::Recorded { speed: 20.0 };
+    let source = CaptureSource::open(&path, ReplayOptions { pacing, looping: false }).unwrap();
+    let config = PipelineConfig { queue_capacity: 2, lossless: true };
+    let p = Pipeline::start(
+        Box::new(source),
+        vec![Box::new(Threshold), Box::new(Threshold)],
+        Box::new(Probe(marks.clone())),
+        config,
+    )
+    .unwrap();
+    p.finish().unwrap();
+    let marks = marks.lock().unwrap();
+    assert_eq!(marks.len() as u64, frames);
+    // Warm-up: the first frames size the buffers of every slot in the pool. The last frames
+    // overlap the end of the stream, where the reader reads the footer (a one-off). Between
+    // the two, the counter must not move.
+    let steps: Vec<(usize, u64)> = marks
+        .windows(2)
+        .enumerate()
+        .filter(|(_, w)| w[1] != w[0])
+        .map(|(i, w)| (i + 1, w[1] - w[0]))
+        .collect();
+    let (warm, tail) = (30, frames as usize - 12);
+    let steady = marks[tail] - marks[warm];
+    assert_eq!(
+        steady, 0,
+        "{steady} allocations over frames {warm}..{tail}; allocations between frames: {steps:?}"
+    );
+}
