@@ -21,7 +21,19 @@
 //! | `advanced` | advanced mode, presets, the depth table (units, clamps, disparity shift) |
 //! | `stream` | streaming: start/stop, bulk readers, frame validation, pairing, watchdog |
 //!
-//! Only the constants below exist so far: they are the identities discovery will match.
+//! Errors are typed ([`Error`] with an [`ErrorKind`], [`ParseError`] for the byte parsers): see
+//! `error`.
+
+pub mod calib;
+pub mod descriptors;
+pub mod error;
+pub mod hwm;
+pub mod sim;
+pub mod transport;
+pub mod xu;
+
+pub use error::{Error, ErrorKind, ParseError, ParseProblem, Result};
+pub use transport::{Connector, Setup, Speed, Transport};
 
 /// Intel's USB vendor id.
 pub const INTEL_VENDOR_ID: u16 = 0x8086;

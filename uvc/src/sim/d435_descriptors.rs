@@ -1,0 +1,342 @@
+//! The descriptors of a real D435, rebuilt byte by byte from its `lsusb -v`
+//! (`../shared/d435-lsusb/d435_usb3_lkml_2023-02-09.txt`: D435, 8086:0b07, bcdUSB 3.20,
+//! bcdDevice 50.e0, wTotalLength 3062). Every value below is the one the dump prints; where the
+//! dump prints nothing (SuperSpeed companions, the class-specific interrupt endpoint descriptor)
+//! the value is marked *(inferred)* with the reason.
+//!
+//! Frame descriptors are given as (width, height, default interval, intervals); their bit rates
+//! and `dwBytesPerLine` are computed as w * h * bpp * fps and w * bpp / 8, the relation every
+//! frame of the dump satisfies (checked against the dump text by `tests/lsusb_dump.rs`).
+//!
+//! The USB 2 variant: only the device descriptor and the configuration header of a D435 on
+//! USB 2 were recovered (`d435_usb2_issue4042.txt`); the rest of [`config_usb2`] is the USB 3
+//! layout at high speed, *(inferred)*: 512-byte bulk packets, no SuperSpeed companions, no vendor
+//! interface (the dump counts 5 interfaces), and no
+//! 848x480 depth or IR frames (librealsense lists profiles from these descriptors and users see
+//! 848x480 disappear on USB 2, `../shared/d435-protocol.md` section 9).
+
+use crate::descriptors::Guid;
+
+/// One frame: (wWidth, wHeight, dwDefaultFrameInterval, dwFrameInterval list), 100 ns units.
+pub type FrameSpec = (u16, u16, u32, &'static [u32]);
+
+/// One format: (guidFormat, bBitsPerPixel, frames).
+pub type FormatSpec = (Guid, u8, &'static [FrameSpec]);
+
+const I5: &[u32] = &[111111, 166666, 333333, 666666, 1666665];
+
+/// Depth Z16 and D16 frames (interface 1, formats 1 and 2 have the same list).
+pub const DEPTH_FRAMES: &[FrameSpec] = &[
+    (256, 144, 33333, &[33333, 111111]),
+    (424, 240, 111111, I5),
+    (480, 270, 111111, I5),
+    (640, 360, 111111, I5),
+    (640, 480, 111111, I5),
+    (848, 100, 33333, &[33333, 100000]),
+    (848, 480, 111111, I5),
+    (1280, 720, 333333, &[333333, 666666, 1666665]),
+];
+
+const IR_FRAMES: &[FrameSpec] = &[
+    (424, 240, 111111, I5),
+    (480, 270, 111111, I5),
+    (640, 360, 111111, I5),
+    (640, 480, 111111, I5),
+    (848, 100, 33333, &[33333, 100000]),
+    (848, 480, 111111, I5),
+    (1280, 720, 333333, &[333333, 666666, 1666665]),
+];
+
+const Y8I_FRAMES: &[FrameSpec] = &[
+    (424, 240, 111111, I5),
+    (480, 270, 111111, I5),
+    (640, 360, 111111, I5),
+    (640, 480, 111111, I5),
+    (848, 100, 33333, &[33333, 100000]),
+    (848, 480, 111111, I5),
+    (1280, 720, 333333, &[333333, 666666, 1666665]),
+    (1280, 800, 333333, &[333333, 666666]),
+];
+
+const Y12I_FRAMES: &[FrameSpec] =
+    &[(640, 400, 400000, &[400000, 666666]), (1280, 800, 400000, &[400000, 666666])];
+
+const C4: &[u32] = &[166666, 333333, 666666, 1666665];
+const C3: &[u32] = &[333333, 666666, 1666665];
+
+/// Colour YUY2 frames (interface 4, format 1).
+pub const COLOR_FRAMES: &[FrameSpec] = &[
+    (320, 180, 166666, &[166666, 333333, 1666665]),
+    (320, 240, 166666, &[166666, 333333, 1666665]),
+    (424, 240, 166666, C4),
+    (640, 360, 166666, C4),
+    (640, 480, 166666, C4),
+    (848, 480, 166666, C4),
+    (960, 540, 166666, C4),
+    (1280, 720, 333333, C3),
+    (1920, 1080, 333333, C3),
+];
+
+/// RW16 raw colour: its GUID is not a FOURCC GUID (`{52573136-661a-42a2-9065-d01814a8ef8a}`).
+pub const RW16: Guid =
+    Guid([0x52, 0x57, 0x31, 0x36, 0x66, 0x1a, 0x42, 0xa2, 0x90, 0x65, 0xd0, 0x18, 0x14, 0xa8, 0xef, 0x8a]);
+
+/// Depth interface formats: Z16 then D16 (both 16 bpp).
+pub const DEPTH_FORMATS: &[FormatSpec] = &[(Guid::Z16, 16, DEPTH_FRAMES), (Guid::D16, 16, DEPTH_FRAMES)];
+
+/// IR interface formats: L8 (`32000000`), UYVY, "Y8  ", "Y8I ", "Y12I".
+pub const IR_FORMATS: &[FormatSpec] = &[
+    (Guid::fourcc([0x32, 0, 0, 0]), 8, IR_FRAMES),
+    (Guid::fourcc(*b"UYVY"), 16, IR_FRAMES),
+    (Guid::fourcc(*b"Y8  "), 8, IR_FRAMES),
+    (Guid::fourcc(*b"Y8I "), 16, Y8I_FRAMES),
+    (Guid::fourcc(*b"Y12I"), 24, Y12I_FRAMES),
+];
+
+/// Colour interface formats: YUY2 then RW16.
+pub const COLOR_FORMATS: &[FormatSpec] =
+    &[(Guid::YUY2, 16, COLOR_FRAMES), (RW16, 16, &[(1920, 1080, 333333, &[333333])])];
+
+fn le16(v: u16) -> [u8; 2] {
+    v.to_le_bytes()
+}
+
+/// The device descriptor at USB 3.2 (dump lines "Device Descriptor").
+pub fn device_usb3() -> Vec<u8> {
+    let mut d = vec![18, 1]; // bLength 18, bDescriptorType 1 (DEVICE)
+    d.extend(le16(0x0320)); // bcdUSB 3.20
+    d.extend([239, 2, 1]); // bDeviceClass 239 misc, bDeviceSubClass 2, bDeviceProtocol 1 (IAD)
+    d.push(9); // bMaxPacketSize0 9 (2^9 = 512, SuperSpeed)
+    d.extend(le16(0x8086)); // idVendor Intel
+    d.extend(le16(0x0b07)); // idProduct D435
+    d.extend(le16(0x50e0)); // bcdDevice 50.e0
+    d.extend([1, 2, 3, 1]); // iManufacturer 1, iProduct 2, iSerial 3, bNumConfigurations 1
+    d
+}
+
+/// The device descriptor at USB 2.1 (issue #4042 dump: bcdUSB 2.10, bMaxPacketSize0 64,
+/// bcdDevice 50.9d, iSerial 0).
+pub fn device_usb2() -> Vec<u8> {
+    let mut d = vec![18, 1];
+    d.extend(le16(0x0210));
+    d.extend([239, 2, 1, 64]);
+    d.extend(le16(0x8086));
+    d.extend(le16(0x0b07));
+    d.extend(le16(0x509d));
+    d.extend([1, 2, 0, 1]);
+    d
+}
+
+/// The string descriptors the device answers (index, text), from the USB 3 dump. Index 3 is
+/// the serial the dump shows (012345678901, probably a placeholder).
+pub const STRINGS: &[(u8, &str)] = &[
+    (1, "Intel(R) RealSense(TM) Depth Camera 435 "),
+    (2, "Intel(R) RealSense(TM) Depth Camera 435 "),
+    (3, "012345678901"),
+    (5, "Intel(R) RealSense(TM) Depth Camera 435 with RGB Module Depth"),
+    (6, "Intel(R) RealSense(TM) Depth Camera 435 with RGB Module RGB"),
+    (8, "Intel(R) RealSense(TM) Depth Camera 435  Y"),
+];
+
+struct Builder {
+    usb3: bool,
+    out: Vec<u8>,
+}
+
+impl Builder {
+    fn iad(&mut self, first: u8, count: u8, i_function: u8) {
+        // bLength 8, IAD, bFirstInterface, bInterfaceCount, class 14 video, subclass 3
+        // (video interface collection), protocol 0, iFunction.
+        self.out.extend([8, 11, first, count, 14, 3, 0, i_function]);
+    }
+
+    fn interface(&mut self, number: u8, num_endpoints: u8, class: u8, subclass: u8, i_interface: u8) {
+        // bLength 9, INTERFACE, number, bAlternateSetting 0, bNumEndpoints, class, subclass,
+        // protocol 0, iInterface.
+        self.out.extend([9, 4, number, 0, num_endpoints, class, subclass, 0, i_interface]);
+    }
+
+    fn endpoint(
+        &mut self,
+        address: u8,
+        attributes: u8,
+        max_packet: u16,
+        interval: u8,
+        burst: u8,
+        bytes_per_interval: u16,
+    ) {
+        let max_packet = if self.usb3 || attributes == 3 { max_packet } else { 512 };
+        self.out.extend([7, 5, address, attributes]);
+        self.out.extend(le16(max_packet));
+        self.out.push(interval);
+        if self.usb3 {
+            // SuperSpeed endpoint companion: bLength 6, type 0x30, bMaxBurst (dump), bmAttributes
+            // 0 and wBytesPerInterval (not printed: 0 for bulk, one packet for the interrupt
+            // endpoint, inferred).
+            self.out.extend([6, 0x30, burst, 0]);
+            self.out.extend(le16(bytes_per_interval));
+        }
+    }
+
+    fn vc_header(&mut self, total: u16, interfaces: &[u8]) {
+        self.out.extend([12 + interfaces.len() as u8, 0x24, 1]);
+        self.out.extend(le16(0x0150)); // bcdUVC 1.50
+        self.out.extend(le16(total));
+        self.out.extend(48_000_000u32.to_le_bytes()); // dwClockFrequency 48 MHz
+        self.out.push(interfaces.len() as u8);
+        self.out.extend(interfaces);
+    }
+
+    fn camera_terminal(&mut self, id: u8, controls: [u8; 3]) {
+        // bLength 18, CS_INTERFACE, INPUT_TERMINAL, id, wTerminalType 0x0201 camera,
+        // bAssocTerminal 0, iTerminal 0, focal lengths 0/0/0, bControlSize 3, bmControls.
+        self.out.extend([18, 0x24, 2, id]);
+        self.out.extend(le16(0x0201));
+        self.out.extend([0, 0, 0, 0, 0, 0, 0, 0, 3]);
+        self.out.extend(controls);
+    }
+
+    fn processing_unit(&mut self, id: u8, source: u8, controls: [u8; 3]) {
+        // bLength 13, PROCESSING_UNIT, id, source, wMaxMultiplier 16384, bControlSize 3,
+        // bmControls, iProcessing 0, bmVideoStandards 0.
+        self.out.extend([13, 0x24, 5, id, source]);
+        self.out.extend(le16(16384));
+        self.out.push(3);
+        self.out.extend(controls);
+        self.out.extend([0, 0]);
+    }
+
+    fn extension_unit(
+        &mut self,
+        id: u8,
+        guid: Guid,
+        num_controls: u8,
+        source: u8,
+        controls: [u8; 3],
+        i_extension: u8,
+    ) {
+        // bLength 28 = 24 + 1 pin + 3 control bytes.
+        self.out.extend([28, 0x24, 6, id]);
+        self.out.extend(guid.0);
+        self.out.extend([num_controls, 1, source, 3]);
+        self.out.extend(controls);
+        self.out.push(i_extension);
+    }
+
+    fn output_terminal(&mut self, id: u8, source: u8) {
+        // bLength 9, OUTPUT_TERMINAL, id, wTerminalType 0x0101 USB streaming, bAssocTerminal
+        // 0, bSourceID, iTerminal 0.
+        self.out.extend([9, 0x24, 3, id]);
+        self.out.extend(le16(0x0101));
+        self.out.extend([0, source, 0]);
+    }
+
+    fn streaming(&mut self, endpoint: u8, terminal_link: u8, formats: &[FormatSpec]) {
+        let start = self.out.len();
+        let n = formats.len() as u8;
+        // VS input header: bLength 13 + n, INPUT_HEADER, bNumFormats, wTotalLength (patched
+        // below), bEndpointAddress, bmInfo 0, bTerminalLink, bStillCaptureMethod 0,
+        // bTriggerSupport 0, bTriggerUsage 0, bControlSize 1, bmaControls 28 (0x1C) each.
+        self.out.extend([13 + n, 0x24, 1, n, 0, 0, endpoint, 0, terminal_link, 0, 0, 0, 1]);
+        self.out.extend(std::iter::repeat_n(28, formats.len()));
+        for (index, (guid, bpp, frames)) in formats.iter().enumerate() {
+            let frames: Vec<&FrameSpec> =
+                frames.iter().filter(|f| self.usb3 || !(f.0 == 848 && f.1 == 480)).collect();
+            // FORMAT_FRAME_BASED: bLength 28, index, bNumFrameDescriptors, guid, bpp,
+            // bDefaultFrameIndex 1, aspect 0/0, bmInterlaceFlags 0, bCopyProtect 0,
+            // bVariableSize 0.
+            self.out.extend([28, 0x24, 0x10, index as u8 + 1, frames.len() as u8]);
+            self.out.extend(guid.0);
+            self.out.extend([*bpp, 1, 0, 0, 0, 0, 0]);
+            for (fi, &&(w, h, default, intervals)) in frames.iter().enumerate() {
+                let bits = u32::from(w) * u32::from(h) * u32::from(*bpp);
+                let fps = |i: u32| 10_000_000 / i;
+                let min_rate = bits * intervals.iter().map(|&i| fps(i)).min().unwrap_or(0);
+                let max_rate = bits * intervals.iter().map(|&i| fps(i)).max().unwrap_or(0);
+                self.out.extend([26 + 4 * intervals.len() as u8, 0x24, 0x11, fi as u8 + 1, 0]);
+                self.out.extend(le16(w));
+                self.out.extend(le16(h));
+                self.out.extend(min_rate.to_le_bytes());
+                self.out.extend(max_rate.to_le_bytes());
+                self.out.extend(default.to_le_bytes());
+                self.out.push(intervals.len() as u8);
+                self.out.extend((u32::from(w) * u32::from(*bpp) / 8).to_le_bytes());
+                for i in intervals {
+                    self.out.extend(i.to_le_bytes());
+                }
+            }
+            // COLORFORMAT: bLength 6, all three fields 0 (unspecified).
+            self.out.extend([6, 0x24, 0x0D, 0, 0, 0]);
+        }
+        let total = (self.out.len() - start) as u16;
+        self.out[start + 4..start + 6].copy_from_slice(&le16(total));
+    }
+}
+
+fn config(usb3: bool) -> Vec<u8> {
+    let mut b = Builder { usb3, out: Vec::with_capacity(3062) };
+    // Configuration: bLength 9, CONFIGURATION, wTotalLength (patched), bNumInterfaces 6,
+    // bConfigurationValue 1, iConfiguration 0, bmAttributes 0x80 (bus powered) at USB 3 and
+    // 0xC0 at USB 2, bMaxPower 90 (dump: 180 mA at 2 mA units, inferred) / 55 (110 mA).
+    // bNumInterfaces: 6 at USB 3; 5 at USB 2 (issue #4042), taken to be the five video
+    // interfaces without the vendor one (inferred: the XU tunnel then carries HWM commands).
+    let (attributes, power, interfaces) = if usb3 { (0x80, 90, 6) } else { (0xC0, 55, 5) };
+    b.out.extend([9, 2, 0, 0, interfaces, 1, 0, attributes, power]);
+
+    // Depth function: IAD 0..3, iFunction 5.
+    b.iad(0, 3, 5);
+    b.interface(0, 1, 14, 1, 5);
+    b.vc_header(91, &[1, 2]);
+    b.camera_terminal(1, [0x00, 0x00, 0x20]); // bmControls 0x00200000
+    b.processing_unit(2, 1, [0x00, 0x02, 0x00]); // bmControls 0x00000200: Gain
+    b.extension_unit(3, Guid::DEPTH_XU, 16, 2, [0xff, 0xdd, 0x00], 6);
+    b.output_terminal(4, 3);
+    b.output_terminal(5, 3);
+    b.endpoint(0x87, 3, 64, 6, 0, 64); // interrupt IN, 64 bytes, bInterval 6
+    // Class-specific interrupt endpoint descriptor (UVC 1.5 table 3-12): bLength 5,
+    // CS_ENDPOINT, EP_INTERRUPT 3, wMaxTransferSize 64. Not printed by lsusb; its 5 bytes are
+    // what the printed lengths fall short of wTotalLength 3062 by (inferred).
+    b.out.extend([5, 0x25, 3, 64, 0]);
+
+    b.interface(1, 1, 14, 2, 5);
+    b.streaming(0x82, 4, DEPTH_FORMATS);
+    b.endpoint(0x82, 2, 1024, 0, 15, 0);
+
+    b.interface(2, 1, 14, 2, 8);
+    b.streaming(0x83, 5, IR_FORMATS);
+    b.endpoint(0x83, 2, 1024, 0, 15, 0);
+
+    // Colour function: IAD 3..5, iFunction 6.
+    b.iad(3, 2, 6);
+    b.interface(3, 0, 14, 1, 6);
+    b.vc_header(81, &[4]);
+    b.camera_terminal(6, [0x0e, 0x00, 0x00]); // AE mode, AE priority, exposure absolute
+    b.processing_unit(7, 6, [0x7f, 0x17, 0x00]); // bmControls 0x0000177f
+    b.extension_unit(8, Guid::COLOR_XU, 2, 7, [0x03, 0x00, 0x00], 0);
+    b.output_terminal(9, 7);
+
+    b.interface(4, 1, 14, 2, 6);
+    b.streaming(0x84, 9, COLOR_FORMATS);
+    b.endpoint(0x84, 2, 1024, 0, 15, 0);
+
+    // Vendor-specific hardware-monitor interface: class 255/0/0, bulk 0x01 OUT and 0x81 IN.
+    if usb3 {
+        b.interface(5, 2, 255, 0, 0);
+        b.endpoint(0x01, 2, 1024, 0, 15, 0);
+        b.endpoint(0x81, 2, 1024, 0, 15, 0);
+    }
+
+    let total = b.out.len() as u16;
+    b.out[2..4].copy_from_slice(&le16(total));
+    b.out
+}
+
+/// The full configuration descriptor at USB 3.2 (3062 bytes, like the dump's wTotalLength).
+pub fn config_usb3() -> Vec<u8> {
+    config(true)
+}
+
+/// The configuration at USB 2 (inferred layout, see the module docs).
+pub fn config_usb2() -> Vec<u8> {
+    config(false)
+}

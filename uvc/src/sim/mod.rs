@@ -1,0 +1,2 @@
+//! A simulated D435.
+pub mod d435_descriptors;

@@ -1,0 +1,131 @@
+//! The `Transport` trait: the few USB operations the D435 needs, behind one small interface so
+//! that the same configure-and-stream code runs against the real camera (`transport::rusb`) and
+//! the simulated one (`sim`).
+//!
+//! Why a trait of our own: neither rusb nor nusb offers a mockable device handle
+//! (`../shared/rust-crates.md` section 3.3). The operations are those librealsense's libusb backend
+//! uses (`../shared/d435-protocol.md` sections 1.4 and 1.5): control transfers for UVC class
+//! requests, blocking bulk transfers (one whole frame per transfer), claim/release, detaching the
+//! kernel's `uvcvideo`, clear halt (start/stop/watchdog) and a port reset.
+//!
+//! Every method takes `&self` so one transport can be shared (`Arc<dyn Transport>`) between the
+//! control path and one reader thread per streaming endpoint; implementations synchronise
+//! internally.
+
+#[cfg(feature = "rusb")]
+pub mod rusb;
+
+use std::fmt;
+use std::time::Duration;
+
+use crate::error::Result;
+
+/// Direction bit of `bmRequestType` (USB 2.0 section 9.3.1).
+pub const DIR_IN: u8 = 0x80;
+/// `bmRequestType` for a class request to an interface, host to device (0x21).
+pub const CLASS_INTERFACE_OUT: u8 = 0x21;
+/// `bmRequestType` for a class request to an interface, device to host (0xA1).
+pub const CLASS_INTERFACE_IN: u8 = 0xA1;
+
+/// A control transfer's setup packet (USB 2.0 section 9.3), without `wLength`: the data buffer's
+/// length is `wLength`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Setup {
+    /// `bmRequestType`: direction, type (standard/class/vendor), recipient.
+    pub request_type: u8,
+    /// `bRequest`.
+    pub request: u8,
+    /// `wValue`.
+    pub value: u16,
+    /// `wIndex`.
+    pub index: u16,
+}
+
+impl Setup {
+    /// True when the data stage goes device to host.
+    pub fn is_in(&self) -> bool {
+        self.request_type & DIR_IN != 0
+    }
+}
+
+impl fmt::Display for Setup {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "bmRequestType {:#04x} bRequest {:#04x} wValue {:#06x} wIndex {:#06x}",
+            self.request_type, self.request, self.value, self.index
+        )
+    }
+}
+
+/// The link speed the device enumerated at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Speed {
+    /// USB 1.x low speed (1.5 Mbit/s).
+    Low,
+    /// USB 1.x full speed (12 Mbit/s).
+    Full,
+    /// USB 2 high speed (480 Mbit/s): the D435 then offers no 848x480 depth.
+    High,
+    /// USB 3 SuperSpeed (5 Gbit/s) or faster.
+    Super,
+    /// The platform could not tell.
+    Unknown,
+}
+
+/// The USB operations the camera code needs. See the module docs.
+///
+/// Errors carry an [`ErrorKind`](crate::ErrorKind): `Disconnected` once the device has gone
+/// (every later call fails the same way: open a new transport), `Stall` when the device refused
+/// a request or an endpoint halted, `Timeout` when nothing arrived in time.
+pub trait Transport: Send + Sync {
+    /// The 18-byte device descriptor, as the device sent it.
+    fn device_descriptor(&self) -> Result<Vec<u8>>;
+
+    /// The active configuration descriptor with everything under it (`wTotalLength` bytes).
+    fn config_descriptor(&self) -> Result<Vec<u8>>;
+
+    /// String descriptor `index` in US English (language 0x0409), decoded from UTF-16LE.
+    fn read_string(&self, index: u8) -> Result<String>;
+
+    /// The speed the device enumerated at, as the host controller reports it.
+    fn speed(&self) -> Speed;
+
+    /// A control transfer with a device-to-host data stage; returns the bytes received.
+    fn control_in(&self, setup: Setup, buf: &mut [u8], timeout: Duration) -> Result<usize>;
+
+    /// A control transfer with a host-to-device data stage; returns the bytes sent.
+    fn control_out(&self, setup: Setup, data: &[u8], timeout: Duration) -> Result<usize>;
+
+    /// One bulk IN transfer on `endpoint` (address with bit 7 set) into `buf`; returns the bytes
+    /// received, which may be fewer than `buf.len()` (a short packet ends the transfer).
+    fn bulk_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize>;
+
+    /// One bulk OUT transfer of `data` on `endpoint`; returns the bytes sent.
+    fn bulk_out(&self, endpoint: u8, data: &[u8], timeout: Duration) -> Result<usize>;
+
+    /// Claim an interface for this process.
+    fn claim_interface(&self, interface: u8) -> Result<()>;
+
+    /// Release a claimed interface.
+    fn release_interface(&self, interface: u8) -> Result<()>;
+
+    /// Detach a kernel driver (`uvcvideo`) from an interface, if one is attached. Not an error
+    /// when none is, or on platforms without kernel drivers to detach.
+    fn detach_kernel_driver(&self, interface: u8) -> Result<()>;
+
+    /// Clear a halt (STALL) condition on an endpoint.
+    fn clear_halt(&self, endpoint: u8) -> Result<()>;
+
+    /// Reset the USB port. The device may re-enumerate; this transport may then be
+    /// `Disconnected`.
+    fn reset(&self) -> Result<()>;
+}
+
+/// Opens a fresh [`Transport`] to one camera. Needed because the D435 re-enumerates after a
+/// hardware reset or an advanced-mode toggle: the old handle is dead and a new one has to be
+/// found (by serial number where known) and opened.
+pub trait Connector: Send + Sync {
+    /// Open the camera, or fail with `NotFound` while it is not on the bus.
+    fn open(&self) -> Result<Box<dyn Transport>>;
+}

@@ -1,0 +1,123 @@
+//! Cross-check: the simulator's D435 descriptors, parsed by the crate's parsers, against the
+//! text of the real `lsusb -v` dump (`../shared/d435-lsusb/d435_usb3_lkml_2023-02-09.txt`), read
+//! at run time. Every descriptor lsusb prints must appear in the same order with the same
+//! bLength/type/subtype, and every format and frame field must match.
+
+use uvc::descriptors::{Configuration, FrameIntervals, split_descriptors};
+use uvc::sim::d435_descriptors::config_usb3;
+
+const DUMP: &str =
+    concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/d435-lsusb/d435_usb3_lkml_2023-02-09.txt");
+
+/// One printed descriptor: its fields as (name, first value token).
+type Printed = Vec<(String, String)>;
+
+fn printed_descriptors(text: &str) -> Vec<Printed> {
+    let mut out: Vec<Printed> = Vec::new();
+    let mut in_config = false;
+    for line in text.lines().filter(|l| !l.starts_with('#')) {
+        let t = line.trim();
+        if t.starts_with("Configuration Descriptor:") {
+            in_config = true;
+        }
+        if t.starts_with("Binary Object Store") {
+            in_config = false;
+        }
+        if !in_config {
+            continue;
+        }
+        if t.ends_with("Descriptor:") || t == "Interface Association:" {
+            out.push(Vec::new());
+            continue;
+        }
+        let mut parts = t.split_whitespace();
+        if let (Some(k), Some(v), Some(cur)) = (parts.next(), parts.next(), out.last_mut()) {
+            // "dwFrameInterval( 0)  33333" splits as "dwFrameInterval(", "0)", "33333".
+            if k.ends_with('(') {
+                let v2 = parts.next().unwrap_or_default();
+                cur.push((format!("{k}{v}"), v2.to_string()));
+            } else {
+                cur.push((k.to_string(), v.to_string()));
+            }
+        }
+    }
+    out
+}
+
+fn field<'a>(d: &'a Printed, name: &str) -> &'a str {
+    d.iter().find(|(k, _)| k == name).map(|(_, v)| v.as_str()).unwrap_or_else(|| panic!("no {name} in {d:?}"))
+}
+
+fn num(d: &Printed, name: &str) -> u64 {
+    let v = field(d, name);
+    if let Some(h) = v.strip_prefix("0x") {
+        u64::from_str_radix(h, 16).unwrap()
+    } else {
+        v.parse().unwrap_or_else(|_| panic!("{name} = {v}"))
+    }
+}
+
+#[test]
+fn descriptor_sequence_matches_lsusb_text() {
+    let text = std::fs::read_to_string(DUMP).expect("the shared D435 dump");
+    let printed = printed_descriptors(&text);
+    let bytes = config_usb3();
+    // lsusb folds SuperSpeed companions (0x30) into the endpoint and does not print the
+    // class-specific endpoint descriptor (0x25).
+    let ours: Vec<&[u8]> = split_descriptors(&bytes, 0)
+        .unwrap()
+        .into_iter()
+        .map(|(_, d)| d)
+        .filter(|d| d[1] != 0x30 && d[1] != 0x25)
+        .collect();
+    assert_eq!(ours.len(), printed.len(), "descriptor count");
+    for (i, (d, p)) in ours.iter().zip(&printed).enumerate() {
+        assert_eq!(u64::from(d[0]), num(p, "bLength"), "descriptor {i} bLength");
+        assert_eq!(u64::from(d[1]), num(p, "bDescriptorType"), "descriptor {i} bDescriptorType");
+        if d[1] == 0x24 {
+            assert_eq!(u64::from(d[2]), num(p, "bDescriptorSubtype"), "descriptor {i} subtype");
+        }
+        if d[1] == 5 {
+            assert_eq!(u64::from(d[2]), num(p, "bEndpointAddress"), "descriptor {i} endpoint");
+            assert_eq!(u64::from(u16::from_le_bytes([d[4], d[5]])), num(p, "wMaxPacketSize"));
+        }
+    }
+}
+
+#[test]
+fn formats_and_frames_match_lsusb_text() {
+    let text = std::fs::read_to_string(DUMP).expect("the shared D435 dump");
+    let printed = printed_descriptors(&text);
+    let formats: Vec<&Printed> =
+        printed.iter().filter(|p| p.iter().any(|(k, _)| k == "guidFormat")).collect();
+    let frames: Vec<&Printed> = printed.iter().filter(|p| p.iter().any(|(k, _)| k == "wWidth")).collect();
+    let config = Configuration::parse(&config_usb3()).unwrap();
+    let ours_formats: Vec<_> = config.video_streams().flat_map(|(_, vs)| vs.formats.iter()).collect();
+    assert_eq!(ours_formats.len(), formats.len());
+    let mut fi = 0;
+    for (f, p) in ours_formats.iter().zip(&formats) {
+        let hex: String = f.guid.0.iter().map(|b| format!("{b:02x}")).collect();
+        let printed_hex: String = field(p, "guidFormat").chars().filter(char::is_ascii_hexdigit).collect();
+        assert_eq!(hex, printed_hex, "format {} GUID", f.index);
+        assert_eq!(u64::from(f.index), num(p, "bFormatIndex"));
+        assert_eq!(f.frames.len() as u64, num(p, "bNumFrameDescriptors"));
+        assert_eq!(u64::from(f.bits_per_pixel), num(p, "bBitsPerPixel"));
+        assert_eq!(u64::from(f.default_frame_index), num(p, "bDefaultFrameIndex"));
+        for fr in &f.frames {
+            let p = frames[fi];
+            fi += 1;
+            assert_eq!(u64::from(fr.index), num(p, "bFrameIndex"));
+            assert_eq!((u64::from(fr.width), u64::from(fr.height)), (num(p, "wWidth"), num(p, "wHeight")));
+            assert_eq!(u64::from(fr.min_bit_rate), num(p, "dwMinBitRate"), "{}x{}", fr.width, fr.height);
+            assert_eq!(u64::from(fr.max_bit_rate), num(p, "dwMaxBitRate"), "{}x{}", fr.width, fr.height);
+            assert_eq!(u64::from(fr.default_interval), num(p, "dwDefaultFrameInterval"));
+            assert_eq!(fr.bytes_per_line.map(u64::from), Some(num(p, "dwBytesPerLine")));
+            let FrameIntervals::Discrete(list) = &fr.intervals else { panic!("continuous") };
+            assert_eq!(list.len() as u64, num(p, "bFrameIntervalType"));
+            for (k, iv) in list.iter().enumerate() {
+                assert_eq!(u64::from(*iv), num(p, &format!("dwFrameInterval({k})")));
+            }
+        }
+    }
+    assert_eq!(fi, frames.len());
+}
