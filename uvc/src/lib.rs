@@ -24,11 +24,16 @@
 //! Errors are typed ([`Error`] with an [`ErrorKind`], [`ParseError`] for the byte parsers): see
 //! `error`.
 
+pub mod advanced;
 pub mod calib;
 pub mod descriptors;
+pub mod device;
 pub mod error;
 pub mod hwm;
+pub mod payload;
+pub mod probe;
 pub mod sim;
+pub mod stream;
 pub mod transport;
 pub mod xu;
 

@@ -1,2 +1,972 @@
-//! A simulated D435.
+//! A simulated D435 that answers like the firmware, so the whole configure-and-stream path runs
+//! in tests without a camera.
+//!
+//! What it models, and where each behaviour comes from:
+//! - descriptors of the real D435 ([`d435_descriptors`], from the USB 3.2 `lsusb -v` dump);
+//!   string descriptors; USB 2 variant (inferred, see that module);
+//! - `uvcvideo` bound to the video interfaces: claiming or sending class requests to one before
+//!   `detach_kernel_driver` fails with `Busy`, as usbfs does;
+//! - UVC probe/commit on the three VideoStreaming interfaces, validated against the
+//!   descriptors (an unknown format/frame/interval STALLs, like a real UVC device);
+//! - the depth XU: HWMONITOR tunnel (reply length at byte 1020), emitter, exposure (GET_MIN /
+//!   GET_MAX 1..165000 µs), laser power, temperatures (valid only while streaming);
+//! - the hardware monitor over the XU and the vendor bulk pipe: GVD, GETINTCAL 25/32 with CRC,
+//!   UAMG, EN_ADV (takes effect at the next reset, persists), GET_ADV/SET_ADV with the depth
+//!   table's ranges (VALUE_OUT_OF_RANGE), HWRST (drops off the bus, comes back after
+//!   `reenumeration`); unknown opcodes answer WRONG_COMMAND. Advanced-mode tables return to
+//!   their defaults at a reset (inferred from users having to reload settings after a power
+//!   cycle); whether GET_ADV with advanced mode off answers COMMAND_IS_LOCKED is our choice;
+//! - bulk streaming: one transfer per frame, header + RealSense metadata + pixels, Z16 depth of
+//!   a plane at [`SimOptions::wall_mm`] honouring the depth table's units and clamps, YUYV
+//!   colour; optional real-time pacing at the committed frame rate;
+//! - injected [`Fault`]s.
+
 pub mod d435_descriptors;
+
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use crate::advanced::{self, DepthTable, Group};
+use crate::calib;
+use crate::descriptors::{Configuration, Link};
+use crate::error::{Error, ErrorKind, Result};
+use crate::hwm::{self, Command, HwmStatus, opcode};
+use crate::payload::{self, HeaderSpec};
+use crate::probe::{self, ProbeCommit};
+use crate::transport::{Connector, Setup, Speed, Transport};
+use crate::xu;
+
+/// Faults to inject.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Fault {
+    /// The endpoint halts: every bulk IN answers STALL until `clear_halt`.
+    Stall(u8),
+    /// The next frame on the endpoint arrives cut short by this many bytes.
+    ShortTransfer(u8, usize),
+    /// The next frame's header has the ERR bit set.
+    ErrBit(u8),
+    /// The camera drops off the bus now (cable pulled) and comes back after the
+    /// re-enumeration time.
+    Disconnect,
+    /// The endpoint stops sending until `clear_halt` (what the librealsense watchdog cures).
+    Stuck(u8),
+    /// The next frame on the endpoint is this late (its PTS and arrival both shifted).
+    Late(u8, Duration),
+    /// The next `n` extension-unit requests STALL (librealsense retries these).
+    XuStall(u32),
+    /// The next HWM command answers this status.
+    HwmError(HwmStatus),
+}
+
+/// How the simulated camera is set up.
+#[derive(Debug, Clone)]
+pub struct SimOptions {
+    /// USB 3 or USB 2 link.
+    pub link: Link,
+    /// Advanced mode enabled at power-up (many units ship with it on, issue #7399).
+    pub advanced_mode: bool,
+    /// Pace frames at the committed rate (real time) or deliver them as fast as read.
+    pub realtime: bool,
+    /// Time off the bus after a reset or disconnect.
+    pub reenumeration: Duration,
+    /// Distance of the simulated wall, mm.
+    pub wall_mm: f64,
+    /// Serial number (GVD and string descriptor 3): 12 hex digits.
+    pub serial: String,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions {
+            link: Link::Usb3,
+            advanced_mode: true,
+            realtime: false,
+            reenumeration: Duration::from_millis(100),
+            wall_mm: 180.0,
+            serial: "012345678901".into(),
+        }
+    }
+}
+
+/// Firmware version the simulator reports (the dump's bcdDevice 50.e0 suggests 5.14.0).
+pub const SIM_FIRMWARE: [u8; 4] = [5, 14, 0, 0];
+
+/// The depth table at power-up (presets.cpp `default_430`: units 1000, clamps 0..65536).
+pub const DEFAULT_DEPTH_TABLE: DepthTable = DepthTable {
+    depth_units: 1000,
+    depth_clamp_min: 0,
+    depth_clamp_max: 65536,
+    disparity_mode: 0,
+    disparity_shift: 0,
+};
+/// Depth-table minimum the simulator reports (GET_ADV mode 1).
+pub const DEPTH_TABLE_MIN: DepthTable = DepthTable {
+    depth_units: 1,
+    depth_clamp_min: 0,
+    depth_clamp_max: 0,
+    disparity_mode: 0,
+    disparity_shift: 0,
+};
+/// Depth-table maximum the simulator reports (GET_ADV mode 2). The 511 disparity-shift bound
+/// is a value users quote (`../shared/d435-protocol.md` section 10, unverified).
+pub const DEPTH_TABLE_MAX: DepthTable = DepthTable {
+    depth_units: 100_000,
+    depth_clamp_min: 65536,
+    depth_clamp_max: 65536,
+    disparity_mode: 1,
+    disparity_shift: 511,
+};
+
+/// Depth XU exposure range the simulator reports, µs (D435 depth exposure 1..165000).
+pub const EXPOSURE_RANGE: (u32, u32) = (1, 165_000);
+
+#[derive(Debug, Clone)]
+struct StreamState {
+    probe: ProbeCommit,
+    committed: Option<ProbeCommit>,
+    width: u16,
+    height: u16,
+    bpp: u8,
+    depth: bool,
+    frame: u32,
+    started: Option<Instant>,
+    halted: bool,
+    stuck: bool,
+    pending: VecDeque<Fault>,
+    base: Vec<u8>,
+}
+
+struct State {
+    options: SimOptions,
+    device: Vec<u8>,
+    config: Vec<u8>,
+    parsed: Configuration,
+    /// Bumped at every reset/disconnect; transports of older generations are dead.
+    generation: u64,
+    /// The camera is off the bus until then.
+    absent_until: Option<Instant>,
+    kernel_bound: HashSet<u8>,
+    claimed: HashSet<u8>,
+    advanced_enabled: bool,
+    advanced_after_reset: bool,
+    depth_table: DepthTable,
+    groups: HashMap<u32, Vec<u8>>,
+    emitter: u8,
+    exposure: u32,
+    laser_power: u16,
+    xu_reply: Option<Vec<u8>>,
+    bulk_reply: Option<Vec<u8>>,
+    streams: HashMap<u8, StreamState>,
+    xu_stalls: u32,
+    hwm_fault: Option<HwmStatus>,
+    clock_start: Instant,
+    log: Vec<String>,
+}
+
+/// A simulated camera. Cloning shares the device.
+#[derive(Clone)]
+pub struct SimD435 {
+    state: Arc<Mutex<State>>,
+}
+
+fn stall(what: impl Into<String>) -> Error {
+    Error::new(ErrorKind::Stall, what).with_raw(-9)
+}
+
+fn gone() -> Error {
+    Error::new(ErrorKind::Disconnected, "simulated D435 is off the bus").with_raw(-4)
+}
+
+impl SimD435 {
+    /// A camera on the bus.
+    pub fn new(options: SimOptions) -> Self {
+        let (device, config) = match options.link {
+            Link::Usb3 => (d435_descriptors::device_usb3(), d435_descriptors::config_usb3()),
+            Link::Usb2 => (d435_descriptors::device_usb2(), d435_descriptors::config_usb2()),
+        };
+        let parsed = Configuration::parse(&config).expect("built-in descriptors parse");
+        let advanced = options.advanced_mode;
+        let mut s = State {
+            options,
+            device,
+            config,
+            parsed,
+            generation: 0,
+            absent_until: None,
+            kernel_bound: HashSet::new(),
+            claimed: HashSet::new(),
+            advanced_enabled: advanced,
+            advanced_after_reset: advanced,
+            depth_table: DEFAULT_DEPTH_TABLE,
+            groups: HashMap::new(),
+            emitter: 1,
+            exposure: 8500,
+            laser_power: 150,
+            xu_reply: None,
+            bulk_reply: None,
+            streams: HashMap::new(),
+            xu_stalls: 0,
+            hwm_fault: None,
+            clock_start: Instant::now(),
+            log: Vec::new(),
+        };
+        s.power_up();
+        SimD435 { state: Arc::new(Mutex::new(s)) }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Inject a fault.
+    pub fn inject(&self, fault: Fault) {
+        let mut s = self.lock();
+        s.log.push(format!("inject {fault:?}"));
+        match fault {
+            Fault::Disconnect => s.drop_off_bus(),
+            Fault::XuStall(n) => s.xu_stalls += n,
+            Fault::HwmError(st) => s.hwm_fault = Some(st),
+            Fault::Stall(ep)
+            | Fault::Stuck(ep)
+            | Fault::ErrBit(ep)
+            | Fault::ShortTransfer(ep, _)
+            | Fault::Late(ep, _) => {
+                let Some(st) = s.streams.get_mut(&ep) else { return };
+                match fault {
+                    Fault::Stall(_) => st.halted = true,
+                    Fault::Stuck(_) => st.stuck = true,
+                    other => st.pending.push_back(other),
+                }
+            }
+        }
+    }
+
+    /// Advanced mode as the running firmware reports it.
+    pub fn advanced_mode(&self) -> bool {
+        self.lock().advanced_enabled
+    }
+
+    /// The depth table in force.
+    pub fn depth_table(&self) -> DepthTable {
+        self.lock().depth_table
+    }
+
+    /// How many resets / disconnects happened.
+    pub fn generation(&self) -> u64 {
+        self.lock().generation
+    }
+
+    /// Frames delivered so far on `endpoint`.
+    pub fn frames_sent(&self, endpoint: u8) -> u32 {
+        self.lock().streams.get(&endpoint).map_or(0, |s| s.frame)
+    }
+
+    /// A connector that opens this camera (failing with `NotFound` while it re-enumerates).
+    pub fn connector(&self) -> SimConnector {
+        SimConnector { sim: self.clone() }
+    }
+
+    /// Open a transport now.
+    pub fn open(&self) -> Result<SimTransport> {
+        let s = self.lock();
+        if s.absent_until.is_some_and(|t| Instant::now() < t) {
+            return Err(Error::new(ErrorKind::NotFound, "simulated D435 is re-enumerating"));
+        }
+        Ok(SimTransport { sim: self.clone(), generation: s.generation })
+    }
+}
+
+impl State {
+    fn power_up(&mut self) {
+        self.kernel_bound = self
+            .parsed
+            .interfaces
+            .iter()
+            .filter(|i| i.descriptor.class == 0x0E)
+            .map(|i| i.number())
+            .collect();
+        self.claimed.clear();
+        self.advanced_enabled = self.advanced_after_reset;
+        self.depth_table = DEFAULT_DEPTH_TABLE;
+        self.groups.clear();
+        self.xu_reply = None;
+        self.bulk_reply = None;
+        self.streams.clear();
+        for (_, vs) in self.parsed.video_streams() {
+            let ep = vs.header.endpoint_address;
+            let depth = vs.format(&crate::descriptors::Guid::Z16).is_some();
+            self.streams.insert(
+                ep,
+                StreamState {
+                    probe: ProbeCommit::default(),
+                    committed: None,
+                    width: 0,
+                    height: 0,
+                    bpp: 0,
+                    depth,
+                    frame: 0,
+                    started: None,
+                    halted: false,
+                    stuck: false,
+                    pending: VecDeque::new(),
+                    base: Vec::new(),
+                },
+            );
+        }
+    }
+
+    fn drop_off_bus(&mut self) {
+        self.generation += 1;
+        self.absent_until = Some(Instant::now() + self.options.reenumeration);
+        self.power_up();
+    }
+
+    fn alive(&mut self, generation: u64) -> Result<()> {
+        if generation != self.generation {
+            return Err(gone());
+        }
+        Ok(())
+    }
+
+    fn interface_usable(&self, iface: u8) -> Result<()> {
+        if self.kernel_bound.contains(&iface) {
+            return Err(
+                Error::new(ErrorKind::Busy, format!("interface {iface} is bound to uvcvideo")).with_raw(-6)
+            );
+        }
+        if !self.claimed.contains(&iface) {
+            return Err(Error::new(ErrorKind::Busy, format!("interface {iface} not claimed")).with_raw(-6));
+        }
+        Ok(())
+    }
+
+    fn stream_by_interface(&self, iface: u8) -> Option<(u8, &crate::descriptors::VideoStreaming)> {
+        self.parsed
+            .video_streams()
+            .find(|(i, _)| i.number() == iface)
+            .map(|(_, vs)| (vs.header.endpoint_address, vs))
+    }
+
+    fn hwm(&mut self, request: &[u8]) -> Option<Vec<u8>> {
+        let cmd = match Command::parse(request) {
+            Ok(c) => c,
+            Err(e) => {
+                self.log.push(format!("HWM: bad request: {e}"));
+                return Some(hwm::encode_reply(Err(HwmStatus::WrongCommand), &[]));
+            }
+        };
+        self.log.push(format!("HWM opcode {:#04x} params {:?}", cmd.opcode, cmd.params));
+        if let Some(st) = self.hwm_fault.take() {
+            return Some(hwm::encode_reply(Err(st), &[]));
+        }
+        let ok = |payload: Vec<u8>| Some(hwm::encode_reply(Ok(cmd.opcode), &payload));
+        let err = |st: HwmStatus| Some(hwm::encode_reply(Err(st), &[]));
+        match cmd.opcode {
+            opcode::GVD => ok(self.gvd()),
+            opcode::GETINTCAL => match cmd.params[0] {
+                calib::COEFFICIENTS_TABLE_ID => ok(coefficients_table()),
+                calib::RGB_TABLE_ID => ok(rgb_table()),
+                _ => err(HwmStatus::CalibrationWrongTableId),
+            },
+            opcode::UAMG => ok(vec![u8::from(self.advanced_enabled), 0, 0, 0]),
+            opcode::EN_ADV => {
+                if cmd.params[0] > 1 {
+                    return err(HwmStatus::WrongParameter);
+                }
+                self.advanced_after_reset = cmd.params[0] == 1;
+                ok(Vec::new())
+            }
+            opcode::HWRST => {
+                self.drop_off_bus();
+                None
+            }
+            opcode::GET_ADV => {
+                if !self.advanced_enabled {
+                    return err(HwmStatus::CommandIsLocked);
+                }
+                let (group, mode) = (cmd.params[0], cmd.params[1]);
+                if mode > 2 || group > 12 {
+                    return err(HwmStatus::WrongParameter);
+                }
+                if group == DepthTable::ID {
+                    let t = [self.depth_table, DEPTH_TABLE_MIN, DEPTH_TABLE_MAX][mode as usize];
+                    return ok(t.encode());
+                }
+                let size = group_size(group);
+                ok(self.groups.get(&group).cloned().unwrap_or_else(|| vec![0; size]))
+            }
+            opcode::SET_ADV => {
+                if !self.advanced_enabled {
+                    return err(HwmStatus::CommandIsLocked);
+                }
+                let group = cmd.params[0];
+                if advanced::check_group_len(group, cmd.data.len()).is_err() {
+                    return err(if group > 12 { HwmStatus::WrongParameter } else { HwmStatus::IllegalSize });
+                }
+                if group == DepthTable::ID {
+                    let t = DepthTable::decode(&cmd.data).expect("length checked");
+                    let (lo, hi) = (DEPTH_TABLE_MIN, DEPTH_TABLE_MAX);
+                    let inside = (lo.depth_units..=hi.depth_units).contains(&t.depth_units)
+                        && (lo.depth_clamp_min..=hi.depth_clamp_min).contains(&t.depth_clamp_min)
+                        && (lo.depth_clamp_max..=hi.depth_clamp_max).contains(&t.depth_clamp_max)
+                        && (lo.disparity_mode..=hi.disparity_mode).contains(&t.disparity_mode)
+                        && (lo.disparity_shift..=hi.disparity_shift).contains(&t.disparity_shift)
+                        && t.depth_clamp_min <= t.depth_clamp_max;
+                    if !inside {
+                        return err(HwmStatus::ValueOutOfRange);
+                    }
+                    self.depth_table = t;
+                } else {
+                    self.groups.insert(group, cmd.data.clone());
+                }
+                ok(Vec::new())
+            }
+            _ => err(HwmStatus::WrongCommand),
+        }
+    }
+
+    fn gvd(&self) -> Vec<u8> {
+        let mut g = vec![0u8; 256];
+        g[2] = 5; // GVD structure version
+        let [a, b, c, d] = SIM_FIRMWARE;
+        g[12..16].copy_from_slice(&[d, c, b, a]);
+        let serial = hex_bytes(&self.options.serial);
+        g[48..54].copy_from_slice(&serial);
+        g[64..70].copy_from_slice(&[0xa1, 0xb2, 0xc3, 0xd4, 0xe5, 0xf6]);
+        g[166] = 2; // global shutter
+        g[170] = 1; // active projector
+        g[174] = 1; // RGB sensor
+        g
+    }
+
+    fn control(&mut self, setup: Setup, data: &mut [u8], out: bool) -> Result<usize> {
+        let iface = (setup.index & 0xFF) as u8;
+        let unit = (setup.index >> 8) as u8;
+        let selector = (setup.value >> 8) as u8;
+        if setup.request_type & 0x60 != 0x20 || setup.request_type & 0x1F != 1 {
+            return Err(stall(format!("unsupported request {setup}")));
+        }
+        self.interface_usable(iface)?;
+        if let Some((ep, _)) = self.stream_by_interface(iface) {
+            return self.probe_commit(ep, iface, selector, setup.request, data, out);
+        }
+        let (xu_iface, xu) = self
+            .parsed
+            .find_extension_unit(&crate::descriptors::Guid::DEPTH_XU)
+            .map(|(i, x)| (i.number(), x.id))
+            .ok_or_else(|| stall("no XU"))?;
+        if iface != xu_iface || unit != xu {
+            return Err(stall(format!("unit {unit} on interface {iface} not simulated")));
+        }
+        if self.xu_stalls > 0 {
+            self.xu_stalls -= 1;
+            return Err(stall("injected XU stall"));
+        }
+        self.xu(selector, setup.request, data, out)
+    }
+
+    fn xu(&mut self, selector: u8, request: u8, data: &mut [u8], out: bool) -> Result<usize> {
+        let fixed = |data: &mut [u8], value: &[u8]| -> Result<usize> {
+            if data.len() != value.len() {
+                return Err(stall(format!(
+                    "XU control {selector}: length {} instead of {}",
+                    data.len(),
+                    value.len()
+                )));
+            }
+            data.copy_from_slice(value);
+            Ok(value.len())
+        };
+        match (selector, out) {
+            (xu::HWMONITOR, true) => {
+                if data.len() != hwm::BUFFER_SIZE {
+                    return Err(stall("HWMONITOR SET_CUR must be 1024 bytes"));
+                }
+                let reply = self.hwm(data);
+                self.xu_reply = reply.map(|r| {
+                    let mut buf = vec![0u8; hwm::BUFFER_SIZE];
+                    let n = r.len().min(hwm::XU_REPLY_LENGTH_OFFSET);
+                    buf[..n].copy_from_slice(&r[..n]);
+                    buf[hwm::XU_REPLY_LENGTH_OFFSET..].copy_from_slice(&((n - 4) as u32).to_le_bytes());
+                    buf
+                });
+                Ok(data.len())
+            }
+            (xu::HWMONITOR, false) if request == xu::GET_CUR => {
+                let r = self.xu_reply.take().ok_or_else(|| stall("HWMONITOR GET_CUR without a command"))?;
+                fixed(data, &r)
+            }
+            (xu::EMITTER_ENABLED, true) => {
+                if data.len() != 1 || data[0] > 3 {
+                    return Err(stall("emitter value"));
+                }
+                self.emitter = data[0];
+                Ok(1)
+            }
+            (xu::EMITTER_ENABLED, false) => fixed(data, &[self.emitter]),
+            (xu::EXPOSURE, true) => {
+                let v = u32::from_le_bytes(data.try_into().map_err(|_| stall("exposure length"))?);
+                if !(EXPOSURE_RANGE.0..=EXPOSURE_RANGE.1).contains(&v) {
+                    return Err(stall("exposure out of range"));
+                }
+                self.exposure = v;
+                Ok(4)
+            }
+            (xu::EXPOSURE, false) => {
+                let v = match request {
+                    xu::GET_MIN => EXPOSURE_RANGE.0,
+                    xu::GET_MAX => EXPOSURE_RANGE.1,
+                    xu::GET_DEF => 8500,
+                    xu::GET_RES => 1,
+                    _ => self.exposure,
+                };
+                fixed(data, &v.to_le_bytes())
+            }
+            (xu::LASER_POWER, false) => fixed(data, &self.laser_power.to_le_bytes()),
+            (xu::TEMPERATURES, false) => {
+                let streaming = self.streams.values().any(|s| s.started.is_some());
+                fixed(data, &[u8::from(streaming), u8::from(streaming), 38, 41])
+            }
+            _ => Err(stall(format!("XU control {selector} request {request:#x} not simulated"))),
+        }
+    }
+
+    fn probe_commit(
+        &mut self,
+        ep: u8,
+        iface: u8,
+        selector: u8,
+        request: u8,
+        data: &mut [u8],
+        out: bool,
+    ) -> Result<usize> {
+        let bcd = self.parsed.control_for_stream(iface).map_or(0x0100, |(_, vc)| vc.header.bcd_uvc);
+        let len = probe::block_len(bcd);
+        if data.len() != len {
+            return Err(stall(format!("probe/commit block of {} bytes, expected {len}", data.len())));
+        }
+        if selector != probe::VS_PROBE_CONTROL && selector != probe::VS_COMMIT_CONTROL {
+            return Err(stall(format!("VS selector {selector}")));
+        }
+        let (_, vs) = self.stream_by_interface(iface).expect("interface checked");
+        let vs = vs.clone();
+        let st = self.streams.get_mut(&ep).expect("stream per VS interface");
+        if !out {
+            let mut p = match request {
+                xu::GET_CUR => {
+                    if selector == probe::VS_PROBE_CONTROL {
+                        st.probe
+                    } else {
+                        st.committed.unwrap_or(st.probe)
+                    }
+                }
+                xu::GET_MIN | xu::GET_MAX | xu::GET_DEF => {
+                    let f = &vs.formats[0];
+                    let fr = &f.frames[usize::from(f.default_frame_index) - 1];
+                    ProbeCommit {
+                        format_index: f.index,
+                        frame_index: fr.index,
+                        frame_interval: fr.default_interval,
+                        ..Default::default()
+                    }
+                }
+                _ => return Err(stall(format!("VS request {request:#x}"))),
+            };
+            p.clock_frequency = 48_000_000;
+            data.copy_from_slice(&p.encode(len));
+            return Ok(len);
+        }
+        if request != xu::SET_CUR {
+            return Err(stall("VS OUT request other than SET_CUR"));
+        }
+        let mut p = ProbeCommit::parse(data).map_err(|e| stall(e.to_string()))?;
+        let format =
+            vs.format_by_index(p.format_index).ok_or_else(|| stall(format!("format {}", p.format_index)))?;
+        let frame = format
+            .frames
+            .iter()
+            .find(|f| f.index == p.frame_index)
+            .ok_or_else(|| stall(format!("frame {}", p.frame_index)))?;
+        let crate::descriptors::FrameIntervals::Discrete(list) = &frame.intervals else {
+            return Err(stall("continuous"));
+        };
+        if !list.contains(&p.frame_interval) {
+            return Err(stall(format!("interval {}", p.frame_interval)));
+        }
+        let size = format.frame_bytes(frame) as u32;
+        p.max_video_frame_size = size;
+        p.max_payload_transfer_size = size + 255;
+        if selector == probe::VS_PROBE_CONTROL {
+            st.probe = p;
+        } else {
+            if (p.format_index, p.frame_index, p.frame_interval)
+                != (st.probe.format_index, st.probe.frame_index, st.probe.frame_interval)
+            {
+                return Err(stall("commit differs from the last probe"));
+            }
+            st.committed = Some(p);
+            st.width = frame.width;
+            st.height = frame.height;
+            st.bpp = format.bits_per_pixel;
+            st.frame = 0;
+            st.started = None;
+            st.base = Vec::new();
+            self.log.push(format!(
+                "commit ep {ep:#04x}: {}x{} interval {}",
+                frame.width, frame.height, p.frame_interval
+            ));
+        }
+        Ok(len)
+    }
+
+    fn depth_pixels(&self, st: &StreamState) -> Vec<u8> {
+        let t = self.depth_table;
+        let units_mm = f64::from(t.depth_units) / 1000.0;
+        let (w, h) = (usize::from(st.width), usize::from(st.height));
+        let mut out = Vec::with_capacity(w * h * 2);
+        for y in 0..h {
+            for x in 0..w {
+                // A wall at wall_mm with a 2 mm deep groove (mortar joint) every 70 rows.
+                let mm = self.options.wall_mm + if y % 70 < 10 { 2.0 } else { 0.0 } + (x as f64) * 0.001;
+                let raw = (mm / units_mm).round() as i64;
+                let v = if raw < i64::from(t.depth_clamp_min) || raw > i64::from(t.depth_clamp_max) {
+                    0
+                } else {
+                    raw.clamp(0, 65535) as u16
+                };
+                out.extend(v.to_le_bytes());
+            }
+        }
+        out
+    }
+
+    fn color_pixels(st: &StreamState) -> Vec<u8> {
+        let (w, h) = (usize::from(st.width), usize::from(st.height));
+        let mut out = Vec::with_capacity(w * h * 2);
+        for y in 0..h {
+            for x in (0..w).step_by(2) {
+                let luma = if y % 70 < 10 { 60 } else { 150 } as u8;
+                out.extend([luma, 110, luma.wrapping_add((x % 3) as u8), 160]);
+            }
+        }
+        out
+    }
+}
+
+fn group_size(id: u32) -> usize {
+    (1..=1024).find(|&n| advanced::check_group_len(id, n).is_ok()).unwrap_or(0)
+}
+
+fn hex_bytes(s: &str) -> [u8; 6] {
+    let mut out = [0u8; 6];
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = s.get(2 * i..2 * i + 2).and_then(|h| u8::from_str_radix(h, 16).ok()).unwrap_or(0);
+    }
+    out
+}
+
+/// Depth intrinsics of the simulated unit at 848x480: one real D435 (issue #11511: fx = fy =
+/// 427.26, ppx 422.36, ppy 233.81); other resolutions scaled from it.
+pub const SIM_DEPTH_848: [f32; 4] = [427.26, 427.26, 422.36, 233.81];
+/// Stereo baseline of the simulated unit, mm, stored negative as some units do.
+pub const SIM_BASELINE_MM: f32 = -50.02;
+
+/// The simulated coefficients table (id 25), sealed with its CRC.
+pub fn coefficients_table() -> Vec<u8> {
+    let mut body = vec![0u8; calib::COEFFICIENTS_LEN - calib::HEADER_LEN];
+    let at = |off: usize| off - calib::HEADER_LEN;
+    body[at(160)..at(164)].copy_from_slice(&SIM_BASELINE_MM.to_le_bytes());
+    body[at(164)..at(168)].copy_from_slice(&1u32.to_le_bytes());
+    for (i, &(w, h)) in calib::RECT_RESOLUTIONS.iter().enumerate() {
+        if w == 0 {
+            continue;
+        }
+        let s = w as f32 / 848.0;
+        let p = [
+            SIM_DEPTH_848[0] * s,
+            SIM_DEPTH_848[1] * s,
+            (w as f32 - 1.0) / 2.0 - 1.14 * s,
+            (h as f32 - 1.0) / 2.0 - 5.69 * s,
+        ];
+        let p = if (w, h) == (848, 480) { SIM_DEPTH_848 } else { p };
+        for (k, v) in p.iter().enumerate() {
+            let off = at(256 + i * 16 + k * 4);
+            body[off..off + 4].copy_from_slice(&v.to_le_bytes());
+        }
+    }
+    calib::seal_table(0x0203, 25, &body)
+}
+
+/// Colour-to-depth translation of the simulated unit, mm (RGB sensor about 15 mm from the left
+/// imager on a D435; a plausible value, not one unit's).
+pub const SIM_RGB_TRANSLATION_MM: [f32; 3] = [-14.8, 0.08, 0.35];
+
+/// The simulated RGB table (id 32), sealed with its CRC: calibrated at 1920x1080, fx 1380 px.
+pub fn rgb_table() -> Vec<u8> {
+    let mut body = vec![0u8; calib::RGB_LEN - calib::HEADER_LEN];
+    let put = |body: &mut Vec<u8>, off: usize, vals: &[f32]| {
+        for (k, v) in vals.iter().enumerate() {
+            let o = off - calib::HEADER_LEN + 4 * k;
+            body[o..o + 4].copy_from_slice(&v.to_le_bytes());
+        }
+    };
+    // Normalised intrinsics: fx_n = fx / (w/2), ppx_n = ppx / (w/2) - 1.
+    let (fx, fy, ppx, ppy) = (1380.0f32, 1380.0f32, 965.0f32, 545.0f32);
+    put(
+        &mut body,
+        16,
+        &[fx / 960.0, 0.0, ppx / 960.0 - 1.0, 0.0, fy / 540.0, ppy / 540.0 - 1.0, 0.0, 0.0, 1.0],
+    );
+    let o = 144 - calib::HEADER_LEN;
+    body[o..o + 2].copy_from_slice(&1920u16.to_le_bytes());
+    body[o + 2..o + 4].copy_from_slice(&1080u16.to_le_bytes());
+    // A small rotation about y (0.5 degree), column-major.
+    let (c, s) = (0.5f32.to_radians().cos(), 0.5f32.to_radians().sin());
+    put(&mut body, 184, &[c, 0.0, -s, 0.0, 1.0, 0.0, s, 0.0, c]);
+    put(&mut body, 220, &SIM_RGB_TRANSLATION_MM);
+    calib::seal_table(0x0203, 32, &body)
+}
+
+/// A transport to the simulated camera.
+pub struct SimTransport {
+    sim: SimD435,
+    generation: u64,
+}
+
+impl SimTransport {
+    fn state(&self) -> Result<MutexGuard<'_, State>> {
+        let mut s = self.sim.lock();
+        s.alive(self.generation)?;
+        Ok(s)
+    }
+}
+
+impl Transport for SimTransport {
+    fn device_descriptor(&self) -> Result<Vec<u8>> {
+        Ok(self.state()?.device.clone())
+    }
+
+    fn config_descriptor(&self) -> Result<Vec<u8>> {
+        Ok(self.state()?.config.clone())
+    }
+
+    fn read_string(&self, index: u8) -> Result<String> {
+        let s = self.state()?;
+        if index == 3 {
+            return Ok(s.options.serial.clone());
+        }
+        d435_descriptors::STRINGS
+            .iter()
+            .find(|(i, _)| *i == index)
+            .map(|(_, t)| t.to_string())
+            .ok_or_else(|| stall(format!("string {index}")))
+    }
+
+    fn speed(&self) -> Speed {
+        match self.sim.lock().options.link {
+            Link::Usb3 => Speed::Super,
+            Link::Usb2 => Speed::High,
+        }
+    }
+
+    fn control_in(&self, setup: Setup, buf: &mut [u8], _timeout: Duration) -> Result<usize> {
+        self.state()?.control(setup, buf, false)
+    }
+
+    fn control_out(&self, setup: Setup, data: &[u8], _timeout: Duration) -> Result<usize> {
+        let mut copy = data.to_vec();
+        self.state()?.control(setup, &mut copy, true)
+    }
+
+    fn bulk_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize> {
+        let mut s = self.state()?;
+        if endpoint == 0x81 && s.parsed.hwm_bulk_interface().is_some() {
+            s.interface_usable(5)?;
+            return match s.bulk_reply.take() {
+                Some(r) if r.len() <= buf.len() => {
+                    buf[..r.len()].copy_from_slice(&r);
+                    Ok(r.len())
+                }
+                Some(_) => {
+                    Err(Error::new(ErrorKind::Overflow, "HWM reply larger than the buffer").with_raw(-8))
+                }
+                None => {
+                    drop(s);
+                    std::thread::sleep(timeout.min(Duration::from_millis(50)));
+                    Err(Error::new(ErrorKind::Timeout, "bulk IN 0x81").with_raw(-7))
+                }
+            };
+        }
+        let iface = s
+            .parsed
+            .video_streams()
+            .find(|(_, vs)| vs.header.endpoint_address == endpoint)
+            .map(|(i, _)| i.number())
+            .ok_or_else(|| {
+                Error::new(ErrorKind::NotFound, format!("endpoint {endpoint:#04x}")).with_raw(-5)
+            })?;
+        s.interface_usable(iface)?;
+        let realtime = s.options.realtime;
+        let clock_start = s.clock_start;
+        let st = s.streams.get_mut(&endpoint).expect("stream per endpoint");
+        if st.halted {
+            return Err(stall(format!("endpoint {endpoint:#04x} halted")));
+        }
+        let Some(p) = st.committed else {
+            drop(s);
+            std::thread::sleep(timeout);
+            return Err(Error::new(ErrorKind::Timeout, format!("bulk IN {endpoint:#04x}: not streaming"))
+                .with_raw(-7));
+        };
+        if st.stuck {
+            drop(s);
+            std::thread::sleep(timeout);
+            return Err(Error::new(ErrorKind::Timeout, format!("bulk IN {endpoint:#04x}")).with_raw(-7));
+        }
+        let period = Duration::from_nanos(u64::from(p.frame_interval) * 100);
+        let started = *st.started.get_or_insert_with(Instant::now);
+        let mut due = started + period * st.frame;
+        let mut late = Duration::ZERO;
+        let mut short = 0usize;
+        let mut err = false;
+        if let Some(f) = st.pending.pop_front() {
+            match f {
+                Fault::Late(_, d) => late = d,
+                Fault::ShortTransfer(_, n) => short = n,
+                Fault::ErrBit(_) => err = true,
+                _ => {}
+            }
+        }
+        due += late;
+        if realtime || late > Duration::ZERO {
+            let now = Instant::now();
+            if due > now {
+                let wait = due - now;
+                if wait > timeout {
+                    // The frame would arrive after the caller's timeout.
+                    drop(s);
+                    std::thread::sleep(timeout);
+                    return Err(
+                        Error::new(ErrorKind::Timeout, format!("bulk IN {endpoint:#04x}")).with_raw(-7)
+                    );
+                }
+                drop(s);
+                std::thread::sleep(wait);
+                s = self.state()?;
+            }
+        }
+        let st_snapshot = s.streams.get(&endpoint).cloned().expect("stream");
+        if st_snapshot.base.is_empty() {
+            let base = if st_snapshot.depth {
+                s.depth_pixels(&st_snapshot)
+            } else {
+                State::color_pixels(&st_snapshot)
+            };
+            s.streams.get_mut(&endpoint).expect("stream").base = base;
+        }
+        let st = s.streams.get_mut(&endpoint).expect("stream");
+        let n = st.frame;
+        st.frame += 1;
+        let pts = (due.saturating_duration_since(clock_start)).as_micros() as u32;
+        let spec = HeaderSpec {
+            fid: n % 2 == 1,
+            err,
+            pts,
+            stc: pts,
+            sof: ((pts / 1000) & 0x7FF) as u16,
+            frame_counter: n,
+            exposure_us: 8500,
+            frame_interval_us: p.frame_interval / 10,
+            size: (st.width, st.height, (10_000_000 / p.frame_interval) as u16),
+            depth: st.depth,
+        };
+        let mut out = Vec::with_capacity(256 + st.base.len());
+        payload::encode_header(&spec, &mut out);
+        out.extend(&st.base);
+        out.truncate(out.len().saturating_sub(short));
+        if out.len() > buf.len() {
+            return Err(Error::new(
+                ErrorKind::Overflow,
+                format!("bulk IN {endpoint:#04x}: frame of {} bytes, buffer {}", out.len(), buf.len()),
+            )
+            .with_raw(-8));
+        }
+        buf[..out.len()].copy_from_slice(&out);
+        Ok(out.len())
+    }
+
+    fn bulk_out(&self, endpoint: u8, data: &[u8], _timeout: Duration) -> Result<usize> {
+        let mut s = self.state()?;
+        let Some((iface, out_ep, _)) = s.parsed.hwm_bulk_interface() else {
+            return Err(Error::new(ErrorKind::NotFound, format!("endpoint {endpoint:#04x}")).with_raw(-5));
+        };
+        if endpoint != out_ep {
+            return Err(Error::new(ErrorKind::NotFound, format!("endpoint {endpoint:#04x}")).with_raw(-5));
+        }
+        s.interface_usable(iface)?;
+        s.bulk_reply = s.hwm(data);
+        Ok(data.len())
+    }
+
+    fn claim_interface(&self, interface: u8) -> Result<()> {
+        let mut s = self.state()?;
+        if s.parsed.interface(interface).is_none() {
+            return Err(Error::new(ErrorKind::NotFound, format!("interface {interface}")).with_raw(-5));
+        }
+        if s.kernel_bound.contains(&interface) {
+            return Err(Error::new(ErrorKind::Busy, format!("interface {interface} is bound to uvcvideo"))
+                .with_raw(-6));
+        }
+        s.claimed.insert(interface);
+        Ok(())
+    }
+
+    fn release_interface(&self, interface: u8) -> Result<()> {
+        let mut s = self.state()?;
+        if !s.claimed.remove(&interface) {
+            return Err(
+                Error::new(ErrorKind::NotFound, format!("interface {interface} not claimed")).with_raw(-5)
+            );
+        }
+        Ok(())
+    }
+
+    fn detach_kernel_driver(&self, interface: u8) -> Result<()> {
+        self.state()?.kernel_bound.remove(&interface);
+        Ok(())
+    }
+
+    fn clear_halt(&self, endpoint: u8) -> Result<()> {
+        let mut s = self.state()?;
+        let st = s.streams.get_mut(&endpoint);
+        if let Some(st) = st {
+            st.halted = false;
+            st.stuck = false;
+            st.pending.clear();
+            // Frame pacing restarts from now; the frame counter runs on.
+            if let Some(p) = st.committed {
+                let period = Duration::from_nanos(u64::from(p.frame_interval) * 100);
+                st.started = Instant::now().checked_sub(period * st.frame);
+            }
+        }
+        s.log.push(format!("clear halt {endpoint:#04x}"));
+        Ok(())
+    }
+
+    fn reset(&self) -> Result<()> {
+        self.state()?.drop_off_bus();
+        Ok(())
+    }
+}
+
+/// Opens the simulated camera.
+pub struct SimConnector {
+    sim: SimD435,
+}
+
+impl Connector for SimConnector {
+    fn open(&self) -> Result<Box<dyn Transport>> {
+        Ok(Box::new(self.sim.open()?))
+    }
+}

@@ -17,7 +17,6 @@ use rusb::UsbContext;
 
 use crate::INTEL_VENDOR_ID;
 use crate::error::{Error, ErrorKind, Result};
-use crate::product;
 use crate::transport::{Connector, Setup, Speed, Transport};
 
 /// Timeout for descriptor reads.
@@ -64,15 +63,7 @@ pub struct CameraInfo {
     pub speed: Speed,
 }
 
-/// The model for a product id brickseg accepts.
-pub fn model_name(product_id: u16) -> Option<&'static str> {
-    match product_id {
-        product::D435 => Some("Intel RealSense D435"),
-        product::D435I => Some("Intel RealSense D435i"),
-        product::D415 => Some("Intel RealSense D415"),
-        _ => None,
-    }
-}
+pub use crate::device::model_name;
 
 fn speed_of(s: rusb::Speed) -> Speed {
     match s {

@@ -1,0 +1,222 @@
+//! One open camera: descriptors parsed, interfaces claimed, the depth XU and hardware monitor
+//! located. Everything is found from the descriptors (the XU by GUID, the HWM pipe by class
+//! 0xFF, the streams by format GUID), never by hard-coded numbers.
+//!
+//! Opening follows librealsense's libusb backend (`../shared/d435-protocol.md` section 1.4):
+//! detach `uvcvideo` and claim each VideoControl interface with its VideoStreaming interfaces,
+//! retrying a `Busy` claim twice after 10 ms.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use crate::INTEL_VENDOR_ID;
+use crate::advanced::{self, DepthConfig, DepthTable, Query};
+use crate::calib::{self, CoefficientsTable, RgbTable};
+use crate::descriptors::{Configuration, DeviceDescriptor, Link, class};
+use crate::error::{Error, ErrorKind, Result};
+use crate::hwm::{FirmwareVersion, HwMonitor, Route};
+use crate::product;
+use crate::transport::{Connector, Transport};
+use crate::xu::DepthXu;
+
+/// Which pipe to send HWM commands through.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum HwmPipe {
+    /// The depth XU (librealsense's default, `HWM_OVER_XU` on; works on USB 2 too).
+    #[default]
+    Xu,
+    /// The vendor bulk interface where there is one, else the XU.
+    BulkIfPresent,
+}
+
+/// Claim retries on `Busy` and their spacing (librealsense: twice, 10 ms).
+const CLAIM_RETRIES: u32 = 2;
+const CLAIM_RETRY_DELAY: Duration = Duration::from_millis(10);
+
+/// What `brickseg devices` shows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraInfo {
+    /// Model name.
+    pub model: &'static str,
+    /// USB product id.
+    pub product_id: u16,
+    /// Serial (GVD optic module serial).
+    pub serial: String,
+    /// Firmware version (GVD).
+    pub firmware: FirmwareVersion,
+    /// USB link.
+    pub link: Link,
+    /// Advanced mode on?
+    pub advanced_mode: bool,
+    /// The depth table, when advanced mode is on.
+    pub depth_table: Option<DepthTable>,
+    /// HWM route in use.
+    pub hwm_route: Route,
+}
+
+/// An open, claimed camera.
+pub struct Camera {
+    transport: Arc<dyn Transport>,
+    /// The device descriptor.
+    pub device: DeviceDescriptor,
+    /// The configuration.
+    pub config: Configuration,
+    /// The link.
+    pub link: Link,
+    xu: DepthXu,
+    hwm: HwMonitor,
+    claimed: Vec<u8>,
+}
+
+/// The model name for a product id brickseg accepts.
+pub fn model_name(product_id: u16) -> Option<&'static str> {
+    match product_id {
+        product::D435 => Some("Intel RealSense D435"),
+        product::D435I => Some("Intel RealSense D435i"),
+        product::D415 => Some("Intel RealSense D415"),
+        _ => None,
+    }
+}
+
+fn claim(t: &dyn Transport, iface: u8) -> Result<()> {
+    t.detach_kernel_driver(iface)?;
+    let mut tries = 0;
+    loop {
+        match t.claim_interface(iface) {
+            Err(e) if e.kind() == ErrorKind::Busy && tries < CLAIM_RETRIES => {
+                tries += 1;
+                std::thread::sleep(CLAIM_RETRY_DELAY);
+            }
+            other => return other,
+        }
+    }
+}
+
+impl Camera {
+    /// Parse, check identity, claim the video interfaces (and the vendor one if used).
+    pub fn open(transport: Box<dyn Transport>, pipe: HwmPipe) -> Result<Camera> {
+        let transport: Arc<dyn Transport> = Arc::from(transport);
+        let device = DeviceDescriptor::parse(&transport.device_descriptor()?)
+            .map_err(|e| Error::parse("device descriptor", e))?;
+        if device.vendor_id != INTEL_VENDOR_ID || model_name(device.product_id).is_none() {
+            return Err(Error::new(
+                ErrorKind::NotFound,
+                format!("{:04x}:{:04x} is not a D435/D435i/D415", device.vendor_id, device.product_id),
+            ));
+        }
+        let config = Configuration::parse(&transport.config_descriptor()?)
+            .map_err(|e| Error::parse("configuration descriptor", e))?;
+        let link = Link::detect(&device, transport.speed());
+        if link == Link::Usb2 {
+            tracing::warn!("{}", link.describe());
+        }
+        let mut claimed = Vec::new();
+        for (vc_iface, vc) in config.video_controls() {
+            for iface in std::iter::once(vc_iface.number()).chain(vc.header.interfaces.iter().copied()) {
+                claim(&*transport, iface).map_err(|e| e.within("open camera"))?;
+                claimed.push(iface);
+            }
+        }
+        let xu = DepthXu::find(transport.clone(), &config)?;
+        let route = match (pipe, config.hwm_bulk_interface()) {
+            (HwmPipe::BulkIfPresent, Some((interface, out_ep, in_ep))) => {
+                claim(&*transport, interface)?;
+                claimed.push(interface);
+                Route::Bulk { interface, out_ep, in_ep }
+            }
+            _ => xu.hwm_route(),
+        };
+        let hwm = HwMonitor::new(transport.clone(), route);
+        Ok(Camera { transport, device, config, link, xu, hwm, claimed })
+    }
+
+    /// The shared transport.
+    pub fn transport(&self) -> Arc<dyn Transport> {
+        self.transport.clone()
+    }
+
+    /// The hardware monitor.
+    pub fn hwm(&self) -> &HwMonitor {
+        &self.hwm
+    }
+
+    /// The depth extension unit.
+    pub fn xu(&self) -> &DepthXu {
+        &self.xu
+    }
+
+    /// `bcdUVC` of the VideoControl interface that owns streaming interface `vs`.
+    pub fn bcd_uvc_for(&self, vs: u8) -> u16 {
+        self.config.control_for_stream(vs).map_or(0x0100, |(_, vc)| vc.header.bcd_uvc)
+    }
+
+    /// Model, serial, firmware, link, advanced mode and depth table.
+    pub fn info(&self) -> Result<CameraInfo> {
+        let gvd = self.hwm.gvd()?;
+        let advanced_mode = advanced::is_enabled(&self.hwm)?;
+        let depth_table =
+            if advanced_mode { Some(advanced::get::<DepthTable>(&self.hwm, Query::Current)?) } else { None };
+        Ok(CameraInfo {
+            model: model_name(self.device.product_id).unwrap_or("unknown"),
+            product_id: self.device.product_id,
+            serial: gvd.serial,
+            firmware: gvd.firmware,
+            link: self.link,
+            advanced_mode,
+            depth_table,
+            hwm_route: self.hwm.route(),
+        })
+    }
+
+    /// Depth (table 25) and colour (table 32) calibration, CRC-checked.
+    pub fn calibration(&self) -> Result<(CoefficientsTable, RgbTable)> {
+        let c = CoefficientsTable::parse(&self.hwm.calibration_table(calib::COEFFICIENTS_TABLE_ID)?)
+            .map_err(|e| Error::parse("coefficients table", e))?;
+        let r = RgbTable::parse(&self.hwm.calibration_table(calib::RGB_TABLE_ID)?)
+            .map_err(|e| Error::parse("RGB table", e))?;
+        Ok((c, r))
+    }
+
+    /// Enable advanced mode if it is off: the camera resets, and the returned camera is the
+    /// re-enumerated one (this one is consumed; its transport is dead).
+    pub fn ensure_advanced_mode(
+        self,
+        connector: &dyn Connector,
+        wait: Duration,
+        pipe: HwmPipe,
+    ) -> Result<Camera> {
+        if advanced::is_enabled(&self.hwm)? {
+            return Ok(self);
+        }
+        let t = advanced::enable(&self.hwm, connector, wait)?;
+        drop(self);
+        let cam = Camera::open(t, pipe)?;
+        if !advanced::is_enabled(&cam.hwm)? {
+            return Err(Error::protocol("advanced mode still off after EN_ADV and reset"));
+        }
+        Ok(cam)
+    }
+
+    /// Write the depth configuration (preset, then the depth table, verified).
+    pub fn configure(&self, cfg: &DepthConfig) -> Result<DepthTable> {
+        advanced::configure(&self.hwm, cfg)
+    }
+
+    /// Reset the camera (it re-enumerates; this camera is then dead).
+    pub fn hardware_reset(self) -> Result<()> {
+        self.hwm.hardware_reset()
+    }
+
+    /// Vendor interface present? (Not on the USB 2 descriptor set, inferred.)
+    pub fn has_vendor_interface(&self) -> bool {
+        self.config.interfaces.iter().any(|i| i.descriptor.class == class::VENDOR)
+    }
+}
+
+impl Drop for Camera {
+    fn drop(&mut self) {
+        for &i in &self.claimed {
+            let _ = self.transport.release_interface(i);
+        }
+    }
+}

@@ -1,0 +1,587 @@
+//! Streaming: profile selection from the descriptors, probe/commit, one reader thread per bulk
+//! endpoint, frame validation, depth/colour pairing by timestamp, the watchdog and reconnect.
+//!
+//! Why this shape (`../shared/d435-protocol.md` sections 1.5 and 9):
+//! - the D435 sends one whole frame per bulk transfer, so a blocking read into a buffer of
+//!   1024 + dwMaxVideoFrameSize bytes returns one frame; rusb's transfers are blocking, hence one
+//!   thread per endpoint;
+//! - a frame is accepted only when the transfer is exactly header + dwMaxVideoFrameSize bytes
+//!   and the ERR bit is clear; anything else is dropped and reported;
+//! - watchdog: librealsense clears the endpoint halt when no complete frame arrived for 10 frame
+//!   periods ("uvc streamer watchdog triggered"); when that does not bring frames back within
+//!   another 10 periods we re-run probe/commit on the interface ("reopen");
+//! - a `Disconnected` error (cable, reset, brown-out) stops every reader; the supervisor then
+//!   reopens the camera through its [`Connector`] with exponential backoff, re-applies the depth
+//!   configuration (advanced-mode tables do not survive a reset) and restarts the streams.
+//!
+//! Every such event is a [`HealthEvent`] on a channel and a `tracing` record.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crate::advanced::DepthConfig;
+use crate::descriptors::{Configuration, Guid, Link};
+use crate::device::{Camera, HwmPipe};
+use crate::error::{Error, ErrorKind, Result};
+use crate::payload::{self, Metadata};
+use crate::probe;
+use crate::transport::{Connector, Transport};
+
+/// Which stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StreamKind {
+    /// Z16 depth.
+    Depth,
+    /// YUYV colour.
+    Color,
+}
+
+impl StreamKind {
+    /// The format GUID of this stream.
+    pub fn guid(self) -> Guid {
+        match self {
+            StreamKind::Depth => Guid::Z16,
+            StreamKind::Color => Guid::YUY2,
+        }
+    }
+}
+
+/// A stream configuration chosen from the descriptors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StreamProfile {
+    /// Which stream.
+    pub kind: StreamKind,
+    /// VideoStreaming interface.
+    pub interface: u8,
+    /// Bulk IN endpoint.
+    pub endpoint: u8,
+    /// bFormatIndex.
+    pub format_index: u8,
+    /// bFrameIndex.
+    pub frame_index: u8,
+    /// dwFrameInterval, 100 ns.
+    pub interval: u32,
+    /// Width.
+    pub width: u16,
+    /// Height.
+    pub height: u16,
+    /// Bits per pixel.
+    pub bits_per_pixel: u8,
+    /// Nominal frame rate.
+    pub fps: u32,
+}
+
+impl StreamProfile {
+    /// One frame period.
+    pub fn period(&self) -> Duration {
+        Duration::from_nanos(u64::from(self.interval) * 100)
+    }
+
+    /// Pixel bytes of a frame.
+    pub fn frame_bytes(&self) -> usize {
+        usize::from(self.width) * usize::from(self.height) * usize::from(self.bits_per_pixel) / 8
+    }
+}
+
+/// Find `kind` at `width` x `height` and `fps` in the descriptors.
+pub fn select_profile(
+    config: &Configuration,
+    link: Link,
+    kind: StreamKind,
+    width: u16,
+    height: u16,
+    fps: u32,
+) -> Result<StreamProfile> {
+    let guid = kind.guid();
+    let (iface, vs, format) =
+        config.video_streams().find_map(|(i, vs)| vs.format(&guid).map(|f| (i, vs, f))).ok_or_else(|| {
+            Error::new(ErrorKind::NotFound, format!("no {kind:?} format ({guid}) in the descriptors"))
+        })?;
+    let Some(frame) = format.frame(width, height) else {
+        let mut msg = format!("{kind:?} {width}x{height} not offered");
+        if link == Link::Usb2 {
+            msg.push_str(": ");
+            msg.push_str(link.describe());
+        }
+        return Err(Error::new(ErrorKind::Unsupported, msg));
+    };
+    let interval = frame.interval_for_fps(fps).ok_or_else(|| {
+        Error::new(
+            ErrorKind::Unsupported,
+            format!("{kind:?} {width}x{height} at {fps} fps not offered (rates: {:?})", frame.fps_list()),
+        )
+    })?;
+    Ok(StreamProfile {
+        kind,
+        interface: iface.number(),
+        endpoint: vs.header.endpoint_address,
+        format_index: format.index,
+        frame_index: frame.index,
+        interval,
+        width,
+        height,
+        bits_per_pixel: format.bits_per_pixel,
+        fps,
+    })
+}
+
+/// A validated frame handed to the consumer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VideoFrame {
+    /// Which stream.
+    pub kind: StreamKind,
+    /// Width.
+    pub width: u16,
+    /// Height.
+    pub height: u16,
+    /// Device timestamp (payload PTS), µs.
+    pub pts_us: u32,
+    /// Metadata (frame counter, exposure, ...).
+    pub metadata: Metadata,
+    /// Pixels (Z16 little-endian, or YUYV).
+    pub data: Vec<u8>,
+    /// Host arrival time.
+    pub arrived: Instant,
+}
+
+/// What happened on the streams, for the health log.
+#[derive(Debug, Clone, PartialEq)]
+pub enum HealthEvent {
+    /// Streaming started (or restarted) with this profile.
+    Started(StreamProfile),
+    /// A transfer was not a usable frame.
+    FrameDropped {
+        /// Stream.
+        kind: StreamKind,
+        /// Why.
+        reason: String,
+    },
+    /// The endpoint stalled and its halt was cleared.
+    Stall {
+        /// Stream.
+        kind: StreamKind,
+    },
+    /// No frame in 10 periods: halt cleared.
+    WatchdogClearHalt {
+        /// Stream.
+        kind: StreamKind,
+        /// Endpoint.
+        endpoint: u8,
+    },
+    /// Still no frame after clearing the halt: probe/commit again.
+    WatchdogReopen {
+        /// Stream.
+        kind: StreamKind,
+    },
+    /// The camera is gone.
+    Disconnected {
+        /// The error that told.
+        error: String,
+    },
+    /// Trying to reopen after `delay`.
+    Reconnecting {
+        /// Attempt number, from 1.
+        attempt: u32,
+        /// Wait before this attempt.
+        delay: Duration,
+    },
+    /// Streams are back.
+    Reconnected {
+        /// Attempts it took.
+        attempts: u32,
+    },
+}
+
+/// Knobs of the streamer.
+#[derive(Debug, Clone)]
+pub struct StreamOptions {
+    /// Frames queued for the consumer before new ones are dropped.
+    pub queue: usize,
+    /// Frame periods without a frame before the watchdog acts (librealsense: 10).
+    pub watchdog_periods: u32,
+    /// First reconnect delay; doubles up to `backoff_max`.
+    pub backoff_start: Duration,
+    /// Longest reconnect delay.
+    pub backoff_max: Duration,
+    /// Give up reconnecting after this many attempts (`None`: never).
+    pub max_reconnects: Option<u32>,
+    /// HWM pipe for re-configuration after a reconnect.
+    pub pipe: HwmPipe,
+}
+
+impl Default for StreamOptions {
+    fn default() -> Self {
+        StreamOptions {
+            queue: 8,
+            watchdog_periods: 10,
+            backoff_start: Duration::from_millis(50),
+            backoff_max: Duration::from_secs(2),
+            max_reconnects: None,
+            pipe: HwmPipe::Xu,
+        }
+    }
+}
+
+/// Buffer margin over dwMaxVideoFrameSize for the payload header (librealsense: 1024).
+pub const HEADER_MARGIN: usize = 1024;
+
+enum ReaderExit {
+    Stopped,
+    Reopen,
+    Disconnected(Error),
+}
+
+struct Shared {
+    frames: SyncSender<VideoFrame>,
+    health: mpsc::Sender<HealthEvent>,
+    stop: AtomicBool,
+    options: StreamOptions,
+}
+
+impl Shared {
+    fn report(&self, e: HealthEvent) {
+        match &e {
+            HealthEvent::FrameDropped { kind, reason } => tracing::warn!(?kind, reason, "frame dropped"),
+            HealthEvent::Disconnected { error } => tracing::error!(error, "camera disconnected"),
+            other => tracing::info!(event = ?other, "stream health"),
+        }
+        let _ = self.health.send(e);
+    }
+}
+
+/// Start one stream: probe/commit, then clear the halt before the first read (librealsense
+/// `uvc-streamer.cpp` start sequence). Returns the committed frame size.
+pub fn start_stream(t: &dyn Transport, bcd_uvc: u16, p: &StreamProfile) -> Result<usize> {
+    let committed = probe::negotiate(t, p.interface, bcd_uvc, p.format_index, p.frame_index, p.interval)?;
+    let size = committed.max_video_frame_size as usize;
+    if size != p.frame_bytes() {
+        tracing::warn!(
+            device = size,
+            descriptor = p.frame_bytes(),
+            "dwMaxVideoFrameSize differs from width*height*bpp"
+        );
+    }
+    t.clear_halt(p.endpoint)?;
+    Ok(size)
+}
+
+fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Arc<Shared>) -> ReaderExit {
+    let mut buf = vec![0u8; HEADER_MARGIN + frame_size];
+    let period = p.period();
+    let read_timeout = (period * 2).max(Duration::from_millis(20));
+    let watchdog = period * shared.options.watchdog_periods;
+    let mut last_frame = Instant::now();
+    let mut halt_cleared = false;
+    while !shared.stop.load(Ordering::Relaxed) {
+        match t.bulk_in(p.endpoint, &mut buf, read_timeout) {
+            Ok(n) => match payload::validate(&buf[..n], frame_size) {
+                Ok(pl) => {
+                    last_frame = Instant::now();
+                    halt_cleared = false;
+                    let f = VideoFrame {
+                        kind: p.kind,
+                        width: p.width,
+                        height: p.height,
+                        pts_us: pl.header.pts.unwrap_or(0),
+                        metadata: pl.metadata,
+                        data: pl.pixels.to_vec(),
+                        arrived: last_frame,
+                    };
+                    match shared.frames.try_send(f) {
+                        Ok(()) => {}
+                        Err(TrySendError::Full(_)) => shared.report(HealthEvent::FrameDropped {
+                            kind: p.kind,
+                            reason: "consumer queue full".into(),
+                        }),
+                        Err(TrySendError::Disconnected(_)) => return ReaderExit::Stopped,
+                    }
+                }
+                Err(e) => shared.report(HealthEvent::FrameDropped { kind: p.kind, reason: e.to_string() }),
+            },
+            Err(e) => match e.kind() {
+                ErrorKind::Timeout => {}
+                ErrorKind::Stall => {
+                    shared.report(HealthEvent::Stall { kind: p.kind });
+                    if let Err(e) = t.clear_halt(p.endpoint) {
+                        if e.kind() == ErrorKind::Disconnected {
+                            return ReaderExit::Disconnected(e);
+                        }
+                    }
+                }
+                ErrorKind::Disconnected => return ReaderExit::Disconnected(e),
+                _ => shared.report(HealthEvent::FrameDropped { kind: p.kind, reason: e.to_string() }),
+            },
+        }
+        if last_frame.elapsed() >= watchdog {
+            if halt_cleared {
+                shared.report(HealthEvent::WatchdogReopen { kind: p.kind });
+                return ReaderExit::Reopen;
+            }
+            shared.report(HealthEvent::WatchdogClearHalt { kind: p.kind, endpoint: p.endpoint });
+            if let Err(e) = t.clear_halt(p.endpoint) {
+                if e.kind() == ErrorKind::Disconnected {
+                    return ReaderExit::Disconnected(e);
+                }
+            }
+            halt_cleared = true;
+            last_frame = Instant::now();
+        }
+    }
+    ReaderExit::Stopped
+}
+
+/// Requested stream: kind, size, rate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StreamRequest {
+    /// Stream.
+    pub kind: StreamKind,
+    /// Width.
+    pub width: u16,
+    /// Height.
+    pub height: u16,
+    /// Frames per second.
+    pub fps: u32,
+}
+
+/// Running streams of one camera, with their supervisor.
+pub struct Streamer {
+    /// Validated frames, depth and colour interleaved.
+    pub frames: Receiver<VideoFrame>,
+    /// Health events.
+    pub health: Receiver<HealthEvent>,
+    shared: Arc<Shared>,
+    supervisor: Option<JoinHandle<Result<()>>>,
+}
+
+fn launch(
+    camera: &Camera,
+    requests: &[StreamRequest],
+    shared: &Arc<Shared>,
+    exits: &mpsc::Sender<(StreamProfile, ReaderExit)>,
+) -> Result<Vec<StreamProfile>> {
+    let mut out = Vec::new();
+    for r in requests {
+        let p = select_profile(&camera.config, camera.link, r.kind, r.width, r.height, r.fps)?;
+        spawn_reader(camera, p, shared, exits)?;
+        out.push(p);
+    }
+    Ok(out)
+}
+
+fn spawn_reader(
+    camera: &Camera,
+    p: StreamProfile,
+    shared: &Arc<Shared>,
+    exits: &mpsc::Sender<(StreamProfile, ReaderExit)>,
+) -> Result<()> {
+    let t = camera.transport();
+    let size = start_stream(&*t, camera.bcd_uvc_for(p.interface), &p)?;
+    shared.report(HealthEvent::Started(p));
+    let (sh, tx) = (shared.clone(), exits.clone());
+    std::thread::Builder::new()
+        .name(format!("uvc-{:?}", p.kind).to_lowercase())
+        .spawn(move || {
+            let exit = reader(t, p, size, sh);
+            let _ = tx.send((p, exit));
+        })
+        .map_err(|e| Error::new(ErrorKind::Io, format!("spawn reader thread: {e}")))?;
+    Ok(())
+}
+
+impl Streamer {
+    /// Start `requests` on `camera`. `connector` reopens the camera after a disconnect;
+    /// `depth` is re-applied after every reconnect.
+    pub fn start(
+        camera: Camera,
+        connector: Arc<dyn Connector>,
+        requests: Vec<StreamRequest>,
+        depth: Option<DepthConfig>,
+        options: StreamOptions,
+    ) -> Result<Streamer> {
+        let (ftx, frames) = mpsc::sync_channel(options.queue);
+        let (htx, health) = mpsc::channel();
+        let shared = Arc::new(Shared { frames: ftx, health: htx, stop: AtomicBool::new(false), options });
+        let (etx, erx) = mpsc::channel();
+        launch(&camera, &requests, &shared, &etx)?;
+        let sh = shared.clone();
+        let supervisor = std::thread::Builder::new()
+            .name("uvc-supervisor".into())
+            .spawn(move || supervise(camera, connector, requests, depth, sh, etx, erx))
+            .map_err(|e| Error::new(ErrorKind::Io, format!("spawn supervisor: {e}")))?;
+        Ok(Streamer { frames, health, shared, supervisor: Some(supervisor) })
+    }
+
+    /// Stop the readers and the supervisor; returns the supervisor's result.
+    pub fn stop(mut self) -> Result<()> {
+        self.shutdown()
+    }
+
+    fn shutdown(&mut self) -> Result<()> {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        match self.supervisor.take() {
+            Some(h) => {
+                h.join().unwrap_or_else(|_| Err(Error::new(ErrorKind::Io, "stream supervisor panicked")))
+            }
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for Streamer {
+    fn drop(&mut self) {
+        let _ = self.shutdown();
+    }
+}
+
+fn supervise(
+    camera: Camera,
+    connector: Arc<dyn Connector>,
+    requests: Vec<StreamRequest>,
+    depth: Option<DepthConfig>,
+    shared: Arc<Shared>,
+    etx: mpsc::Sender<(StreamProfile, ReaderExit)>,
+    erx: Receiver<(StreamProfile, ReaderExit)>,
+) -> Result<()> {
+    let mut camera = Some(camera);
+    let mut running = requests.len();
+    let stop_all = |shared: &Shared| shared.stop.load(Ordering::Relaxed);
+    loop {
+        let (p, exit) = match erx.recv_timeout(Duration::from_millis(50)) {
+            Ok(x) => x,
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if stop_all(&shared) && running == 0 {
+                    return Ok(());
+                }
+                continue;
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(()),
+        };
+        running -= 1;
+        match exit {
+            ReaderExit::Stopped => {
+                if stop_all(&shared) && running == 0 {
+                    return Ok(());
+                }
+            }
+            ReaderExit::Reopen => {
+                let cam = camera.as_ref().expect("camera present while streaming");
+                match spawn_reader(cam, p, &shared, &etx) {
+                    Ok(()) => running += 1,
+                    Err(e) if e.kind() == ErrorKind::Disconnected => {
+                        shared.report(HealthEvent::Disconnected { error: e.to_string() });
+                    }
+                    Err(e) => return Err(e.within("watchdog reopen")),
+                }
+                if running == 0 {
+                    // Only reachable after a disconnect during reopen: fall into reconnect.
+                    camera = None;
+                }
+            }
+            ReaderExit::Disconnected(e) => {
+                shared.report(HealthEvent::Disconnected { error: e.to_string() });
+                camera = None;
+            }
+        }
+        if camera.is_none() && running == 0 {
+            if stop_all(&shared) {
+                return Ok(());
+            }
+            let cam = reconnect(&*connector, &depth, &shared)?;
+            running = launch(&cam, &requests, &shared, &etx)?.len();
+            camera = Some(cam);
+        }
+    }
+}
+
+fn reconnect(connector: &dyn Connector, depth: &Option<DepthConfig>, shared: &Shared) -> Result<Camera> {
+    let o = &shared.options;
+    let mut delay = o.backoff_start;
+    let mut attempt = 0;
+    loop {
+        attempt += 1;
+        if o.max_reconnects.is_some_and(|m| attempt > m) || shared.stop.load(Ordering::Relaxed) {
+            return Err(Error::new(
+                ErrorKind::Disconnected,
+                format!("camera did not come back after {} attempts", attempt - 1),
+            ));
+        }
+        shared.report(HealthEvent::Reconnecting { attempt, delay });
+        std::thread::sleep(delay);
+        delay = (delay * 2).min(o.backoff_max);
+        let cam = match connector.open().and_then(|t| Camera::open(t, o.pipe)) {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::debug!(attempt, error = %e, "reconnect attempt failed");
+                continue;
+            }
+        };
+        if let Some(cfg) = depth {
+            if let Err(e) = cam.configure(cfg) {
+                tracing::warn!(error = %e, "re-applying the depth configuration failed");
+                continue;
+            }
+        }
+        shared.report(HealthEvent::Reconnected { attempts: attempt });
+        return Ok(cam);
+    }
+}
+
+/// Pairs depth and colour frames whose timestamps are within `tolerance_us` (PTS is a u32 µs
+/// device counter that wraps every ~71.6 minutes, so differences are taken modulo 2^32).
+pub struct Pairer {
+    tolerance_us: u32,
+    depth: Vec<VideoFrame>,
+    color: Vec<VideoFrame>,
+    /// Frames discarded unmatched.
+    pub discarded: u64,
+}
+
+/// Signed difference `a - b` of two wrapping u32 µs timestamps.
+pub fn ts_diff(a: u32, b: u32) -> i64 {
+    i64::from(a.wrapping_sub(b) as i32)
+}
+
+impl Pairer {
+    /// Frames kept per stream while waiting for a partner.
+    pub const KEEP: usize = 4;
+
+    /// A pairer; half the slower stream's period is a sensible tolerance.
+    pub fn new(tolerance_us: u32) -> Self {
+        Pairer { tolerance_us, depth: Vec::new(), color: Vec::new(), discarded: 0 }
+    }
+
+    /// Add a frame; returns a (depth, colour) pair when one completes.
+    pub fn push(&mut self, f: VideoFrame) -> Option<(VideoFrame, VideoFrame)> {
+        let (mine, other) = match f.kind {
+            StreamKind::Depth => (&mut self.depth, &mut self.color),
+            StreamKind::Color => (&mut self.color, &mut self.depth),
+        };
+        let best = other
+            .iter()
+            .enumerate()
+            .map(|(i, o)| (i, ts_diff(f.pts_us, o.pts_us).abs()))
+            .min_by_key(|&(_, d)| d);
+        if let Some((i, d)) = best {
+            if d <= i64::from(self.tolerance_us) {
+                let partner = other.remove(i);
+                // Older frames of the other stream can no longer pair with anything newer.
+                let before = other.len();
+                other.retain(|o| ts_diff(o.pts_us, partner.pts_us) > 0);
+                self.discarded += (before - other.len()) as u64;
+                return Some(match f.kind {
+                    StreamKind::Depth => (f, partner),
+                    StreamKind::Color => (partner, f),
+                });
+            }
+        }
+        mine.push(f);
+        if mine.len() > Self::KEEP {
+            mine.remove(0);
+            self.discarded += 1;
+        }
+        None
+    }
+}
