@@ -825,21 +825,24 @@ impl Transport for SimTransport {
             return Err(Error::new(ErrorKind::Timeout, format!("bulk IN {endpoint:#04x}")).with_raw(-7));
         }
         let period = Duration::from_nanos(u64::from(p.frame_interval) * 100);
-        let started = *st.started.get_or_insert_with(Instant::now);
-        let mut due = started + period * st.frame;
-        let mut late = Duration::ZERO;
         let mut short = 0usize;
         let mut err = false;
+        let mut late = false;
         if let Some(f) = st.pending.pop_front() {
             match f {
-                Fault::Late(_, d) => late = d,
+                // The device's schedule slips: this frame and the ones after it come `d` later.
+                Fault::Late(_, d) => {
+                    st.started = Some(st.started.unwrap_or_else(Instant::now) + d);
+                    late = true;
+                }
                 Fault::ShortTransfer(_, n) => short = n,
                 Fault::ErrBit(_) => err = true,
                 _ => {}
             }
         }
-        due += late;
-        if realtime || late > Duration::ZERO {
+        let started = *st.started.get_or_insert_with(Instant::now);
+        let due = started + period * st.frame;
+        if realtime || late || due > Instant::now() {
             let now = Instant::now();
             if due > now {
                 let wait = due - now;

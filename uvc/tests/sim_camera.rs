@@ -1,0 +1,361 @@
+//! The configure-and-stream sequence against the simulated D435, through the same code paths
+//! the real camera uses (Camera, HwMonitor, advanced mode, probe/commit, stream readers).
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use uvc::advanced::{self, DepthConfig, DepthControl, DepthTable, Preset, Query};
+use uvc::descriptors::Link;
+use uvc::device::{Camera, HwmPipe};
+use uvc::hwm::{Command, HwMonitor, HwmStatus, Route};
+use uvc::sim::{Fault, SimD435, SimOptions};
+use uvc::stream::{HealthEvent, Pairer, StreamKind, StreamOptions, StreamRequest, Streamer, select_profile};
+use uvc::{Connector, ErrorKind, Transport};
+
+fn sim(opts: SimOptions) -> (SimD435, Camera) {
+    let sim = SimD435::new(opts);
+    let cam = Camera::open(Box::new(sim.open().unwrap()), HwmPipe::Xu).unwrap();
+    (sim, cam)
+}
+
+#[test]
+fn claiming_needs_the_kernel_driver_detached() {
+    let sim = SimD435::new(SimOptions::default());
+    let t = sim.open().unwrap();
+    let e = t.claim_interface(0).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Busy);
+    assert_eq!(e.raw(), Some(-6));
+    t.detach_kernel_driver(0).unwrap();
+    t.claim_interface(0).unwrap();
+}
+
+#[test]
+fn info_over_xu_and_bulk() {
+    let (_sim, cam) = sim(SimOptions::default());
+    let info = cam.info().unwrap();
+    assert_eq!(info.model, "Intel RealSense D435");
+    assert_eq!(info.serial, "012345678901");
+    assert_eq!(info.firmware.to_string(), "5.14.0.0");
+    assert_eq!(info.link, Link::Usb3);
+    assert!(info.advanced_mode);
+    assert_eq!(info.depth_table, Some(uvc::sim::DEFAULT_DEPTH_TABLE));
+    assert_eq!(info.hwm_route, Route::Xu { interface: 0, unit: 3 });
+    drop(cam);
+
+    let sim = SimD435::new(SimOptions::default());
+    let cam = Camera::open(Box::new(sim.open().unwrap()), HwmPipe::BulkIfPresent).unwrap();
+    assert_eq!(cam.hwm().route(), Route::Bulk { interface: 5, out_ep: 0x01, in_ep: 0x81 });
+    assert_eq!(cam.info().unwrap().serial, "012345678901");
+}
+
+#[test]
+fn hwm_errors_are_typed_with_the_raw_code() {
+    let (sim, cam) = sim(SimOptions::default());
+    let e = cam.hwm().execute(&Command::new(0x77, [0; 4])).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Device(HwmStatus::WrongCommand));
+    assert_eq!(e.raw(), Some(-1));
+    let e = cam.hwm().calibration_table(99).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Device(HwmStatus::CalibrationWrongTableId));
+    sim.inject(Fault::HwmError(HwmStatus::HwNotReady));
+    let e = cam.hwm().gvd().unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Device(HwmStatus::HwNotReady));
+    assert!(e.is_transient());
+    assert!(cam.hwm().gvd().is_ok(), "the fault is one-shot");
+}
+
+#[test]
+fn transient_xu_stalls_are_retried() {
+    let (sim, cam) = sim(SimOptions::default());
+    sim.inject(Fault::XuStall(5));
+    assert_eq!(cam.info().unwrap().serial, "012345678901");
+    assert!(cam.xu().exposure_us().is_ok());
+}
+
+#[test]
+fn calibration_tables_give_intrinsics_and_extrinsics() {
+    let (_sim, cam) = sim(SimOptions::default());
+    let (coef, rgb) = cam.calibration().unwrap();
+    assert!((coef.baseline_mm.abs() - 50.02).abs() < 1e-4);
+    let d = coef.depth_intrinsics(848, 480);
+    assert_eq!([d.fx, d.fy, d.ppx, d.ppy], uvc::sim::SIM_DEPTH_848);
+    let c = rgb.color_intrinsics(1920, 1080);
+    assert!((c.fx - 1380.0).abs() < 1e-2 && (c.ppx - 965.0).abs() < 1e-2 && (c.ppy - 545.0).abs() < 1e-2);
+    let c640 = rgb.color_intrinsics(640, 480);
+    // 640x480 is the 1440x1080 centre of the calibrated image scaled by 480/1080.
+    let s = 480.0 / 1080.0;
+    assert!((c640.fx - 1380.0 * s).abs() < 1e-2 && (c640.fy - 1380.0 * s).abs() < 1e-2, "{c640:?}");
+    // Depth-to-colour undoes colour-to-depth.
+    let d2c = rgb.depth_to_color();
+    let p = [0.01, -0.02, 0.18];
+    let back = rgb.color_to_depth().transform(d2c.transform(p));
+    for k in 0..3 {
+        assert!((back[k] - p[k]).abs() < 1e-6);
+    }
+    assert!((d2c.translation[0] - 0.0148).abs() < 2e-4, "{:?}", d2c.translation);
+}
+
+#[test]
+fn temperatures_are_valid_only_while_streaming() {
+    let (_sim, cam) = sim(SimOptions::default());
+    let t = cam.xu().temperatures().unwrap();
+    assert_eq!((t.projector_c, t.asic_c), (None, None));
+}
+
+#[test]
+fn depth_table_read_modify_write_is_verified() {
+    let (sim, cam) = sim(SimOptions::default());
+    let cfg = DepthConfig::default();
+    let t = cam.configure(&cfg).unwrap();
+    assert_eq!(
+        t,
+        DepthTable {
+            depth_units: 100,
+            depth_clamp_min: 1000,
+            depth_clamp_max: 2460,
+            disparity_mode: 0,
+            disparity_shift: 86
+        }
+    );
+    assert_eq!(sim.depth_table(), t);
+    // Outside the device's range: refused before anything is written.
+    let bad = DepthConfig { disparity_shift: 600, ..cfg };
+    let e = cam.configure(&bad).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::InvalidArgument);
+    assert_eq!(sim.depth_table().disparity_shift, 86);
+    // The firmware's own range check, reached by writing the group directly.
+    let raw = DepthTable { disparity_shift: 9999, ..t };
+    let e = advanced::set(cam.hwm(), &raw).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Device(HwmStatus::ValueOutOfRange));
+    assert_eq!(e.raw(), Some(-29));
+}
+
+#[test]
+fn presets_are_written_as_advanced_mode_tables() {
+    let (_sim, cam) = sim(SimOptions::default());
+    advanced::apply_preset(cam.hwm(), Preset::HighAccuracy).unwrap();
+    let dc: DepthControl = advanced::get(cam.hwm(), Query::Current).unwrap();
+    assert_eq!((dc.score_thresh_a, dc.score_thresh_b, dc.texture_difference_threshold), (4, 2893, 1722));
+    let cfg = DepthConfig { preset: Some(Preset::Default), ..DepthConfig::default() };
+    cam.configure(&cfg).unwrap();
+    let dc: DepthControl = advanced::get(cam.hwm(), Query::Current).unwrap();
+    assert_eq!((dc.score_thresh_a, dc.score_thresh_b), (1, 2047));
+}
+
+#[test]
+fn enabling_advanced_mode_resets_and_persists() {
+    let (sim, cam) = sim(SimOptions { advanced_mode: false, ..SimOptions::default() });
+    let e = cam.configure(&DepthConfig::default()).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::InvalidArgument);
+    let e = advanced::get::<DepthTable>(cam.hwm(), Query::Current).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Device(HwmStatus::CommandIsLocked));
+    let old = cam.transport();
+    let cam = cam.ensure_advanced_mode(&sim.connector(), Duration::from_secs(2), HwmPipe::Xu).unwrap();
+    assert_eq!(sim.generation(), 1, "one reset");
+    assert_eq!(old.device_descriptor().unwrap_err().kind(), ErrorKind::Disconnected);
+    assert!(cam.info().unwrap().advanced_mode);
+    cam.configure(&DepthConfig::default()).unwrap();
+    // A hardware reset keeps advanced mode but the tables return to their defaults.
+    cam.hardware_reset().unwrap();
+    let t = advanced::wait_for_reenumeration(&sim.connector(), Duration::from_secs(2)).unwrap();
+    let cam = Camera::open(t, HwmPipe::Xu).unwrap();
+    let info = cam.info().unwrap();
+    assert!(info.advanced_mode);
+    assert_eq!(info.depth_table, Some(uvc::sim::DEFAULT_DEPTH_TABLE));
+}
+
+#[test]
+fn hwm_over_bulk_matches_xu() {
+    let sim = SimD435::new(SimOptions::default());
+    let t: Arc<dyn Transport> = Arc::new(sim.open().unwrap());
+    for i in [0, 5] {
+        t.detach_kernel_driver(i).unwrap();
+        t.claim_interface(i).unwrap();
+    }
+    let xu = HwMonitor::new(t.clone(), Route::Xu { interface: 0, unit: 3 });
+    let bulk = HwMonitor::new(t, Route::Bulk { interface: 5, out_ep: 0x01, in_ep: 0x81 });
+    assert_eq!(xu.gvd().unwrap(), bulk.gvd().unwrap());
+    assert_eq!(xu.calibration_table(25).unwrap(), bulk.calibration_table(25).unwrap());
+}
+
+#[test]
+fn usb2_link_offers_no_848x480_and_uses_the_xu() {
+    let (_sim, cam) = sim(SimOptions { link: Link::Usb2, ..SimOptions::default() });
+    assert_eq!(cam.link, Link::Usb2);
+    assert!(!cam.has_vendor_interface());
+    let e = select_profile(&cam.config, cam.link, StreamKind::Depth, 848, 480, 30).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Unsupported);
+    assert!(e.to_string().contains("USB 2"), "{e}");
+    assert!(select_profile(&cam.config, cam.link, StreamKind::Depth, 640, 480, 30).is_ok());
+    assert_eq!(cam.info().unwrap().serial, "012345678901");
+}
+
+#[test]
+fn profiles_come_from_the_descriptors() {
+    let (_sim, cam) = sim(SimOptions::default());
+    let p = select_profile(&cam.config, cam.link, StreamKind::Depth, 848, 480, 90).unwrap();
+    assert_eq!(
+        (p.interface, p.endpoint, p.format_index, p.frame_index, p.interval),
+        (1, 0x82, 1, 7, 111_111)
+    );
+    let c = select_profile(&cam.config, cam.link, StreamKind::Color, 640, 480, 60).unwrap();
+    assert_eq!(
+        (c.interface, c.endpoint, c.format_index, c.frame_index, c.interval),
+        (4, 0x84, 1, 5, 166_666)
+    );
+    let e = select_profile(&cam.config, cam.link, StreamKind::Color, 640, 480, 90).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Unsupported);
+}
+
+fn streamer(sim: &SimD435, cam: Camera, reqs: Vec<StreamRequest>, depth: Option<DepthConfig>) -> Streamer {
+    let conn: Arc<dyn Connector> = Arc::new(sim.connector());
+    Streamer::start(cam, conn, reqs, depth, StreamOptions::default()).unwrap()
+}
+
+const DEPTH_90: StreamRequest = StreamRequest { kind: StreamKind::Depth, width: 848, height: 480, fps: 90 };
+const COLOR_60: StreamRequest = StreamRequest { kind: StreamKind::Color, width: 640, height: 480, fps: 60 };
+
+fn wait_for(s: &Streamer, what: &str, mut pred: impl FnMut(&HealthEvent) -> bool) -> Vec<HealthEvent> {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut seen = Vec::new();
+    while Instant::now() < deadline {
+        // Keep frames flowing so readers never block on a full queue.
+        while s.frames.try_recv().is_ok() {}
+        if let Ok(e) = s.health.recv_timeout(Duration::from_millis(5)) {
+            let hit = pred(&e);
+            seen.push(e);
+            if hit {
+                return seen;
+            }
+        }
+    }
+    panic!("no {what} event; saw {seen:?}");
+}
+
+fn frames(s: &Streamer, kind: StreamKind, n: usize) -> Vec<uvc::stream::VideoFrame> {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut out = Vec::new();
+    while out.len() < n {
+        assert!(Instant::now() < deadline, "only {} {kind:?} frames", out.len());
+        if let Ok(f) = s.frames.recv_timeout(Duration::from_millis(100)) {
+            if f.kind == kind {
+                out.push(f);
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn configure_and_stream_depth_and_colour() {
+    let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
+    let cfg = DepthConfig::default();
+    cam.configure(&cfg).unwrap();
+    let s = streamer(&sim, cam, vec![DEPTH_90, COLOR_60], Some(cfg));
+    let d = frames(&s, StreamKind::Depth, 10);
+    assert_eq!(d[0].data.len(), 848 * 480 * 2);
+    // The wall at 180 mm in 100 µm units is 1800 (row 20 is brick, not a joint).
+    let px = |f: &uvc::stream::VideoFrame, x: usize, y: usize| {
+        u16::from_le_bytes([f.data[(y * 848 + x) * 2], f.data[(y * 848 + x) * 2 + 1]])
+    };
+    assert_eq!(px(&d[0], 0, 20), 1800);
+    assert_eq!(px(&d[0], 0, 5), 1820, "joint 2 mm deeper");
+    let counters: Vec<u32> = d.iter().map(|f| f.metadata.frame_counter.unwrap()).collect();
+    assert!(counters.windows(2).all(|w| w[1] > w[0]), "{counters:?}");
+    assert_eq!(d[0].metadata.configuration, Some((848, 480, 90)));
+    let step = uvc::stream::ts_diff(d[1].pts_us, d[0].pts_us);
+    assert!((11_000..=11_200).contains(&step), "PTS step {step} µs at 90 fps");
+    let c = frames(&s, StreamKind::Color, 3);
+    assert_eq!(c[0].data.len(), 640 * 480 * 2);
+    s.stop().unwrap();
+}
+
+#[test]
+fn depth_and_colour_pair_by_timestamp() {
+    let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
+    let s = streamer(&sim, cam, vec![DEPTH_90, COLOR_60], None);
+    let mut pairer = Pairer::new(5_600);
+    let mut pairs = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while pairs.len() < 5 && Instant::now() < deadline {
+        if let Ok(f) = s.frames.recv_timeout(Duration::from_millis(100)) {
+            if let Some(p) = pairer.push(f) {
+                pairs.push(p);
+            }
+        }
+    }
+    assert_eq!(pairs.len(), 5);
+    for (d, c) in &pairs {
+        assert_eq!((d.kind, c.kind), (StreamKind::Depth, StreamKind::Color));
+        assert!(uvc::stream::ts_diff(d.pts_us, c.pts_us).abs() <= 5_600);
+    }
+}
+
+#[test]
+fn stall_is_cleared_and_streaming_continues() {
+    let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
+    let s = streamer(&sim, cam, vec![DEPTH_90], None);
+    frames(&s, StreamKind::Depth, 2);
+    sim.inject(Fault::Stall(0x82));
+    wait_for(&s, "stall", |e| matches!(e, HealthEvent::Stall { kind: StreamKind::Depth }));
+    frames(&s, StreamKind::Depth, 3);
+}
+
+#[test]
+fn short_transfer_and_err_bit_frames_are_dropped() {
+    let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
+    let s = streamer(&sim, cam, vec![DEPTH_90], None);
+    frames(&s, StreamKind::Depth, 2);
+    sim.inject(Fault::ShortTransfer(0x82, 1000));
+    let seen = wait_for(
+        &s,
+        "short transfer drop",
+        |e| matches!(e, HealthEvent::FrameDropped { reason, .. } if reason.contains("expected header")),
+    );
+    assert!(seen.iter().all(|e| !matches!(e, HealthEvent::Disconnected { .. })));
+    sim.inject(Fault::ErrBit(0x82));
+    wait_for(
+        &s,
+        "ERR drop",
+        |e| matches!(e, HealthEvent::FrameDropped { reason, .. } if reason.contains("ERR")),
+    );
+    frames(&s, StreamKind::Depth, 2);
+}
+
+#[test]
+fn watchdog_clears_halt_when_frames_stop() {
+    let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
+    let s = streamer(&sim, cam, vec![DEPTH_90], None);
+    frames(&s, StreamKind::Depth, 2);
+    sim.inject(Fault::Stuck(0x82));
+    wait_for(&s, "watchdog", |e| matches!(e, HealthEvent::WatchdogClearHalt { endpoint: 0x82, .. }));
+    frames(&s, StreamKind::Depth, 3);
+}
+
+#[test]
+fn late_frame_arrives_with_its_late_timestamp() {
+    let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
+    let s = streamer(&sim, cam, vec![DEPTH_90], None);
+    frames(&s, StreamKind::Depth, 3);
+    sim.inject(Fault::Late(0x82, Duration::from_millis(40)));
+    let f = frames(&s, StreamKind::Depth, 12);
+    let gaps: Vec<i64> = f.windows(2).map(|w| uvc::stream::ts_diff(w[1].pts_us, w[0].pts_us)).collect();
+    assert!(gaps.iter().any(|&g| g > 40_000), "{gaps:?}");
+}
+
+#[test]
+fn disconnect_reconnects_with_backoff_and_reapplies_the_depth_table() {
+    let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
+    let cfg = DepthConfig::default();
+    cam.configure(&cfg).unwrap();
+    let s = streamer(&sim, cam, vec![DEPTH_90, COLOR_60], Some(cfg));
+    frames(&s, StreamKind::Depth, 2);
+    sim.inject(Fault::Disconnect);
+    let seen = wait_for(&s, "reconnected", |e| matches!(e, HealthEvent::Reconnected { .. }));
+    assert!(seen.iter().any(|e| matches!(e, HealthEvent::Disconnected { .. })));
+    assert!(seen.iter().any(|e| matches!(e, HealthEvent::Reconnecting { attempt: 1, .. })));
+    assert_eq!(sim.depth_table().disparity_shift, 86, "re-applied after the reset");
+    let d = frames(&s, StreamKind::Depth, 3);
+    assert_eq!(u16::from_le_bytes([d[2].data[848 * 2 * 20], d[2].data[848 * 2 * 20 + 1]]), 1800);
+    frames(&s, StreamKind::Color, 2);
+    s.stop().unwrap();
+}
