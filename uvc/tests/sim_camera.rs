@@ -91,6 +91,7 @@ fn calibration_tables_give_intrinsics_and_extrinsics() {
     for k in 0..3 {
         assert!((back[k] - p[k]).abs() < 1e-6);
     }
+    // The colour imager sits about 15 mm along +x of the depth origin.
     assert!((d2c.translation[0] - 0.0148).abs() < 2e-4, "{:?}", d2c.translation);
 }
 
@@ -335,11 +336,20 @@ fn watchdog_clears_halt_when_frames_stop() {
 fn late_frame_arrives_with_its_late_timestamp() {
     let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
     let s = streamer(&sim, cam, vec![DEPTH_90], None);
-    frames(&s, StreamKind::Depth, 3);
+    let mut f = frames(&s, StreamKind::Depth, 3);
     sim.inject(Fault::Late(0x82, Duration::from_millis(40)));
-    let f = frames(&s, StreamKind::Depth, 12);
+    // Collect everything for a while: frames queued before the fault come first.
+    let until = Instant::now() + Duration::from_millis(500);
+    while Instant::now() < until {
+        if let Ok(x) = s.frames.recv_timeout(Duration::from_millis(20)) {
+            f.push(x);
+        }
+    }
     let gaps: Vec<i64> = f.windows(2).map(|w| uvc::stream::ts_diff(w[1].pts_us, w[0].pts_us)).collect();
-    assert!(gaps.iter().any(|&g| g > 40_000), "{gaps:?}");
+    assert!(gaps.iter().any(|&g| g > 40_000), "{gaps:?} {:?}", sim.log());
+    // Frame counters stay contiguous: the frame was late, not lost.
+    let counters: Vec<u32> = f.iter().map(|f| f.metadata.frame_counter.unwrap()).collect();
+    assert!(counters.windows(2).all(|w| w[1] == w[0] + 1), "{counters:?}");
 }
 
 #[test]

@@ -257,6 +257,11 @@ impl SimD435 {
         self.lock().generation
     }
 
+    /// What the simulated firmware did, one line per event (commands, commits, faults).
+    pub fn log(&self) -> Vec<String> {
+        self.lock().log.clone()
+    }
+
     /// Frames delivered so far on `endpoint`.
     pub fn frames_sent(&self, endpoint: u8) -> u32 {
         self.lock().streams.get(&endpoint).map_or(0, |s| s.frame)
@@ -698,9 +703,10 @@ pub fn coefficients_table() -> Vec<u8> {
     calib::seal_table(0x0203, 25, &body)
 }
 
-/// Colour-to-depth translation of the simulated unit, mm (RGB sensor about 15 mm from the left
-/// imager on a D435; a plausible value, not one unit's).
-pub const SIM_RGB_TRANSLATION_MM: [f32; 3] = [-14.8, 0.08, 0.35];
+/// `translation_rect` of the simulated unit, mm: the colour imager about 15 mm along +x of the
+/// left imager (depth origin), so depth-to-colour comes out near +0.0148 m in x, the figure
+/// D435 units report; a plausible value, not one unit's.
+pub const SIM_RGB_TRANSLATION_MM: [f32; 3] = [14.8, 0.08, 0.35];
 
 /// The simulated RGB table (id 32), sealed with its CRC: calibrated at 1920x1080, fx 1380 px.
 pub fn rgb_table() -> Vec<u8> {
@@ -828,7 +834,12 @@ impl Transport for SimTransport {
         let mut short = 0usize;
         let mut err = false;
         let mut late = false;
-        if let Some(f) = st.pending.pop_front() {
+        let popped = st.pending.pop_front();
+        if let Some(f) = &popped {
+            s.log.push(format!("ep {endpoint:#04x}: {f:?}"));
+        }
+        let st = s.streams.get_mut(&endpoint).expect("stream per endpoint");
+        if let Some(f) = popped {
             match f {
                 // The device's schedule slips: this frame and the ones after it come `d` later.
                 Fault::Late(_, d) => {
