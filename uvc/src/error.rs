@@ -60,7 +60,7 @@ pub struct Error {
     context: String,
     raw: Option<i64>,
     #[source]
-    source: Option<ParseError>,
+    source: Option<Box<ParseError>>,
 }
 
 impl Error {
@@ -78,7 +78,12 @@ impl Error {
 
     /// A protocol error caused by a parse failure.
     pub fn parse(context: impl Into<String>, source: ParseError) -> Self {
-        Error { kind: ErrorKind::Protocol, context: context.into(), raw: None, source: Some(source) }
+        Error {
+            kind: ErrorKind::Protocol,
+            context: context.into(),
+            raw: None,
+            source: Some(Box::new(source)),
+        }
     }
 
     /// A protocol error with a message and no parse error behind it.
@@ -99,6 +104,11 @@ impl Error {
     /// The raw code from the layer below (libusb error number, HWM status), if any.
     pub fn raw(&self) -> Option<i64> {
         self.raw
+    }
+
+    /// The parse failure behind a `Protocol` error, if there was one.
+    pub fn parse_error(&self) -> Option<&ParseError> {
+        self.source.as_deref()
     }
 
     /// The operation that failed.

@@ -305,10 +305,10 @@ fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Ar
                 ErrorKind::Timeout => {}
                 ErrorKind::Stall => {
                     shared.report(HealthEvent::Stall { kind: p.kind });
-                    if let Err(e) = t.clear_halt(p.endpoint) {
-                        if e.kind() == ErrorKind::Disconnected {
-                            return ReaderExit::Disconnected(e);
-                        }
+                    if let Err(e) = t.clear_halt(p.endpoint)
+                        && e.kind() == ErrorKind::Disconnected
+                    {
+                        return ReaderExit::Disconnected(e);
                     }
                 }
                 ErrorKind::Disconnected => return ReaderExit::Disconnected(e),
@@ -321,10 +321,10 @@ fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Ar
                 return ReaderExit::Reopen;
             }
             shared.report(HealthEvent::WatchdogClearHalt { kind: p.kind, endpoint: p.endpoint });
-            if let Err(e) = t.clear_halt(p.endpoint) {
-                if e.kind() == ErrorKind::Disconnected {
-                    return ReaderExit::Disconnected(e);
-                }
+            if let Err(e) = t.clear_halt(p.endpoint)
+                && e.kind() == ErrorKind::Disconnected
+            {
+                return ReaderExit::Disconnected(e);
             }
             halt_cleared = true;
             last_frame = Instant::now();
@@ -518,11 +518,11 @@ fn reconnect(connector: &dyn Connector, depth: &Option<DepthConfig>, shared: &Sh
                 continue;
             }
         };
-        if let Some(cfg) = depth {
-            if let Err(e) = cam.configure(cfg) {
-                tracing::warn!(error = %e, "re-applying the depth configuration failed");
-                continue;
-            }
+        if let Some(cfg) = depth
+            && let Err(e) = cam.configure(cfg)
+        {
+            tracing::warn!(error = %e, "re-applying the depth configuration failed");
+            continue;
         }
         shared.report(HealthEvent::Reconnected { attempts: attempt });
         return Ok(cam);
@@ -564,18 +564,18 @@ impl Pairer {
             .enumerate()
             .map(|(i, o)| (i, ts_diff(f.pts_us, o.pts_us).abs()))
             .min_by_key(|&(_, d)| d);
-        if let Some((i, d)) = best {
-            if d <= i64::from(self.tolerance_us) {
-                let partner = other.remove(i);
-                // Older frames of the other stream can no longer pair with anything newer.
-                let before = other.len();
-                other.retain(|o| ts_diff(o.pts_us, partner.pts_us) > 0);
-                self.discarded += (before - other.len()) as u64;
-                return Some(match f.kind {
-                    StreamKind::Depth => (f, partner),
-                    StreamKind::Color => (partner, f),
-                });
-            }
+        if let Some((i, d)) = best
+            && d <= i64::from(self.tolerance_us)
+        {
+            let partner = other.remove(i);
+            // Older frames of the other stream can no longer pair with anything newer.
+            let before = other.len();
+            other.retain(|o| ts_diff(o.pts_us, partner.pts_us) > 0);
+            self.discarded += (before - other.len()) as u64;
+            return Some(match f.kind {
+                StreamKind::Depth => (f, partner),
+                StreamKind::Color => (partner, f),
+            });
         }
         mine.push(f);
         if mine.len() > Self::KEEP {

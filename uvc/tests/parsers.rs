@@ -32,7 +32,10 @@ fn hwm_request_mutations_rejected() {
     let b = Command { opcode: 0x2B, params: [9, 0, 0, 0], data: vec![0; 20] }.encode().unwrap();
     let mut bad = b.clone();
     bad[2] = 0xAC; // magic
-    assert!(matches!(Command::parse(&bad).unwrap_err().problem, ParseProblem::BadType { field: "magic", .. }));
+    assert!(matches!(
+        Command::parse(&bad).unwrap_err().problem,
+        ParseProblem::BadType { field: "magic", .. }
+    ));
     let mut bad = b.clone();
     bad[0] = 45; // size one more than present
     assert!(matches!(Command::parse(&bad).unwrap_err().problem, ParseProblem::Truncated { .. }));
@@ -49,7 +52,15 @@ fn hwm_request_mutations_rejected() {
 fn hwm_reply_status_decoding() {
     let ok = hwm::encode_reply(Ok(0x10), &[1, 2, 3]);
     assert_eq!(hwm::parse_reply(0x10, &ok).unwrap(), &[1, 2, 3]);
-    for (code, status) in [(-1, HwmStatus::WrongCommand), (-6, HwmStatus::WrongParameter), (-19, HwmStatus::WrongCrc), (-29, HwmStatus::ValueOutOfRange), (-41, HwmStatus::ResourceBusy), (-64, HwmStatus::Unknown), (-99, HwmStatus::Other(-99))] {
+    for (code, status) in [
+        (-1, HwmStatus::WrongCommand),
+        (-6, HwmStatus::WrongParameter),
+        (-19, HwmStatus::WrongCrc),
+        (-29, HwmStatus::ValueOutOfRange),
+        (-41, HwmStatus::ResourceBusy),
+        (-64, HwmStatus::Unknown),
+        (-99, HwmStatus::Other(-99)),
+    ] {
         let r = (code as u32).to_le_bytes();
         let e = hwm::parse_reply(0x10, &r).unwrap_err();
         assert_eq!(e.kind(), ErrorKind::Device(status));
@@ -99,7 +110,10 @@ fn gvd_fields() {
 
 #[test]
 fn temperatures() {
-    assert_eq!(Temperatures::parse(&[1, 1, 38, 0xF6]).unwrap(), Temperatures { projector_c: Some(38), asic_c: Some(-10) });
+    assert_eq!(
+        Temperatures::parse(&[1, 1, 38, 0xF6]).unwrap(),
+        Temperatures { projector_c: Some(38), asic_c: Some(-10) }
+    );
     assert_eq!(Temperatures::parse(&[0, 1, 38, 41]).unwrap().projector_c, None);
     assert!(Temperatures::parse(&[1, 1, 38]).is_err());
     assert!(Temperatures::parse(&[1, 1, 38, 41, 0]).is_err());
@@ -133,7 +147,10 @@ fn calibration_tables_crc_and_layout() {
     // table_size larger than the reply.
     let mut bad = raw.clone();
     bad[4..8].copy_from_slice(&600u32.to_le_bytes());
-    assert!(matches!(CoefficientsTable::parse(&bad).unwrap_err().problem, ParseProblem::BadLength { field: "table_size", .. }));
+    assert!(matches!(
+        CoefficientsTable::parse(&bad).unwrap_err().problem,
+        ParseProblem::BadLength { field: "table_size", .. }
+    ));
     // Truncated (CRC recomputed so only the length is wrong).
     let short = calib::seal_table(0x0203, 25, &raw[16..500]);
     assert!(matches!(CoefficientsTable::parse(&short).unwrap_err().problem, ParseProblem::Truncated { .. }));
@@ -148,7 +165,18 @@ fn calibration_tables_crc_and_layout() {
 }
 
 fn spec() -> HeaderSpec {
-    HeaderSpec { fid: true, err: false, pts: 123_456, stc: 123_456, sof: 123, frame_counter: 42, exposure_us: 8500, frame_interval_us: 11_111, size: (848, 480, 90), depth: true }
+    HeaderSpec {
+        fid: true,
+        err: false,
+        pts: 123_456,
+        stc: 123_456,
+        sof: 123,
+        frame_counter: 42,
+        exposure_us: 8500,
+        frame_interval_us: 11_111,
+        size: (848, 480, 90),
+        depth: true,
+    }
 }
 
 #[test]
@@ -178,7 +206,10 @@ fn payload_header_and_metadata() {
     // bHeaderLength shorter than PTS + SCR need.
     let mut h = b.clone();
     h[0] = 11;
-    assert!(matches!(PayloadHeader::parse(&h).unwrap_err().problem, ParseProblem::BadLength { field: "bHeaderLength", .. }));
+    assert!(matches!(
+        PayloadHeader::parse(&h).unwrap_err().problem,
+        ParseProblem::BadLength { field: "bHeaderLength", .. }
+    ));
     // A metadata block whose size runs past the header.
     let mut m = b.clone();
     m[16..20].copy_from_slice(&300u32.to_le_bytes());
@@ -208,7 +239,18 @@ fn probe_commit_block_lengths() {
     assert_eq!(probe::block_len(0x0100), 26);
     assert_eq!(probe::block_len(0x0110), 34);
     assert_eq!(probe::block_len(0x0150), 48);
-    let p = ProbeCommit { hint: 1, format_index: 1, frame_index: 7, frame_interval: 111_111, max_video_frame_size: 814_080, max_payload_transfer_size: 814_335, clock_frequency: 48_000_000, bit_depth_luma: 16, layout_per_stream: 0x0102_0304_0506_0708, ..Default::default() };
+    let p = ProbeCommit {
+        hint: 1,
+        format_index: 1,
+        frame_index: 7,
+        frame_interval: 111_111,
+        max_video_frame_size: 814_080,
+        max_payload_transfer_size: 814_335,
+        clock_frequency: 48_000_000,
+        bit_depth_luma: 16,
+        layout_per_stream: 0x0102_0304_0506_0708,
+        ..Default::default()
+    };
     let b = p.encode(48);
     assert_eq!(&b[..8], &[1, 0, 1, 7, 0x07, 0xb2, 0x01, 0x00]);
     assert_eq!(&b[18..22], &814_080u32.to_le_bytes());
@@ -226,7 +268,13 @@ fn advanced_group_layouts() {
     assert_eq!(DepthControl::SIZE, 40);
     assert_eq!(uvc::advanced::ColorCorrection::SIZE, 48);
     assert_eq!(uvc::advanced::Census::SIZE, 8);
-    let t = DepthTable { depth_units: 100, depth_clamp_min: 1000, depth_clamp_max: 2460, disparity_mode: 0, disparity_shift: 86 };
+    let t = DepthTable {
+        depth_units: 100,
+        depth_clamp_min: 1000,
+        depth_clamp_max: 2460,
+        disparity_mode: 0,
+        disparity_shift: 86,
+    };
     let b = t.encode();
     assert_eq!(b, [100, 0, 0, 0, 0xe8, 0x03, 0, 0, 0x9c, 0x09, 0, 0, 0, 0, 0, 0, 86, 0, 0, 0]);
     assert_eq!(DepthTable::decode(&b).unwrap(), t);
@@ -248,15 +296,33 @@ fn depth_config_from_toml() {
     let base = "depth_units_um = 100\nclamp_min = 1000\nclamp_max = 2460\ndisparity_shift = 86\n";
     assert!(DepthConfig::from_toml(&format!("{base}laser = 3\n")).is_err(), "unknown field");
     assert!(DepthConfig::from_toml("depth_units_um = 100\n").is_err(), "missing fields");
-    for (field, value) in [("depth_units_um", "0"), ("depth_units_um", "20000"), ("clamp_max", "900"), ("clamp_min", "-1"), ("clamp_max", "70000"), ("disparity_shift", "-2")] {
-        let text: String = base.lines().map(|l| if l.starts_with(field) { format!("{field} = {value}\n") } else { format!("{l}\n") }).collect();
+    for (field, value) in [
+        ("depth_units_um", "0"),
+        ("depth_units_um", "20000"),
+        ("clamp_max", "900"),
+        ("clamp_min", "-1"),
+        ("clamp_max", "70000"),
+        ("disparity_shift", "-2"),
+    ] {
+        let text: String = base
+            .lines()
+            .map(|l| if l.starts_with(field) { format!("{field} = {value}\n") } else { format!("{l}\n") })
+            .collect();
         let e = DepthConfig::from_toml(&text).unwrap_err();
         assert!(e.to_string().contains(field), "{field}={value}: {e}");
     }
 }
 
 fn frame(kind: StreamKind, pts: u32) -> VideoFrame {
-    VideoFrame { kind, width: 1, height: 1, pts_us: pts, metadata: Default::default(), data: Vec::new(), arrived: std::time::Instant::now() }
+    VideoFrame {
+        kind,
+        width: 1,
+        height: 1,
+        pts_us: pts,
+        metadata: Default::default(),
+        data: Vec::new(),
+        arrived: std::time::Instant::now(),
+    }
 }
 
 #[test]

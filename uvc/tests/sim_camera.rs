@@ -237,10 +237,10 @@ fn frames(s: &Streamer, kind: StreamKind, n: usize) -> Vec<uvc::stream::VideoFra
     let mut out = Vec::new();
     while out.len() < n {
         assert!(Instant::now() < deadline, "only {} {kind:?} frames", out.len());
-        if let Ok(f) = s.frames.recv_timeout(Duration::from_millis(100)) {
-            if f.kind == kind {
-                out.push(f);
-            }
+        if let Ok(f) = s.frames.recv_timeout(Duration::from_millis(100))
+            && f.kind == kind
+        {
+            out.push(f);
         }
     }
     out
@@ -278,10 +278,10 @@ fn depth_and_colour_pair_by_timestamp() {
     let mut pairs = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(5);
     while pairs.len() < 5 && Instant::now() < deadline {
-        if let Ok(f) = s.frames.recv_timeout(Duration::from_millis(100)) {
-            if let Some(p) = pairer.push(f) {
-                pairs.push(p);
-            }
+        if let Ok(f) = s.frames.recv_timeout(Duration::from_millis(100))
+            && let Some(p) = pairer.push(f)
+        {
+            pairs.push(p);
         }
     }
     assert_eq!(pairs.len(), 5);
