@@ -14,6 +14,7 @@
 
 #[cfg(feature = "rusb")]
 pub mod rusb;
+pub mod trace;
 
 use std::fmt;
 use std::time::Duration;
