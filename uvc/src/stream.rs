@@ -330,6 +330,11 @@ fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Ar
             last_frame = Instant::now();
         }
     }
+    // Stop: librealsense clears the halt once more after cancelling its requests, which leaves
+    // the endpoint clean for the next start.
+    if let Err(e) = t.clear_halt(p.endpoint) {
+        tracing::debug!(error = %e, "clear halt at stop");
+    }
     ReaderExit::Stopped
 }
 

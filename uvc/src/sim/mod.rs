@@ -853,7 +853,7 @@ impl Transport for SimTransport {
         }
         let started = *st.started.get_or_insert_with(Instant::now);
         let due = started + period * st.frame;
-        if realtime || late || due > Instant::now() {
+        if realtime || late {
             let now = Instant::now();
             if due > now {
                 let wait = due - now;
