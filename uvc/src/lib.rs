@@ -5,21 +5,25 @@
 //! knows nothing of pipelines, frames pools or segmentation: `brickseg` depends on it, never the
 //! other way round.
 //!
-//! Module plan (filled by the "D435 USB layer" issue; facts and their sources are in
-//! `../shared/d435-protocol.md` and, for quirks seen on real hardware, `firmware_notes/`):
+//! Modules (facts and their sources are in `../shared/d435-protocol.md`; quirks seen or inferred
+//! on real hardware in `firmware_notes/`):
 //!
-//! | module | owns |
-//! |---|---|
-//! | `transport` | the `Transport` trait: control, bulk in/out with timeouts, claim/release, clear halt, reset |
-//! | `transport::rusb` | the rusb implementation (explicit `Context`, vendored libusb) |
-//! | `sim` | a simulated D435 answering like the firmware, with injectable faults |
-//! | `descriptors` | pure parsers for device/config/interface/UVC class descriptors |
-//! | `probe` | UVC probe/commit blocks (UVC 1.5 section 4.3.1.1) |
-//! | `payload` | UVC payload headers and RealSense per-frame metadata |
-//! | `hwm` | hardware-monitor framing, opcodes and error codes |
-//! | `calib` | calibration tables (intrinsics, extrinsics) with CRC |
-//! | `advanced` | advanced mode, presets, the depth table (units, clamps, disparity shift) |
-//! | `stream` | streaming: start/stop, bulk readers, frame validation, pairing, watchdog |
+//! | module | owns | depends on |
+//! |---|---|---|
+//! | `error` | `Error` (kind + context + raw code), `ParseError` (what, where, why) | - |
+//! | `transport` | the `Transport` and `Connector` traits | error |
+//! | `transport::rusb` | real USB over rusb (explicit `Context`, vendored libusb), discovery | transport, descriptors |
+//! | `transport::trace` | `--usb-trace`: every transfer logged with its setup packet and data | transport |
+//! | `descriptors` | pure parsers: device/config/IAD/interface/endpoint, UVC VC and VS | error |
+//! | `probe` | UVC probe/commit blocks (26/34/48 bytes) and the negotiation | transport |
+//! | `payload` | payload header, RealSense metadata, frame validation | error |
+//! | `hwm` | hardware-monitor framing, status codes, GVD, both transports | transport, xu |
+//! | `xu` | UVC request codes, depth extension unit controls | hwm, descriptors |
+//! | `calib` | calibration tables 25/32 with CRC, intrinsics, extrinsics | error |
+//! | `advanced` | advanced mode, groups, presets, the depth table, `DepthConfig` | hwm |
+//! | `device` | `Camera`: descriptors parsed, interfaces claimed, info, configure | all of the above |
+//! | `stream` | profiles, reader threads, watchdog, reconnect, pairing | device, probe, payload |
+//! | `sim` | a simulated D435 implementing `Transport`, with injectable faults | everything it answers for |
 //!
 //! Errors are typed ([`Error`] with an [`ErrorKind`], [`ParseError`] for the byte parsers): see
 //! `error`.
