@@ -410,7 +410,11 @@ impl Streamer {
         let (htx, health) = mpsc::channel();
         let shared = Arc::new(Shared { frames: ftx, health: htx, stop: AtomicBool::new(false), options });
         let (etx, erx) = mpsc::channel();
-        launch(&camera, &requests, &shared, &etx)?;
+        if let Err(e) = launch(&camera, &requests, &shared, &etx) {
+            // Readers already started for earlier requests see the flag and exit.
+            shared.stop.store(true, Ordering::Relaxed);
+            return Err(e);
+        }
         let sh = shared.clone();
         let supervisor = std::thread::Builder::new()
             .name("uvc-supervisor".into())

@@ -333,6 +333,33 @@ fn watchdog_clears_halt_when_frames_stop() {
 }
 
 #[test]
+fn watchdog_reopens_a_wedged_stream() {
+    let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
+    let s = streamer(&sim, cam, vec![DEPTH_90], None);
+    frames(&s, StreamKind::Depth, 2);
+    sim.inject(Fault::Wedged(0x82));
+    let seen =
+        wait_for(&s, "reopen", |e| matches!(e, HealthEvent::WatchdogReopen { kind: StreamKind::Depth }));
+    assert!(
+        seen.iter().any(|e| matches!(e, HealthEvent::WatchdogClearHalt { .. })),
+        "clear halt comes first: {seen:?}"
+    );
+    wait_for(&s, "restart", |e| matches!(e, HealthEvent::Started(p) if p.kind == StreamKind::Depth));
+    frames(&s, StreamKind::Depth, 3);
+}
+
+#[test]
+fn a_failed_start_is_an_error_not_a_hang() {
+    let (sim, cam) = sim(SimOptions::default());
+    let conn: Arc<dyn Connector> = Arc::new(sim.connector());
+    let bad = StreamRequest { kind: StreamKind::Color, width: 640, height: 480, fps: 90 };
+    let e = Streamer::start(cam, conn, vec![DEPTH_90, bad], None, StreamOptions::default())
+        .err()
+        .expect("colour at 90 fps does not exist");
+    assert_eq!(e.kind(), ErrorKind::Unsupported);
+}
+
+#[test]
 fn late_frame_arrives_with_its_late_timestamp() {
     let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
     let s = streamer(&sim, cam, vec![DEPTH_90], None);

@@ -51,6 +51,9 @@ pub enum Fault {
     Disconnect,
     /// The endpoint stops sending until `clear_halt` (what the librealsense watchdog cures).
     Stuck(u8),
+    /// The streaming interface is wedged: nothing until the next probe/commit (clearing the
+    /// halt is not enough; the watchdog's second stage, reopen, cures it).
+    Wedged(u8),
     /// The next frame on the endpoint is this late (its PTS and arrival both shifted).
     Late(u8, Duration),
     /// The next `n` extension-unit requests STALL (librealsense retries these).
@@ -133,6 +136,7 @@ struct StreamState {
     started: Option<Instant>,
     halted: bool,
     stuck: bool,
+    wedged: bool,
     pending: VecDeque<Fault>,
     base: Vec<u8>,
 }
@@ -229,6 +233,7 @@ impl SimD435 {
             Fault::HwmError(st) => s.hwm_fault = Some(st),
             Fault::Stall(ep)
             | Fault::Stuck(ep)
+            | Fault::Wedged(ep)
             | Fault::ErrBit(ep)
             | Fault::ShortTransfer(ep, _)
             | Fault::Late(ep, _) => {
@@ -236,6 +241,7 @@ impl SimD435 {
                 match fault {
                     Fault::Stall(_) => st.halted = true,
                     Fault::Stuck(_) => st.stuck = true,
+                    Fault::Wedged(_) => st.wedged = true,
                     other => st.pending.push_back(other),
                 }
             }
@@ -314,6 +320,7 @@ impl State {
                     started: None,
                     halted: false,
                     stuck: false,
+                    wedged: false,
                     pending: VecDeque::new(),
                     base: Vec::new(),
                 },
@@ -611,6 +618,7 @@ impl State {
                 return Err(stall("commit differs from the last probe"));
             }
             st.committed = Some(p);
+            st.wedged = false;
             st.width = frame.width;
             st.height = frame.height;
             st.bpp = format.bits_per_pixel;
@@ -825,7 +833,7 @@ impl Transport for SimTransport {
             return Err(Error::new(ErrorKind::Timeout, format!("bulk IN {endpoint:#04x}: not streaming"))
                 .with_raw(-7));
         };
-        if st.stuck {
+        if st.stuck || st.wedged {
             drop(s);
             std::thread::sleep(timeout);
             return Err(Error::new(ErrorKind::Timeout, format!("bulk IN {endpoint:#04x}")).with_raw(-7));
