@@ -153,6 +153,9 @@ impl Camera {
     /// Model, serial, firmware, link, advanced mode and depth table.
     pub fn info(&self) -> Result<CameraInfo> {
         let gvd = self.hwm.gvd()?;
+        if gvd.firmware < crate::hwm::MIN_FIRMWARE_D435 {
+            tracing::warn!(firmware = %gvd.firmware, minimum = %crate::hwm::MIN_FIRMWARE_D435, "firmware older than librealsense supports");
+        }
         let advanced_mode = advanced::is_enabled(&self.hwm)?;
         let depth_table =
             if advanced_mode { Some(advanced::get::<DepthTable>(&self.hwm, Query::Current)?) } else { None };

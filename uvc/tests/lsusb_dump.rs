@@ -121,3 +121,31 @@ fn formats_and_frames_match_lsusb_text() {
     }
     assert_eq!(fi, frames.len());
 }
+
+#[test]
+fn usb2_device_descriptor_matches_issue_4042_dump() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/d435-lsusb/d435_usb2_issue4042.txt"
+    ))
+    .expect("the shared USB 2 dump");
+    let value = |name: &str| -> String {
+        text.lines()
+            .filter(|l| !l.starts_with('#'))
+            .find_map(|l| {
+                let mut p = l.split_whitespace();
+                (p.next() == Some(name)).then(|| p.next().unwrap_or_default().to_string())
+            })
+            .unwrap_or_else(|| panic!("{name}"))
+    };
+    let d = uvc::descriptors::DeviceDescriptor::parse(&uvc::sim::d435_descriptors::device_usb2()).unwrap();
+    assert_eq!(format!("{}.{:02x}", d.bcd_usb >> 8, d.bcd_usb & 0xFF), value("bcdUSB"));
+    assert_eq!(d.max_packet_size0.to_string(), value("bMaxPacketSize0"));
+    assert_eq!(format!("{:#06x}", d.product_id), value("idProduct"));
+    assert_eq!(format!("{:02x}.{:02x}", d.bcd_device >> 8, d.bcd_device & 0xFF), value("bcdDevice"));
+    assert_eq!(d.i_serial.to_string(), value("iSerial"));
+    let c = uvc::descriptors::Configuration::parse(&uvc::sim::d435_descriptors::config_usb2()).unwrap();
+    assert_eq!(c.header.num_interfaces.to_string(), value("bNumInterfaces"));
+    assert_eq!(format!("{:#04x}", c.header.attributes), value("bmAttributes"));
+    assert_eq!(uvc::descriptors::Link::detect(&d, uvc::Speed::Unknown), uvc::descriptors::Link::Usb2);
+}

@@ -77,6 +77,9 @@ pub struct SimOptions {
     pub wall_mm: f64,
     /// Serial number (GVD and string descriptor 3): 12 hex digits.
     pub serial: String,
+    /// idProduct to report (the descriptors stay the D435's): lets tests check identity
+    /// handling with other product ids.
+    pub product_id: u16,
 }
 
 impl Default for SimOptions {
@@ -88,6 +91,7 @@ impl Default for SimOptions {
             reenumeration: Duration::from_millis(100),
             wall_mm: 180.0,
             serial: "012345678901".into(),
+            product_id: crate::product::D435,
         }
     }
 }
@@ -189,6 +193,8 @@ impl SimD435 {
             Link::Usb3 => (d435_descriptors::device_usb3(), d435_descriptors::config_usb3()),
             Link::Usb2 => (d435_descriptors::device_usb2(), d435_descriptors::config_usb2()),
         };
+        let mut device = device;
+        device[10..12].copy_from_slice(&options.product_id.to_le_bytes());
         let parsed = Configuration::parse(&config).expect("built-in descriptors parse");
         let advanced = options.advanced_mode;
         let mut s = State {
