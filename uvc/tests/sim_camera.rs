@@ -34,7 +34,7 @@ fn only_d435_d435i_d415_are_accepted() {
     for (pid, ok) in [(0x0B07, true), (0x0B3A, true), (0x0AD3, true), (0x0B5C, false), (0x0ADB, false)] {
         let sim = SimD435::new(SimOptions { product_id: pid, ..SimOptions::default() });
         match Camera::open(Box::new(sim.open().unwrap()), HwmPipe::Xu) {
-            Ok(c) => assert!(ok, "{pid:#06x} accepted"),
+            Ok(c) => assert!(ok && c.device.product_id == pid, "{pid:#06x} accepted"),
             Err(e) => {
                 assert!(!ok, "{pid:#06x} rejected: {e}");
                 assert_eq!(e.kind(), ErrorKind::NotFound);
