@@ -7,8 +7,8 @@
 //! Measured in the same run:
 //! - baseline: a plain `copy_from_slice` of one depth frame (what any hand-off costs at least);
 //! - `validate`: header + metadata parsing and length/ERR checks (no copy);
-//! - hand-off: validate, copy the pixels into a new frame, send it through a bounded channel
-//!   to another thread that receives it (what a reader thread does per frame);
+//! - hand-off: validate, copy the pixels into a pooled buffer, send it through a bounded
+//!   channel to another thread that drops it (what a reader thread does per frame);
 //! - simulated reader: frames read from the simulated camera through the real reader thread
 //!   (`Streamer`) as fast as they come, which adds the simulator's own frame generation.
 //!
@@ -86,7 +86,10 @@ fn main() {
         1.0 / val
     );
 
-    let (tx, rx) = mpsc::sync_channel::<Vec<u8>>(8);
+    // As the reader does it: copy into a pooled buffer, send, the consumer drops it (back to
+    // the pool).
+    let pool = uvc::pool::FramePool::new(10, FRAME);
+    let (tx, rx) = mpsc::sync_channel::<uvc::pool::FrameBuf>(8);
     let consumer = std::thread::spawn(move || {
         let mut n = 0usize;
         while let Ok(f) = rx.recv() {
@@ -96,7 +99,12 @@ fn main() {
     });
     let hand = time_per_frame(50, || {
         let p = payload::validate(&transfer, FRAME).unwrap();
-        tx.send(p.pixels.to_vec()).unwrap();
+        let mut buf = pool.fill(p.pixels);
+        while buf.is_none() {
+            std::thread::yield_now();
+            buf = pool.fill(p.pixels);
+        }
+        tx.send(buf.unwrap()).unwrap();
     });
     drop(tx);
     black_box(consumer.join().unwrap());

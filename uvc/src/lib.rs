@@ -35,6 +35,7 @@ pub mod device;
 pub mod error;
 pub mod hwm;
 pub mod payload;
+pub mod pool;
 pub mod probe;
 pub mod sim;
 pub mod stream;

@@ -27,6 +27,7 @@ use crate::descriptors::{Configuration, Guid, Link};
 use crate::device::{Camera, HwmPipe};
 use crate::error::{Error, ErrorKind, Result};
 use crate::payload::{self, Metadata};
+use crate::pool::{self, FrameBuf, FramePool};
 use crate::probe;
 use crate::transport::{Connector, Transport};
 
@@ -141,8 +142,9 @@ pub struct VideoFrame {
     pub pts_us: u32,
     /// Metadata (frame counter, exposure, ...).
     pub metadata: Metadata,
-    /// Pixels (Z16 little-endian, or YUYV).
-    pub data: Vec<u8>,
+    /// Pixels (Z16 little-endian, or YUYV), on loan from the stream's [`FramePool`]: drop the
+    /// frame to give the buffer back.
+    pub data: FrameBuf,
     /// Host arrival time.
     pub arrived: Instant,
 }
@@ -270,6 +272,8 @@ pub fn start_stream(t: &dyn Transport, bcd_uvc: u16, p: &StreamProfile) -> Resul
 
 fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Arc<Shared>) -> ReaderExit {
     let mut buf = vec![0u8; HEADER_MARGIN + frame_size];
+    // queue + 2: a full consumer queue, the frame the consumer is working on, and one being filled.
+    let frames = FramePool::new((shared.options.queue + 2).max(pool::DEFAULT_BUFFERS), frame_size);
     let period = p.period();
     let read_timeout = (period * 2).max(Duration::from_millis(20));
     let watchdog = period * shared.options.watchdog_periods;
@@ -281,13 +285,18 @@ fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Ar
                 Ok(pl) => {
                     last_frame = Instant::now();
                     halt_cleared = false;
+                    let Some(data) = frames.fill(pl.pixels) else {
+                        let reason = format!("all {} frame buffers held by the consumer", frames.in_use());
+                        shared.report(HealthEvent::FrameDropped { kind: p.kind, reason });
+                        continue;
+                    };
                     let f = VideoFrame {
                         kind: p.kind,
                         width: p.width,
                         height: p.height,
                         pts_us: pl.header.pts.unwrap_or(0),
                         metadata: pl.metadata,
-                        data: pl.pixels.to_vec(),
+                        data,
                         arrived: last_frame,
                     };
                     match shared.frames.try_send(f) {

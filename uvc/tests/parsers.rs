@@ -320,7 +320,7 @@ fn frame(kind: StreamKind, pts: u32) -> VideoFrame {
         height: 1,
         pts_us: pts,
         metadata: Default::default(),
-        data: Vec::new(),
+        data: uvc::pool::FrameBuf::owned(Vec::new()),
         arrived: std::time::Instant::now(),
     }
 }

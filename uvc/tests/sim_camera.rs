@@ -374,6 +374,25 @@ fn a_failed_start_is_an_error_not_a_hang() {
 }
 
 #[test]
+fn frame_buffers_are_pooled_and_a_greedy_consumer_gets_drops_not_growth() {
+    let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
+    let s = streamer(&sim, cam, vec![DEPTH_90], None);
+    // Hold every frame: after the pool's 10 buffers are out, frames are dropped, not allocated.
+    let held = frames(&s, StreamKind::Depth, 10);
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut saw = false;
+    while !saw && Instant::now() < deadline {
+        if let Ok(HealthEvent::FrameDropped { reason, .. }) = s.health.recv_timeout(Duration::from_millis(50))
+        {
+            saw = reason.contains("frame buffers held");
+        }
+    }
+    assert!(saw, "no pool-exhausted drop");
+    drop(held);
+    frames(&s, StreamKind::Depth, 3);
+}
+
+#[test]
 fn late_frame_arrives_with_its_late_timestamp() {
     let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
     let s = streamer(&sim, cam, vec![DEPTH_90], None);
