@@ -17,6 +17,7 @@
 //! | `descriptors` | pure parsers: device/config/IAD/interface/endpoint, UVC VC and VS | error |
 //! | `probe` | UVC probe/commit blocks (26/34/48 bytes) and the negotiation | transport |
 //! | `payload` | payload header, RealSense metadata, frame validation | error |
+//! | `pool` | fixed per-stream frame-buffer pool (no allocation per frame) | - |
 //! | `hwm` | hardware-monitor framing, status codes, GVD, both transports | transport, xu |
 //! | `xu` | UVC request codes, depth extension unit controls | hwm, descriptors |
 //! | `calib` | calibration tables 25/32 with CRC, intrinsics, extrinsics | error |

@@ -145,6 +145,17 @@ fn depth_table_read_modify_write_is_verified() {
 }
 
 #[test]
+fn a_depth_table_write_that_did_not_stick_is_caught_on_read_back() {
+    let (sim, cam) = sim(SimOptions::default());
+    sim.inject(Fault::LoseSetAdv);
+    let e = cam.configure(&DepthConfig::default()).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Protocol);
+    assert!(e.to_string().contains("read back"), "{e}");
+    // A second attempt goes through.
+    assert_eq!(cam.configure(&DepthConfig::default()).unwrap().disparity_shift, 86);
+}
+
+#[test]
 fn presets_are_written_as_advanced_mode_tables() {
     let (_sim, cam) = sim(SimOptions::default());
     advanced::apply_preset(cam.hwm(), Preset::HighAccuracy).unwrap();

@@ -60,6 +60,8 @@ pub enum Fault {
     XuStall(u32),
     /// The next HWM command answers this status.
     HwmError(HwmStatus),
+    /// The next SET_ADV answers success but stores nothing (what the read-back check is for).
+    LoseSetAdv,
 }
 
 /// How the simulated camera is set up.
@@ -168,6 +170,7 @@ struct State {
     streams: HashMap<u8, StreamState>,
     xu_stalls: u32,
     hwm_fault: Option<HwmStatus>,
+    lose_set_adv: bool,
     clock_start: Instant,
     log: Vec<String>,
 }
@@ -218,6 +221,7 @@ impl SimD435 {
             streams: HashMap::new(),
             xu_stalls: 0,
             hwm_fault: None,
+            lose_set_adv: false,
             clock_start: Instant::now(),
             log: Vec::new(),
         };
@@ -237,6 +241,7 @@ impl SimD435 {
             Fault::Disconnect => s.drop_off_bus(),
             Fault::XuStall(n) => s.xu_stalls += n,
             Fault::HwmError(st) => s.hwm_fault = Some(st),
+            Fault::LoseSetAdv => s.lose_set_adv = true,
             Fault::Stall(ep)
             | Fault::Stuck(ep)
             | Fault::Wedged(ep)
@@ -421,6 +426,9 @@ impl State {
                 let group = cmd.params[0];
                 if advanced::check_group_len(group, cmd.data.len()).is_err() {
                     return err(if group > 12 { HwmStatus::WrongParameter } else { HwmStatus::IllegalSize });
+                }
+                if std::mem::take(&mut self.lose_set_adv) {
+                    return ok(Vec::new());
                 }
                 if group == DepthTable::ID {
                     let t = DepthTable::decode(&cmd.data).expect("length checked");
