@@ -1,0 +1,1418 @@
+//! Import of RealSense Viewer / SDK recordings (`.bag`, ROS1 bag format 2.0).
+//!
+//! # Why and how
+//! A real D435 session recorded with the RealSense Viewer (or `rs2::recorder`) is a ROS1 bag v2
+//! whose chunks are LZ4-frame compressed. The [`rosbag`] crate (0.6.3) walks the records and
+//! decompresses the chunks; it decodes no message, so this module carries small pure parsers,
+//! `fn(&[u8]) -> Result<T, BagError>`, for the ROS1 serialisations used by librealsense:
+//! [`parse_image`] (sensor_msgs/Image), [`parse_camera_info`] (sensor_msgs/CameraInfo),
+//! [`parse_transform`] (geometry_msgs/Transform), [`parse_float32`] (std_msgs/Float32),
+//! [`parse_string`] (std_msgs/String), [`parse_key_value`] (diagnostic_msgs/KeyValue),
+//! [`parse_stream_info`] (realsense_msgs/StreamInfo) and [`parse_uint32`] (std_msgs/UInt32).
+//! ROS1 serialisation is little-endian, fields in declaration order, strings and variable arrays
+//! prefixed by a `u32` element count, fixed arrays without prefix (ROS wiki "roscpp/Overview/
+//! MessagesSerializationAndAdaptingTypes"; the message definitions are stored in the bag itself).
+//!
+//! # Topic map (librealsense `src/media/ros/ros_file_format.h`, `ros_topic`)
+//! | topic | type | used for |
+//! |---|---|---|
+//! | `/file_version` | UInt32 | provenance (`bag.file_version`) |
+//! | `/device_0/info` | KeyValue | model (`Name`), `Serial Number`, `Firmware Version`, `Usb Type Descriptor`, the rest to provenance |
+//! | `/device_0/sensor_N/info` | KeyValue | sensor names, provenance |
+//! | `/device_0/sensor_N/option/<name>/value` | Float32 | `Depth Units` (m per step), `Stereo Baseline` (mm), `Laser Power` (mW), `Visual Preset`; all to provenance |
+//! | `/device_0/sensor_N/<Depth\|Color>_0/info` | StreamInfo | nominal fps, encoding |
+//! | `.../<stream>_0/info/camera_info` | CameraInfo | intrinsics: K, D, `distortion_model` |
+//! | `.../<stream>_0/image/data` | Image | the frames |
+//! | `.../<stream>_0/image/metadata` | KeyValue | per-frame metadata ([`FramePairing`]) |
+//! | `.../<stream>_0/tf/<ref>` | Transform | extrinsics from reference stream `<ref>` to this stream |
+//!
+//! Other topics (infrared, IMU, notifications, option descriptions) are skipped.
+//!
+//! # Extrinsics: which way the transform goes
+//! librealsense's `ros_writer::write_extrinsics` writes, for each stream S, the pair returned by
+//! `device::get_extrinsics(S)`: a reference-group id `ref` and the extrinsics fetched by
+//! `try_fetch_extrinsics(pin_stream_of_ref, S)`, i.e. **from the reference stream to S**
+//! (`p_S = R p_ref + t`, `rs2_transform_point_to_point` semantics). The quaternion comes from
+//! `rot2quat` on librealsense's column-major rotation, which is the ordinary quaternion of the
+//! matrix `M[row][col] = rotation[3*col + row]`, so the standard quaternion-to-matrix formula gives
+//! the row-major rotation brickseg stores. With both `Depth_0/tf/r` and `Color_0/tf/r` read,
+//! depth-to-colour is `T(ref->colour) * T(ref->depth)^-1`; in SDK recordings depth is the
+//! reference (its tf is the identity), so depth-to-colour is the colour tf itself: about
+//! +14.3 mm along x for a D435 (the colour imager sits beside the left IR imager, which is the
+//! depth origin).
+//!
+//! # Frames and pairing
+//! Every depth image becomes one [`Frame`]; its colour is the colour image whose header stamp is
+//! nearest to the depth image's header stamp (ties go to the earlier colour image). A colour image
+//! can therefore be used by several frames (the SDK's sample file has 2 depth and 1 colour image)
+//! and a colour image nearest to no depth image is dropped. [`BagImport::pairing`] records, for
+//! each frame, which images were used and how far apart they were, with their metadata.
+//! Timestamps: `device_timestamp_us` is the depth image's header stamp (librealsense writes the
+//! frame timestamp in ms there, in the domain named by the `timestamp_domain` metadata);
+//! `host_timestamp_us` is the depth frame's `system_time` metadata (host ms since the Unix epoch),
+//! 0 when absent; `counter` is the header `seq` (librealsense writes the frame number there).
+//! Frames are returned in depth-timestamp order.
+//!
+//! # Colour
+//! Colour is converted to RGB8: `rgb8` is copied, `bgr8`/`rgba8`/`bgra8` reordered, `YUYV`
+//! (librealsense writes that format under its own name) and `yuv422` (ROS's name, which
+//! librealsense uses for UYVY) through [`crate::capture::images::yuyv_to_rgb`] (librealsense's
+//! integer BT.601). Any other encoding is [`BagError::UnsupportedEncoding`].
+//!
+//! # Damage
+//! The bag header's `index_pos` is checked against the file length before `rosbag` slices the
+//! memory map (it would panic otherwise), the index section is walked too so a cut anywhere is
+//! reported, and LZ4 frames carry a content checksum (the FLG byte of RealSense chunks sets it),
+//! so a flipped byte in a chunk is reported by the decompressor. Errors name the chunk-section
+//! record and its byte offset, or the topic and message index.
+//!
+//! Known limit: the whole recording is decoded into memory (about 1.4 MB per 640x480 frame pair).
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+
+use rosbag::{ChunkRecord, IndexRecord, MessageRecord, RosBag};
+
+use crate::capture::images::yuyv_to_rgb;
+use crate::frame::{
+    CameraSettings, DepthTable, DeviceInfo, DistortionModel, Extrinsics, Frame, Intrinsics, MAX_DIMENSION,
+    PixelFormat, StreamDescription, StreamInfo, UsbSpeed,
+};
+
+/// Everything imported from one `.bag`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BagImport {
+    /// Device, streams, intrinsics, extrinsics, depth units, baseline, settings; provenance holds
+    /// the source file name, every device-info entry and every sensor option as `bag.*` keys.
+    pub description: StreamDescription,
+    /// One frame per depth image, in timestamp order, colour RGB8 (see the module docs).
+    pub frames: Vec<Frame>,
+    /// For each entry of `frames`, how it was assembled.
+    pub pairing: Vec<FramePairing>,
+}
+
+/// How one output frame was assembled from the bag's images.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FramePairing {
+    /// Index of the depth image among the depth images, in file order.
+    pub depth_index: usize,
+    /// Index of the colour image used, among the colour images, in file order.
+    pub color_index: usize,
+    /// Header stamps, in microseconds.
+    pub depth_timestamp_us: u64,
+    pub color_timestamp_us: u64,
+    /// `|depth - colour|` in microseconds.
+    pub delta_us: u64,
+    /// The depth image's `image/metadata` key/value pairs, in file order.
+    pub depth_metadata: Vec<(String, String)>,
+    /// The colour image's `image/metadata` key/value pairs, in file order.
+    pub color_metadata: Vec<(String, String)>,
+}
+
+/// What went wrong while importing a bag.
+#[derive(Debug, thiserror::Error)]
+pub enum BagError {
+    #[error("cannot read {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path} is not a ROS1 v2.0 bag: {reason}")]
+    NotABag { path: PathBuf, reason: String },
+    #[error("{path} is truncated: {reason}")]
+    Truncated { path: PathBuf, reason: String },
+    #[error("{path}: chunk-section record {record} (at byte {offset}) is damaged: {source}")]
+    Chunk { path: PathBuf, record: usize, offset: u64, source: rosbag::Error },
+    #[error("{path}: message record {message} of chunk-section record {record} is damaged: {source}")]
+    ChunkMessage { path: PathBuf, record: usize, message: usize, source: rosbag::Error },
+    #[error("{path}: index-section record {record} is damaged: {source}")]
+    Index { path: PathBuf, record: usize, source: rosbag::Error },
+    #[error("message {index} on topic {topic} refers to connection {conn}, which the bag never defined")]
+    UnknownConnection { topic: String, index: usize, conn: u32 },
+    #[error("topic {topic} carries {found}, expected {expected}")]
+    WrongType { topic: String, found: String, expected: &'static str },
+    /// A pure parser's error: which message type, which field, at which byte of the message.
+    #[error("{msg_type}.{field} at byte {offset}: {reason}")]
+    Decode { msg_type: &'static str, field: &'static str, offset: usize, reason: String },
+    /// A parser error placed in the bag: topic and 0-based message index on that topic.
+    #[error("message {index} on topic {topic}: {source}")]
+    InMessage { topic: String, index: usize, source: Box<BagError> },
+    #[error("message {index} on topic {topic}: encoding {encoding:?} is not supported ({what})")]
+    UnsupportedEncoding { topic: String, index: usize, encoding: String, what: &'static str },
+    #[error("message {index} on topic {topic}: {reason}")]
+    BadImage { topic: String, index: usize, reason: String },
+    #[error("the bag has no {what} (topic {topic})")]
+    Missing { what: &'static str, topic: String },
+    #[error("the bag's values are inconsistent: {0}")]
+    Inconsistent(String),
+}
+
+type Result<T> = std::result::Result<T, BagError>;
+
+// ---------------------------------------------------------------------------------------------
+// Pure ROS1 message parsers.
+// ---------------------------------------------------------------------------------------------
+
+/// std_msgs/Header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RosHeader<'a> {
+    pub seq: u32,
+    /// Stamp in nanoseconds (`secs * 1e9 + nsecs`).
+    pub stamp_ns: u64,
+    pub frame_id: &'a str,
+}
+
+/// sensor_msgs/Image, borrowing the pixel bytes from the message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RosImage<'a> {
+    pub header: RosHeader<'a>,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: &'a str,
+    pub is_bigendian: bool,
+    /// Bytes per row.
+    pub step: u32,
+    /// `step * height` bytes.
+    pub data: &'a [u8],
+    /// librealsense's extension: newer recorders append a float32 `depth_units` (metres) after
+    /// `data` (third-party/realsense-file/rosbag/msgs/sensor_msgs/Image.h).
+    pub depth_units: Option<f32>,
+}
+
+/// sensor_msgs/CameraInfo (the fields brickseg uses, plus R and P for completeness).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RosCameraInfo<'a> {
+    pub header: RosHeader<'a>,
+    pub height: u32,
+    pub width: u32,
+    pub distortion_model: &'a str,
+    pub d: Vec<f64>,
+    /// Row-major 3x3 camera matrix `[fx 0 cx; 0 fy cy; 0 0 1]`.
+    pub k: [f64; 9],
+    pub r: [f64; 9],
+    pub p: [f64; 12],
+}
+
+/// geometry_msgs/Transform: translation (m) and unit quaternion `(x, y, z, w)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RosTransform {
+    pub translation: [f64; 3],
+    pub rotation: [f64; 4],
+}
+
+/// realsense_msgs/StreamInfo.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RosStreamInfo<'a> {
+    pub fps: u32,
+    pub encoding: &'a str,
+    pub is_recommended: bool,
+}
+
+struct Reader<'a> {
+    buf: &'a [u8],
+    pos: usize,
+    msg_type: &'static str,
+}
+
+impl<'a> Reader<'a> {
+    fn new(buf: &'a [u8], msg_type: &'static str) -> Self {
+        Reader { buf, pos: 0, msg_type }
+    }
+
+    fn err(&self, field: &'static str, reason: String) -> BagError {
+        BagError::Decode { msg_type: self.msg_type, field, offset: self.pos, reason }
+    }
+
+    fn take(&mut self, n: usize, field: &'static str) -> Result<&'a [u8]> {
+        let left = self.buf.len() - self.pos;
+        if n > left {
+            return Err(self.err(field, format!("needs {n} bytes, the message has {left} left")));
+        }
+        let s = &self.buf[self.pos..self.pos + n];
+        self.pos += n;
+        Ok(s)
+    }
+
+    fn u8(&mut self, field: &'static str) -> Result<u8> {
+        Ok(self.take(1, field)?[0])
+    }
+
+    fn u32(&mut self, field: &'static str) -> Result<u32> {
+        let b = self.take(4, field)?;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    fn f32(&mut self, field: &'static str) -> Result<f32> {
+        Ok(f32::from_bits(self.u32(field)?))
+    }
+
+    fn f64(&mut self, field: &'static str) -> Result<f64> {
+        let b = self.take(8, field)?;
+        let mut a = [0u8; 8];
+        a.copy_from_slice(b);
+        Ok(f64::from_le_bytes(a))
+    }
+
+    fn f64_array<const N: usize>(&mut self, field: &'static str) -> Result<[f64; N]> {
+        let mut out = [0.0; N];
+        for v in &mut out {
+            *v = self.f64(field)?;
+        }
+        Ok(out)
+    }
+
+    /// A `u32`-count-prefixed byte sequence (`uint8[]`).
+    fn bytes(&mut self, field: &'static str) -> Result<&'a [u8]> {
+        let n = self.u32(field)? as usize;
+        self.take(n, field)
+    }
+
+    fn string(&mut self, field: &'static str) -> Result<&'a str> {
+        let start = self.pos;
+        let b = self.bytes(field)?;
+        std::str::from_utf8(b).map_err(|e| BagError::Decode {
+            msg_type: self.msg_type,
+            field,
+            offset: start,
+            reason: format!("not UTF-8: {e}"),
+        })
+    }
+
+    fn header(&mut self) -> Result<RosHeader<'a>> {
+        let seq = self.u32("header.seq")?;
+        let secs = self.u32("header.stamp")? as u64;
+        let nsecs = self.u32("header.stamp")? as u64;
+        let frame_id = self.string("header.frame_id")?;
+        Ok(RosHeader { seq, stamp_ns: secs * 1_000_000_000 + nsecs, frame_id })
+    }
+
+    fn finish(self) -> Result<()> {
+        let left = self.buf.len() - self.pos;
+        if left != 0 {
+            return Err(self.err("(end)", format!("{left} bytes left over after the last field")));
+        }
+        Ok(())
+    }
+}
+
+/// Parses a sensor_msgs/Image. `data` must hold exactly `step * height` bytes; 4 further bytes
+/// are librealsense's `depth_units` extension, any other trailing length is an error.
+pub fn parse_image(msg: &[u8]) -> Result<RosImage<'_>> {
+    let mut r = Reader::new(msg, "sensor_msgs/Image");
+    let header = r.header()?;
+    let height = r.u32("height")?;
+    let width = r.u32("width")?;
+    let encoding = r.string("encoding")?;
+    let is_bigendian = r.u8("is_bigendian")? != 0;
+    let step = r.u32("step")?;
+    let data_at = r.pos;
+    let data = r.bytes("data")?;
+    let want = step as u64 * height as u64;
+    if data.len() as u64 != want {
+        return Err(BagError::Decode {
+            msg_type: "sensor_msgs/Image",
+            field: "data",
+            offset: data_at,
+            reason: format!("holds {} bytes, step {step} x height {height} = {want}", data.len()),
+        });
+    }
+    let depth_units = if r.pos + 4 == msg.len() { Some(r.f32("depth_units")?) } else { None };
+    r.finish()?;
+    Ok(RosImage { header, height, width, encoding, is_bigendian, step, data, depth_units })
+}
+
+/// Parses a sensor_msgs/CameraInfo (binning and ROI are read and checked for length only).
+pub fn parse_camera_info(msg: &[u8]) -> Result<RosCameraInfo<'_>> {
+    let mut r = Reader::new(msg, "sensor_msgs/CameraInfo");
+    let header = r.header()?;
+    let height = r.u32("height")?;
+    let width = r.u32("width")?;
+    let distortion_model = r.string("distortion_model")?;
+    let n = r.u32("D")? as usize;
+    // Each coefficient is 8 bytes: refuse a count the message cannot hold before allocating.
+    if n > (msg.len() - r.pos) / 8 {
+        return Err(r.err("D", format!("claims {n} coefficients, more than the message holds")));
+    }
+    let mut d = Vec::with_capacity(n);
+    for _ in 0..n {
+        d.push(r.f64("D")?);
+    }
+    let k = r.f64_array::<9>("K")?;
+    let rm = r.f64_array::<9>("R")?;
+    let p = r.f64_array::<12>("P")?;
+    r.u32("binning_x")?;
+    r.u32("binning_y")?;
+    r.take(4 * 4 + 1, "roi")?;
+    r.finish()?;
+    Ok(RosCameraInfo { header, height, width, distortion_model, d, k, r: rm, p })
+}
+
+/// Parses a geometry_msgs/Transform (7 float64: translation x y z, rotation x y z w).
+pub fn parse_transform(msg: &[u8]) -> Result<RosTransform> {
+    let mut r = Reader::new(msg, "geometry_msgs/Transform");
+    let translation = r.f64_array::<3>("translation")?;
+    let rotation = r.f64_array::<4>("rotation")?;
+    r.finish()?;
+    Ok(RosTransform { translation, rotation })
+}
+
+/// Parses a std_msgs/Float32.
+pub fn parse_float32(msg: &[u8]) -> Result<f32> {
+    let mut r = Reader::new(msg, "std_msgs/Float32");
+    let v = r.f32("data")?;
+    r.finish()?;
+    Ok(v)
+}
+
+/// Parses a std_msgs/UInt32.
+pub fn parse_uint32(msg: &[u8]) -> Result<u32> {
+    let mut r = Reader::new(msg, "std_msgs/UInt32");
+    let v = r.u32("data")?;
+    r.finish()?;
+    Ok(v)
+}
+
+/// Parses a std_msgs/String.
+pub fn parse_string(msg: &[u8]) -> Result<&str> {
+    let mut r = Reader::new(msg, "std_msgs/String");
+    let v = r.string("data")?;
+    r.finish()?;
+    Ok(v)
+}
+
+/// Parses a diagnostic_msgs/KeyValue into `(key, value)`.
+pub fn parse_key_value(msg: &[u8]) -> Result<(&str, &str)> {
+    let mut r = Reader::new(msg, "diagnostic_msgs/KeyValue");
+    let k = r.string("key")?;
+    let v = r.string("value")?;
+    r.finish()?;
+    Ok((k, v))
+}
+
+/// Parses a realsense_msgs/StreamInfo.
+pub fn parse_stream_info(msg: &[u8]) -> Result<RosStreamInfo<'_>> {
+    let mut r = Reader::new(msg, "realsense_msgs/StreamInfo");
+    let fps = r.u32("fps")?;
+    let encoding = r.string("encoding")?;
+    let is_recommended = r.u8("is_recommended")? != 0;
+    r.finish()?;
+    Ok(RosStreamInfo { fps, encoding, is_recommended })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Topic classification.
+// ---------------------------------------------------------------------------------------------
+
+/// The two streams brickseg imports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum BagStream {
+    Depth,
+    Color,
+}
+
+impl BagStream {
+    fn name(self) -> &'static str {
+        match self {
+            BagStream::Depth => "depth",
+            BagStream::Color => "colour",
+        }
+    }
+}
+
+/// What a RealSense topic carries, from its name alone.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TopicKind {
+    FileVersion,
+    DeviceInfo,
+    SensorInfo {
+        sensor: u32,
+    },
+    OptionValue {
+        sensor: u32,
+        name: String,
+    },
+    StreamInfo {
+        sensor: u32,
+        stream: BagStream,
+    },
+    CameraInfo {
+        sensor: u32,
+        stream: BagStream,
+    },
+    ImageData {
+        sensor: u32,
+        stream: BagStream,
+    },
+    ImageMetadata {
+        sensor: u32,
+        stream: BagStream,
+    },
+    Extrinsics {
+        sensor: u32,
+        stream: BagStream,
+        reference: u32,
+    },
+    /// Anything brickseg does not use (other devices, infrared, IMU, option descriptions...).
+    Other,
+}
+
+/// Classifies a topic name written by librealsense's `ros_topic` (device 0 only; stream index 0
+/// of the `Depth` and `Color` streams only).
+pub fn classify_topic(topic: &str) -> TopicKind {
+    if topic == "/file_version" {
+        return TopicKind::FileVersion;
+    }
+    let Some(rest) = topic.strip_prefix("/device_0/") else { return TopicKind::Other };
+    if rest == "info" {
+        return TopicKind::DeviceInfo;
+    }
+    let parts: Vec<&str> = rest.split('/').collect();
+    let Some(sensor) = parts[0].strip_prefix("sensor_").and_then(|s| s.parse::<u32>().ok()) else {
+        return TopicKind::Other;
+    };
+    match parts[1..] {
+        ["info"] => TopicKind::SensorInfo { sensor },
+        ["option", name, "value"] => TopicKind::OptionValue { sensor, name: name.to_string() },
+        [stream, ref tail @ ..] => {
+            let stream = match stream {
+                "Depth_0" => BagStream::Depth,
+                "Color_0" => BagStream::Color,
+                _ => return TopicKind::Other,
+            };
+            match tail {
+                ["info"] => TopicKind::StreamInfo { sensor, stream },
+                ["info", "camera_info"] => TopicKind::CameraInfo { sensor, stream },
+                ["image", "data"] => TopicKind::ImageData { sensor, stream },
+                ["image", "metadata"] => TopicKind::ImageMetadata { sensor, stream },
+                ["tf", r] => match r.parse::<u32>() {
+                    Ok(reference) => TopicKind::Extrinsics { sensor, stream, reference },
+                    Err(_) => TopicKind::Other,
+                },
+                _ => TopicKind::Other,
+            }
+        }
+        _ => TopicKind::Other,
+    }
+}
+
+fn expected_type(kind: &TopicKind) -> Option<&'static str> {
+    Some(match kind {
+        TopicKind::FileVersion => "std_msgs/UInt32",
+        TopicKind::DeviceInfo | TopicKind::SensorInfo { .. } | TopicKind::ImageMetadata { .. } => {
+            "diagnostic_msgs/KeyValue"
+        }
+        TopicKind::OptionValue { .. } => "std_msgs/Float32",
+        TopicKind::StreamInfo { .. } => "realsense_msgs/StreamInfo",
+        TopicKind::CameraInfo { .. } => "sensor_msgs/CameraInfo",
+        TopicKind::ImageData { .. } => "sensor_msgs/Image",
+        TopicKind::Extrinsics { .. } => "geometry_msgs/Transform",
+        TopicKind::Other => return None,
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Conversions.
+// ---------------------------------------------------------------------------------------------
+
+/// Maps librealsense's `rs2_distortion_to_string` names (and ROS's `plumb_bob`, which is the
+/// same five-coefficient Brown-Conrady model) to brickseg's models.
+pub fn parse_distortion_model(name: &str) -> Option<DistortionModel> {
+    Some(match name {
+        "None" | "none" | "" => DistortionModel::None,
+        "Brown Conrady" | "plumb_bob" => DistortionModel::BrownConrady,
+        "Modified Brown Conrady" => DistortionModel::ModifiedBrownConrady,
+        "Inverse Brown Conrady" => DistortionModel::InverseBrownConrady,
+        _ => return None,
+    })
+}
+
+/// Converts a CameraInfo to brickseg intrinsics: `fx = K[0]`, `fy = K[4]`, `ppx = K[2]`,
+/// `ppy = K[5]`, coefficients `D[0..5]` (missing ones are 0; more than 5 is an error).
+pub fn intrinsics_from_camera_info(ci: &RosCameraInfo<'_>) -> std::result::Result<Intrinsics, String> {
+    let model = parse_distortion_model(ci.distortion_model)
+        .ok_or_else(|| format!("distortion model {:?} is not supported", ci.distortion_model))?;
+    if ci.d.len() > 5 {
+        return Err(format!("{} distortion coefficients, brickseg's models take 5", ci.d.len()));
+    }
+    let mut coeffs = [0.0f32; 5];
+    for (c, d) in coeffs.iter_mut().zip(&ci.d) {
+        *c = *d as f32;
+    }
+    Ok(Intrinsics {
+        width: ci.width,
+        height: ci.height,
+        fx: ci.k[0] as f32,
+        fy: ci.k[4] as f32,
+        ppx: ci.k[2] as f32,
+        ppy: ci.k[5] as f32,
+        model,
+        coeffs,
+    })
+}
+
+/// Row-major rotation matrix of a unit quaternion `(x, y, z, w)` (normalised first; the standard
+/// formula, the same one librealsense's `quat2rot` writes column-major).
+pub fn quaternion_to_rotation(q: [f64; 4]) -> std::result::Result<[f64; 9], String> {
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    // A recorded unit quaternion is off by float rounding only; 1e-3 catches garbage.
+    if !n.is_finite() || (n - 1.0).abs() > 1e-3 {
+        return Err(format!("quaternion {q:?} has norm {n}, not 1"));
+    }
+    let [x, y, z, w] = [q[0] / n, q[1] / n, q[2] / n, q[3] / n];
+    Ok([
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - z * w),
+        2.0 * (x * z + y * w),
+        2.0 * (x * y + z * w),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - x * w),
+        2.0 * (x * z - y * w),
+        2.0 * (y * z + x * w),
+        1.0 - 2.0 * (x * x + y * y),
+    ])
+}
+
+/// A rigid transform in f64 (row-major rotation, translation in metres).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Rigid {
+    r: [f64; 9],
+    t: [f64; 3],
+}
+
+impl Rigid {
+    fn from_ros(tf: &RosTransform) -> std::result::Result<Self, String> {
+        if tf.translation.iter().any(|v| !v.is_finite()) {
+            return Err(format!("translation {:?} is not finite", tf.translation));
+        }
+        Ok(Rigid { r: quaternion_to_rotation(tf.rotation)?, t: tf.translation })
+    }
+
+    fn inverse(&self) -> Rigid {
+        let r = &self.r;
+        let rt = [r[0], r[3], r[6], r[1], r[4], r[7], r[2], r[5], r[8]];
+        let t = [
+            -(rt[0] * self.t[0] + rt[1] * self.t[1] + rt[2] * self.t[2]),
+            -(rt[3] * self.t[0] + rt[4] * self.t[1] + rt[5] * self.t[2]),
+            -(rt[6] * self.t[0] + rt[7] * self.t[1] + rt[8] * self.t[2]),
+        ];
+        Rigid { r: rt, t }
+    }
+
+    /// `self ∘ other`: apply `other`, then `self`.
+    fn compose(&self, other: &Rigid) -> Rigid {
+        let (a, b) = (&self.r, &other.r);
+        let mut r = [0.0; 9];
+        for i in 0..3 {
+            for j in 0..3 {
+                r[3 * i + j] = (0..3).map(|k| a[3 * i + k] * b[3 * k + j]).sum();
+            }
+        }
+        let mut t = [0.0; 3];
+        for (i, ti) in t.iter_mut().enumerate() {
+            *ti = (0..3).map(|k| a[3 * i + k] * other.t[k]).sum::<f64>() + self.t[i];
+        }
+        Rigid { r, t }
+    }
+
+    fn to_extrinsics(self) -> Extrinsics {
+        Extrinsics { rotation: self.r.map(|v| v as f32), translation: self.t.map(|v| v as f32) }
+    }
+}
+
+/// Depth-to-colour extrinsics from the two streams' `tf/<ref>` transforms, each from the
+/// reference stream to that stream: `T(ref->colour) * T(ref->depth)^-1`.
+pub fn depth_to_color_from_tf(
+    depth_tf: &RosTransform,
+    color_tf: &RosTransform,
+) -> std::result::Result<Extrinsics, String> {
+    let d = Rigid::from_ros(depth_tf).map_err(|e| format!("depth tf: {e}"))?;
+    let c = Rigid::from_ros(color_tf).map_err(|e| format!("colour tf: {e}"))?;
+    Ok(c.compose(&d.inverse()).to_extrinsics())
+}
+
+/// Depth image bytes to Z16 values (`mono16` / `16UC1`), honouring `step` and `is_bigendian`.
+fn depth_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u16>, String> {
+    if img.encoding != "mono16" && img.encoding != "16UC1" {
+        return Err(format!("depth encoding {:?}", img.encoding));
+    }
+    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+    if step < 2 * w {
+        return Err(format!("step {step} is shorter than a {w}-pixel 16-bit row"));
+    }
+    let mut out = Vec::with_capacity(w * h);
+    for row in img.data.chunks_exact(step).take(h) {
+        let px = row[..2 * w].chunks_exact(2);
+        if img.is_bigendian {
+            out.extend(px.map(|b| u16::from_be_bytes([b[0], b[1]])));
+        } else {
+            out.extend(px.map(|b| u16::from_le_bytes([b[0], b[1]])));
+        }
+    }
+    Ok(out)
+}
+
+/// Colour image bytes to tightly packed RGB8 (see the module docs for the encodings).
+fn rgb_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u8>, &'static str> {
+    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+    let bpp = match img.encoding {
+        "rgb8" | "bgr8" => 3,
+        "rgba8" | "bgra8" => 4,
+        "YUYV" | "yuv422" | "UYVY" => 2,
+        _ => return Err("colour must be rgb8, bgr8, rgba8, bgra8, YUYV or yuv422/UYVY"),
+    };
+    if step < bpp * w {
+        return Err("step is shorter than one row");
+    }
+    if bpp == 2 && w % 2 != 0 {
+        return Err("4:2:2 colour needs an even width");
+    }
+    let mut out = vec![0u8; 3 * w * h];
+    for (row, dst) in img.data.chunks_exact(step).take(h).zip(out.chunks_exact_mut(3 * w)) {
+        let src = &row[..bpp * w];
+        match img.encoding {
+            "rgb8" => dst.copy_from_slice(src),
+            "bgr8" => {
+                for (d, s) in dst.chunks_exact_mut(3).zip(src.chunks_exact(3)) {
+                    d.copy_from_slice(&[s[2], s[1], s[0]]);
+                }
+            }
+            "rgba8" => {
+                for (d, s) in dst.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
+                    d.copy_from_slice(&s[..3]);
+                }
+            }
+            "bgra8" => {
+                for (d, s) in dst.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
+                    d.copy_from_slice(&[s[2], s[1], s[0]]);
+                }
+            }
+            "YUYV" => yuyv_to_rgb(src, dst),
+            _ => {
+                // UYVY: swap each byte pair into YUYV order, then convert.
+                let yuyv: Vec<u8> = src.chunks_exact(2).flat_map(|p| [p[1], p[0]]).collect();
+                yuyv_to_rgb(&yuyv, dst);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// librealsense's `rs2_rs400_visual_preset` names (rs_option.h; d435-protocol.md section 6).
+fn preset_name(v: f32) -> String {
+    const NAMES: [&str; 7] =
+        ["Custom", "Default", "Hand", "High Accuracy", "High Density", "Medium Density", "Remove IR Pattern"];
+    if v >= 0.0 && v.fract() == 0.0 && (v as usize) < NAMES.len() {
+        NAMES[v as usize].to_string()
+    } else {
+        format!("preset {v}")
+    }
+}
+
+/// `Usb Type Descriptor` ("2.1", "3.2", ...) to a link speed: a D435 is a 5 Gbit/s device, so a
+/// 3.x descriptor means SuperSpeed.
+fn usb_speed(descriptor: Option<&str>) -> UsbSpeed {
+    match descriptor.and_then(|d| d.split('.').next()) {
+        Some("2") => UsbSpeed::High,
+        Some("3") => UsbSpeed::Super,
+        _ => UsbSpeed::Unknown,
+    }
+}
+
+fn ns_to_us(ns: u64) -> u64 {
+    ns.saturating_add(500) / 1000
+}
+
+// ---------------------------------------------------------------------------------------------
+// File-level checks done before handing the file to rosbag.
+// ---------------------------------------------------------------------------------------------
+
+const MAGIC: &[u8] = b"#ROSBAG V2.0\n";
+
+/// What [`precheck`] learns: where the chunk section starts and ends, and where each of its
+/// records starts.
+struct Layout {
+    index_pos: u64,
+    record_offsets: Vec<u64>,
+}
+
+fn read_u32_at(f: &mut File, path: &Path) -> Result<u32> {
+    let mut b = [0u8; 4];
+    f.read_exact(&mut b).map_err(|source| BagError::Io { path: path.to_path_buf(), source })?;
+    Ok(u32::from_le_bytes(b))
+}
+
+/// Reads the bag header, checks `index_pos` against the file length (rosbag slices its memory
+/// map with it and would panic past the end) and walks the chunk section's record framing
+/// (`u32` header length, header, `u32` data length, data) to know each record's offset.
+fn precheck(path: &Path) -> Result<Layout> {
+    let io = |source| BagError::Io { path: path.to_path_buf(), source };
+    let not_bag = |reason: String| BagError::NotABag { path: path.to_path_buf(), reason };
+    let truncated = |reason: String| BagError::Truncated { path: path.to_path_buf(), reason };
+    let mut f = File::open(path).map_err(io)?;
+    let len = f.metadata().map_err(io)?.len();
+    let mut magic = [0u8; 13];
+    if len < 13 + 4 {
+        return Err(not_bag(format!("only {len} bytes")));
+    }
+    f.read_exact(&mut magic).map_err(io)?;
+    if magic != MAGIC {
+        return Err(not_bag(format!(
+            "starts with {:?}, expected {:?}",
+            String::from_utf8_lossy(&magic),
+            "#ROSBAG V2.0"
+        )));
+    }
+    let hlen = read_u32_at(&mut f, path)? as u64;
+    // ROS pads the bag header record to 4096 bytes; a few kB is all a header can need.
+    if hlen > 64 * 1024 || 17 + hlen > len {
+        return Err(not_bag(format!("bag header length {hlen} does not fit a {len}-byte file")));
+    }
+    let mut header = vec![0u8; hlen as usize];
+    f.read_exact(&mut header).map_err(io)?;
+    let mut index_pos = None;
+    let mut fields = &header[..];
+    while fields.len() >= 4 {
+        let n = u32::from_le_bytes([fields[0], fields[1], fields[2], fields[3]]) as usize;
+        let Some(field) = fields.get(4..4 + n) else { break };
+        if let Some(v) = field.strip_prefix(b"index_pos=") {
+            if v.len() == 8 {
+                index_pos = Some(u64::from_le_bytes(v.try_into().expect("8 bytes")));
+            }
+        }
+        fields = &fields[4 + n..];
+    }
+    let index_pos = index_pos.ok_or_else(|| not_bag("the bag header has no index_pos".to_string()))?;
+    let data_len = read_u32_at(&mut f, path)? as u64;
+    let start = 13 + 4 + hlen + 4 + data_len;
+    if index_pos == 0 {
+        return Err(truncated("index_pos is 0: the recording was never closed".to_string()));
+    }
+    if index_pos > len {
+        return Err(truncated(format!(
+            "the header puts the index at byte {index_pos} but the file has {len} bytes"
+        )));
+    }
+    if index_pos < start {
+        return Err(not_bag(format!("index_pos {index_pos} lies inside the bag header (ends at {start})")));
+    }
+    let mut record_offsets = Vec::new();
+    let mut pos = start;
+    while pos < index_pos {
+        record_offsets.push(pos);
+        f.seek(SeekFrom::Start(pos)).map_err(io)?;
+        if pos + 4 > index_pos {
+            break;
+        }
+        let h = read_u32_at(&mut f, path)? as u64;
+        if pos + 8 + h > index_pos {
+            break;
+        }
+        f.seek(SeekFrom::Start(pos + 4 + h)).map_err(io)?;
+        let d = read_u32_at(&mut f, path)? as u64;
+        pos += 8 + h + d;
+    }
+    Ok(Layout { index_pos, record_offsets })
+}
+
+// ---------------------------------------------------------------------------------------------
+// The importer.
+// ---------------------------------------------------------------------------------------------
+
+struct RawImage {
+    /// 0-based position among this stream's images, in file order.
+    index: usize,
+    stamp_ns: u64,
+    seq: u32,
+    bag_time: u64,
+    width: u32,
+    height: u32,
+    depth: Vec<u16>,
+    rgb: Vec<u8>,
+    depth_units: Option<f32>,
+}
+
+#[derive(Default)]
+struct Collected {
+    file_version: Option<u32>,
+    device_info: Vec<(String, String)>,
+    sensor_info: BTreeMap<u32, Vec<(String, String)>>,
+    /// (sensor, option name) -> value.
+    options: BTreeMap<(u32, String), f32>,
+    stream_fps: BTreeMap<BagStream, u32>,
+    camera_info: BTreeMap<BagStream, (String, Intrinsics)>,
+    tf: BTreeMap<BagStream, (u32, RosTransform)>,
+    images: BTreeMap<BagStream, Vec<RawImage>>,
+    /// (stream, bag time of the message) -> metadata pairs.
+    metadata: BTreeMap<(BagStream, u64), Vec<(String, String)>>,
+    image_topic: BTreeMap<BagStream, String>,
+}
+
+fn in_msg(topic: &str, index: usize) -> impl Fn(BagError) -> BagError + '_ {
+    move |e| BagError::InMessage { topic: topic.to_string(), index, source: Box::new(e) }
+}
+
+impl Collected {
+    fn take(
+        &mut self,
+        kind: &TopicKind,
+        topic: &str,
+        index: usize,
+        bag_time: u64,
+        data: &[u8],
+    ) -> Result<()> {
+        let wrap = in_msg(topic, index);
+        match kind {
+            TopicKind::FileVersion => self.file_version = Some(parse_uint32(data).map_err(wrap)?),
+            TopicKind::DeviceInfo => {
+                let (k, v) = parse_key_value(data).map_err(wrap)?;
+                self.device_info.push((k.to_string(), v.to_string()));
+            }
+            TopicKind::SensorInfo { sensor } => {
+                let (k, v) = parse_key_value(data).map_err(wrap)?;
+                self.sensor_info.entry(*sensor).or_default().push((k.to_string(), v.to_string()));
+            }
+            TopicKind::OptionValue { sensor, name } => {
+                let v = parse_float32(data).map_err(wrap)?;
+                self.options.insert((*sensor, name.clone()), v);
+            }
+            TopicKind::StreamInfo { stream, .. } => {
+                self.stream_fps.insert(*stream, parse_stream_info(data).map_err(wrap)?.fps);
+            }
+            TopicKind::CameraInfo { stream, .. } => {
+                let ci = parse_camera_info(data).map_err(wrap)?;
+                let intr = intrinsics_from_camera_info(&ci).map_err(|reason| BagError::InMessage {
+                    topic: topic.to_string(),
+                    index,
+                    source: Box::new(BagError::Inconsistent(reason)),
+                })?;
+                self.camera_info.insert(*stream, (topic.to_string(), intr));
+            }
+            TopicKind::Extrinsics { stream, reference, .. } => {
+                self.tf.insert(*stream, (*reference, parse_transform(data).map_err(wrap)?));
+            }
+            TopicKind::ImageMetadata { stream, .. } => {
+                let (k, v) = parse_key_value(data).map_err(wrap)?;
+                self.metadata.entry((*stream, bag_time)).or_default().push((k.to_string(), v.to_string()));
+            }
+            TopicKind::ImageData { stream, .. } => {
+                let img = parse_image(data).map_err(wrap)?;
+                let bad = |reason: String| BagError::BadImage { topic: topic.to_string(), index, reason };
+                if img.width == 0
+                    || img.height == 0
+                    || img.width > MAX_DIMENSION
+                    || img.height > MAX_DIMENSION
+                {
+                    return Err(bad(format!(
+                        "{}x{} is outside 1..={MAX_DIMENSION} per side",
+                        img.width, img.height
+                    )));
+                }
+                let (depth, rgb) = match stream {
+                    BagStream::Depth => {
+                        let d = depth_from_image(&img).map_err(|what| BagError::UnsupportedEncoding {
+                            topic: topic.to_string(),
+                            index,
+                            encoding: img.encoding.to_string(),
+                            what: if what.starts_with("depth encoding") {
+                                "depth must be mono16 or 16UC1"
+                            } else {
+                                "step is shorter than a row"
+                            },
+                        })?;
+                        (d, Vec::new())
+                    }
+                    BagStream::Color => {
+                        let c = rgb_from_image(&img).map_err(|what| BagError::UnsupportedEncoding {
+                            topic: topic.to_string(),
+                            index,
+                            encoding: img.encoding.to_string(),
+                            what,
+                        })?;
+                        (Vec::new(), c)
+                    }
+                };
+                self.image_topic.entry(*stream).or_insert_with(|| topic.to_string());
+                let list = self.images.entry(*stream).or_default();
+                list.push(RawImage {
+                    index: list.len(),
+                    stamp_ns: img.header.stamp_ns,
+                    seq: img.header.seq,
+                    bag_time,
+                    width: img.width,
+                    height: img.height,
+                    depth,
+                    rgb,
+                    depth_units: img.depth_units,
+                });
+            }
+            TopicKind::Other => {}
+        }
+        Ok(())
+    }
+}
+
+/// Imports a RealSense `.bag`: see the module docs for what is read from where, how depth and
+/// colour are paired, and which errors can come back. The description passes
+/// [`StreamDescription::validate`].
+pub fn import_bag(path: &Path) -> Result<BagImport> {
+    let layout = precheck(path)?;
+    let bag = RosBag::new(path).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::InvalidData {
+            BagError::NotABag { path: path.to_path_buf(), reason: e.to_string() }
+        } else {
+            BagError::Io { path: path.to_path_buf(), source: e }
+        }
+    })?;
+
+    // The index section is not needed for reading, but walking it tells a cut or damaged tail:
+    // it must hold the header's conn_count connection and chunk_count chunk-info records.
+    let (mut n_conn, mut n_chunk_info) = (0u32, 0u32);
+    for (record, r) in bag.index_records().enumerate() {
+        match r {
+            Ok(IndexRecord::Connection(_)) => n_conn += 1,
+            Ok(IndexRecord::ChunkInfo(_)) => n_chunk_info += 1,
+            Ok(IndexRecord::IndexData(_)) => {}
+            Err(source) => return Err(BagError::Index { path: path.to_path_buf(), record, source }),
+        }
+    }
+    if (n_conn, n_chunk_info) != (bag.get_conn_count(), bag.get_chunk_count()) {
+        return Err(BagError::Truncated {
+            path: path.to_path_buf(),
+            reason: format!(
+                "the index section holds {n_conn} connections and {n_chunk_info} chunk infos, the header \
+                 promises {} and {}",
+                bag.get_conn_count(),
+                bag.get_chunk_count()
+            ),
+        });
+    }
+
+    let mut conns: BTreeMap<u32, (String, String, TopicKind)> = BTreeMap::new();
+    let mut counts: BTreeMap<u32, usize> = BTreeMap::new();
+    let mut got = Collected::default();
+    for (record, rec) in bag.chunk_records().enumerate() {
+        let offset = layout.record_offsets.get(record).copied().unwrap_or(layout.index_pos);
+        let rec =
+            rec.map_err(|source| BagError::Chunk { path: path.to_path_buf(), record, offset, source })?;
+        let ChunkRecord::Chunk(chunk) = rec else { continue };
+        for (message, m) in chunk.messages().enumerate() {
+            let m = m.map_err(|source| BagError::ChunkMessage {
+                path: path.to_path_buf(),
+                record,
+                message,
+                source,
+            })?;
+            match m {
+                MessageRecord::Connection(c) => {
+                    let kind = classify_topic(c.topic);
+                    if let Some(expected) = expected_type(&kind) {
+                        if c.tp != expected {
+                            return Err(BagError::WrongType {
+                                topic: c.topic.to_string(),
+                                found: c.tp.to_string(),
+                                expected,
+                            });
+                        }
+                    }
+                    conns.insert(c.id, (c.topic.to_string(), c.tp.to_string(), kind));
+                }
+                MessageRecord::MessageData(md) => {
+                    let index = {
+                        let n = counts.entry(md.conn_id).or_default();
+                        *n += 1;
+                        *n - 1
+                    };
+                    let Some((topic, _, kind)) = conns.get(&md.conn_id) else {
+                        return Err(BagError::UnknownConnection {
+                            topic: "(unknown)".to_string(),
+                            index,
+                            conn: md.conn_id,
+                        });
+                    };
+                    got.take(kind, topic, index, md.time, md.data)?;
+                }
+            }
+        }
+    }
+    assemble(path, got)
+}
+
+fn assemble(path: &Path, mut got: Collected) -> Result<BagImport> {
+    let depth_topic = "/device_0/sensor_0/Depth_0/image/data";
+    let color_topic = "/device_0/sensor_1/Color_0/image/data";
+    let missing = |what, topic: &str| BagError::Missing { what, topic: topic.to_string() };
+    let mut depth_imgs =
+        got.images.remove(&BagStream::Depth).ok_or_else(|| missing("depth image", depth_topic))?;
+    let color_imgs =
+        got.images.remove(&BagStream::Color).ok_or_else(|| missing("colour image", color_topic))?;
+    let (_, depth_intr) = got
+        .camera_info
+        .remove(&BagStream::Depth)
+        .ok_or_else(|| missing("depth intrinsics", "/device_0/sensor_0/Depth_0/info/camera_info"))?;
+    let (_, color_intr) = got
+        .camera_info
+        .remove(&BagStream::Color)
+        .ok_or_else(|| missing("colour intrinsics", "/device_0/sensor_1/Color_0/info/camera_info"))?;
+
+    // Every image of a stream must match that stream's CameraInfo.
+    for (stream, imgs, intr) in
+        [(BagStream::Depth, &depth_imgs, &depth_intr), (BagStream::Color, &color_imgs, &color_intr)]
+    {
+        let topic = got.image_topic.get(&stream).cloned().unwrap_or_default();
+        for (index, im) in imgs.iter().enumerate() {
+            if (im.width, im.height) != (intr.width, intr.height) {
+                return Err(BagError::BadImage {
+                    topic,
+                    index,
+                    reason: format!(
+                        "{} image is {}x{} but its camera_info says {}x{}",
+                        stream.name(),
+                        im.width,
+                        im.height,
+                        intr.width,
+                        intr.height
+                    ),
+                });
+            }
+        }
+    }
+
+    let (depth_ref, depth_tf) = got
+        .tf
+        .remove(&BagStream::Depth)
+        .ok_or_else(|| missing("depth extrinsics", "/device_0/sensor_0/Depth_0/tf/0"))?;
+    let (color_ref, color_tf) = got
+        .tf
+        .remove(&BagStream::Color)
+        .ok_or_else(|| missing("colour extrinsics", "/device_0/sensor_1/Color_0/tf/0"))?;
+    if depth_ref != color_ref {
+        return Err(BagError::Inconsistent(format!(
+            "depth extrinsics are relative to reference {depth_ref}, colour ones to {color_ref}"
+        )));
+    }
+    let depth_to_color = depth_to_color_from_tf(&depth_tf, &color_tf).map_err(BagError::Inconsistent)?;
+
+    // Depth units: the option is in metres per step; the D4 depth table holds whole micrometres
+    // (d435-protocol.md section 5.3), so the float32 value is rounded to the nearest micrometre.
+    let option = |name: &str| got.options.iter().find(|((_, n), _)| n == name).map(|(_, v)| *v);
+    // Newer recorders also append the units to each depth image; the option wins when both exist.
+    let depth_units_m = option("Depth Units")
+        .or_else(|| depth_imgs.iter().find_map(|d| d.depth_units))
+        .ok_or_else(|| missing("depth units", "/device_0/sensor_0/option/Depth Units/value"))?;
+    let depth_units_um = (depth_units_m as f64 * 1e6).round();
+    if !(depth_units_um >= 1.0 && depth_units_um <= u32::MAX as f64) {
+        return Err(BagError::Inconsistent(format!("depth units {depth_units_m} m are not positive")));
+    }
+    let baseline_mm = option("Stereo Baseline")
+        .ok_or_else(|| missing("stereo baseline", "/device_0/sensor_0/option/Stereo Baseline/value"))?
+        .abs(); // librealsense takes fabs() of the calibration's baseline (d435-protocol.md 4.5)
+
+    let info = |key: &str| got.device_info.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str());
+    let device = DeviceInfo {
+        model: info("Name").unwrap_or("").to_string(),
+        serial: info("Serial Number").unwrap_or("").to_string(),
+        firmware: info("Firmware Version").unwrap_or("").to_string(),
+        usb_speed: usb_speed(info("Usb Type Descriptor")),
+    };
+
+    depth_imgs.sort_by_key(|im| im.stamp_ns);
+    let color_order: Vec<u64> = color_imgs.iter().map(|c| c.stamp_ns).collect();
+    let mut frames = Vec::with_capacity(depth_imgs.len());
+    let mut pairing = Vec::with_capacity(depth_imgs.len());
+    for d in &depth_imgs {
+        // `color_imgs` is not empty (checked above), so there is a nearest one.
+        let ci = nearest(&color_order, d.stamp_ns).unwrap_or(0);
+        let c = &color_imgs[ci];
+        let depth_metadata = got.metadata.get(&(BagStream::Depth, d.bag_time)).cloned().unwrap_or_default();
+        let color_metadata = got.metadata.get(&(BagStream::Color, c.bag_time)).cloned().unwrap_or_default();
+        let host_timestamp_us = depth_metadata
+            .iter()
+            .find(|(k, _)| k == "system_time")
+            .and_then(|(_, v)| v.parse::<f64>().ok())
+            .filter(|v| v.is_finite() && *v >= 0.0)
+            .map(|ms| (ms * 1000.0).round() as u64)
+            .unwrap_or(0);
+        frames.push(Frame {
+            counter: d.seq as u64,
+            device_timestamp_us: ns_to_us(d.stamp_ns),
+            host_timestamp_us,
+            depth: d.depth.clone(),
+            color: c.rgb.clone(),
+            mask: None,
+            metadata: None,
+        });
+        pairing.push(FramePairing {
+            depth_index: d.index,
+            color_index: ci,
+            depth_timestamp_us: ns_to_us(d.stamp_ns),
+            color_timestamp_us: ns_to_us(c.stamp_ns),
+            delta_us: ns_to_us(d.stamp_ns.abs_diff(c.stamp_ns)),
+            depth_metadata,
+            color_metadata,
+        });
+    }
+
+    let fps = |s| got.stream_fps.get(&s).copied().unwrap_or(0);
+    let mut provenance = vec![(
+        "source".to_string(),
+        format!("RealSense bag {}", path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()),
+    )];
+    if let Some(v) = got.file_version {
+        provenance.push(("bag.file_version".to_string(), v.to_string()));
+    }
+    for (k, v) in &got.device_info {
+        provenance.push((format!("bag.device.{k}"), v.clone()));
+    }
+    for (s, kv) in &got.sensor_info {
+        for (k, v) in kv {
+            provenance.push((format!("bag.sensor_{s}.{k}"), v.clone()));
+        }
+    }
+    for ((s, name), v) in &got.options {
+        provenance.push((format!("bag.sensor_{s}.option.{name}"), v.to_string()));
+    }
+    if let Some((_, v)) =
+        pairing.first().and_then(|p| p.depth_metadata.iter().find(|(k, _)| k == "timestamp_domain"))
+    {
+        provenance.push(("bag.timestamp_domain".to_string(), v.clone()));
+    }
+    provenance.push((
+        "bag.pairing".to_string(),
+        "each depth image with the colour image of nearest header stamp".to_string(),
+    ));
+    provenance.push((
+        "bag.depth_table".to_string(),
+        "clamps and disparity shift are not recorded in a .bag; the D435 defaults (0, 65536, 0) are assumed"
+            .to_string(),
+    ));
+
+    let description = StreamDescription {
+        device,
+        depth: StreamInfo {
+            width: depth_intr.width,
+            height: depth_intr.height,
+            format: PixelFormat::Z16,
+            fps: fps(BagStream::Depth),
+        },
+        color: StreamInfo {
+            width: color_intr.width,
+            height: color_intr.height,
+            format: PixelFormat::Rgb8,
+            fps: fps(BagStream::Color),
+        },
+        depth_units_um: depth_units_um as f32,
+        depth_intrinsics: depth_intr,
+        color_intrinsics: color_intr,
+        depth_to_color,
+        baseline_mm,
+        settings: CameraSettings {
+            preset: option("Visual Preset").map(preset_name).unwrap_or_else(|| "unknown".to_string()),
+            // D435 defaults from d435-protocol.md section 5.3 (STDepthTableControl).
+            depth_table: DepthTable {
+                depth_units_um: depth_units_um as u32,
+                depth_clamp_min: 0,
+                depth_clamp_max: 65536,
+                disparity_shift: 0,
+            },
+            laser_power_mw: option("Laser Power"),
+        },
+        provenance,
+    };
+    description.validate().map_err(BagError::Inconsistent)?;
+    Ok(BagImport { description, frames, pairing })
+}
+
+/// Index of the value in `stamps` nearest to `t` (ties go to the earlier index); `None` if empty.
+pub fn nearest(stamps: &[u64], t: u64) -> Option<usize> {
+    let mut best: Option<(u64, usize)> = None;
+    for (i, &s) in stamps.iter().enumerate() {
+        let d = s.abs_diff(t);
+        if best.is_none_or(|(bd, _)| d < bd) {
+            best = Some((d, i));
+        }
+    }
+    best.map(|(_, i)| i)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ros_string(out: &mut Vec<u8>, s: &str) {
+        out.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        out.extend_from_slice(s.as_bytes());
+    }
+
+    fn header_bytes(seq: u32, secs: u32, nsecs: u32) -> Vec<u8> {
+        let mut b = Vec::new();
+        b.extend_from_slice(&seq.to_le_bytes());
+        b.extend_from_slice(&secs.to_le_bytes());
+        b.extend_from_slice(&nsecs.to_le_bytes());
+        ros_string(&mut b, "");
+        b
+    }
+
+    fn image_bytes(w: u32, h: u32, enc: &str, step: u32, data: &[u8]) -> Vec<u8> {
+        let mut b = header_bytes(7, 360, 814_040_424);
+        b.extend_from_slice(&h.to_le_bytes());
+        b.extend_from_slice(&w.to_le_bytes());
+        ros_string(&mut b, enc);
+        b.push(0);
+        b.extend_from_slice(&step.to_le_bytes());
+        b.extend_from_slice(&(data.len() as u32).to_le_bytes());
+        b.extend_from_slice(data);
+        b
+    }
+
+    #[test]
+    fn image_parses_and_rejects_mutations() {
+        let data: Vec<u8> = (0..2 * 3 * 2).map(|i| i as u8).collect();
+        let msg = image_bytes(3, 2, "mono16", 6, &data);
+        let img = parse_image(&msg).unwrap();
+        assert_eq!((img.width, img.height, img.step, img.encoding), (3, 2, 6, "mono16"));
+        assert_eq!(img.header.seq, 7);
+        assert_eq!(img.header.stamp_ns, 360_814_040_424);
+        assert_eq!(img.data, &data[..]);
+        assert_eq!(img.depth_units, None);
+        assert_eq!(depth_from_image(&img).unwrap(), vec![0x0100, 0x0302, 0x0504, 0x0706, 0x0908, 0x0b0a]);
+
+        // librealsense's trailing depth_units.
+        let mut ext = msg.clone();
+        ext.extend_from_slice(&0.001f32.to_le_bytes());
+        assert_eq!(parse_image(&ext).unwrap().depth_units, Some(0.001));
+        // Odd trailing bytes, any truncation, and a data length that disagrees with step*height.
+        let mut junk = msg.clone();
+        junk.push(1);
+        assert!(parse_image(&junk).is_err());
+        for cut in 0..msg.len() {
+            assert!(parse_image(&msg[..cut]).is_err(), "cut at {cut}");
+        }
+        let wrong = image_bytes(3, 2, "mono16", 8, &data);
+        let e = parse_image(&wrong).unwrap_err().to_string();
+        assert!(e.contains("data") && e.contains("16"), "{e}");
+    }
+
+    #[test]
+    fn colour_conversions() {
+        // 2x1 BGR8 with step padding of 2 bytes.
+        let bgr = [1u8, 2, 3, 4, 5, 6, 99, 99];
+        let msg = image_bytes(2, 1, "bgr8", 8, &bgr);
+        assert_eq!(rgb_from_image(&parse_image(&msg).unwrap()).unwrap(), vec![3, 2, 1, 6, 5, 4]);
+        let rgba = [1u8, 2, 3, 255, 4, 5, 6, 255];
+        let msg = image_bytes(2, 1, "rgba8", 8, &rgba);
+        assert_eq!(rgb_from_image(&parse_image(&msg).unwrap()).unwrap(), vec![1, 2, 3, 4, 5, 6]);
+        // YUYV and UYVY of the same pixels agree.
+        let yuyv = [100u8, 90, 150, 200];
+        let uyvy = [90u8, 100, 200, 150];
+        let a = rgb_from_image(&parse_image(&image_bytes(2, 1, "YUYV", 4, &yuyv)).unwrap()).unwrap();
+        let b = rgb_from_image(&parse_image(&image_bytes(2, 1, "yuv422", 4, &uyvy)).unwrap()).unwrap();
+        assert_eq!(a, b);
+        assert!(rgb_from_image(&parse_image(&image_bytes(2, 1, "mono8", 2, &[0, 0])).unwrap()).is_err());
+    }
+
+    #[test]
+    fn small_messages() {
+        assert_eq!(parse_float32(&0.001f32.to_le_bytes()).unwrap(), 0.001);
+        assert!(parse_float32(&[0, 0, 0]).is_err());
+        assert!(parse_float32(&[0, 0, 0, 0, 0]).is_err());
+        let mut kv = Vec::new();
+        ros_string(&mut kv, "Serial Number");
+        ros_string(&mut kv, "728612070259");
+        assert_eq!(parse_key_value(&kv).unwrap(), ("Serial Number", "728612070259"));
+        kv[0] = 200; // key length beyond the message
+        assert!(parse_key_value(&kv).is_err());
+        let mut s = Vec::new();
+        ros_string(&mut s, "\u{00e9}");
+        assert_eq!(parse_string(&s).unwrap(), "\u{00e9}");
+        s[4] = 0xff;
+        assert!(parse_string(&s).is_err());
+        let mut si = 6u32.to_le_bytes().to_vec();
+        ros_string(&mut si, "mono16");
+        si.push(0);
+        assert_eq!(
+            parse_stream_info(&si).unwrap(),
+            RosStreamInfo { fps: 6, encoding: "mono16", is_recommended: false }
+        );
+        assert!(parse_transform(&[0u8; 55]).is_err());
+        let mut tf = Vec::new();
+        for v in [0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0f64] {
+            tf.extend_from_slice(&v.to_le_bytes());
+        }
+        assert_eq!(parse_transform(&tf).unwrap().translation, [0.01, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn camera_info_rejects_huge_d() {
+        let mut b = header_bytes(0, 0, 0);
+        b.extend_from_slice(&480u32.to_le_bytes());
+        b.extend_from_slice(&640u32.to_le_bytes());
+        ros_string(&mut b, "Brown Conrady");
+        b.extend_from_slice(&u32::MAX.to_le_bytes());
+        let e = parse_camera_info(&b).unwrap_err().to_string();
+        assert!(e.contains("sensor_msgs/CameraInfo.D"), "{e}");
+    }
+
+    #[test]
+    fn topics() {
+        assert_eq!(classify_topic("/file_version"), TopicKind::FileVersion);
+        assert_eq!(classify_topic("/device_0/info"), TopicKind::DeviceInfo);
+        assert_eq!(
+            classify_topic("/device_0/sensor_0/option/Depth Units/value"),
+            TopicKind::OptionValue { sensor: 0, name: "Depth Units".to_string() }
+        );
+        assert_eq!(classify_topic("/device_0/sensor_0/option/Depth Units/description"), TopicKind::Other);
+        assert_eq!(
+            classify_topic("/device_0/sensor_1/Color_0/tf/0"),
+            TopicKind::Extrinsics { sensor: 1, stream: BagStream::Color, reference: 0 }
+        );
+        assert_eq!(
+            classify_topic("/device_0/sensor_0/Depth_0/image/data"),
+            TopicKind::ImageData { sensor: 0, stream: BagStream::Depth }
+        );
+        assert_eq!(classify_topic("/device_0/sensor_0/Infrared_1/image/data"), TopicKind::Other);
+        assert_eq!(classify_topic("/device_1/info"), TopicKind::Other);
+        assert_eq!(classify_topic("/device_0/sensor_x/info"), TopicKind::Other);
+    }
+
+    #[test]
+    fn transforms_compose() {
+        // A 90-degree rotation about z plus a translation; composing with its inverse is identity.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let a = RosTransform { translation: [0.01, 0.02, 0.03], rotation: [0.0, 0.0, h, h] };
+        let e = depth_to_color_from_tf(&a, &a).unwrap();
+        for (v, w) in e.rotation.iter().zip(Extrinsics::IDENTITY.rotation) {
+            assert!((v - w).abs() < 1e-6);
+        }
+        assert!(e.translation.iter().all(|t| t.abs() < 1e-7));
+        // Identity depth tf: depth-to-colour is the colour tf; rotation by +90 deg about z maps
+        // x to y.
+        let id = RosTransform { translation: [0.0; 3], rotation: [0.0, 0.0, 0.0, 1.0] };
+        let e = depth_to_color_from_tf(&id, &a).unwrap();
+        let p = e.transform([1.0, 0.0, 0.0]);
+        assert!((p[0] - 0.01).abs() < 1e-6 && (p[1] - 1.02).abs() < 1e-6 && (p[2] - 0.03).abs() < 1e-6);
+        let bad = RosTransform { translation: [0.0; 3], rotation: [0.0, 0.0, 0.0, 2.0] };
+        assert!(depth_to_color_from_tf(&id, &bad).is_err());
+    }
+
+    #[test]
+    fn nearest_rule() {
+        assert_eq!(nearest(&[], 5), None);
+        assert_eq!(nearest(&[10, 20, 30], 24), Some(1));
+        assert_eq!(nearest(&[10, 20, 30], 25), Some(1)); // tie: earlier
+        assert_eq!(nearest(&[10, 20, 30], 26), Some(2));
+        assert_eq!(nearest(&[10, 20, 30], 0), Some(0));
+    }
+
+    #[test]
+    fn names() {
+        assert_eq!(
+            parse_distortion_model("Inverse Brown Conrady"),
+            Some(DistortionModel::InverseBrownConrady)
+        );
+        assert_eq!(parse_distortion_model("Kannala Brandt4"), None);
+        assert_eq!(preset_name(3.0), "High Accuracy");
+        assert_eq!(preset_name(9.0), "preset 9");
+        assert_eq!(usb_speed(Some("3.2")), UsbSpeed::Super);
+        assert_eq!(usb_speed(Some("2.1")), UsbSpeed::High);
+        assert_eq!(usb_speed(None), UsbSpeed::Unknown);
+    }
+}
