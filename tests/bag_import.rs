@@ -72,9 +72,9 @@ fn real_recording_values_match_its_readme() {
         2.0 * (y * z + x * w),
         1.0 - 2.0 * (x * x + y * y),
     ];
-    for k in 0..9 {
+    for (got, want) in e.rotation.iter().zip(r) {
         // q is printed to 5 decimals: each matrix entry is good to about 2e-5.
-        close(e.rotation[k], r[k], 3e-5, "rotation");
+        close(*got, want, 3e-5, "rotation");
     }
     // Row-major, rotation about y of about 2 * 0.00646 rad: R[0][2] ~ +0.0129, R[2][0] ~ -0.0129.
     assert!(e.rotation[2] > 0.012 && e.rotation[6] < -0.012);
@@ -145,7 +145,7 @@ fn truncated_copies_are_reported_not_panicked_on() {
         let Err(e) = import_bag(&p) else { panic!("a copy cut at byte {cut} must not import") };
         let msg = e.to_string();
         assert!(msg.contains("cut.bag"), "cut at {cut}: the error names the file: {msg}");
-        if cut >= 4096 && cut < 997_561 {
+        if (4096..997_561).contains(&cut) {
             // Past the header and before the index: the header's index_pos is past the end.
             assert!(matches!(e, BagError::Truncated { .. }), "cut at {cut}: {e:?}");
             assert!(msg.contains("truncated"), "{msg}");

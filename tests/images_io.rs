@@ -4,12 +4,13 @@
 use std::path::{Path, PathBuf};
 
 use brickseg::capture::images::{
-    DESCRIPTION_FILE, DepthImage, ImageIoError, ViewRange, depth_view_rgb, export_frame, frame_stem, import_folder,
-    jet, read_depth_image, read_npy_f32, write_depth_image, write_folder_description, yuyv_to_rgb,
+    DESCRIPTION_FILE, DepthImage, ImageIoError, ViewRange, depth_view_rgb, export_frame, frame_stem,
+    import_folder, jet, read_depth_image, read_npy_f32, write_depth_image, write_folder_description,
+    yuyv_to_rgb,
 };
 use brickseg::frame::{
-    CameraSettings, DepthTable, DeviceInfo, DistortionModel, Extrinsics, Frame, Intrinsics, MASK_BRICK, MASK_IGNORE,
-    MASK_MORTAR, PixelFormat, StreamDescription, StreamInfo, UsbSpeed,
+    CameraSettings, DepthTable, DeviceInfo, DistortionModel, Extrinsics, Frame, Intrinsics, MASK_BRICK,
+    MASK_IGNORE, MASK_MORTAR, PixelFormat, StreamDescription, StreamInfo, UsbSpeed,
 };
 
 const REF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference/librealsense_filters");
@@ -57,13 +58,28 @@ fn description(color_format: PixelFormat, w: u32, h: u32, cw: u32, ch: u32) -> S
             coeffs: [0.10588, -0.03982, -0.00062, 0.00163, -0.58355],
         },
         depth_to_color: Extrinsics {
-            rotation: [0.9998633, -0.010310043, 0.012925871, 0.010308667, 0.99994683, 0.00017303004, -0.012926968, -3.9757888e-5, 0.99991643],
+            rotation: [
+                0.9998633,
+                -0.010310043,
+                0.012925871,
+                0.010308667,
+                0.99994683,
+                0.00017303004,
+                -0.012926968,
+                -3.9757888e-5,
+                0.99991643,
+            ],
             translation: [0.014311314, 0.00060230645, 0.0006108043],
         },
         baseline_mm: 50.170666,
         settings: CameraSettings {
             preset: "High Accuracy".into(),
-            depth_table: DepthTable { depth_units_um: 100, depth_clamp_min: 0, depth_clamp_max: 65536, disparity_shift: 86 },
+            depth_table: DepthTable {
+                depth_units_um: 100,
+                depth_clamp_min: 0,
+                depth_clamp_max: 65536,
+                disparity_shift: 86,
+            },
             laser_power_mw: Some(150.0),
         },
         provenance: vec![("generator".into(), "images_io test".into())],
@@ -170,7 +186,10 @@ fn single_depth_images_round_trip_as_png_and_npy() {
     let bytes = std::fs::read(dir.path().join("d.npy")).unwrap();
     assert_eq!(&bytes[..6], b"\x93NUMPY");
     let header = String::from_utf8_lossy(&bytes[..128]);
-    assert!(header.contains("'descr': '<u2'") && header.contains("'shape': (5, 37") && header.contains("False"), "{header}");
+    assert!(
+        header.contains("'descr': '<u2'") && header.contains("'shape': (5, 37") && header.contains("False"),
+        "{header}"
+    );
     let le: Vec<u8> = img.data.iter().flat_map(|v| v.to_le_bytes()).collect();
     assert_eq!(&bytes[bytes.len() - le.len()..], &le[..], "the data is the raw little-endian values");
 }
@@ -238,7 +257,8 @@ fn bad_depth_files_are_errors() {
     assert!(matches!(e, ImageIoError::WrongFormat { .. }) && e.to_string().contains("8-bit"), "{e}");
     let e = read_depth_image(&dir.path().join("x.tiff")).unwrap_err();
     assert!(matches!(e, ImageIoError::UnsupportedExtension { .. }), "{e:?}");
-    let e = write_depth_image(&dir.path().join("x.npy"), &DepthImage { width: 3, height: 3, data: vec![0; 8] });
+    let e =
+        write_depth_image(&dir.path().join("x.npy"), &DepthImage { width: 3, height: 3, data: vec![0; 8] });
     assert!(matches!(e, Err(ImageIoError::BufferSize { .. })));
     // A cut .npy and a cut PNG.
     let good = DepthImage { width: 20, height: 10, data: vec![1234; 200] };
@@ -338,7 +358,10 @@ fn mismatched_frames_are_not_exported() {
     let mut f = frames(&desc, 1, 9).remove(0);
     let dir = tempfile::tempdir().unwrap();
     f.depth.pop();
-    assert!(matches!(export_frame(&desc, &f, dir.path(), "a"), Err(ImageIoError::BufferSize { what: "depth", .. })));
+    assert!(matches!(
+        export_frame(&desc, &f, dir.path(), "a"),
+        Err(ImageIoError::BufferSize { what: "depth", .. })
+    ));
     let mut f = frames(&desc, 1, 9).remove(0);
     f.mask.as_mut().unwrap()[3] = 2;
     let e = export_frame(&desc, &f, dir.path(), "a").unwrap_err();

@@ -662,7 +662,7 @@ fn rgb_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u8>, &'static s
     if step < bpp * w {
         return Err("step is shorter than one row");
     }
-    if bpp == 2 && w % 2 != 0 {
+    if bpp == 2 && !w.is_multiple_of(2) {
         return Err("4:2:2 colour needs an even width");
     }
     let mut out = vec![0u8; 3 * w * h];
@@ -773,10 +773,10 @@ fn precheck(path: &Path) -> Result<Layout> {
     while fields.len() >= 4 {
         let n = u32::from_le_bytes([fields[0], fields[1], fields[2], fields[3]]) as usize;
         let Some(field) = fields.get(4..4 + n) else { break };
-        if let Some(v) = field.strip_prefix(b"index_pos=") {
-            if v.len() == 8 {
-                index_pos = Some(u64::from_le_bytes(v.try_into().expect("8 bytes")));
-            }
+        if let Some(v) = field.strip_prefix(b"index_pos=")
+            && let Ok(v) = <[u8; 8]>::try_from(v)
+        {
+            index_pos = Some(u64::from_le_bytes(v));
         }
         fields = &fields[4 + n..];
     }
@@ -1004,14 +1004,14 @@ pub fn import_bag(path: &Path) -> Result<BagImport> {
             match m {
                 MessageRecord::Connection(c) => {
                     let kind = classify_topic(c.topic);
-                    if let Some(expected) = expected_type(&kind) {
-                        if c.tp != expected {
-                            return Err(BagError::WrongType {
-                                topic: c.topic.to_string(),
-                                found: c.tp.to_string(),
-                                expected,
-                            });
-                        }
+                    if let Some(expected) = expected_type(&kind)
+                        && c.tp != expected
+                    {
+                        return Err(BagError::WrongType {
+                            topic: c.topic.to_string(),
+                            found: c.tp.to_string(),
+                            expected,
+                        });
                     }
                     conns.insert(c.id, (c.topic.to_string(), c.tp.to_string(), kind));
                 }

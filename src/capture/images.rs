@@ -180,7 +180,7 @@ pub fn view_range_z16(depth: &[u16], depth_units_um: f32, range: ViewRange) -> O
             Some((lo, hi))
         }
         ViewRange::Millimetres { near, far } => {
-            if !(depth_units_um > 0.0) {
+            if depth_units_um.is_nan() || depth_units_um <= 0.0 {
                 return None;
             }
             let to_z = |mm: f32| (mm * 1000.0 / depth_units_um).round().clamp(1.0, 65535.0) as u16;
@@ -330,14 +330,10 @@ fn check_frame(desc: &StreamDescription, frame: &Frame) -> Result<()> {
             return Err(ImageIoError::BufferSize { what, len, expected });
         }
     }
-    if let Some(m) = &frame.mask {
-        if m.len() != desc.color.pixels() {
-            return Err(ImageIoError::BufferSize {
-                what: "mask",
-                len: m.len(),
-                expected: desc.color.pixels(),
-            });
-        }
+    if let Some(m) = &frame.mask
+        && m.len() != desc.color.pixels()
+    {
+        return Err(ImageIoError::BufferSize { what: "mask", len: m.len(), expected: desc.color.pixels() });
     }
     Ok(())
 }
@@ -347,7 +343,7 @@ pub fn color_as_rgb(desc: &StreamDescription, frame: &Frame) -> Result<Vec<u8>> 
     match desc.color.format {
         PixelFormat::Rgb8 => Ok(frame.color.clone()),
         PixelFormat::Yuyv => {
-            if desc.color.width % 2 != 0 {
+            if !desc.color.width.is_multiple_of(2) {
                 return Err(ImageIoError::BadArgument(format!("YUYV width {} is odd", desc.color.width)));
             }
             let mut rgb = vec![0u8; desc.color.pixels() * 3];
@@ -732,10 +728,10 @@ pub fn import_folder(dir: &Path) -> Result<(StreamDescription, Vec<Frame>)> {
     let mut names = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(io)? {
         let entry = entry.map_err(io)?;
-        if entry.file_type().map_err(io)?.is_file() {
-            if let Some(n) = entry.file_name().to_str() {
-                names.push(n.to_string());
-            }
+        if entry.file_type().map_err(io)?.is_file()
+            && let Some(n) = entry.file_name().to_str()
+        {
+            names.push(n.to_string());
         }
     }
     names.sort();
