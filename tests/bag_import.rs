@@ -172,7 +172,7 @@ fn a_changed_byte_in_a_chunk_is_an_error() {
         let p = damaged_copy(dir.path(), "flip.bag", &b);
         let Err(e) = import_bag(&p) else { panic!("byte {pos} changed must be caught") };
         assert!(
-            matches!(e, BagError::Chunk { .. } | BagError::ChunkMessage { .. }),
+            matches!(e, BagError::Chunk { .. } | BagError::ChunkMessage { .. } | BagError::ChunkSize { .. }),
             "byte {pos}: expected a chunk error, got {e:?}"
         );
         assert!(e.to_string().contains("record"), "{e}");
@@ -202,6 +202,21 @@ fn any_changed_byte_gives_an_error_or_the_same_import() {
             assert_eq!(a, o, "byte {pos} changed the description silently");
         }
     }
+}
+
+#[test]
+fn a_crafted_chunk_size_is_refused_before_anything_is_reserved() {
+    let bytes = std::fs::read(BAG).unwrap();
+    let frames = lz4_frames(&bytes);
+    // The chunk record header sits just before its data length and LZ4 frame.
+    let at = bytes[..frames[0]].windows(5).rposition(|w| w == b"size=").unwrap() + 5;
+    let mut b = bytes.clone();
+    b[at..at + 4].copy_from_slice(&0xffff_fff0u32.to_le_bytes());
+    let dir = tempfile::tempdir().unwrap();
+    let p = damaged_copy(dir.path(), "size.bag", &b);
+    let Err(e) = import_bag(&p) else { panic!("a 4 GB chunk claim must be refused") };
+    assert!(matches!(e, BagError::ChunkSize { record: 0, .. }), "{e:?}");
+    assert!(e.to_string().contains("4294967280 decompressed bytes"), "{e}");
 }
 
 #[test]

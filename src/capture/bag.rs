@@ -126,8 +126,12 @@ pub enum BagError {
     ChunkMessage { path: PathBuf, record: usize, message: usize, source: rosbag::Error },
     #[error("{path}: index-section record {record} is damaged: {source}")]
     Index { path: PathBuf, record: usize, source: rosbag::Error },
-    #[error("message {index} on topic {topic} refers to connection {conn}, which the bag never defined")]
-    UnknownConnection { topic: String, index: usize, conn: u32 },
+    #[error("{path}: chunk-section record {record} (at byte {offset}) is damaged: {reason}")]
+    ChunkSize { path: PathBuf, record: usize, offset: u64, reason: String },
+    #[error(
+        "message {message} of chunk-section record {record} refers to connection {conn}, which the bag never defined"
+    )]
+    UnknownConnection { record: usize, message: usize, conn: u32 },
     #[error("topic {topic} carries {found}, expected {expected}")]
     WrongType { topic: String, found: String, expected: &'static str },
     /// A pure parser's error: which message type, which field, at which byte of the message.
@@ -803,14 +807,53 @@ fn precheck(path: &Path) -> Result<Layout> {
             break;
         }
         let h = read_u32_at(&mut f, path)? as u64;
-        if pos + 8 + h > index_pos {
-            break;
+        if pos + 8 + h > index_pos || h > 64 * 1024 {
+            break; // rosbag reports the damage with this record's index
         }
-        f.seek(SeekFrom::Start(pos + 4 + h)).map_err(io)?;
+        let mut header = vec![0u8; h as usize];
+        f.read_exact(&mut header).map_err(io)?;
         let d = read_u32_at(&mut f, path)? as u64;
+        if let Some(size) = claimed_chunk_size(&header) {
+            check_chunk_size(size, d).map_err(|reason| BagError::ChunkSize {
+                path: path.to_path_buf(),
+                record: record_offsets.len() - 1,
+                offset: pos,
+                reason,
+            })?;
+        }
         pos += 8 + h + d;
     }
     Ok(Layout { index_pos, record_offsets })
+}
+
+/// The `size` field (decompressed length) of a chunk record header (`op=0x05`), if it is one.
+fn claimed_chunk_size(header: &[u8]) -> Option<u64> {
+    let (mut op, mut size) = (None, None);
+    let mut fields = header;
+    while fields.len() >= 4 {
+        let n = u32::from_le_bytes([fields[0], fields[1], fields[2], fields[3]]) as usize;
+        let field = fields.get(4..4 + n)?;
+        if let Some(v) = field.strip_prefix(b"op=") {
+            op = v.first().copied();
+        } else if let Some(v) = field.strip_prefix(b"size=")
+            && let Ok(v) = <[u8; 4]>::try_from(v)
+        {
+            size = Some(u32::from_le_bytes(v) as u64);
+        }
+        fields = &fields[4 + n..];
+    }
+    if op == Some(0x05) { size } else { None }
+}
+
+/// rosbag reserves a chunk's claimed decompressed size up front; refuse claims no real chunk
+/// makes. LZ4 expands at most 255:1 (a run of 0xFF length bytes adds 255 each), and the
+/// RealSense writer keeps chunks to a few MB; 1 GiB is a generous absolute cap for bz2 too.
+fn check_chunk_size(size: u64, compressed: u64) -> std::result::Result<(), String> {
+    const CAP: u64 = 1 << 30;
+    if size > CAP || size > 256 * compressed + (1 << 20) {
+        return Err(format!("it claims {size} decompressed bytes from {compressed} compressed ones"));
+    }
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1016,17 +1059,13 @@ pub fn import_bag(path: &Path) -> Result<BagImport> {
                     conns.insert(c.id, (c.topic.to_string(), c.tp.to_string(), kind));
                 }
                 MessageRecord::MessageData(md) => {
+                    let Some((topic, _, kind)) = conns.get(&md.conn_id) else {
+                        return Err(BagError::UnknownConnection { record, message, conn: md.conn_id });
+                    };
                     let index = {
                         let n = counts.entry(md.conn_id).or_default();
                         *n += 1;
                         *n - 1
-                    };
-                    let Some((topic, _, kind)) = conns.get(&md.conn_id) else {
-                        return Err(BagError::UnknownConnection {
-                            topic: "(unknown)".to_string(),
-                            index,
-                            conn: md.conn_id,
-                        });
                     };
                     got.take(kind, topic, index, md.time, md.data)?;
                 }
@@ -1400,6 +1439,43 @@ mod tests {
         assert_eq!(nearest(&[10, 20, 30], 25), Some(1)); // tie: earlier
         assert_eq!(nearest(&[10, 20, 30], 26), Some(2));
         assert_eq!(nearest(&[10, 20, 30], 0), Some(0));
+    }
+
+    proptest::proptest! {
+        /// Whatever the bytes, the parsers return (an error or a value) and never panic.
+        #[test]
+        fn parsers_never_panic(bytes in proptest::collection::vec(proptest::num::u8::ANY, 0..400)) {
+            let _ = parse_image(&bytes);
+            let _ = parse_camera_info(&bytes);
+            let _ = parse_transform(&bytes);
+            let _ = parse_float32(&bytes);
+            let _ = parse_uint32(&bytes);
+            let _ = parse_string(&bytes);
+            let _ = parse_key_value(&bytes);
+            let _ = parse_stream_info(&bytes);
+            let _ = claimed_chunk_size(&bytes);
+        }
+
+        /// A valid image message with one byte changed either parses to an image whose data
+        /// length still equals step * height, or is an error.
+        #[test]
+        fn mutated_images_stay_consistent(pos in 0usize..200, val in proptest::num::u8::ANY) {
+            let data: Vec<u8> = (0..2 * 4 * 3).map(|i| i as u8).collect();
+            let mut msg = image_bytes(4, 3, "mono16", 8, &data);
+            let pos = pos % msg.len();
+            msg[pos] = val;
+            if let Ok(img) = parse_image(&msg) {
+                proptest::prop_assert_eq!(img.data.len() as u64, img.step as u64 * img.height as u64);
+            }
+        }
+    }
+
+    #[test]
+    fn chunk_size_cap() {
+        assert!(check_chunk_size(1_500_000, 750_000).is_ok());
+        assert!(check_chunk_size(200 << 20, 1 << 20).is_ok());
+        assert!(check_chunk_size(300 << 20, 1 << 20).is_err());
+        assert!(check_chunk_size(u32::MAX as u64, u32::MAX as u64).is_err());
     }
 
     #[test]
