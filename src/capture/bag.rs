@@ -634,13 +634,13 @@ pub fn depth_to_color_from_tf(
 }
 
 /// Depth image bytes to Z16 values (`mono16` / `16UC1`), honouring `step` and `is_bigendian`.
-fn depth_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u16>, String> {
+fn depth_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u16>, &'static str> {
     if img.encoding != "mono16" && img.encoding != "16UC1" {
-        return Err(format!("depth encoding {:?}", img.encoding));
+        return Err("depth must be mono16 or 16UC1");
     }
     let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
     if step < 2 * w {
-        return Err(format!("step {step} is shorter than a {w}-pixel 16-bit row"));
+        return Err("step is shorter than one 16-bit row");
     }
     let mut out = Vec::with_capacity(w * h);
     for row in img.data.chunks_exact(step).take(h) {
@@ -955,11 +955,7 @@ impl Collected {
                             topic: topic.to_string(),
                             index,
                             encoding: img.encoding.to_string(),
-                            what: if what.starts_with("depth encoding") {
-                                "depth must be mono16 or 16UC1"
-                            } else {
-                                "step is shorter than a row"
-                            },
+                            what,
                         })?;
                         (d, Vec::new())
                     }
