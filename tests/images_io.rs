@@ -140,7 +140,7 @@ fn export_then_import_is_bit_exact() {
         assert!(a == b, "frame {} differs after the round trip", b.counter);
     }
     let mut d = back_desc.clone();
-    assert_eq!(d.provenance.pop().map(|(k, _)| k), Some("source".to_string()));
+    assert_eq!(d.provenance.pop().map(|(k, _)| k), Some("imported_from".to_string()));
     assert_eq!(d, desc);
 }
 

@@ -30,7 +30,8 @@
 //! optionally `<stem>_mask.png`, plus one TOML description (`capture.toml`, or the folder's only
 //! `*.toml`), schema in [`FolderDescription`]. Frames are ordered by stem, byte-wise (so number
 //! your stems with leading zeros, as [`frame_stem`] does). Frame `i` gets `counter = i` and
-//! `device_timestamp_us = round(i * 1e6 / fps)`; `host_timestamp_us` is 0. Other files
+//! `device_timestamp_us = round(i * 1e6 / fps)`; `host_timestamp_us` is 0; the description's
+//! provenance gets `imported_from = "image folder <dir>"` appended. Other files
 //! (`*_depth_view.png`, notes) are ignored. [`write_folder_description`] writes the TOML for a
 //! description, so export followed by import gives the frames back bit for bit.
 //!
@@ -677,7 +678,7 @@ pub fn parse_folder_description(text: &str, path: &Path) -> Result<StreamDescrip
 /// Writes `dir/capture.toml` describing `desc` in the [`FolderDescription`] schema; returns its
 /// path. With [`export_frame`] this makes a folder that [`import_folder`] reads back.
 pub fn write_folder_description(desc: &StreamDescription, dir: &Path) -> Result<PathBuf> {
-    let text = toml::to_string_pretty(&FolderDescription::from_description(desc))?;
+    let text = toml::to_string(&FolderDescription::from_description(desc))?;
     let path = dir.join(DESCRIPTION_FILE);
     std::fs::write(&path, text).map_err(|source| ImageIoError::Io { path: path.clone(), source })?;
     Ok(path)
@@ -817,7 +818,7 @@ pub fn import_folder(dir: &Path) -> Result<(StreamDescription, Vec<Frame>)> {
             metadata: None,
         });
     }
-    desc.provenance.push(("source".to_string(), format!("image folder {}", dir.display())));
+    desc.provenance.push(("imported_from".to_string(), format!("image folder {}", dir.display())));
     Ok((desc, frames))
 }
 
