@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use brickseg::capture::bag::{BagError, BagImport, import_bag};
+use brickseg::capture::bag::{BagError, BagImport, import_bag, scan_bag};
 use brickseg::frame::{DistortionModel, PixelFormat, UsbSpeed};
 
 const BAG: &str =
@@ -119,6 +119,58 @@ fn real_recording_values_match_its_readme() {
     assert_eq!(d.provenance_value("bag.device.Product Id"), Some("0B07"));
     assert_eq!(d.provenance_value("bag.timestamp_domain"), Some("Hardware Clock"));
     assert_eq!(d.settings.laser_power_mw, Some(150.0));
+}
+
+#[derive(Debug)]
+enum SinkError {
+    Bag(BagError),
+    Full,
+}
+
+impl From<BagError> for SinkError {
+    fn from(e: BagError) -> Self {
+        SinkError::Bag(e)
+    }
+}
+
+#[test]
+fn scanning_then_streaming_gives_the_same_frames() {
+    let whole = import_real();
+    let scan = scan_bag(Path::new(BAG)).unwrap();
+    assert_eq!(scan.len(), 2);
+    assert_eq!(scan.description, whole.description);
+    assert_eq!(scan.pairing, whole.pairing);
+    let mut got = Vec::new();
+    scan.for_each_frame(|f, p| {
+        got.push((f, p.clone()));
+        Ok::<(), BagError>(())
+    })
+    .unwrap();
+    assert_eq!(got.len(), 2);
+    for ((f, p), (wf, wp)) in got.iter().zip(whole.frames.iter().zip(&whole.pairing)) {
+        assert!(f == wf, "streamed frame {} differs", f.counter);
+        assert_eq!(p, wp);
+    }
+
+    // The caller's error stops the pass at once and comes back as it was.
+    let mut calls = 0;
+    let r = scan.for_each_frame(|_, _| {
+        calls += 1;
+        Err(SinkError::Full)
+    });
+    assert!(matches!(r, Err(SinkError::Full)), "{r:?}");
+    assert_eq!(calls, 1);
+
+    // A file damaged between the scan and the decoding pass is reported, not decoded.
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(BAG).unwrap();
+    let p = damaged_copy(dir.path(), "later.bag", &bytes);
+    let scan = scan_bag(&p).unwrap();
+    let mut b = bytes.clone();
+    b[lz4_frames(&bytes)[1] + 3000] ^= 1;
+    std::fs::write(&p, &b).unwrap();
+    let r = scan.for_each_frame(|_, _| Ok::<(), SinkError>(()));
+    assert!(matches!(r, Err(SinkError::Bag(BagError::Chunk { record, .. })) if record > 0), "{r:?}");
 }
 
 fn damaged_copy(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {

@@ -66,7 +66,12 @@
 //! so a flipped byte in a chunk is reported by the decompressor. Errors name the chunk-section
 //! record and its byte offset, or the topic and message index.
 //!
-//! Known limit: the whole recording is decoded into memory (about 1.4 MB per 640x480 frame pair).
+//! # Memory
+//! [`import_bag`] returns every frame in memory (about 1.5 MB per 640x480 frame pair). For real
+//! sessions (minutes at 30 fps are gigabytes) use [`scan_bag`], which reads everything but the
+//! pixels and builds the description and frame plan, then [`BagScan::for_each_frame`], which
+//! decompresses the chunks a second time and hands out each frame as soon as its two images are
+//! decoded, holding only images that wait for a partner.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -634,14 +639,19 @@ pub fn depth_to_color_from_tf(
 }
 
 /// Depth image bytes to Z16 values (`mono16` / `16UC1`), honouring `step` and `is_bigendian`.
-fn depth_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u16>, &'static str> {
+fn check_depth_encoding(img: &RosImage<'_>) -> std::result::Result<(), &'static str> {
     if img.encoding != "mono16" && img.encoding != "16UC1" {
         return Err("depth must be mono16 or 16UC1");
     }
-    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
-    if step < 2 * w {
+    if (img.step as u64) < 2 * img.width as u64 {
         return Err("step is shorter than one 16-bit row");
     }
+    Ok(())
+}
+
+fn depth_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u16>, &'static str> {
+    check_depth_encoding(img)?;
+    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
     let mut out = Vec::with_capacity(w * h);
     for row in img.data.chunks_exact(step).take(h) {
         let px = row[..2 * w].chunks_exact(2);
@@ -655,8 +665,9 @@ fn depth_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u16>, &'stati
 }
 
 /// Colour image bytes to tightly packed RGB8 (see the module docs for the encodings).
-fn rgb_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u8>, &'static str> {
-    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+/// Bytes per pixel of a supported colour encoding, after checking step and width.
+fn check_color_encoding(img: &RosImage<'_>) -> std::result::Result<usize, &'static str> {
+    let (w, step) = (img.width as usize, img.step as usize);
     let bpp = match img.encoding {
         "rgb8" | "bgr8" => 3,
         "rgba8" | "bgra8" => 4,
@@ -669,6 +680,12 @@ fn rgb_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u8>, &'static s
     if bpp == 2 && !w.is_multiple_of(2) {
         return Err("4:2:2 colour needs an even width");
     }
+    Ok(bpp)
+}
+
+fn rgb_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u8>, &'static str> {
+    let bpp = check_color_encoding(img)?;
+    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
     let mut out = vec![0u8; 3 * w * h];
     for (row, dst) in img.data.chunks_exact(step).take(h).zip(out.chunks_exact_mut(3 * w)) {
         let src = &row[..bpp * w];
@@ -857,10 +874,11 @@ fn check_chunk_size(size: u64, compressed: u64) -> std::result::Result<(), Strin
 }
 
 // ---------------------------------------------------------------------------------------------
-// The importer.
+// The importer: a scan (everything but pixels), then a decoding pass.
 // ---------------------------------------------------------------------------------------------
 
-struct RawImage {
+/// One image as the scan sees it: where it sits and when it was taken, without its pixels.
+struct ImageInfo {
     /// 0-based position among this stream's images, in file order.
     index: usize,
     stamp_ns: u64,
@@ -868,8 +886,6 @@ struct RawImage {
     bag_time: u64,
     width: u32,
     height: u32,
-    depth: Vec<u16>,
-    rgb: Vec<u8>,
     depth_units: Option<f32>,
 }
 
@@ -883,7 +899,7 @@ struct Collected {
     stream_fps: BTreeMap<BagStream, u32>,
     camera_info: BTreeMap<BagStream, (String, Intrinsics)>,
     tf: BTreeMap<BagStream, (u32, RosTransform)>,
-    images: BTreeMap<BagStream, Vec<RawImage>>,
+    images: BTreeMap<BagStream, Vec<ImageInfo>>,
     /// (stream, bag time of the message) -> metadata pairs.
     metadata: BTreeMap<(BagStream, u64), Vec<(String, String)>>,
     image_topic: BTreeMap<BagStream, String>,
@@ -891,6 +907,29 @@ struct Collected {
 
 fn in_msg(topic: &str, index: usize) -> impl Fn(BagError) -> BagError + '_ {
     move |e| BagError::InMessage { topic: topic.to_string(), index, source: Box::new(e) }
+}
+
+/// Parses an image message and checks its size against brickseg's limits.
+fn checked_image<'a>(topic: &str, index: usize, data: &'a [u8]) -> Result<RosImage<'a>> {
+    let img = parse_image(data).map_err(in_msg(topic, index))?;
+    if img.width == 0 || img.height == 0 || img.width > MAX_DIMENSION || img.height > MAX_DIMENSION {
+        return Err(BagError::BadImage {
+            topic: topic.to_string(),
+            index,
+            reason: format!("{}x{} is outside 1..={MAX_DIMENSION} per side", img.width, img.height),
+        });
+    }
+    Ok(img)
+}
+
+fn unsupported(topic: &str, index: usize, img: &RosImage<'_>) -> impl Fn(&'static str) -> BagError {
+    let (topic, encoding) = (topic.to_string(), img.encoding.to_string());
+    move |what| BagError::UnsupportedEncoding {
+        topic: topic.clone(),
+        index,
+        encoding: encoding.clone(),
+        what,
+    }
 }
 
 impl Collected {
@@ -937,49 +976,22 @@ impl Collected {
                 self.metadata.entry((*stream, bag_time)).or_default().push((k.to_string(), v.to_string()));
             }
             TopicKind::ImageData { stream, .. } => {
-                let img = parse_image(data).map_err(wrap)?;
-                let bad = |reason: String| BagError::BadImage { topic: topic.to_string(), index, reason };
-                if img.width == 0
-                    || img.height == 0
-                    || img.width > MAX_DIMENSION
-                    || img.height > MAX_DIMENSION
-                {
-                    return Err(bad(format!(
-                        "{}x{} is outside 1..={MAX_DIMENSION} per side",
-                        img.width, img.height
-                    )));
+                let img = checked_image(topic, index, data)?;
+                // Check the encoding now so a bad one is reported before any frame is produced.
+                match stream {
+                    BagStream::Depth => check_depth_encoding(&img),
+                    BagStream::Color => check_color_encoding(&img).map(|_| ()),
                 }
-                let (depth, rgb) = match stream {
-                    BagStream::Depth => {
-                        let d = depth_from_image(&img).map_err(|what| BagError::UnsupportedEncoding {
-                            topic: topic.to_string(),
-                            index,
-                            encoding: img.encoding.to_string(),
-                            what,
-                        })?;
-                        (d, Vec::new())
-                    }
-                    BagStream::Color => {
-                        let c = rgb_from_image(&img).map_err(|what| BagError::UnsupportedEncoding {
-                            topic: topic.to_string(),
-                            index,
-                            encoding: img.encoding.to_string(),
-                            what,
-                        })?;
-                        (Vec::new(), c)
-                    }
-                };
+                .map_err(unsupported(topic, index, &img))?;
                 self.image_topic.entry(*stream).or_insert_with(|| topic.to_string());
                 let list = self.images.entry(*stream).or_default();
-                list.push(RawImage {
+                list.push(ImageInfo {
                     index: list.len(),
                     stamp_ns: img.header.stamp_ns,
                     seq: img.header.seq,
                     bag_time,
                     width: img.width,
                     height: img.height,
-                    depth,
-                    rgb,
                     depth_units: img.depth_units,
                 });
             }
@@ -989,10 +1001,10 @@ impl Collected {
     }
 }
 
-/// Imports a RealSense `.bag`: see the module docs for what is read from where, how depth and
-/// colour are paired, and which errors can come back. The description passes
-/// [`StreamDescription::validate`].
-pub fn import_bag(path: &Path) -> Result<BagImport> {
+/// Opens a bag after [`precheck`], and checks that its index section is complete: it must hold
+/// the header's `conn_count` connection and `chunk_count` chunk-info records (the index is not
+/// needed for reading, but walking it tells a cut or damaged tail).
+fn open(path: &Path) -> Result<(Layout, RosBag)> {
     let layout = precheck(path)?;
     let bag = RosBag::new(path).map_err(|e| {
         if e.kind() == std::io::ErrorKind::InvalidData {
@@ -1001,9 +1013,6 @@ pub fn import_bag(path: &Path) -> Result<BagImport> {
             BagError::Io { path: path.to_path_buf(), source: e }
         }
     })?;
-
-    // The index section is not needed for reading, but walking it tells a cut or damaged tail:
-    // it must hold the header's conn_count connection and chunk_count chunk-info records.
     let (mut n_conn, mut n_chunk_info) = (0u32, 0u32);
     for (record, r) in bag.index_records().enumerate() {
         match r {
@@ -1024,10 +1033,20 @@ pub fn import_bag(path: &Path) -> Result<BagImport> {
             ),
         });
     }
+    Ok((layout, bag))
+}
 
-    let mut conns: BTreeMap<u32, (String, String, TopicKind)> = BTreeMap::new();
-    let mut counts: BTreeMap<u32, usize> = BTreeMap::new();
-    let mut got = Collected::default();
+/// Visits every message of the chunk section in file order with its topic's kind, the topic,
+/// the message's 0-based index on that topic, its bag time and its bytes. Connection records
+/// are checked against the message type each known topic must carry.
+fn walk<E: From<BagError>>(
+    path: &Path,
+    layout: &Layout,
+    bag: &RosBag,
+    mut visit: impl FnMut(&TopicKind, &str, usize, u64, &[u8]) -> std::result::Result<(), E>,
+) -> std::result::Result<(), E> {
+    let mut conns: BTreeMap<u32, (String, TopicKind)> = BTreeMap::new();
+    let mut counts: BTreeMap<String, usize> = BTreeMap::new();
     for (record, rec) in bag.chunk_records().enumerate() {
         let offset = layout.record_offsets.get(record).copied().unwrap_or(layout.index_pos);
         let rec =
@@ -1050,32 +1069,243 @@ pub fn import_bag(path: &Path) -> Result<BagImport> {
                             topic: c.topic.to_string(),
                             found: c.tp.to_string(),
                             expected,
-                        });
+                        }
+                        .into());
                     }
-                    conns.insert(c.id, (c.topic.to_string(), c.tp.to_string(), kind));
+                    conns.insert(c.id, (c.topic.to_string(), kind));
                 }
                 MessageRecord::MessageData(md) => {
-                    let Some((topic, _, kind)) = conns.get(&md.conn_id) else {
-                        return Err(BagError::UnknownConnection { record, message, conn: md.conn_id });
+                    let Some((topic, kind)) = conns.get(&md.conn_id) else {
+                        return Err(BagError::UnknownConnection { record, message, conn: md.conn_id }.into());
                     };
-                    let index = {
-                        let n = counts.entry(md.conn_id).or_default();
-                        *n += 1;
-                        *n - 1
-                    };
-                    got.take(kind, topic, index, md.time, md.data)?;
+                    // Counted per topic: a bag may hold several connections for one topic.
+                    let n = counts.entry(topic.clone()).or_default();
+                    let index = *n;
+                    *n += 1;
+                    visit(kind, topic, index, md.time, md.data)?;
                 }
             }
         }
     }
+    Ok(())
+}
+
+/// Puts frames together during the decoding pass. Images arrive in file order per stream; a
+/// frame is ready once its depth image and its colour image have both arrived, and frames leave
+/// in plan order. A colour image is kept only until the last frame that uses it has left, so
+/// memory holds just the images waiting for a partner.
+struct Assembler {
+    /// For each output position: (depth image index, colour image index).
+    plan: Vec<(usize, usize)>,
+    position_of_depth: Vec<usize>,
+    last_use: Vec<Option<usize>>,
+    depth_buf: BTreeMap<usize, Vec<u16>>,
+    color_buf: BTreeMap<usize, Vec<u8>>,
+    depth_seen: usize,
+    color_seen: usize,
+    next: usize,
+}
+
+impl Assembler {
+    fn new(plan: Vec<(usize, usize)>, color_images: usize) -> Self {
+        let mut position_of_depth = vec![usize::MAX; plan.len()];
+        let mut last_use = vec![None; color_images];
+        for (p, &(d, c)) in plan.iter().enumerate() {
+            if let Some(slot) = position_of_depth.get_mut(d) {
+                *slot = p;
+            }
+            if let Some(slot) = last_use.get_mut(c) {
+                *slot = Some(p);
+            }
+        }
+        Assembler {
+            plan,
+            position_of_depth,
+            last_use,
+            depth_buf: BTreeMap::new(),
+            color_buf: BTreeMap::new(),
+            depth_seen: 0,
+            color_seen: 0,
+            next: 0,
+        }
+    }
+
+    /// The next depth image in file order.
+    fn depth(&mut self, data: Vec<u16>) -> std::result::Result<(), String> {
+        let p = *self
+            .position_of_depth
+            .get(self.depth_seen)
+            .ok_or_else(|| format!("more than {} depth images", self.position_of_depth.len()))?;
+        self.depth_seen += 1;
+        self.depth_buf.insert(p, data);
+        Ok(())
+    }
+
+    /// Whether any frame uses the next colour image (if not, it need not be decoded).
+    fn color_needed(&self) -> bool {
+        self.last_use.get(self.color_seen).copied().flatten().is_some()
+    }
+
+    /// The next colour image in file order: `Some` when [`Self::color_needed`], else `None`.
+    fn color(&mut self, data: Option<Vec<u8>>) {
+        if let Some(d) = data {
+            self.color_buf.insert(self.color_seen, d);
+        }
+        self.color_seen += 1;
+    }
+
+    /// The next ready frame: (output position, depth, colour).
+    fn pop(&mut self) -> Option<(usize, Vec<u16>, Vec<u8>)> {
+        let &(_, c) = self.plan.get(self.next)?;
+        if !self.depth_buf.contains_key(&self.next) || !self.color_buf.contains_key(&c) {
+            return None;
+        }
+        let p = self.next;
+        let depth = self.depth_buf.remove(&p)?;
+        let color = if self.last_use[c] == Some(p) {
+            self.color_buf.remove(&c)?
+        } else {
+            self.color_buf.get(&c)?.clone()
+        };
+        self.next += 1;
+        Some((p, depth, color))
+    }
+
+    /// Checks every frame left and every image arrived.
+    fn finish(&self) -> std::result::Result<(), String> {
+        if self.next != self.plan.len() || self.color_seen != self.last_use.len() {
+            return Err(format!(
+                "{} of {} frames assembled, {} of {} colour images seen",
+                self.next,
+                self.plan.len(),
+                self.color_seen,
+                self.last_use.len()
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The frame plan: depth images in header-stamp order (stable), each with the colour image of
+/// nearest stamp (ties to the earlier image). Returns (depth index, colour index) pairs;
+/// empty when either list is.
+pub fn plan_pairs(depth_stamps: &[u64], color_stamps: &[u64]) -> Vec<(usize, usize)> {
+    let mut order: Vec<usize> = (0..depth_stamps.len()).collect();
+    order.sort_by_key(|&i| depth_stamps[i]);
+    order.into_iter().filter_map(|d| Some((d, nearest(color_stamps, depth_stamps[d])?))).collect()
+}
+
+/// What the output frame at one position is made of, besides its pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Planned {
+    counter: u64,
+    device_timestamp_us: u64,
+    host_timestamp_us: u64,
+}
+
+/// A scanned bag: its description and frame plan, read without keeping any pixels. Frames are
+/// decoded by [`BagScan::for_each_frame`], a second pass that holds only the few images waiting
+/// for their partner, so recordings far larger than memory can be converted.
+#[derive(Debug, Clone)]
+pub struct BagScan {
+    path: PathBuf,
+    /// As in [`BagImport::description`].
+    pub description: StreamDescription,
+    /// One entry per output frame, in output order (depth-timestamp order).
+    pub pairing: Vec<FramePairing>,
+    plan: Vec<Planned>,
+    color_images: usize,
+}
+
+/// Scans a RealSense `.bag` (first pass): checks the file, reads every message except the
+/// pixels, builds the description and pairs the images (module docs). Every image message is
+/// parsed and its encoding checked, so [`BagScan::for_each_frame`] fails only if the file is
+/// changed or damaged in between.
+pub fn scan_bag(path: &Path) -> Result<BagScan> {
+    let (layout, bag) = open(path)?;
+    let mut got = Collected::default();
+    walk(path, &layout, &bag, |kind, topic, index, t, data| got.take(kind, topic, index, t, data))?;
     assemble(path, got)
 }
 
-fn assemble(path: &Path, mut got: Collected) -> Result<BagImport> {
+impl BagScan {
+    /// Number of frames [`BagScan::for_each_frame`] delivers.
+    pub fn len(&self) -> usize {
+        self.pairing.len()
+    }
+
+    /// Whether there are no frames (never the case for a scan that succeeded).
+    pub fn is_empty(&self) -> bool {
+        self.pairing.is_empty()
+    }
+
+    /// Decodes the frames (second pass) and hands each to `on_frame` in order, with its
+    /// pairing. Stops at the first error, the callback's included; `E` is the caller's error
+    /// type (`BagError` itself, or e.g. `anyhow::Error`).
+    pub fn for_each_frame<E: From<BagError>>(
+        &self,
+        mut on_frame: impl FnMut(Frame, &FramePairing) -> std::result::Result<(), E>,
+    ) -> std::result::Result<(), E> {
+        let (layout, bag) = open(&self.path)?;
+        let plan = self.pairing.iter().map(|p| (p.depth_index, p.color_index)).collect();
+        let mut asm = Assembler::new(plan, self.color_images);
+        let changed = |what: String| {
+            BagError::Inconsistent(format!("{} changed since it was scanned: {what}", self.path.display()))
+        };
+        walk(&self.path, &layout, &bag, |kind, topic, index, _, data| -> std::result::Result<(), E> {
+            let TopicKind::ImageData { stream, .. } = kind else { return Ok(()) };
+            let img = checked_image(topic, index, data)?;
+            match stream {
+                BagStream::Depth => asm
+                    .depth(depth_from_image(&img).map_err(unsupported(topic, index, &img))?)
+                    .map_err(changed)?,
+                BagStream::Color => {
+                    let rgb = if asm.color_needed() {
+                        Some(rgb_from_image(&img).map_err(unsupported(topic, index, &img))?)
+                    } else {
+                        None
+                    };
+                    asm.color(rgb);
+                }
+            }
+            while let Some((p, depth, color)) = asm.pop() {
+                let pl = self.plan[p];
+                let frame = Frame {
+                    counter: pl.counter,
+                    device_timestamp_us: pl.device_timestamp_us,
+                    host_timestamp_us: pl.host_timestamp_us,
+                    depth,
+                    color,
+                    mask: None,
+                    metadata: None,
+                };
+                on_frame(frame, &self.pairing[p])?;
+            }
+            Ok(())
+        })?;
+        asm.finish().map_err(|what| E::from(changed(what)))
+    }
+}
+
+/// Imports a RealSense `.bag` into memory: [`scan_bag`] then [`BagScan::for_each_frame`]. See
+/// the module docs for what is read from where, how depth and colour are paired, and which
+/// errors can come back. The description passes [`StreamDescription::validate`]. For long
+/// recordings use the two steps directly and write each frame out as it comes.
+pub fn import_bag(path: &Path) -> Result<BagImport> {
+    let scan = scan_bag(path)?;
+    let mut frames = Vec::with_capacity(scan.len());
+    scan.for_each_frame(|f, _| {
+        frames.push(f);
+        Ok::<(), BagError>(())
+    })?;
+    Ok(BagImport { description: scan.description, frames, pairing: scan.pairing })
+}
+
+fn assemble(path: &Path, mut got: Collected) -> Result<BagScan> {
     let depth_topic = "/device_0/sensor_0/Depth_0/image/data";
     let color_topic = "/device_0/sensor_1/Color_0/image/data";
     let missing = |what, topic: &str| BagError::Missing { what, topic: topic.to_string() };
-    let mut depth_imgs =
+    let depth_imgs =
         got.images.remove(&BagStream::Depth).ok_or_else(|| missing("depth image", depth_topic))?;
     let color_imgs =
         got.images.remove(&BagStream::Color).ok_or_else(|| missing("colour image", color_topic))?;
@@ -1149,14 +1379,12 @@ fn assemble(path: &Path, mut got: Collected) -> Result<BagImport> {
         usb_speed: usb_speed(info("Usb Type Descriptor")),
     };
 
-    depth_imgs.sort_by_key(|im| im.stamp_ns);
-    let color_order: Vec<u64> = color_imgs.iter().map(|c| c.stamp_ns).collect();
-    let mut frames = Vec::with_capacity(depth_imgs.len());
+    let depth_stamps: Vec<u64> = depth_imgs.iter().map(|d| d.stamp_ns).collect();
+    let color_stamps: Vec<u64> = color_imgs.iter().map(|c| c.stamp_ns).collect();
+    let mut plan = Vec::with_capacity(depth_imgs.len());
     let mut pairing = Vec::with_capacity(depth_imgs.len());
-    for d in &depth_imgs {
-        // `color_imgs` is not empty (checked above), so there is a nearest one.
-        let ci = nearest(&color_order, d.stamp_ns).unwrap_or(0);
-        let c = &color_imgs[ci];
+    for (di, ci) in plan_pairs(&depth_stamps, &color_stamps) {
+        let (d, c) = (&depth_imgs[di], &color_imgs[ci]);
         let depth_metadata = got.metadata.get(&(BagStream::Depth, d.bag_time)).cloned().unwrap_or_default();
         let color_metadata = got.metadata.get(&(BagStream::Color, c.bag_time)).cloned().unwrap_or_default();
         let host_timestamp_us = depth_metadata
@@ -1166,14 +1394,10 @@ fn assemble(path: &Path, mut got: Collected) -> Result<BagImport> {
             .filter(|v| v.is_finite() && *v >= 0.0)
             .map(|ms| (ms * 1000.0).round() as u64)
             .unwrap_or(0);
-        frames.push(Frame {
+        plan.push(Planned {
             counter: d.seq as u64,
             device_timestamp_us: ns_to_us(d.stamp_ns),
             host_timestamp_us,
-            depth: d.depth.clone(),
-            color: c.rgb.clone(),
-            mask: None,
-            metadata: None,
         });
         pairing.push(FramePairing {
             depth_index: d.index,
@@ -1253,7 +1477,7 @@ fn assemble(path: &Path, mut got: Collected) -> Result<BagImport> {
         provenance,
     };
     description.validate().map_err(BagError::Inconsistent)?;
-    Ok(BagImport { description, frames, pairing })
+    Ok(BagScan { path: path.to_path_buf(), description, pairing, plan, color_images: color_imgs.len() })
 }
 
 /// Index of the value in `stamps` nearest to `t` (ties go to the earlier index); `None` if empty.
@@ -1464,6 +1688,61 @@ mod tests {
                 proptest::prop_assert_eq!(img.data.len() as u64, img.step as u64 * img.height as u64);
             }
         }
+    }
+
+    proptest::proptest! {
+        /// The streaming assembler, fed the images in any interleaving of the two streams (each
+        /// in file order), gives exactly the frames the in-memory pairing would; and the plan
+        /// has every depth image once, in stamp order, each with a nearest colour image.
+        #[test]
+        fn assembler_matches_the_in_memory_pairing(
+            depth_stamps in proptest::collection::vec(0u64..1000, 1..12),
+            color_stamps in proptest::collection::vec(0u64..1000, 1..12),
+            interleave in proptest::collection::vec(proptest::bool::ANY, 0..30),
+        ) {
+            let plan = plan_pairs(&depth_stamps, &color_stamps);
+            let depth_data = |i: usize| vec![i as u16; 3];
+            let color_data = |i: usize| vec![i as u8; 2];
+            let mut asm = Assembler::new(plan.clone(), color_stamps.len());
+            let mut out = Vec::new();
+            let (mut di, mut ci, mut k) = (0, 0, 0);
+            while di < depth_stamps.len() || ci < color_stamps.len() {
+                let depth_next = ci == color_stamps.len()
+                    || (di < depth_stamps.len() && interleave.get(k).copied().unwrap_or(true));
+                k += 1;
+                if depth_next {
+                    asm.depth(depth_data(di)).unwrap();
+                    di += 1;
+                } else {
+                    let d = asm.color_needed().then(|| color_data(ci));
+                    asm.color(d);
+                    ci += 1;
+                }
+                while let Some(f) = asm.pop() {
+                    out.push(f);
+                }
+            }
+            asm.finish().unwrap();
+            let want: Vec<_> =
+                plan.iter().enumerate().map(|(p, &(d, c))| (p, depth_data(d), color_data(c))).collect();
+            proptest::prop_assert_eq!(out, want);
+            proptest::prop_assert_eq!(plan.len(), depth_stamps.len());
+            for w in plan.windows(2) {
+                proptest::prop_assert!(depth_stamps[w[0].0] <= depth_stamps[w[1].0]);
+            }
+            for &(d, c) in &plan {
+                let best = color_stamps.iter().map(|cs| cs.abs_diff(depth_stamps[d])).min().unwrap();
+                proptest::prop_assert_eq!(color_stamps[c].abs_diff(depth_stamps[d]), best);
+            }
+        }
+    }
+
+    #[test]
+    fn assembler_reports_extra_and_missing_images() {
+        let mut asm = Assembler::new(vec![(0, 0)], 1);
+        asm.depth(vec![1]).unwrap();
+        assert!(asm.depth(vec![2]).is_err());
+        assert!(asm.finish().is_err()); // the colour image never came
     }
 
     #[test]
