@@ -145,6 +145,25 @@ fn export_then_import_is_bit_exact() {
 }
 
 #[test]
+fn jpeg_colour_imports() {
+    let desc = description(PixelFormat::Rgb8, 32, 24, 40, 30);
+    let mut f = frames(&desc, 1, 2).remove(0);
+    f.mask = None;
+    // A smooth colour image survives JPEG closely; random noise would not.
+    f.color = (0..40 * 30).flat_map(|i| [(i % 40 * 6) as u8, (i / 40 * 8) as u8, 128]).collect();
+    let dir = tempfile::tempdir().unwrap();
+    export_frame(&desc, &f, dir.path(), "j").unwrap();
+    write_folder_description(&desc, dir.path()).unwrap();
+    let png = dir.path().join("j_color.png");
+    image::open(&png).unwrap().save(dir.path().join("j_color.jpg")).unwrap();
+    std::fs::remove_file(&png).unwrap();
+    let (_, back) = import_folder(dir.path()).unwrap();
+    assert!(back[0].depth == f.depth);
+    let worst = back[0].color.iter().zip(&f.color).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+    assert!(worst < 40, "JPEG colour is off by {worst}");
+}
+
+#[test]
 fn yuyv_colour_is_exported_as_rgb() {
     let desc = description(PixelFormat::Yuyv, 64, 48, 64, 48);
     let mut f = frames(&desc, 1, 7).remove(0);
