@@ -1410,7 +1410,29 @@ fn assemble(path: &Path, mut got: Collected) -> Result<BagScan> {
         });
     }
 
-    let fps = |s| got.stream_fps.get(&s).copied().unwrap_or(0);
+    // Nominal rate from the stream's StreamInfo; failing that, the first image's "Actual Fps"
+    // metadata (librealsense writes both); a rate is needed to replay at the recorded pace.
+    let actual_fps = |s: BagStream, first_bag_time: Option<u64>| {
+        let md = got.metadata.get(&(s, first_bag_time?))?;
+        md.iter().find(|(k, _)| k == "Actual Fps")?.1.parse::<u32>().ok()
+    };
+    let mut rates = [0u32; 2];
+    for (slot, s, first) in [
+        (0, BagStream::Depth, depth_imgs.first().map(|d| d.bag_time)),
+        (1, BagStream::Color, color_imgs.first().map(|c| c.bag_time)),
+    ] {
+        rates[slot] = got
+            .stream_fps
+            .get(&s)
+            .copied()
+            .filter(|&f| f > 0)
+            .or_else(|| actual_fps(s, first))
+            .filter(|&f| f > 0)
+            .ok_or_else(|| {
+                BagError::Inconsistent(format!("the {} stream's frame rate is recorded nowhere", s.name()))
+            })?;
+    }
+    let fps = |s| if s == BagStream::Depth { rates[0] } else { rates[1] };
     let mut provenance = vec![(
         "source".to_string(),
         format!("RealSense bag {}", path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()),
