@@ -101,13 +101,23 @@ fn chain_matches_and_counts_agree_with_manifest() {
     for (m, a, fg, removed, bg, filled) in cases {
         let (w, h, input) = mask(&format!("{m}_input.npy"));
         let (_, _, want) = mask(&format!("{m}_chain_close_rect5_A{a}.npy"));
-        let cfg = PostprocessConfig { kernel: KernelShape::Rect, kernel_size: 5, min_island_area: a, min_hole_area: a };
+        let cfg = PostprocessConfig {
+            kernel: KernelShape::Rect,
+            kernel_size: 5,
+            min_island_area: a,
+            min_hole_area: a,
+        };
         let mut p = Postprocessor::new(cfg).unwrap();
         let mut got = vec![0u8; w * h];
         let r = p.process(w, h, &input, &mut got).unwrap();
         assert_eq!(count_diff(&got, &want), 0, "{m} chain A{a}");
         assert_eq!(
-            (r.islands.components, r.islands.changed_components, r.holes.components, r.holes.changed_components),
+            (
+                r.islands.components,
+                r.islands.changed_components,
+                r.holes.components,
+                r.holes.changed_components
+            ),
             (fg, removed, bg, filled),
             "{m} chain A{a} counts"
         );
@@ -144,4 +154,79 @@ fn labelling_stats_equal_connected_components_with_stats() {
     ws.label(w, h, &input, Target::Mortar, &mut c).unwrap();
     check_components(&c, "bg");
     assert_eq!(c.count() + 1, 2533);
+}
+
+/// The command-line layer (`src/cli/postprocess.rs`), compiled here until the lead wires it
+/// into the binary, run on the reference masks through real PNG files.
+#[path = "../src/cli/postprocess.rs"]
+mod cli_postprocess;
+
+#[test]
+fn cli_postprocess_round_trips_png_and_matches_opencv_chain() {
+    use cli_postprocess::{BrickValue, PostprocessArgs, read_mask_png, run_postprocess, write_mask_png};
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h, input) = mask("mask_b_input.npy");
+    let (_, _, want) = mask("mask_b_chain_close_rect5_A50.npy");
+    let inp = dir.path().join("in.png");
+    write_mask_png(&inp, w, h, &input, BrickValue::Full).unwrap();
+    let cfg = dir.path().join("pp.toml");
+    std::fs::write(&cfg, "kernel = \"rect\"\nkernel_size = 5\nmin_island_area = 50\nmin_hole_area = 50\n")
+        .unwrap();
+    let out = dir.path().join("out.png");
+    run_postprocess(PostprocessArgs {
+        input: inp.clone(),
+        out: out.clone(),
+        config: Some(cfg),
+        kernel: None,
+        kernel_size: None,
+        min_island_area: None,
+        min_hole_area: None,
+        brick_value: BrickValue::One,
+    })
+    .unwrap();
+    let raw = image::open(&out).unwrap().into_luma8().into_raw();
+    assert!(raw.iter().all(|&v| v <= 1), "--brick-value 1 writes 0/1");
+    let (w2, h2, got) = read_mask_png(&out).unwrap();
+    assert_eq!((w2, h2), (w, h));
+    assert_eq!(count_diff(&got, &want), 0);
+    // A grey level is refused with its position.
+    let grey = dir.path().join("grey.png");
+    let mut px = vec![0u8; 6];
+    px[4] = 128;
+    image::GrayImage::from_raw(3, 2, px).unwrap().save(&grey).unwrap();
+    let e = read_mask_png(&grey).unwrap_err().to_string();
+    assert!(e.contains("value 128 at (x 1, y 1)"), "{e}");
+}
+
+#[test]
+fn cli_fuse_majority_of_three_with_confidence() {
+    use cli_postprocess::{BrickValue, FuseArgs, read_mask_png, run_fuse, write_mask_png};
+    let dir = tempfile::tempdir().unwrap();
+    // Three 4x1 masks; equal weights: 2 of 3 = 170 > 140 is brick, 1 of 3 = 85 is not.
+    let ms = [[1u8, 1, 0, 0], [1, 0, 1, 0], [1, 1, 0, 0]];
+    let paths: Vec<_> = (0..3).map(|i| dir.path().join(format!("m{i}.png"))).collect();
+    for (p, m) in paths.iter().zip(&ms) {
+        write_mask_png(p, 4, 1, m, BrickValue::Full).unwrap();
+    }
+    let out = dir.path().join("fused.png");
+    let conf = dir.path().join("conf.png");
+    let args = FuseArgs {
+        masks: paths.clone(),
+        weights: vec![],
+        scores: None,
+        threshold: 140.0,
+        out: out.clone(),
+        confidence_out: Some(conf.clone()),
+        brick_value: BrickValue::Full,
+    };
+    run_fuse(args.clone()).unwrap();
+    assert_eq!(read_mask_png(&out).unwrap().2, vec![1, 1, 0, 0]);
+    assert_eq!(image::open(&conf).unwrap().into_luma8().into_raw(), vec![255, 170, 85, 0]);
+    // Scores file with a wrong count, and masks of different sizes, are errors.
+    let scores = dir.path().join("scores.toml");
+    std::fs::write(&scores, "[[model]]\nf1 = 0.9\naccuracy = 0.9\n").unwrap();
+    assert!(run_fuse(FuseArgs { scores: Some(scores), ..args.clone() }).is_err());
+    write_mask_png(&paths[2], 2, 2, &[1, 1, 0, 0], BrickValue::Full).unwrap();
+    let e = run_fuse(args).unwrap_err().to_string();
+    assert!(e.contains("is 2x2 but"), "{e}");
 }
