@@ -230,3 +230,70 @@ fn cli_fuse_majority_of_three_with_confidence() {
     let e = run_fuse(args).unwrap_err().to_string();
     assert!(e.contains("is 2x2 but"), "{e}");
 }
+
+/// Counts heap allocations per thread, so the steady-state test below sees only its own.
+mod counting {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+
+    pub struct Counting;
+
+    thread_local! {
+        pub static ALLOCS: Cell<usize> = const { Cell::new(0) };
+    }
+
+    // SAFETY: forwards to the system allocator unchanged; only counts calls.
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            ALLOCS.with(|c| c.set(c.get() + 1));
+            // SAFETY: same contract as the caller's.
+            unsafe { System.alloc(layout) }
+        }
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            // SAFETY: `ptr` came from `System.alloc` with this layout.
+            unsafe { System.dealloc(ptr, layout) }
+        }
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            ALLOCS.with(|c| c.set(c.get() + 1));
+            // SAFETY: same contract as the caller's.
+            unsafe { System.realloc(ptr, layout, new_size) }
+        }
+    }
+
+    pub fn count() -> usize {
+        ALLOCS.with(|c| c.get())
+    }
+}
+
+#[global_allocator]
+static GLOBAL: counting::Counting = counting::Counting;
+
+#[test]
+fn steady_state_step_and_fusion_allocate_nothing() {
+    use brickseg::postprocess::Fuser;
+    let (w, h, input) = mask("mask_a_input.npy");
+    let mut step = Postprocessor::new(PostprocessConfig::default()).unwrap();
+    let mut outs = vec![vec![0u8; w * h]; 8];
+    let scores: Vec<_> = (0..8)
+        .map(|i| brickseg::postprocess::ModelScore { f1: 0.9 + 0.005 * i as f64, accuracy: 0.93 })
+        .collect();
+    let mut fuser = Fuser::from_scores(&scores, 140.0).unwrap();
+    let (mut fused, mut conf) = (vec![0u8; w * h], vec![0u8; w * h]);
+    let mut frame = |outs: &mut Vec<Vec<u8>>, fused: &mut [u8], conf: &mut [u8]| {
+        for o in outs.iter_mut() {
+            step.process(w, h, &input, o).unwrap();
+        }
+        let views: [Option<&[u8]>; 8] = std::array::from_fn(|i| Some(outs[i].as_slice()));
+        fuser.fuse(w, h, &views, fused, Some(conf)).unwrap();
+    };
+    // The counter is live: an allocation on this thread is seen.
+    let probe = counting::count();
+    std::hint::black_box(vec![0u8; 16]);
+    assert!(counting::count() > probe);
+    frame(&mut outs, &mut fused, &mut conf); // warm-up: buffers grow to size
+    let before = counting::count();
+    frame(&mut outs, &mut fused, &mut conf);
+    assert_eq!(counting::count() - before, 0, "allocations in a steady-state frame");
+    let (_, _, want) = mask("mask_a_chain_close_rect5_A500.npy");
+    assert_eq!(fused, want, "eight identical masks fuse to the same mask");
+}

@@ -228,6 +228,18 @@ impl ComponentsWorkspace {
         target: Target,
     ) -> Result<FilterReport, PostprocessError> {
         check_binary("area filter input", width, height, mask)?;
+        Ok(self.area_filter_trusted(width, height, mask, min_area, target))
+    }
+
+    /// [`Self::area_filter`] on a mask the caller has already checked (size and 0/1 values).
+    pub(crate) fn area_filter_trusted(
+        &mut self,
+        width: usize,
+        height: usize,
+        mask: &mut [u8],
+        min_area: u32,
+        target: Target,
+    ) -> FilterReport {
         self.fill_pad(width, height, mask, target);
         let n = self.first_pass(width, height);
         let finals = self.flatten(n);
@@ -240,7 +252,7 @@ impl ComponentsWorkspace {
         let mut report = FilterReport { components: finals, ..FilterReport::default() };
         report.changed_components = self.comp_area[1..].iter().filter(|&&a| a < min_area).count();
         if report.changed_components == 0 {
-            return Ok(report);
+            return report;
         }
         let new_value = match target {
             Target::Brick => 0,
@@ -263,7 +275,7 @@ impl ComponentsWorkspace {
                 }
             }
         }
-        Ok(report)
+        report
     }
 
     /// Copies the target class into the zero-bordered buffer.
@@ -307,7 +319,13 @@ impl ComponentsWorkspace {
             let r2 = &pad[(y + 2) * pw..(y + 3) * pw];
             for bx in 0..bw {
                 let cx = 2 * bx + 1; // padded column of pixel o
-                let (o, p, s, t) = (r1[cx], r1[cx + 1], r2[cx], r2[cx + 1]);
+                // One bounds check per row slice; the constant indices below need none.
+                // a: the row above, from above-left of o to above-right of p;
+                // b: left of o, o, p; c: left of s, s, t.
+                let a = &r0[cx - 1..cx + 3];
+                let b = &r1[cx - 1..cx + 2];
+                let c = &r2[cx - 1..cx + 2];
+                let (o, p, s, t) = (b[1], b[2], c[1], c[2]);
                 let count = (o + p + s + t) as u32;
                 if count == 0 {
                     continue;
@@ -316,24 +334,25 @@ impl ComponentsWorkspace {
                 let mut join = |other: u32, label: &mut u32| {
                     if *label == 0 {
                         *label = other;
-                    } else {
+                    } else if *label != other {
                         *label = union(parent, *label, other);
                     }
                 };
+                // S first: in a brick face the left block is the usual match.
+                if (o | s) & (b[0] | c[0]) != 0 {
+                    join(blocks[by * bw + bx - 1], &mut label);
+                }
                 if by > 0 {
                     let up = (by - 1) * bw + bx;
-                    if bx > 0 && o & r0[cx - 1] != 0 {
-                        join(blocks[up - 1], &mut label);
-                    }
-                    if (o | p) & (r0[cx] | r0[cx + 1]) != 0 {
+                    if (o | p) & (a[1] | a[2]) != 0 {
                         join(blocks[up], &mut label);
                     }
-                    if bx + 1 < bw && p & r0[cx + 2] != 0 {
+                    if o & a[0] != 0 {
+                        join(blocks[up - 1], &mut label);
+                    }
+                    if p & a[3] != 0 {
                         join(blocks[up + 1], &mut label);
                     }
-                }
-                if bx > 0 && (o | s) & (r1[cx - 1] | r2[cx - 1]) != 0 {
-                    join(blocks[by * bw + bx - 1], &mut label);
                 }
                 if label == 0 {
                     label = parent.len() as u32;

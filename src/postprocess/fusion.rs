@@ -99,8 +99,11 @@ pub struct Fuser {
     table_for: Option<u32>,
     table_conf: Vec<u8>,
     table_mask: Vec<u8>,
-    codes: Vec<u16>,
 }
+
+/// Pixels per fusion chunk: 4096 `u16` patterns (8 KiB) plus the chunk of each mask stay in a
+/// 32 KiB L1 data cache.
+const FUSE_CHUNK: usize = 4096;
 
 impl Fuser {
     /// Fuser with softmax weights from test scores (eq. 5).
@@ -138,7 +141,6 @@ impl Fuser {
             table_for: None,
             table_conf: Vec::new(),
             table_mask: Vec::new(),
-            codes: Vec::new(),
         })
     }
 
@@ -178,23 +180,33 @@ impl Fuser {
             }
             self.table_for = Some(outcome.available);
         }
-        let px = mask_out.len();
-        self.codes.clear();
-        self.codes.resize(px, 0);
-        for (i, m) in masks.iter().enumerate() {
-            if let Some(m) = m {
-                for (c, &v) in self.codes.iter_mut().zip(m.iter()) {
-                    *c |= (v as u16) << i;
+        let mut confidence_out = match confidence_out {
+            Some(c) => {
+                check_len("fusion confidence output", c.len(), width, height)?;
+                Some(c)
+            }
+            None => None,
+        };
+        // Pixels in chunks that stay in L1: build the patterns, then look both outputs up.
+        let mut codes = [0u16; FUSE_CHUNK];
+        for start in (0..mask_out.len()).step_by(FUSE_CHUNK) {
+            let end = (start + FUSE_CHUNK).min(mask_out.len());
+            let codes = &mut codes[..end - start];
+            codes.fill(0);
+            for (i, m) in masks.iter().enumerate() {
+                if let Some(m) = m {
+                    for (c, &v) in codes.iter_mut().zip(&m[start..end]) {
+                        *c |= (v as u16) << i;
+                    }
                 }
             }
-        }
-        for (o, &c) in mask_out.iter_mut().zip(&self.codes) {
-            *o = self.table_mask[c as usize];
-        }
-        if let Some(conf) = confidence_out {
-            check_len("fusion confidence output", conf.len(), width, height)?;
-            for (o, &c) in conf.iter_mut().zip(&self.codes) {
-                *o = self.table_conf[c as usize];
+            for (o, &c) in mask_out[start..end].iter_mut().zip(codes.iter()) {
+                *o = self.table_mask[c as usize];
+            }
+            if let Some(conf) = confidence_out.as_deref_mut() {
+                for (o, &c) in conf[start..end].iter_mut().zip(codes.iter()) {
+                    *o = self.table_conf[c as usize];
+                }
             }
         }
         Ok(outcome)
@@ -222,7 +234,8 @@ fn prepare(
     let mut sum = 0.0;
     for (i, m) in masks.iter().enumerate() {
         if let Some(m) = m {
-            check_binary(&format!("model {i} mask"), width, height, m)?;
+            // Named after the model only on failure, so the steady state allocates nothing.
+            check_binary("model mask", width, height, m).map_err(|e| e.renamed(format!("model {i} mask")))?;
             available |= 1 << i;
             sum += weights[i];
         }

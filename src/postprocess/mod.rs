@@ -15,6 +15,7 @@
 //! Every fast path has a plain reference next to it, compared by property tests:
 //! - [`morphology`]: bit-packed `u64` rows vs. the per-pixel definition;
 //! - [`components`]: 2x2-block two-pass union-find labelling vs. a breadth-first flood fill;
+//! - [`runs`]: run-based labelling on packed rows (the step's area filters) vs. the same;
 //! - [`fusion`]: a subset look-up table vs. the per-pixel weighted sum;
 //! - [`margin`]: painting from boundary pixels vs. a per-pixel search.
 //!
@@ -26,6 +27,7 @@ pub mod fusion;
 pub mod margin;
 pub mod metrics;
 pub mod morphology;
+pub mod runs;
 pub mod step;
 
 pub use components::{
@@ -36,6 +38,7 @@ pub use fusion::{DEFAULT_THRESHOLD, Fuser, FusionOutcome, ModelScore, fuse_refer
 pub use margin::{MarginDepth, MarginReport, grow_bricks, grow_bricks_reference, margin_radius_px};
 pub use metrics::{Confusion, Metrics, MetricsOptions, confusion};
 pub use morphology::{KernelShape, MorphWorkspace, StructuringElement, close_reference};
+pub use runs::RunWorkspace;
 pub use step::{PostprocessConfig, PostprocessReport, Postprocessor};
 
 use thiserror::Error;
@@ -65,6 +68,21 @@ pub enum PostprocessError {
     /// Fusion inputs do not line up (weights vs masks).
     #[error("fusion: {0}")]
     ModelCount(String),
+}
+
+impl PostprocessError {
+    /// The same error with the buffer name replaced (for names only worth building on failure).
+    pub(crate) fn renamed(self, name: String) -> Self {
+        match self {
+            PostprocessError::BufferSize { len, width, height, expected, .. } => {
+                PostprocessError::BufferSize { what: name, len, width, height, expected }
+            }
+            PostprocessError::NonBinary { x, y, value, allowed, .. } => {
+                PostprocessError::NonBinary { what: name, x, y, value, allowed }
+            }
+            other => other,
+        }
+    }
 }
 
 /// Checks `width`/`height` and returns the pixel count.

@@ -262,10 +262,21 @@ impl MorphWorkspace {
         mask: &mut [u8],
     ) -> Result<(), PostprocessError> {
         check_binary("closing input", width, height, mask)?;
+        self.close_in_place_trusted(se, width, height, mask);
+        Ok(())
+    }
+
+    /// [`Self::close_in_place`] on a mask the caller has already checked (size and 0/1 values).
+    pub(crate) fn close_in_place_trusted(
+        &mut self,
+        se: &StructuringElement,
+        width: usize,
+        height: usize,
+        mask: &mut [u8],
+    ) {
         self.pack(width, height, mask);
         self.close_packed(se);
         self.unpack(mask);
-        Ok(())
     }
 
     /// Dilation of the 0/1 mask `src` into `dst` (outside counts as 0).
@@ -330,49 +341,30 @@ impl MorphWorkspace {
     }
 
     /// Packs a validated 0/1 mask into `a`, resizing the buffers for this image size.
-    fn pack(&mut self, width: usize, height: usize, src: &[u8]) {
+    pub(crate) fn pack(&mut self, width: usize, height: usize, src: &[u8]) {
         let wpr = width.div_ceil(64);
         self.width = width;
         self.height = height;
         self.words_per_row = wpr;
         self.a.resize(wpr * height, 0);
         self.b.resize(wpr * height, 0);
-        for (row_bits, row) in self.a.chunks_exact_mut(wpr).zip(src.chunks_exact(width)) {
-            for (k, word) in row_bits.iter_mut().enumerate() {
-                let px = &row[k * 64..((k + 1) * 64).min(width)];
-                let mut w = 0u64;
-                let mut chunks = px.chunks_exact(8);
-                let mut shift = 0;
-                for c in &mut chunks {
-                    let v = u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
-                    w |= (v.wrapping_mul(PACK_MAGIC) >> 56) << shift;
-                    shift += 8;
-                }
-                for (i, &p) in chunks.remainder().iter().enumerate() {
-                    w |= (p as u64) << (shift + i);
-                }
-                *word = w;
-            }
-        }
+        pack_into(width, src, &mut self.a);
     }
 
     /// Unpacks `a` into a 0/1 mask.
-    fn unpack(&self, dst: &mut [u8]) {
-        let (width, wpr) = (self.width, self.words_per_row);
-        for (row_bits, row) in self.a.chunks_exact(wpr).zip(dst.chunks_exact_mut(width)) {
-            for (k, &word) in row_bits.iter().enumerate() {
-                let px = &mut row[k * 64..((k + 1) * 64).min(width)];
-                let mut chunks = px.chunks_exact_mut(8);
-                let mut shift = 0;
-                for c in &mut chunks {
-                    c.copy_from_slice(&UNPACK_LUT[((word >> shift) & 0xff) as usize].to_le_bytes());
-                    shift += 8;
-                }
-                for (i, p) in chunks.into_remainder().iter_mut().enumerate() {
-                    *p = ((word >> (shift + i)) & 1) as u8;
-                }
-            }
-        }
+    pub(crate) fn unpack(&self, dst: &mut [u8]) {
+        unpack_into(self.width, &self.a, dst);
+    }
+
+    /// The packed image `a` (after [`Self::pack`] or an operation), for stages that continue on
+    /// the packed form.
+    pub(crate) fn packed_mut(&mut self) -> &mut [u64] {
+        &mut self.a
+    }
+
+    /// Closing of the packed image `a`, in place.
+    pub(crate) fn close_packed_a(&mut self, se: &StructuringElement) {
+        self.close_packed(se);
     }
 
     /// Dilates packed `a` into packed `b` with the element `se` (outside = 0).
@@ -428,8 +420,66 @@ impl MorphWorkspace {
     }
 }
 
+/// Packs a 0/1 mask (row-major, `width` per row) into `bits`, `width.div_ceil(64)` words per
+/// row, bit `x % 64` of word `x / 64`; padding bits are 0.
+pub(crate) fn pack_into(width: usize, src: &[u8], bits: &mut [u64]) {
+    let wpr = width.div_ceil(64);
+    for (row_bits, row) in bits.chunks_exact_mut(wpr).zip(src.chunks_exact(width)) {
+        for (k, word) in row_bits.iter_mut().enumerate() {
+            let px = &row[k * 64..((k + 1) * 64).min(width)];
+            let mut w = 0u64;
+            let mut chunks = px.chunks_exact(8);
+            let mut shift = 0;
+            for c in &mut chunks {
+                let v = u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
+                w |= (v.wrapping_mul(PACK_MAGIC) >> 56) << shift;
+                shift += 8;
+            }
+            for (i, &p) in chunks.remainder().iter().enumerate() {
+                w |= (p as u64) << (shift + i);
+            }
+            *word = w;
+        }
+    }
+}
+
+/// Inverse of [`pack_into`].
+pub(crate) fn unpack_into(width: usize, bits: &[u64], dst: &mut [u8]) {
+    let wpr = width.div_ceil(64);
+    for (row_bits, row) in bits.chunks_exact(wpr).zip(dst.chunks_exact_mut(width)) {
+        for (k, &word) in row_bits.iter().enumerate() {
+            let px = &mut row[k * 64..((k + 1) * 64).min(width)];
+            let mut chunks = px.chunks_exact_mut(8);
+            let mut shift = 0;
+            for c in &mut chunks {
+                c.copy_from_slice(&UNPACK_LUT[((word >> shift) & 0xff) as usize].to_le_bytes());
+                shift += 8;
+            }
+            for (i, p) in chunks.into_remainder().iter_mut().enumerate() {
+                *p = ((word >> (shift + i)) & 1) as u8;
+            }
+        }
+    }
+}
+
+/// Packs into a new vector (tests).
+#[cfg(test)]
+pub(crate) fn pack_rows(width: usize, height: usize, src: &[u8]) -> Vec<u64> {
+    let mut v = vec![0u64; width.div_ceil(64) * height];
+    pack_into(width, src, &mut v);
+    v
+}
+
+/// Unpacks into a new vector (tests).
+#[cfg(test)]
+pub(crate) fn unpack_rows(width: usize, height: usize, bits: &[u64]) -> Vec<u8> {
+    let mut v = vec![0u8; width * height];
+    unpack_into(width, bits, &mut v);
+    v
+}
+
 /// Mask of the valid bits of a row's last word.
-fn last_word_mask(width: usize) -> u64 {
+pub(crate) fn last_word_mask(width: usize) -> u64 {
     match width % 64 {
         0 => u64::MAX,
         r => (1u64 << r) - 1,

@@ -14,8 +14,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::components::{ComponentsWorkspace, FilterReport};
+use super::components::{FilterReport, Target};
 use super::morphology::{KernelShape, MorphWorkspace, StructuringElement};
+use super::runs::RunWorkspace;
 use super::{PostprocessError, check_binary, check_len};
 
 /// Largest kernel accepted. Mortar joints are 8-14 px wide at the working distance
@@ -106,14 +107,14 @@ pub struct Postprocessor {
     config: PostprocessConfig,
     se: StructuringElement,
     morph: MorphWorkspace,
-    components: ComponentsWorkspace,
+    runs: RunWorkspace,
 }
 
 impl Postprocessor {
     /// Validates `config` and prepares the step.
     pub fn new(config: PostprocessConfig) -> Result<Self, PostprocessError> {
         let se = config.validate()?;
-        Ok(Postprocessor { config, se, morph: MorphWorkspace::new(), components: ComponentsWorkspace::new() })
+        Ok(Postprocessor { config, se, morph: MorphWorkspace::new(), runs: RunWorkspace::new() })
     }
 
     pub fn config(&self) -> &PostprocessConfig {
@@ -128,7 +129,7 @@ impl Postprocessor {
         input: &[u8],
         output: &mut [u8],
     ) -> Result<PostprocessReport, PostprocessError> {
-        check_binary("post-processing input", width, height, input)?;
+        check_len("post-processing input", input.len(), width, height)?;
         check_len("post-processing output", output.len(), width, height)?;
         output.copy_from_slice(input);
         self.process_in_place(width, height, output)
@@ -141,12 +142,18 @@ impl Postprocessor {
         height: usize,
         mask: &mut [u8],
     ) -> Result<PostprocessReport, PostprocessError> {
+        // Checked once here. The whole step then runs on the packed rows: pack, close, drop
+        // islands, fill holes (run-based filters, `runs`), unpack.
+        check_binary("post-processing input", width, height, mask)?;
+        self.morph.pack(width, height, mask);
         if self.config.kernel_size > 1 {
-            self.morph.close_in_place(&self.se, width, height, mask)?;
+            self.morph.close_packed_a(&self.se);
         }
+        let bits = self.morph.packed_mut();
         let islands =
-            self.components.remove_small_islands(width, height, mask, self.config.min_island_area)?;
-        let holes = self.components.fill_small_holes(width, height, mask, self.config.min_hole_area)?;
+            self.runs.filter_packed(bits, width, height, self.config.min_island_area, Target::Brick);
+        let holes = self.runs.filter_packed(bits, width, height, self.config.min_hole_area, Target::Mortar);
+        self.morph.unpack(mask);
         Ok(PostprocessReport { islands, holes })
     }
 }
