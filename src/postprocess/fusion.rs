@@ -279,10 +279,8 @@ pub fn fuse_reference(
     for p in 0..mask_out.len() {
         let mut combined = 0.0f64;
         for (i, m) in masks.iter().enumerate() {
-            if let Some(m) = m {
-                if m[p] == 1 {
-                    combined += terms[i];
-                }
+            if m.is_some_and(|m| m[p] == 1) {
+                combined += terms[i];
             }
         }
         mask_out[p] = (combined > threshold) as u8;

@@ -67,7 +67,7 @@ impl StructuringElement {
     /// Errors with [`PostprocessError::KernelSize`] for an even or zero size (an even kernel has
     /// no centre, so OpenCV would shift the anchor; brickseg refuses instead).
     pub fn new(shape: KernelShape, size: usize) -> Result<Self, PostprocessError> {
-        if size == 0 || size % 2 == 0 {
+        if size == 0 || size.is_multiple_of(2) {
             return Err(PostprocessError::KernelSize { what: "structuring element", size });
         }
         let c = size / 2;
