@@ -218,6 +218,7 @@ fn cli_fuse_majority_of_three_with_confidence() {
         out: out.clone(),
         confidence_out: Some(conf.clone()),
         brick_value: BrickValue::Full,
+        rectangle_fill: false,
     };
     run_fuse(args.clone()).unwrap();
     assert_eq!(read_mask_png(&out).unwrap().2, vec![1, 1, 0, 0]);

@@ -15,7 +15,8 @@ use clap::{Args, ValueEnum};
 use serde::Deserialize;
 
 use brickseg::postprocess::{
-    DEFAULT_THRESHOLD, Fuser, KernelShape, ModelScore, PostprocessConfig, Postprocessor,
+    Components, ComponentsWorkspace, DEFAULT_THRESHOLD, Fuser, KernelShape, ModelScore, PostprocessConfig,
+    Postprocessor, RectangleFill, fill_rectangles,
 };
 
 /// Kernel shapes on the command line.
@@ -101,6 +102,10 @@ pub struct FuseArgs {
     /// Value of brick pixels in the output mask.
     #[arg(long, value_enum, default_value = "255")]
     pub brick_value: BrickValue,
+    /// After fusion, complete near-rectangular brick components (beyond the paper; off here so
+    /// that plain `fuse` is the paper's eq. 5 and compares with other tools).
+    #[arg(long)]
+    pub rectangle_fill: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -238,6 +243,17 @@ pub fn run_fuse(args: FuseArgs) -> anyhow::Result<()> {
     let mut out = vec![0u8; w * h];
     let mut conf = vec![0u8; w * h];
     fuser.fuse(w, h, &views, &mut out, Some(&mut conf))?;
+    if args.rectangle_fill {
+        let r = fill_rectangles(
+            w,
+            h,
+            &mut out,
+            &RectangleFill::default(),
+            &mut ComponentsWorkspace::new(),
+            &mut Components::default(),
+        )?;
+        println!("rectangle completion: {} bricks, {} px filled", r.completed, r.filled_pixels);
+    }
     write_mask_png(&args.out, w, h, &out, args.brick_value)?;
     if let Some(p) = &args.confidence_out {
         write_grey_png(p, w, h, conf)?;

@@ -17,7 +17,8 @@
 //! - [`components`]: 2x2-block two-pass union-find labelling vs. a breadth-first flood fill;
 //! - [`runs`]: run-based labelling on packed rows (the step's area filters) vs. the same;
 //! - [`fusion`]: a subset look-up table vs. the per-pixel weighted sum;
-//! - [`margin`]: painting from boundary pixels vs. a per-pixel search.
+//! - [`margin`]: painting from boundary pixels vs. a per-pixel search;
+//! - [`regularise`]: rectangle completion with the block labeller vs. the flood fill.
 //!
 //! Bit-exactness with OpenCV 5.1.0 (`morphologyEx`, `connectedComponentsWithStats`) is checked on
 //! `shared/reference/opencv_mask` by `tests/postprocess_reference.rs`.
@@ -27,6 +28,7 @@ pub mod fusion;
 pub mod margin;
 pub mod metrics;
 pub mod morphology;
+pub mod regularise;
 pub mod runs;
 pub mod step;
 
@@ -38,6 +40,7 @@ pub use fusion::{DEFAULT_THRESHOLD, Fuser, FusionOutcome, ModelScore, fuse_refer
 pub use margin::{MarginDepth, MarginReport, grow_bricks, grow_bricks_reference, margin_radius_px};
 pub use metrics::{Confusion, Metrics, MetricsOptions, confusion};
 pub use morphology::{KernelShape, MorphWorkspace, StructuringElement, close_reference};
+pub use regularise::{RectangleFill, RectangleReport, fill_rectangles, fill_rectangles_reference};
 pub use runs::RunWorkspace;
 pub use step::{PostprocessConfig, PostprocessReport, Postprocessor};
 
