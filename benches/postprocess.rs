@@ -19,8 +19,8 @@ use brickseg::postprocess::components::remove_small_components_reference;
 use brickseg::postprocess::{
     Components, ComponentsWorkspace, Confusion, Fuser, KernelShape, MarginDepth, MetricsOptions, ModelScore,
     MorphWorkspace, PostprocessConfig, Postprocessor, RectangleFill, RunWorkspace, StructuringElement,
-    Target, close_reference, confusion, fill_rectangles, fuse_reference, grow_bricks, grow_bricks_reference,
-    label_components_reference,
+    Target, close_reference, confusion, fill_rectangles, fill_rectangles_reference, fuse_reference,
+    grow_bricks, grow_bricks_reference, label_components_reference,
 };
 
 const W: usize = 848;

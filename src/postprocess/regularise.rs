@@ -91,13 +91,6 @@ impl RectangleFill {
         }
         Ok(())
     }
-
-    fn qualifies(&self, area: u32, w: u32, h: u32) -> bool {
-        let bbox = w as u64 * h as u64;
-        area >= self.min_area
-            && bbox <= self.max_box_area as u64
-            && area as f64 >= self.min_fill_ratio * bbox as f64
-    }
 }
 
 /// What [`fill_rectangles`] did.
@@ -142,11 +135,11 @@ fn fill_boxes(width: usize, mask: &mut [u8], cfg: &RectangleFill, c: &Components
         rows.resize(bh, 0u32);
         cols.clear();
         cols.resize(bw, 0u32);
-        for y in 0..bh {
+        for (y, row_count) in rows.iter_mut().enumerate() {
             let line = &c.labels[(y0 + y) * width + x0..(y0 + y) * width + x0 + bw];
             for (x, &l) in line.iter().enumerate() {
                 if l == label {
-                    rows[y] += 1;
+                    *row_count += 1;
                     cols[x] += 1;
                 }
             }
