@@ -25,6 +25,10 @@
 use super::{PostprocessError, check_binary, check_len};
 use crate::frame::Intrinsics;
 
+/// Largest margin accepted: half the 54 mm height of a brick's visible face (paper-method.md).
+/// A larger margin would grow neighbouring courses into each other across the bed joint.
+pub const MAX_MARGIN_MM: f32 = 27.0;
+
 /// Where the margin's depth comes from.
 #[derive(Debug, Clone, Copy)]
 pub enum MarginDepth<'a> {
@@ -98,10 +102,10 @@ fn geometry<'a>(
     intrinsics: &Intrinsics,
     depth: MarginDepth<'a>,
 ) -> Result<Geometry<'a>, PostprocessError> {
-    if !(margin_mm.is_finite() && margin_mm >= 0.0) {
+    if !(margin_mm.is_finite() && (0.0..=MAX_MARGIN_MM).contains(&margin_mm)) {
         return Err(PostprocessError::Config {
             what: "safety margin".to_string(),
-            reason: format!("{margin_mm} mm is not a finite non-negative distance"),
+            reason: format!("{margin_mm} mm is not in 0..={MAX_MARGIN_MM} mm"),
         });
     }
     if intrinsics.width as usize != width || intrinsics.height as usize != height {
@@ -346,6 +350,8 @@ mod tests {
         let i = intr(w, h, 600.0, 600.0);
         let c = MarginDepth::Constant { z_mm: 100.0 };
         assert!(grow_bricks(w, h, &m, &mut out, -1.0, &i, c).is_err());
+        assert!(grow_bricks(w, h, &m, &mut out, 28.0, &i, c).is_err());
+        assert!(grow_bricks(w, h, &m, &mut out, 1.0, &i, MarginDepth::Constant { z_mm: 0.0 }).is_err());
         assert!(grow_bricks(w, h, &m, &mut out, 1.0, &intr(w + 1, h, 600.0, 600.0), c).is_err());
         let zeros = vec![0u16; w * h];
         let z = MarginDepth::PerPixel { depth: &zeros, depth_units_um: 100.0 };

@@ -21,6 +21,11 @@ use super::morphology::{KernelShape, MorphWorkspace, StructuringElement};
 use super::{PostprocessError, check_binary, check_len};
 use crate::frame::{MASK_BRICK, MASK_IGNORE, MASK_MORTAR};
 
+/// Largest boundary band half-width. Mortar joints are 8-14 px wide at the working distance
+/// (reference scene); a band of 32 px on each side would leave out most of every brick face, so
+/// anything larger is a mistake.
+pub const MAX_BOUNDARY_TOLERANCE_PX: usize = 32;
+
 /// Pixel counts. `fn_` is serialised as `fn`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct Confusion {
@@ -135,6 +140,15 @@ pub fn confusion(
             });
         }
     }
+    if options.boundary_tolerance_px > MAX_BOUNDARY_TOLERANCE_PX {
+        return Err(PostprocessError::Config {
+            what: "boundary tolerance".to_string(),
+            reason: format!(
+                "{} px is more than the maximum {MAX_BOUNDARY_TOLERANCE_PX} px",
+                options.boundary_tolerance_px
+            ),
+        });
+    }
     let band = match options.boundary_tolerance_px {
         0 => None,
         n => Some(boundary_band(width, height, truth, n)?),
@@ -231,6 +245,8 @@ mod tests {
         let opts = MetricsOptions { ignore: Some(&bad), boundary_tolerance_px: 0 };
         assert!(confusion(2, 1, &[0, 0], &[0, 1], &opts).is_err());
         assert!(confusion(2, 2, &[0, 0], &[0, 1], &MetricsOptions::default()).is_err());
+        let wide = MetricsOptions { ignore: None, boundary_tolerance_px: 33 };
+        assert!(matches!(confusion(2, 1, &[0, 0], &[0, 1], &wide), Err(PostprocessError::Config { .. })));
     }
 
     #[test]
