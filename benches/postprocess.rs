@@ -17,10 +17,11 @@ use std::time::{Duration, Instant};
 use brickseg::frame::Intrinsics;
 use brickseg::postprocess::components::remove_small_components_reference;
 use brickseg::postprocess::{
-    Components, ComponentsWorkspace, Confusion, Fuser, KernelShape, MarginDepth, MetricsOptions, ModelScore,
-    MorphWorkspace, PostprocessConfig, Postprocessor, RectangleFill, RunWorkspace, StructuringElement,
-    Target, close_reference, confusion, fill_rectangles, fill_rectangles_reference, fuse_reference,
-    grow_bricks, grow_bricks_reference, label_components_reference,
+    Components, ComponentsWorkspace, Confusion, Fuser, KernelShape, MarginDepth, MarginWorkspace,
+    MetricsOptions, ModelScore, MorphWorkspace, PostprocessConfig, Postprocessor, RectangleFill,
+    RunWorkspace, StructuringElement, Target, close_reference, confusion, fill_rectangles,
+    fill_rectangles_reference, fuse_reference, grow_bricks, grow_bricks_reference,
+    label_components_reference,
 };
 
 const W: usize = 848;
@@ -380,8 +381,9 @@ fn main() {
     // timed on a 212x120 crop; the fast path also on the full frame.
     let full = Intrinsics::pinhole(W as u32, H as u32, 600.13, 599.74, 421.09, 244.27);
     let depth = MarginDepth::Constant { z_mm: 180.0 };
+    let mut margin = MarginWorkspace::new();
     let fast_full = median_ms(runs, || {
-        grow_bricks(W, H, black_box(&fused), &mut out, 1.0, &full, depth).unwrap();
+        margin.grow_bricks(W, H, black_box(&fused), &mut out, 1.0, &full, depth).unwrap();
     });
     row("safety margin 1 mm, full frame", fast_full, None);
     let (cw, ch) = (212, 120);

@@ -297,4 +297,17 @@ fn steady_state_step_and_fusion_allocate_nothing() {
     assert_eq!(counting::count() - before, 0, "allocations in a steady-state frame");
     let (_, _, want) = mask("mask_a_chain_close_rect5_A500.npy");
     assert_eq!(fused, want, "eight identical masks fuse to the same mask");
+
+    // The safety margin with per-pixel depth (its median scratch included).
+    use brickseg::frame::Intrinsics;
+    use brickseg::postprocess::{MarginDepth, MarginWorkspace};
+    let intr = Intrinsics::pinhole(w as u32, h as u32, 600.13, 599.74, 421.09, 244.27);
+    let depth: Vec<u16> = (0..w * h).map(|i| if i % 97 == 0 { 0 } else { 1800 + (i % 13) as u16 }).collect();
+    let mut margin = MarginWorkspace::new();
+    let mut grown = vec![0u8; w * h];
+    let src = MarginDepth::PerPixel { depth: &depth, depth_units_um: 100.0 };
+    margin.grow_bricks(w, h, &fused, &mut grown, 1.0, &intr, src).unwrap();
+    let before = counting::count();
+    margin.grow_bricks(w, h, &fused, &mut grown, 1.0, &intr, src).unwrap();
+    assert_eq!(counting::count() - before, 0, "allocations in a steady-state safety margin");
 }

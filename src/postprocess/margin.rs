@@ -18,10 +18,12 @@
 //! [`MarginDepth::PerPixel`] (Z16 depth aligned to the mask), an edge pixel without depth (0)
 //! uses the median of the valid depths in the frame, and the report counts how many did.
 //!
-//! **Fast path vs reference.** [`grow_bricks`] paints each edge pixel's ellipse;
+//! **Fast path vs reference.** [`grow_bricks`] paints each edge pixel's ellipse as row spans
+//! (computed once per distinct depth);
 //! [`grow_bricks_reference`] asks, for each mortar pixel, whether any edge pixel reaches it. Both
 //! evaluate the same predicate, so they agree exactly (property test).
 
+use super::morphology::{KernelShape, MorphWorkspace, StructuringElement};
 use super::{PostprocessError, check_binary, check_len};
 use crate::frame::Intrinsics;
 
@@ -57,7 +59,13 @@ pub fn margin_radius_px(margin_mm: f64, focal_px: f64, z_mm: f64) -> f64 {
 
 /// Median of the non-zero Z16 values, in millimetres; `None` if there are none.
 pub fn median_depth_mm(depth: &[u16], depth_units_um: f32) -> Option<f64> {
-    let mut v: Vec<u16> = depth.iter().copied().filter(|&d| d != 0).collect();
+    median_depth_mm_with(depth, depth_units_um, &mut Vec::new())
+}
+
+/// [`median_depth_mm`] with a caller's scratch buffer.
+fn median_depth_mm_with(depth: &[u16], depth_units_um: f32, v: &mut Vec<u16>) -> Option<f64> {
+    v.clear();
+    v.extend(depth.iter().copied().filter(|&d| d != 0));
     if v.is_empty() {
         return None;
     }
@@ -87,6 +95,30 @@ impl Geometry<'_> {
         }
     }
 
+    /// Half-widths of the margin ellipse at depth `z`: `spans[dy]` is the largest `d` with
+    /// `within(d, dy, z)`, for every `dy >= 0` with `within(0, dy, z)`. `within` is monotone in
+    /// `|dx|` and `|dy|` (IEEE products, quotients and sums are monotone), so each row is one
+    /// interval; the estimate from the real-valued ellipse is corrected by `within` itself, which
+    /// keeps the result identical to testing every pixel.
+    fn spans(&self, z: f64, spans: &mut Vec<u32>) {
+        spans.clear();
+        let rx = margin_radius_px(self.margin, self.fx, z);
+        let mut dy = 0isize;
+        while self.within(0, dy, z) {
+            let ey = dy as f64 * z / self.fy;
+            let est = ((self.m2 - ey * ey).max(0.0).sqrt() * self.fx / z).floor().min(rx.floor()) as isize;
+            let mut d = est.max(0);
+            while self.within(d + 1, dy, z) {
+                d += 1;
+            }
+            while d > 0 && !self.within(d, dy, z) {
+                d -= 1;
+            }
+            spans.push(d as u32);
+            dy += 1;
+        }
+    }
+
     /// The margin predicate for offset (dx, dy) from an edge pixel at depth z.
     fn within(&self, dx: isize, dy: isize, z: f64) -> bool {
         let ex = dx as f64 * z / self.fx;
@@ -96,6 +128,7 @@ impl Geometry<'_> {
 }
 
 fn geometry<'a>(
+    scratch: &mut Vec<u16>,
     width: usize,
     height: usize,
     margin_mm: f32,
@@ -142,9 +175,11 @@ fn geometry<'a>(
                     reason: format!("{depth_units_um} um is not positive"),
                 });
             }
-            let median = median_depth_mm(depth, depth_units_um).ok_or_else(|| PostprocessError::Config {
-                what: "safety margin depth".to_string(),
-                reason: "the depth frame has no valid (non-zero) pixel".to_string(),
+            let median = median_depth_mm_with(depth, depth_units_um, scratch).ok_or_else(|| {
+                PostprocessError::Config {
+                    what: "safety margin depth".to_string(),
+                    reason: "the depth frame has no valid (non-zero) pixel".to_string(),
+                }
             })?;
             (Some((depth, depth_units_um as f64 / 1000.0)), median)
         }
@@ -172,7 +207,8 @@ fn is_edge(width: usize, height: usize, mask: &[u8], x: usize, y: usize) -> bool
     false
 }
 
-/// Grows the bricks of the 0/1 `mask` by `margin_mm` into `out` (see the module docs).
+/// Grows the bricks of the 0/1 `mask` by `margin_mm` into `out` (see the module docs), with a
+/// temporary [`MarginWorkspace`].
 pub fn grow_bricks(
     width: usize,
     height: usize,
@@ -182,40 +218,83 @@ pub fn grow_bricks(
     intrinsics: &Intrinsics,
     depth: MarginDepth<'_>,
 ) -> Result<MarginReport, PostprocessError> {
-    check_binary("safety margin input", width, height, mask)?;
-    check_len("safety margin output", out.len(), width, height)?;
-    let g = geometry(width, height, margin_mm, intrinsics, depth)?;
-    out.copy_from_slice(mask);
-    let mut report = MarginReport::default();
-    for y in 0..height {
-        for x in 0..width {
-            let i = y * width + x;
-            if mask[i] == 0 || !is_edge(width, height, mask, x, y) {
-                continue;
-            }
-            let (z, fallback) = g.z(i);
-            report.edge_pixels_without_depth += fallback as usize;
-            let (rx, ry) = (margin_radius_px(g.margin, g.fx, z), margin_radius_px(g.margin, g.fy, z));
-            report.max_radius_x_px = report.max_radius_x_px.max(rx);
-            report.max_radius_y_px = report.max_radius_y_px.max(ry);
-            // One pixel beyond the real-valued reach bounds the search; `within` decides.
-            let (kx, ky) = (rx.floor() as isize + 1, ry.floor() as isize + 1);
-            let y0 = (y as isize - ky).max(0) as usize;
-            let y1 = (y as isize + ky).min(height as isize - 1) as usize;
-            let x0 = (x as isize - kx).max(0) as usize;
-            let x1 = (x as isize + kx).min(width as isize - 1) as usize;
-            for py in y0..=y1 {
-                for px in x0..=x1 {
-                    let j = py * width + px;
-                    if out[j] == 0 && g.within(px as isize - x as isize, py as isize - y as isize, z) {
-                        out[j] = 1;
-                        report.grown_pixels += 1;
+    MarginWorkspace::new().grow_bricks(width, height, mask, out, margin_mm, intrinsics, depth)
+}
+
+/// Reusable buffers for [`MarginWorkspace::grow_bricks`]; after the first frame of a size it
+/// allocates nothing.
+#[derive(Debug, Default, Clone)]
+pub struct MarginWorkspace {
+    morph: MorphWorkspace,
+    eroded: Vec<u8>,
+    spans: Vec<u32>,
+    depth_scratch: Vec<u16>,
+    /// The 3x3 square for the edge test, built on first use.
+    k3: Option<StructuringElement>,
+}
+
+impl MarginWorkspace {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Grows the bricks of the 0/1 `mask` by `margin_mm` into `out` (see the module docs).
+    #[allow(clippy::too_many_arguments)] // image size, input, output and the three margin inputs
+    pub fn grow_bricks(
+        &mut self,
+        width: usize,
+        height: usize,
+        mask: &[u8],
+        out: &mut [u8],
+        margin_mm: f32,
+        intrinsics: &Intrinsics,
+        depth: MarginDepth<'_>,
+    ) -> Result<MarginReport, PostprocessError> {
+        check_binary("safety margin input", width, height, mask)?;
+        check_len("safety margin output", out.len(), width, height)?;
+        let g = geometry(&mut self.depth_scratch, width, height, margin_mm, intrinsics, depth)?;
+        // Edge pixels = brick minus its 3x3 erosion with the outside ignored (the erosion's
+        // neutral border), which is exactly "a brick pixel with an in-image mortar neighbour".
+        self.eroded.resize(mask.len(), 0);
+        if self.k3.is_none() {
+            self.k3 = Some(StructuringElement::new(KernelShape::Rect, 3)?);
+        }
+        if let Some(k3) = &self.k3 {
+            self.morph.erode(k3, width, height, mask, &mut self.eroded)?;
+        }
+        out.copy_from_slice(mask);
+        let mut report = MarginReport::default();
+        let mut span_z = f64::NAN;
+        for y in 0..height {
+            let (row, er) = (&mask[y * width..(y + 1) * width], &self.eroded[y * width..(y + 1) * width]);
+            for x in 0..width {
+                if row[x] == er[x] {
+                    continue; // mortar, or brick away from any mortar
+                }
+                let (z, fallback) = g.z(y * width + x);
+                report.edge_pixels_without_depth += fallback as usize;
+                if z != span_z {
+                    g.spans(z, &mut self.spans);
+                    span_z = z;
+                    report.max_radius_x_px = report.max_radius_x_px.max(margin_radius_px(g.margin, g.fx, z));
+                    report.max_radius_y_px = report.max_radius_y_px.max(margin_radius_px(g.margin, g.fy, z));
+                }
+                // Paint the ellipse row by row: rows y - dy and y + dy get x - d ..= x + d.
+                for (dy, &d) in self.spans.iter().enumerate() {
+                    let d = d as usize;
+                    let (x0, x1) = (x.saturating_sub(d), (x + d).min(width - 1));
+                    let below = if dy == 0 { None } else { Some(y + dy).filter(|&py| py < height) };
+                    for py in [y.checked_sub(dy), below].into_iter().flatten() {
+                        for v in &mut out[py * width + x0..=py * width + x1] {
+                            report.grown_pixels += (*v == 0) as usize;
+                            *v = 1;
+                        }
                     }
                 }
             }
         }
+        Ok(report)
     }
-    Ok(report)
 }
 
 /// Plain per-mortar-pixel search with the same definition as [`grow_bricks`]. Quadratic in the
@@ -229,7 +308,7 @@ pub fn grow_bricks_reference(
     depth: MarginDepth<'_>,
 ) -> Result<Vec<u8>, PostprocessError> {
     check_binary("safety margin input", width, height, mask)?;
-    let g = geometry(width, height, margin_mm, intrinsics, depth)?;
+    let g = geometry(&mut Vec::new(), width, height, margin_mm, intrinsics, depth)?;
     let edges: Vec<(usize, usize)> = (0..height)
         .flat_map(|y| (0..width).map(move |x| (x, y)))
         .filter(|&(x, y)| mask[y * width + x] == 1 && is_edge(width, height, mask, x, y))
@@ -364,14 +443,14 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(100))]
+        #![proptest_config(ProptestConfig::with_cases(300))]
 
         #[test]
         fn painting_matches_reference(
             (w, h) in (1usize..24, 1usize..18),
             bits in proptest::collection::vec(proptest::bool::weighted(0.3), 24 * 18),
             depths in proptest::collection::vec(prop_oneof![Just(0u16), 900u16..2500], 24 * 18),
-            margin in 0.0f32..2.0,
+            margin in 0.0f32..3.0,
             fy in 300.0f32..700.0,
         ) {
             let m: Vec<u8> = bits[..w * h].iter().map(|&b| b as u8).collect();

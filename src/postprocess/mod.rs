@@ -37,7 +37,9 @@ pub use components::{
     remove_small_components_reference,
 };
 pub use fusion::{DEFAULT_THRESHOLD, Fuser, FusionOutcome, ModelScore, fuse_reference, softmax_weights};
-pub use margin::{MarginDepth, MarginReport, grow_bricks, grow_bricks_reference, margin_radius_px};
+pub use margin::{
+    MarginDepth, MarginReport, MarginWorkspace, grow_bricks, grow_bricks_reference, margin_radius_px,
+};
 pub use metrics::{Confusion, Metrics, MetricsOptions, confusion};
 pub use morphology::{KernelShape, MorphWorkspace, StructuringElement, close_reference};
 pub use regularise::{RectangleFill, RectangleReport, fill_rectangles, fill_rectangles_reference};
