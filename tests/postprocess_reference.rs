@@ -311,3 +311,55 @@ fn steady_state_step_and_fusion_allocate_nothing() {
     margin.grow_bricks(w, h, &fused, &mut grown, 1.0, &intr, src).unwrap();
     assert_eq!(counting::count() - before, 0, "allocations in a steady-state safety margin");
 }
+
+#[test]
+fn cli_arguments_parse_as_documented() {
+    use clap::Parser;
+    use cli_postprocess::{BrickValue, FuseArgs, KernelArg, PostprocessArgs};
+    #[derive(Parser)]
+    struct Pp {
+        #[command(flatten)]
+        a: PostprocessArgs,
+    }
+    #[derive(Parser)]
+    struct Fu {
+        #[command(flatten)]
+        a: FuseArgs,
+    }
+    let p = Pp::try_parse_from([
+        "postprocess",
+        "--in",
+        "a.png",
+        "--out",
+        "b.png",
+        "--kernel",
+        "ellipse",
+        "--kernel-size",
+        "7",
+        "--brick-value",
+        "1",
+    ])
+    .unwrap()
+    .a;
+    assert_eq!(
+        (p.kernel, p.kernel_size, p.brick_value),
+        (Some(KernelArg::Ellipse), Some(7), BrickValue::One)
+    );
+    assert_eq!(p.input, std::path::PathBuf::from("a.png"));
+    let f = Fu::try_parse_from([
+        "fuse", "--mask", "a.png", "--weight", "0.6", "--mask", "b.png", "--weight", "0.4", "--out", "f.png",
+    ])
+    .unwrap()
+    .a;
+    assert_eq!(f.masks.len(), 2);
+    assert_eq!(f.weights, vec![0.6, 0.4]);
+    assert_eq!((f.threshold, f.brick_value, f.rectangle_fill), (140.0, BrickValue::Full, false));
+    // --weight and --scores exclude each other; --mask is required.
+    assert!(
+        Fu::try_parse_from([
+            "fuse", "--mask", "a.png", "--weight", "1", "--scores", "s.toml", "--out", "f.png"
+        ])
+        .is_err()
+    );
+    assert!(Fu::try_parse_from(["fuse", "--out", "f.png"]).is_err());
+}
