@@ -3,9 +3,14 @@
 //! This is step 4 and 5 of the paper's pipeline (Kajatin & Nalpantidis 2020, Fig. 2; see
 //! `shared/paper-method.md`): every classifier's binary mask is cleaned by a morphological
 //! closing, removal of small 8-connected brick islands and filling of small 8-connected holes
-//! ([`step`]), the cleaned masks are fused by a softmax-weighted vote ([`fusion`], eq. 5), the
-//! result can be grown by a safety margin in millimetres ([`margin`]) and is scored against
-//! ground truth ([`metrics`]).
+//! ([`step`]), the cleaned masks are fused by a softmax-weighted vote ([`fusion`], eq. 5). Beyond
+//! the paper, near-rectangular brick components of the fused mask can be completed
+//! ([`regularise`], the paper's own future work), and the bricks grown by a safety margin in
+//! millimetres ([`margin`]) so the mill stays off their edges. [`metrics`] scores a mask against
+//! ground truth (Table 1's six metrics).
+//!
+//! Order in a frame: `Postprocessor` per model mask -> `Fuser::fuse` -> `fill_rectangles`
+//! (optional, on by default in [`RectangleFill`]) -> `MarginWorkspace::grow_bricks` (optional).
 //!
 //! Conventions (from `crate::frame`): masks are row-major `u8`, tightly packed, 1 = brick,
 //! 0 = mortar; 255 (ignore) is only accepted where a function says so. Every function takes the
