@@ -120,6 +120,8 @@ pub struct ComponentsWorkspace {
     /// Pixel count per provisional label, then per final label.
     area: Vec<u32>,
     comp_area: Vec<u32>,
+    /// Per final label in [`ComponentsWorkspace::label`]: max x, max y, sum x, sum y.
+    extra: Vec<(u32, u32, u64, u64)>,
 }
 
 impl ComponentsWorkspace {
@@ -180,37 +182,57 @@ impl ComponentsWorkspace {
             },
         );
         // Per final label: max x, max y, sum x, sum y (sums in u64: 4096^2 * 4096 fits).
-        let mut extra = vec![(0u32, 0u32, 0u64, 0u64); finals];
+        let extra = &mut self.extra;
+        extra.clear();
+        extra.resize(finals, (0u32, 0u32, 0u64, 0u64));
         let bw = width.div_ceil(2);
         let pw = self.pad_w;
         for by in 0..height.div_ceil(2) {
+            let y = 2 * by;
+            let r1 = &self.pad[(y + 1) * pw..(y + 2) * pw];
+            let r2 = &self.pad[(y + 2) * pw..(y + 3) * pw];
             for bx in 0..bw {
                 let l = self.blocks[by * bw + bx];
                 if l == 0 {
                     continue;
                 }
-                let f = self.parent[l as usize] as usize; // final label after flatten
-                for (dy, dx) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
-                    let (y, x) = (2 * by + dy, 2 * bx + dx);
-                    if self.pad[(y + 1) * pw + x + 1] == 0 {
-                        continue;
+                let f = self.parent[l as usize]; // final label after flatten
+                let x = 2 * bx;
+                // Pixels o p / s t of the block; outside the image they are padding (0).
+                let (o, p, s2, t) = (r1[x + 1], r1[x + 2], r2[x + 1], r2[x + 2]);
+                let i = y * width + x;
+                for (set, j) in [(o, i), (p, i + 1), (s2, i + width), (t, i + width + 1)] {
+                    if set != 0 {
+                        out.labels[j] = f;
                     }
-                    let i = y * width + x;
-                    out.labels[i] = f as u32;
-                    let s = &mut out.stats[f - 1];
-                    let e = &mut extra[f - 1];
-                    s.left = s.left.min(x as u32);
-                    s.top = s.top.min(y as u32);
-                    s.area += 1;
-                    s.first_pixel = s.first_pixel.min(i);
-                    e.0 = e.0.max(x as u32);
-                    e.1 = e.1.max(y as u32);
-                    e.2 += x as u64;
-                    e.3 += y as u64;
                 }
+                // The block's share of the statistics, then one update per block.
+                let (left, right) = (if o | s2 != 0 { x } else { x + 1 }, if p | t != 0 { x + 1 } else { x });
+                let (top, bottom) = (if o | p != 0 { y } else { y + 1 }, if s2 | t != 0 { y + 1 } else { y });
+                let first = if o != 0 {
+                    i
+                } else if p != 0 {
+                    i + 1
+                } else if s2 != 0 {
+                    i + width
+                } else {
+                    i + width + 1
+                };
+                let sx = (o + s2) as u64 * x as u64 + (p + t) as u64 * (x as u64 + 1);
+                let sy = (o + p) as u64 * y as u64 + (s2 + t) as u64 * (y as u64 + 1);
+                let st = &mut out.stats[f as usize - 1];
+                let e = &mut extra[f as usize - 1];
+                st.left = st.left.min(left as u32);
+                st.top = st.top.min(top as u32);
+                st.area += (o + p + s2 + t) as u32;
+                st.first_pixel = st.first_pixel.min(first);
+                e.0 = e.0.max(right as u32);
+                e.1 = e.1.max(bottom as u32);
+                e.2 += sx;
+                e.3 += sy;
             }
         }
-        for (s, e) in out.stats.iter_mut().zip(&extra) {
+        for (s, e) in out.stats.iter_mut().zip(self.extra.iter()) {
             s.width = e.0 - s.left + 1;
             s.height = e.1 - s.top + 1;
             s.centroid_x = e.2 as f64 / s.area as f64;
