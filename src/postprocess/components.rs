@@ -388,26 +388,32 @@ impl ComponentsWorkspace {
         self.parent.len() - 1
     }
 
-    /// Flattens the union-find into consecutive final labels, stored back in `parent`
-    /// (`parent[l]` = final label of provisional label `l`). Returns the number of components.
+    /// See [`flatten`].
     fn flatten(&mut self, n: usize) -> usize {
-        let mut next = 0u32;
-        for l in 1..=n {
-            let p = self.parent[l] as usize;
-            if p == l {
-                next += 1;
-                self.parent[l] = next;
-            } else {
-                // Roots are the smallest label of their set, so p < l is final already.
-                self.parent[l] = self.parent[p];
-            }
-        }
-        next as usize
+        flatten(&mut self.parent[..=n])
     }
 }
 
+/// Flattens a union-find array (index 0 unused, roots the smallest label of their set) into
+/// consecutive final labels, stored back in place (`parent[l]` = final label of `l`). Returns
+/// the number of sets.
+pub(crate) fn flatten(parent: &mut [u32]) -> usize {
+    let mut next = 0u32;
+    for l in 1..parent.len() {
+        let p = parent[l] as usize;
+        if p == l {
+            next += 1;
+            parent[l] = next;
+        } else {
+            // Roots are the smallest label of their set, so p < l is final already.
+            parent[l] = parent[p];
+        }
+    }
+    next as usize
+}
+
 /// Root of `l`, halving the path on the way.
-fn find(parent: &mut [u32], mut l: u32) -> u32 {
+pub(crate) fn find(parent: &mut [u32], mut l: u32) -> u32 {
     while parent[l as usize] != l {
         let gp = parent[parent[l as usize] as usize];
         parent[l as usize] = gp;
@@ -417,7 +423,7 @@ fn find(parent: &mut [u32], mut l: u32) -> u32 {
 }
 
 /// Merges the sets of `a` and `b`; the smaller root becomes the root. Returns it.
-fn union(parent: &mut [u32], a: u32, b: u32) -> u32 {
+pub(crate) fn union(parent: &mut [u32], a: u32, b: u32) -> u32 {
     let (ra, rb) = (find(parent, a), find(parent, b));
     if ra < rb {
         parent[rb as usize] = ra;

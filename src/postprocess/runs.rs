@@ -16,7 +16,7 @@
 //! stays for full labelling with per-pixel labels and statistics. Both are compared with the
 //! flood-fill reference by property tests, and the step with OpenCV's outputs.
 
-use super::components::{FilterReport, Target};
+use super::components::{FilterReport, Target, flatten, union};
 use super::morphology::{last_word_mask, pack_into, unpack_into};
 use super::{PostprocessError, check_binary};
 
@@ -124,16 +124,7 @@ impl RunWorkspace {
 
         // Flatten to final labels (roots are the smallest label of their set).
         let n = self.parent.len() - 1;
-        let mut finals = 0u32;
-        for l in 1..=n {
-            let p = self.parent[l] as usize;
-            self.parent[l] = if p == l {
-                finals += 1;
-                finals
-            } else {
-                self.parent[p]
-            };
-        }
+        let finals = flatten(&mut self.parent) as u32;
         self.comp_area.clear();
         self.comp_area.resize(finals as usize + 1, 0);
         for l in 1..=n {
@@ -208,26 +199,6 @@ fn flip_range(row: &mut [u64], s: usize, e: usize) {
         let hi = if k == ke { (e - 1) % 64 + 1 } else { 64 };
         let m = if hi - lo == 64 { u64::MAX } else { ((1u64 << (hi - lo)) - 1) << lo };
         *w ^= m;
-    }
-}
-
-fn find(parent: &mut [u32], mut l: u32) -> u32 {
-    while parent[l as usize] != l {
-        let gp = parent[parent[l as usize] as usize];
-        parent[l as usize] = gp;
-        l = gp;
-    }
-    l
-}
-
-fn union(parent: &mut [u32], a: u32, b: u32) -> u32 {
-    let (ra, rb) = (find(parent, a), find(parent, b));
-    if ra < rb {
-        parent[rb as usize] = ra;
-        ra
-    } else {
-        parent[ra as usize] = rb;
-        rb
     }
 }
 
