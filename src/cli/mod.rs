@@ -3,6 +3,7 @@
 
 mod capture;
 mod client;
+mod postprocess;
 
 use clap::{Parser, Subcommand};
 
@@ -24,12 +25,18 @@ pub enum Command {
     Capture(capture::CaptureCommand),
     /// Connect to a running brickseg and print (and optionally record) the results it sends.
     Client(client::ClientArgs),
+    /// Post-process one mask PNG: closing, island removal, hole filling (paper step 4).
+    Postprocess(postprocess::PostprocessArgs),
+    /// Fuse several mask PNGs with softmax or explicit weights and a threshold (paper step 5).
+    Fuse(postprocess::FuseArgs),
 }
 
 /// Runs one parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match &cli.command {
-        Command::Capture(cmd) => capture::run(cmd),
-        Command::Client(args) => client::run(args),
+    match cli.command {
+        Command::Capture(cmd) => capture::run(&cmd),
+        Command::Client(args) => client::run(&args),
+        Command::Postprocess(args) => postprocess::run_postprocess(args),
+        Command::Fuse(args) => postprocess::run_fuse(args),
     }
 }
