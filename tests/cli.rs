@@ -102,3 +102,52 @@ fn client_prints_and_records_results() {
     }
     assert_eq!(kinds, ["hello", "result", "result"]);
 }
+
+#[test]
+fn import_bag_then_export_then_import_round_trips() {
+    let bag = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/captures/d435_single_depth_color_640x480.bag");
+    let dir = tempfile::tempdir().unwrap();
+    let first = dir.path().join("bag.bsc");
+    let out = brickseg().args(["capture", "import-bag", bag, "--out"]).arg(&first).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let folder = dir.path().join("frames");
+    let out = brickseg().args(["capture", "export"]).arg(&first).arg("--out").arg(&folder).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for name in
+        ["frame_000001_color.png", "frame_000001_depth.png", "frame_000001_depth_view.png", "capture.toml"]
+    {
+        assert!(folder.join(name).exists(), "{name} missing");
+    }
+    let second = dir.path().join("again.bsc");
+    let out = brickseg().args(["capture", "import"]).arg(&folder).arg("--out").arg(&second).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut a = brickseg::capture::IndexedReader::open(&first).unwrap();
+    let mut b = brickseg::capture::IndexedReader::open(&second).unwrap();
+    assert_eq!((a.len(), b.len()), (2, 2));
+    let (mut fa, mut fb) = (brickseg::frame::Frame::default(), brickseg::frame::Frame::default());
+    for i in 0..2 {
+        a.read_frame(i, &mut fa).unwrap();
+        b.read_frame(i, &mut fb).unwrap();
+        assert_eq!(fa.depth, fb.depth, "frame {i} depth");
+        assert_eq!(fa.color, fb.color, "frame {i} colour");
+    }
+    assert_eq!(a.description().depth_intrinsics, b.description().depth_intrinsics);
+    assert_eq!(a.description().depth_to_color, b.description().depth_to_color);
+
+    // A folder that is not a capture export: a clear error naming it.
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let out = brickseg()
+        .args(["capture", "import"])
+        .arg(&empty)
+        .arg("--out")
+        .arg(dir.path().join("x.bsc"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("empty"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

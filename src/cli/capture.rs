@@ -3,7 +3,11 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use brickseg::capture::{CaptureReader, Ending, IndexSource, IndexedReader};
+use brickseg::capture::bag::scan_bag;
+use brickseg::capture::images::{
+    ViewRange, export_frame_with_view, frame_stem, import_folder, write_folder_description,
+};
+use brickseg::capture::{CaptureReader, CaptureWriter, Ending, IndexSource, IndexedReader, WriterOptions};
 use brickseg::frame::Frame;
 use clap::{Args, Subcommand};
 
@@ -11,6 +15,61 @@ use clap::{Args, Subcommand};
 pub enum CaptureCommand {
     /// Print a capture's header, frame count, index state and per-frame statistics.
     Info(InfoArgs),
+    /// Write frames out as PNG: colour, 16-bit depth, false-colour depth view, mask; plus a
+    /// capture.toml that `capture import` reads back.
+    Export(ExportArgs),
+    /// Build a capture from a folder of colour PNG/JPG, 16-bit depth PNG, optional mask PNG and
+    /// a capture.toml of intrinsics and depth units (the layout `capture export` writes).
+    Import(ImportArgs),
+    /// Convert a RealSense SDK / Viewer recording (ROS1 .bag) into a capture.
+    ImportBag(ImportBagArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The capture file.
+    pub file: PathBuf,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// First frame to export (0-based, file order).
+    #[arg(long, default_value_t = 0)]
+    pub first: u64,
+    /// Number of frames to export (all by default).
+    #[arg(long)]
+    pub count: Option<u64>,
+    /// Colour the depth view over this fixed range in millimetres ("NEAR,FAR", e.g. 100,246)
+    /// instead of each frame's 2nd..98th percentile.
+    #[arg(long, value_parser = parse_range_mm)]
+    pub depth_range_mm: Option<(f32, f32)>,
+}
+
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// The folder to import.
+    pub dir: PathBuf,
+    /// The capture file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct ImportBagArgs {
+    /// The .bag recording.
+    pub file: PathBuf,
+    /// The capture file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+fn parse_range_mm(s: &str) -> Result<(f32, f32), String> {
+    let (a, b) = s.split_once(',').ok_or_else(|| format!("{s:?} is not NEAR,FAR"))?;
+    let near: f32 = a.trim().parse().map_err(|e| format!("near {a:?}: {e}"))?;
+    let far: f32 = b.trim().parse().map_err(|e| format!("far {b:?}: {e}"))?;
+    if !(near >= 0.0 && far > near) {
+        return Err(format!("range {near}..{far} mm is empty"));
+    }
+    Ok((near, far))
 }
 
 #[derive(Debug, Args)]
@@ -25,7 +84,64 @@ pub struct InfoArgs {
 pub fn run(cmd: &CaptureCommand) -> anyhow::Result<()> {
     match cmd {
         CaptureCommand::Info(args) => info(args),
+        CaptureCommand::Export(args) => export(args),
+        CaptureCommand::Import(args) => import(args),
+        CaptureCommand::ImportBag(args) => import_bag(args),
     }
+}
+
+fn export(args: &ExportArgs) -> anyhow::Result<()> {
+    let mut reader =
+        IndexedReader::open(&args.file).with_context(|| format!("opening {}", args.file.display()))?;
+    let desc = reader.description().clone();
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let view = match args.depth_range_mm {
+        Some((near, far)) => ViewRange::Millimetres { near, far },
+        None => ViewRange::default(),
+    };
+    let end = args.count.map_or(reader.len(), |n| (args.first + n).min(reader.len()));
+    let mut frame = Frame::default();
+    let mut written = 0;
+    for i in args.first..end {
+        reader.read_frame(i, &mut frame).with_context(|| format!("reading {}", args.file.display()))?;
+        let stem = frame_stem(i);
+        export_frame_with_view(&desc, &frame, &args.out, &stem, view)
+            .with_context(|| format!("exporting frame {i} to {}", args.out.display()))?;
+        written += 1;
+    }
+    let toml = write_folder_description(&desc, &args.out)?;
+    println!("exported {written} frames to {} (description: {})", args.out.display(), toml.display());
+    Ok(())
+}
+
+fn import(args: &ImportArgs) -> anyhow::Result<()> {
+    let (desc, frames) =
+        import_folder(&args.dir).with_context(|| format!("importing {}", args.dir.display()))?;
+    let mut w = CaptureWriter::create(&args.out, &desc, WriterOptions::default())
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    for f in &frames {
+        w.write_frame(f)?;
+    }
+    w.finish()?;
+    println!("imported {} frames from {} into {}", frames.len(), args.dir.display(), args.out.display());
+    Ok(())
+}
+
+fn import_bag(args: &ImportBagArgs) -> anyhow::Result<()> {
+    let scan = scan_bag(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
+    let mut w = CaptureWriter::create(&args.out, &scan.description, WriterOptions::default())
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut n = 0u64;
+    scan.for_each_frame(|frame, pairing| -> anyhow::Result<()> {
+        tracing::debug!(?pairing, "paired");
+        w.write_frame(&frame)?;
+        n += 1;
+        Ok(())
+    })
+    .with_context(|| format!("converting {}", args.file.display()))?;
+    w.finish()?;
+    println!("imported {n} frames from {} into {}", args.file.display(), args.out.display());
+    Ok(())
 }
 
 fn info(args: &InfoArgs) -> anyhow::Result<()> {
