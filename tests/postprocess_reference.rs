@@ -218,7 +218,7 @@ fn cli_fuse_majority_of_three_with_confidence() {
         out: out.clone(),
         confidence_out: Some(conf.clone()),
         brick_value: BrickValue::Full,
-        rectangle_fill: false,
+        paper_only: true,
     };
     run_fuse(args.clone()).unwrap();
     assert_eq!(read_mask_png(&out).unwrap().2, vec![1, 1, 0, 0]);
@@ -353,7 +353,7 @@ fn cli_arguments_parse_as_documented() {
     .a;
     assert_eq!(f.masks.len(), 2);
     assert_eq!(f.weights, vec![0.6, 0.4]);
-    assert_eq!((f.threshold, f.brick_value, f.rectangle_fill), (140.0, BrickValue::Full, false));
+    assert_eq!((f.threshold, f.brick_value, f.paper_only), (140.0, BrickValue::Full, false));
     // --weight and --scores exclude each other; --mask is required.
     assert!(
         Fu::try_parse_from([

@@ -102,10 +102,12 @@ pub struct FuseArgs {
     /// Value of brick pixels in the output mask.
     #[arg(long, value_enum, default_value = "255")]
     pub brick_value: BrickValue,
-    /// After fusion, complete near-rectangular brick components (beyond the paper; off here so
-    /// that plain `fuse` is the paper's eq. 5 and compares with other tools).
+    /// Skip the rectangle completion that runs after fusion by default (beyond the paper: it
+    /// lowered the brick-called-mortar rate on held-out synthetic walls, see
+    /// `cargo bench --bench postprocess -- --regularisation`). With this flag, `fuse` is exactly
+    /// the paper's eq. 5 and threshold, to compare with other tools.
     #[arg(long)]
-    pub rectangle_fill: bool,
+    pub paper_only: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -243,7 +245,7 @@ pub fn run_fuse(args: FuseArgs) -> anyhow::Result<()> {
     let mut out = vec![0u8; w * h];
     let mut conf = vec![0u8; w * h];
     fuser.fuse(w, h, &views, &mut out, Some(&mut conf))?;
-    if args.rectangle_fill {
+    if !args.paper_only && RectangleFill::default().enabled {
         let r = fill_rectangles(
             w,
             h,
