@@ -286,8 +286,8 @@ mod tests {
             let mut tmp = Vec::new();
             blur_separable(&mut buf, &mut tmp, w, taps);
             for (a, b) in buf.iter().zip(want.iter()) {
-                for c in 0..3 {
-                    prop_assert!((a.0[c] - b[c]).abs() < 1e-5);
+                for (x, y) in a.0.iter().zip(b.iter()) {
+                    prop_assert!((x - y).abs() < 1e-5);
                 }
             }
         }
