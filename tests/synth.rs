@@ -245,7 +245,27 @@ fn write_previews() {
         let mask: Vec<u8> = f.mask.as_ref().unwrap().iter().map(|&m| if m == 1 { 255 } else { 0 }).collect();
         image::save_buffer(format!("{dir}/{name}_mask.png"), &mask, 848, 480, image::ExtendedColorType::L8)
             .unwrap();
+        // Colour with the mask's brick/mortar boundary drawn in green: shows that they agree.
+        let m = f.mask.as_ref().unwrap();
+        let mut over = f.color.clone();
+        for v in 1..479 {
+            for u in 1..847 {
+                let i = v * 848 + u;
+                if m[i] != m[i + 1] || m[i] != m[i + 848] {
+                    over[3 * i..3 * i + 3].copy_from_slice(&[0, 255, 0]);
+                }
+            }
+        }
+        image::save_buffer(
+            format!("{dir}/{name}_overlay.png"),
+            &over,
+            848,
+            480,
+            image::ExtendedColorType::Rgb8,
+        )
+        .unwrap();
         let valid: Vec<u16> = f.depth.iter().copied().filter(|&d| d > 0).collect();
+        assert!(!valid.is_empty(), "{name}: no valid depth");
         let lo = valid.iter().copied().min().unwrap_or(0) as f32;
         let hi = valid.iter().copied().max().unwrap_or(1) as f32;
         let mut view = Vec::with_capacity(848 * 480 * 3);

@@ -31,12 +31,12 @@
 //! thread count cannot change a bit (tested). Rendering frame k never depends on earlier frames.
 
 pub mod camera;
-pub mod depth;
-pub mod detmath;
-pub mod noise;
-pub mod render;
-pub mod texture;
-pub mod wall;
+mod depth;
+mod detmath;
+mod noise;
+mod render;
+mod texture;
+mod wall;
 
 use thiserror::Error;
 

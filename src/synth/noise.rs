@@ -130,6 +130,25 @@ pub fn fbm2(seed: u64, x: f64, y: f64, octaves: u32) -> f64 {
     sum / norm
 }
 
+/// Round spots: the plane is cut into square cells of side `cell`; a cell holds one disc with
+/// probability `prob`, of radius `r_frac` x cell scaled by 0.4..1, centred at a random point
+/// at least that radius from the cell border (so only the own cell needs checking: one hash).
+/// Returns the disc coverage at (x, y), 0..1, with a soft rim of 40 % of the radius.
+#[inline]
+pub fn spots(seed: u64, x: f64, y: f64, cell: f64, prob: f64, r_frac: f64) -> f64 {
+    let (gx, gy) = (x / cell, y / cell);
+    let (cx, cy) = (floor_i(gx), floor_i(gy));
+    let h = hash2(seed, cx, cy);
+    if byte(h, 0) >= prob {
+        return 0.0;
+    }
+    let r = r_frac.min(0.45) * (0.4 + 0.6 * byte(h, 1));
+    let px = cx as f64 + r + (1.0 - 2.0 * r) * byte(h, 2);
+    let py = cy as f64 + r + (1.0 - 2.0 * r) * byte(h, 3);
+    let d = ((gx - px) * (gx - px) + (gy - py) * (gy - py)).sqrt();
+    smoothstep(r, 0.6 * r, d)
+}
+
 /// `smoothstep(e0, e1, x)`: 0 below e0, 1 above e1, Hermite in between.
 #[inline]
 pub fn smoothstep(e0: f64, e1: f64, x: f64) -> f64 {

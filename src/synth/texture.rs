@@ -14,7 +14,7 @@
 //! to linear light once, with the exact sRGB curve (IEC 61966-2-1).
 
 use super::detmath::pow;
-use super::noise::{byte, derive, fbm2, mix, smoothstep, value2};
+use super::noise::{byte, derive, fbm2, mix, smoothstep, spots, value2};
 use super::wall::Surf;
 use super::{Palette, Scenario};
 
@@ -184,26 +184,25 @@ impl Texture {
         // "flashed" ends on some bricks.
         let grad = 0.1 * (2.0 * byte(h, 0) as f32 - 1.0) * u;
         let flash = 0.22 * byte(h, 1) as f32 * smoothstep(0.5, 1.0, u.abs() as f64) as f32;
+        // Headers are brick ends, which faced the kiln fire: often darker ("flared headers",
+        // the classic look of Flemish bond).
+        let flare = if b.header { 0.3 * byte(h, 3) as f32 } else { 0.0 };
         // Mottling at 1-3 cm and 5 mm; darker patches go browner.
         let m = fbm2(self.s_mottle, x * (1.0 / 16.0), y * (1.0 / 16.0), 2) as f32 - 0.5;
         let m2 = value2(self.s_mottle ^ 9, x * (1.0 / 4.5), y * (1.0 / 4.5)) as f32 - 0.5;
         let mottle = 0.22 + 0.2 * byte(h, 2) as f32;
-        let shade = (1.0 + grad - flash) * (1.0 + mottle * m + 0.12 * m2);
+        let shade = (1.0 + grad - flash - flare) * (1.0 + mottle * m + 0.12 * m2);
         // Sand-faced grain at 0.4 and 1 mm.
         let g1 = value2(self.s_grain, x * (1.0 / 0.38), y * (1.0 / 0.38)) as f32 - 0.5;
         let g2 = value2(self.s_grain ^ 5, x * (1.0 / 1.1), y * (1.0 / 1.1)) as f32 - 0.5;
         let gs = shade * (1.0 + 0.2 * g1 + 0.14 * g2);
         c = [c[0] * gs * (1.0 + 0.07 * m), c[1] * gs, c[2] * gs * (1.0 - 0.06 * m)];
-        // Dark speckles (iron spots, burnt inclusions) in the upper tail of one noise, light
-        // grains (sand, lime) in its lower tail.
-        let sp = value2(self.s_speck, x * (1.0 / 0.8), y * (1.0 / 0.8));
-        let dark = smoothstep(0.84, 0.95, sp) as f32;
-        let light = smoothstep(0.1, 0.02, sp) as f32;
-        let spot = 1.0 - 0.5 * dark + 0.35 * light;
-        // Pores: small dark pits.
-        let pore = value2(self.s_pore, x * (1.0 / 0.45), y * (1.0 / 0.45));
-        let p = 1.0 - 0.5 * smoothstep(0.87, 0.97, pore) as f32;
-        c = scale3(c, spot * p);
+        // Dark speckles (iron spots, burnt inclusions, 0.2-0.6 mm), light grains (sand, lime)
+        // and pores (small dark pits): round spots, not lattice blobs.
+        let dark = spots(self.s_speck, x, y, 1.6, 0.5, 0.3) as f32;
+        let light = spots(self.s_speck ^ 1, x, y, 1.1, 0.3, 0.2) as f32;
+        let pore = spots(self.s_pore, x, y, 0.8, 0.35, 0.2) as f32;
+        c = scale3(c, (1.0 - 0.55 * dark + 0.3 * light) * (1.0 - 0.5 * pore));
         // Fresh clay in chips: lighter and more saturated.
         if s.chip > 0.0 {
             let t = (s.chip as f32 * 0.6).min(0.6);
@@ -220,9 +219,12 @@ impl Texture {
         let g = value2(self.s_sand, x * (1.0 / 0.42), y * (1.0 / 0.42)) as f32 - 0.5;
         let g2 = value2(self.s_sand ^ 2, x * (1.0 / 0.9), y * (1.0 / 0.9)) as f32 - 0.5;
         let tint = value2(self.s_sand ^ 3, x * (1.0 / 0.6), y * (1.0 / 0.6)) as f32 - 0.5;
-        // Dark grains (flint, slag) and voids in the upper tail of the tint noise.
-        let dark = 1.0 - 0.5 * smoothstep(0.36, 0.46, tint as f64) as f32;
+        // Dark grains (flint, slag) and voids.
+        let dark = 1.0 - 0.5 * spots(self.s_sand ^ 4, x, y, 0.9, 0.4, 0.3) as f32;
         let gs = (1.0 + 0.14 * v) * (1.0 + 0.3 * g + 0.18 * g2) * dark;
+        // Dust and grime settle in the corner where the mortar meets the brick.
+        let corner = 1.0 - 0.12 * (1.0 - s.e_out as f32 / 1.5).max(0.0);
+        let gs = gs * corner;
         c = [c[0] * gs * (1.0 + 0.08 * tint), c[1] * gs, c[2] * gs * (1.0 - 0.1 * tint)];
         if self.dirt > 0.0 {
             // Dirt collects in the joints: brown-grey patches, deeper in the recess.

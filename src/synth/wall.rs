@@ -291,14 +291,6 @@ impl Wall {
         }
     }
 
-    /// The brick whose slot holds (x, y).
-    #[inline]
-    pub fn brick_at(&self, x: f64, y: f64) -> Brick {
-        let course = self.course_of(y);
-        let (idx, start, len, header) = self.slot(course, x);
-        self.brick_cached(course, idx, start, len, header)
-    }
-
     /// Brick surface z at (x, y) (+inf off the footprint), with local coordinates, the inside
     /// distance and the chip amount. Coarse relief only; [`Wall::fine_delta`] adds the rest.
     #[inline]
@@ -376,7 +368,8 @@ impl Wall {
     #[inline]
     pub fn fine_delta(&self, x: f64, y: f64, s: &Surf) -> f64 {
         if s.is_brick {
-            let mut z = 0.12 * (value2(self.s_rough, x * (1.0 / 0.9), y * (1.0 / 0.9)) - 0.5);
+            let mut z = 0.25 * (value2(self.s_rough, x * (1.0 / 0.9), y * (1.0 / 0.9)) - 0.5);
+            z += 0.12 * (value2(self.s_rough ^ 2, x * (1.0 / 0.4), y * (1.0 / 0.4)) - 0.5);
             let p = value2(self.s_pit, x * (1.0 / 0.45), y * (1.0 / 0.45));
             z += 0.25 * super::noise::smoothstep(0.86, 0.97, p);
             if s.chip > 0.0 {
