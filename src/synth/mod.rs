@@ -240,11 +240,13 @@ impl Scenario {
             "red-clean" => {}
             "shadow" => {
                 s.distance_mm = 190.0;
-                s.sun = 1.3;
-                s.ambient = 0.25;
+                // Direct sun and a shadow over the right part, as in the paper's recording b:
+                // about 4x less light in the shadow (linear).
+                s.sun = 1.4;
+                s.ambient = 0.2;
                 s.sun_elevation_deg = 35.0;
                 s.cast_shadow =
-                    Some(CastShadow { edge_frac: 0.55, slope: 0.35, penumbra_mm: 22.0, darkness: 0.9 });
+                    Some(CastShadow { edge_frac: 0.55, slope: 0.35, penumbra_mm: 22.0, darkness: 0.95 });
                 s.exposure = 1.05;
             }
             "multicolor" => {

@@ -56,6 +56,36 @@ fn srgb_lut() -> &'static [u8; 4096] {
     })
 }
 
+/// The D435 colour stream travels as YUYV 4:2:2 (d435-protocol.md; librealsense converts it
+/// to RGB8): each pair of pixels shares one chroma sample. This encodes a pixel pair the way
+/// the camera does (BT.601 limited range: Y 16..235, Cb/Cr 16..240, chroma averaged over the
+/// pair) and decodes it back to RGB8, so colour edges get the camera's chroma softness.
+pub(crate) fn yuyv_round_trip(a: [u8; 3], b: [u8; 3]) -> [u8; 6] {
+    let ycc = |p: [u8; 3]| {
+        let (r, g, b) = (p[0] as f32 / 255.0, p[1] as f32 / 255.0, p[2] as f32 / 255.0);
+        (
+            16.0 + 65.481 * r + 128.553 * g + 24.966 * b,
+            128.0 - 37.797 * r - 74.203 * g + 112.0 * b,
+            128.0 + 112.0 * r - 93.786 * g - 18.214 * b,
+        )
+    };
+    let q = |v: f32| (v + 0.5).clamp(0.0, 255.0).floor();
+    let (ya, cba, cra) = ycc(a);
+    let (yb, cbb, crb) = ycc(b);
+    let cb = q(0.5 * (cba + cbb)) - 128.0;
+    let cr = q(0.5 * (cra + crb)) - 128.0;
+    let rgb = |y: f32| {
+        let c = 1.164_383 * (q(y) - 16.0);
+        [
+            q(c + 1.596_027 * cr) as u8,
+            q(c - 0.391_762 * cb - 0.812_968 * cr) as u8,
+            q(c + 2.017_232 * cb) as u8,
+        ]
+    };
+    let (pa, pb) = (rgb(ya), rgb(yb));
+    [pa[0], pa[1], pa[2], pb[0], pb[1], pb[2]]
+}
+
 /// Gaussian taps for sigma (radius 2, normalised). sigma 0 gives the identity.
 fn gaussian_taps(sigma: f64) -> [f32; 5] {
     if sigma < 1e-3 {
@@ -246,6 +276,7 @@ pub(crate) fn render_color(ctx: &ColorContext, scratch: &mut ColorScratch, rgb: 
     let lin = &scratch.lin;
     let out_rows = rgb;
     par_rows(out_rows, w * 3, ctx.threads, |v, row| {
+        let mut srgb = [[0u8; 3]; 2];
         for u in 0..w {
             let i = v * w + u;
             let px = lin[i].0;
@@ -254,7 +285,13 @@ pub(crate) fn render_color(ctx: &ColorContext, scratch: &mut ColorScratch, rgb: 
                 let sigma = (read2 + shot * s).sqrt();
                 let noisy = s + sigma * gauss(hash3(sn, ctx.index as i64, i as i64, c as i64)) as f32;
                 let q = (noisy.clamp(0.0, 1.0) * 4095.0 + 0.5) as usize;
-                row[3 * u + c] = lut[q.min(4095)];
+                srgb[u % 2][c] = lut[q.min(4095)];
+            }
+            if u % 2 == 1 {
+                let out = yuyv_round_trip(srgb[0], srgb[1]);
+                row[3 * (u - 1)..3 * (u + 1)].copy_from_slice(&out);
+            } else if u == w - 1 {
+                row[3 * u..3 * u + 3].copy_from_slice(&srgb[0]);
             }
         }
     });
@@ -291,6 +328,22 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn yuyv_keeps_greys_and_shares_chroma() {
+        // Greys survive within a level; a red/green pair comes back with the same chroma
+        // (so the same hue difference is gone) but its own brightness order.
+        for v in [0u8, 17, 128, 200, 255] {
+            let o = yuyv_round_trip([v; 3], [v; 3]);
+            for x in o {
+                assert!((x as i32 - v as i32).abs() <= 1, "{v} -> {x}");
+            }
+        }
+        let o = yuyv_round_trip([200, 40, 40], [40, 200, 40]);
+        let (a, b) = ([o[0] as i32, o[1] as i32, o[2] as i32], [o[3] as i32, o[4] as i32, o[5] as i32]);
+        assert!(((a[0] - a[1]) - (b[0] - b[1])).abs() < 60, "chroma not shared: {o:?}");
+        assert!(b[1] > a[1], "luma order lost: {o:?}");
     }
 
     #[test]

@@ -162,8 +162,8 @@ impl Wall {
             // Face: proud + 0.3 mm jitter + tilt (0.0025 * 114 + 0.006 * 27 mm) + bow 0.2 +
             // twist 0.2, plus 1 mm of margin.
             z_top: -(sc.proud_mm + 0.3 + 0.45 + 0.2 + 0.2 + 1.0),
-            // Mortar: recess max + sand relief 0.2, plus margin.
-            z_bottom: sc.recess_mm.1 + 1.5,
+            // Mortar: recess max + sand relief 0.13 + voids 1.5, plus margin.
+            z_bottom: sc.recess_mm.1 + 2.5,
             table: BrickTable::default(),
         }
     }
@@ -359,8 +359,10 @@ impl Wall {
                 depth - (0.45 * depth).min(2.5) * (1.0 - t) * (1.0 - t)
             }
         };
-        // Coarse sand relief (mortar is rough at the 1 mm scale).
+        // Coarse sand relief (mortar is rough at the 1 mm scale) and voids (air pockets and
+        // washed-out sand, 1-2 mm across, up to 1.5 mm deep).
         z + 0.25 * (value2(self.s_sand, x * (1.0 / 1.6), y * (1.0 / 1.6)) - 0.5)
+            + 1.5 * super::noise::spots(self.s_pit ^ 9, x, y, 3.0, 0.25, 0.3)
     }
 
     /// Sub-millimetre relief on top of the coarse surface `s` at (x, y): brick roughness,
