@@ -199,6 +199,41 @@ fn near_and_far_are_at_their_distances() {
     }
 }
 
+/// Depth noise follows the stereo law sigma_z = z^2 sigma_d / (f b): render the same frame with
+/// and without disparity noise (everything else is seeded identically) and compare.
+#[test]
+fn depth_noise_grows_with_distance_squared() {
+    let fb = depth_intrinsics().fx as f64 * BASELINE_MM;
+    let mut stds = Vec::new();
+    for name in ["near", "far"] {
+        let noisy_sc = Scenario::by_name(name).unwrap();
+        let clean_sc = Scenario { depth_noise_px: 0.0, ..noisy_sc.clone() };
+        let mut a = Frame::default();
+        let mut b = Frame::default();
+        Generator::new(&noisy_sc, 5).render(1, &mut a);
+        let mut g = Generator::new(&clean_sc, 5);
+        g.render(1, &mut b);
+        let res: Vec<f64> = a
+            .depth
+            .iter()
+            .zip(&b.depth)
+            .filter(|(x, y)| **x != 0 && **y != 0)
+            .map(|(x, y)| (*x as f64 - *y as f64) / 10.0)
+            .collect();
+        let m = mean(&res);
+        let std = (res.iter().map(|r| (r - m) * (r - m)).sum::<f64>() / res.len() as f64).sqrt();
+        let z = g.camera_distance_mm(1);
+        let predicted = z * z * noisy_sc.depth_noise_px / fb;
+        stds.push((z, std, predicted));
+    }
+    eprintln!("(distance mm, measured std mm, predicted std mm): {stds:?}");
+    let (near, far) = (stds[0], stds[1]);
+    // Far: the prediction within 25 % (quantisation to 0.1 mm and 1/32 px adds a little).
+    assert!((far.1 / far.2 - 1.0).abs() < 0.25, "far: std {:.3} mm, predicted {:.3} mm", far.1, far.2);
+    // Near: below 0.1 mm units the quantisation dominates, but it is far quieter.
+    assert!(far.1 > 2.5 * near.1, "noise near {:?} far {:?}", near, far);
+}
+
 #[test]
 fn session_file_is_byte_identical_and_reads_back() {
     let sc = Scenario::by_name("near").unwrap();

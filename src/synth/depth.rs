@@ -15,8 +15,8 @@
 //!    0 at 2.5 px to 0.85 at 6 px of span).
 //! 5. Dark surfaces (dark-fired bricks, soot) return too little projector pattern: blobby holes
 //!    where the IR reflectance is below 0.05 (ramping to certain below 0.02).
-//! 6. Sub-pixel noise: sigma = `depth_noise_px` (0.06 px by default), 80 % per pixel and 20 %
-//!    spatially correlated over ~4 px. Depth noise is then sigma_z = z^2 sigma / (f b): 0.11 mm
+//! 6. Sub-pixel noise: sigma = `depth_noise_px` (0.06 px by default), 81 % of the variance
+//!    per pixel and 19 % spatially correlated over ~4 px. Depth noise is then sigma_z = z^2 sigma / (f b): 0.11 mm
 //!    at 200 mm, 0.03 mm at 100 mm, 0.17 mm at 246 mm - the z^2 law of stereo. (Intel quotes
 //!    a sub-pixel RMS of about 0.08 px for the D4 ASIC in good texture, e.g. the "Tuning depth
 //!    cameras for best performance" white paper; 0.06 is that for the textured faces here.)
@@ -164,9 +164,10 @@ pub(crate) fn render_depth(ctx: &DepthContext, scratch: &mut DepthScratch, out: 
                 }
             }
             let mean = (sum / cnt as f32) as f64;
-            let corr = value2(s_noise ^ (k as u64), u as f64 / 4.0, v as f64 / 4.0) - 0.5;
-            // value2 - 0.5 has a standard deviation of about 0.2; scale it to unit.
-            let noise = 0.8 * gauss(hash3(s_noise, k, u as i64, v as i64)) + 0.2 * corr / 0.2;
+            // Unit-variance noise: 81 % of the variance per pixel, 19 % correlated over ~4 px
+            // (value noise - 0.5 has a standard deviation of 0.2144 with smoothstep blending).
+            let corr = (value2(s_noise ^ (k as u64), u as f64 / 4.0, v as f64 / 4.0) - 0.5) / 0.2144;
+            let noise = 0.9 * gauss(hash3(s_noise, k, u as i64, v as i64)) + 0.4359 * corr;
             let d = mean + sigma * noise;
             let d = (d * 32.0).round() / 32.0;
             if d < shift || d > max_disp {
