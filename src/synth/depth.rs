@@ -84,7 +84,7 @@ pub(crate) fn render_depth(ctx: &DepthContext, scratch: &mut DepthScratch, out: 
         for (u, d_out) in row.iter_mut().enumerate() {
             let ray = [(u as f64 - ppx) / fx, (v as f64 - ppy) / fy, 1.0];
             let d = apply(&r_wd, ray);
-            let p = wall.cast(o_d, d);
+            let (p, s) = wall.cast(o_d, d);
             let rel = [p[0] - o_d[0], p[1] - o_d[1], p[2] - o_d[2]];
             let z = apply(&r_dw, rel)[2];
             *d_out = 0.0;
@@ -97,7 +97,6 @@ pub(crate) fn render_depth(ctx: &DepthContext, scratch: &mut DepthScratch, out: 
             if ur < rag {
                 continue;
             }
-            let s = wall.surface(p[0], p[1]);
             // Occlusion: only recessed points can be hidden from the right imager.
             if p[2] > 0.5 {
                 let tr = [o_r[0] - p[0], o_r[1] - p[1], o_r[2] - p[2]];

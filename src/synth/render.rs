@@ -198,8 +198,7 @@ pub(crate) fn render_color(ctx: &ColorContext, scratch: &mut ColorScratch, rgb: 
         for (u, px) in row.iter_mut().enumerate() {
             let [xn, yn] = ctx.rays[v * w + u];
             let d = apply(&r_wc, [xn, yn, 1.0]);
-            let p = wall.cast(o_c, d);
-            let coarse = wall.surface(p[0], p[1]);
+            let (p, coarse) = wall.cast(o_c, d);
             let fine_z = coarse.z + wall.fine_delta(p[0], p[1], &coarse);
             // A hit well below the brick's top surface is on its side wall.
             let side = coarse.is_brick && p[2] > coarse.z + 0.3;
@@ -269,7 +268,7 @@ pub(crate) fn render_color(ctx: &ColorContext, scratch: &mut ColorScratch, rgb: 
     // Noise in linear light: read noise sigma 0.003 and shot noise variance 0.0006 * signal
     // (sigma about 1.1 % of full scale at mid-grey: 3 levels of 255 after the sRGB curve,
     // what the D435 colour imager shows on a flat wall in daylight).
-    let read2 = (0.003 * sc.sensor_noise).powi(2) as f32;
+    let read2 = (0.003 * sc.sensor_noise * 0.003 * sc.sensor_noise) as f32;
     let shot = (0.0006 * sc.sensor_noise * sc.sensor_noise) as f32;
     let sn = derive(ctx.seed, "sensor-noise");
     let lut = srgb_lut();

@@ -427,7 +427,8 @@ impl Wall {
         s.z + self.fine_delta(x, y, &s)
     }
 
-    /// Casts a ray `o + t d` (wall mm, `d.z > 0`) at the coarse surface and returns the hit.
+    /// Casts a ray `o + t d` (wall mm, `d.z > 0`) at the coarse surface and returns the hit
+    /// and the surface there.
     ///
     /// Marches in z from [`Wall::z_top`]. The step is 0.9 x the current gap to the surface
     /// below (`h(x, y) - z`), at least 0.05 mm and at most 6 mm. That cannot step through
@@ -435,29 +436,31 @@ impl Wall {
     /// brick's side the ray lands inside the footprint, which counts as a hit (a brick is a
     /// column), so the bracket then holds the side wall. The bracket is bisected down to
     /// 0.06 mm and finished with a secant step on the gap (exact on a plane).
-    pub fn cast(&self, o: [f64; 3], d: [f64; 3]) -> [f64; 3] {
+    pub fn cast(&self, o: [f64; 3], d: [f64; 3]) -> ([f64; 3], Surf) {
         let inv = 1.0 / d[2];
         let sx = d[0] * inv;
         let sy = d[1] * inv;
         let at = |z: f64| [o[0] + sx * (z - o[2]), o[1] + sy * (z - o[2]), z];
-        let gap = |z: f64| {
+        let probe = |z: f64| {
             let p = at(z);
-            z - self.height(p[0], p[1])
+            let s = self.surface(p[0], p[1]);
+            (z - s.z, s)
         };
         let mut z0 = self.z_top;
-        let mut g0 = gap(z0);
+        let (mut g0, s0) = probe(z0);
         debug_assert!(g0 < 0.0, "z_top must lie above all relief");
         if g0 >= 0.0 {
-            return at(z0);
+            return (at(z0), s0);
         }
         let mut z1;
-        let mut g1;
+        let (mut g1, mut s1);
         loop {
             z1 = z0 + (-0.9 * g0).clamp(0.05, 6.0);
             if z1 >= self.z_bottom {
-                return at(self.z_bottom);
+                let p = at(self.z_bottom);
+                return (p, self.surface(p[0], p[1]));
             }
-            g1 = gap(z1);
+            (g1, s1) = probe(z1);
             if g1 >= 0.0 {
                 break;
             }
@@ -470,16 +473,19 @@ impl Wall {
                 break;
             }
             let zm = 0.5 * (z0 + z1);
-            let g = gap(zm);
+            let (g, s) = probe(zm);
             if g >= 0.0 {
                 z1 = zm;
                 g1 = g;
+                s1 = s;
             } else {
                 z0 = zm;
                 g0 = g;
             }
         }
-        at(z0 + (z1 - z0) * (-g0 / (g1 - g0)).clamp(0.0, 1.0))
+        // The surface description is the one at z1 (within 0.06 mm of the hit in z, and as
+        // little sideways): what the hit point is made of.
+        (at(z0 + (z1 - z0) * (-g0 / (g1 - g0)).clamp(0.0, 1.0)), s1)
     }
 
     /// Reference ray cast for tests: a uniform 0.01 mm march with no bisection.
@@ -620,7 +626,7 @@ mod tests {
             let w = wall("tilted");
             let o = [x, y, -180.0];
             let d = [ax, ay, 1.0];
-            let a = w.cast(o, d);
+            let (a, _) = w.cast(o, d);
             let b = w.cast_reference(o, d);
             // Either both land on the same spot, or the reference found a sliver the coarse
             // march stepped over; the coarse steps are 0.45 mm sideways, so allow that much.
