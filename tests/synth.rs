@@ -280,6 +280,12 @@ fn write_previews() {
         let mask: Vec<u8> = f.mask.as_ref().unwrap().iter().map(|&m| if m == 1 { 255 } else { 0 }).collect();
         image::save_buffer(format!("{dir}/{name}_mask.png"), &mask, 848, 480, image::ExtendedColorType::L8)
             .unwrap();
+        // A third of the size: about 1 mm per pixel, the scale of the real photos in
+        // ../shared/real-photos (224 px patches over roughly one brick length).
+        let img = image::RgbImage::from_raw(848, 480, f.color.clone()).unwrap();
+        image::imageops::resize(&img, 283, 160, image::imageops::FilterType::Triangle)
+            .save(format!("{dir}/{name}_small.png"))
+            .unwrap();
         // Colour with the mask's brick/mortar boundary drawn in green: shows that they agree.
         let m = f.mask.as_ref().unwrap();
         let mut over = f.color.clone();

@@ -158,13 +158,13 @@ impl Texture {
         }
         if self.efflorescence > 0.0 {
             // Salt bloom: patchy and grainy, concentrated on mortar and the brick margins.
-            let near_joint = if s.is_brick { (1.0 - s.d_in / 10.0).clamp(0.0, 1.0) } else { 1.0 };
+            let near_joint = if s.is_brick { (1.0 - s.d_in / 8.0).clamp(0.0, 1.0) } else { 1.0 };
             // A crust, not a haze: a sharp-edged patch mask times a crisp grain.
             let f = fbm2(self.s_efflo, x * (1.0 / 26.0), y * (1.0 / 18.0), 2);
             let grain = value2(self.s_efflo ^ 3, x * (1.0 / 0.6), y * (1.0 / 0.6));
             let a = self.efflorescence
                 * smoothstep(0.6, 0.66, f) as f32
-                * (0.15 + 0.85 * near_joint as f32)
+                * (0.05 + 0.95 * near_joint * near_joint) as f32
                 * smoothstep(0.25, 0.65, grain) as f32;
             c = lerp3(c, [0.62, 0.61, 0.57], a.min(0.9));
         }
@@ -199,9 +199,14 @@ impl Texture {
         c = [c[0] * gs * (1.0 + 0.07 * m), c[1] * gs, c[2] * gs * (1.0 - 0.06 * m)];
         // Dark speckles (iron spots, burnt inclusions, 0.2-0.6 mm), light grains (sand, lime)
         // and pores (small dark pits): round spots, not lattice blobs.
-        let dark = spots(self.s_speck, x, y, 1.6, 0.5, 0.3) as f32;
+        // Two spot grids, one rotated by (0.8, 0.6) and of another pitch, so that no lattice
+        // shows through.
+        let (rx, ry) = (0.8 * x - 0.6 * y, 0.6 * x + 0.8 * y);
+        let dark =
+            spots(self.s_speck, x, y, 1.9, 0.3, 0.3).max(spots(self.s_speck ^ 2, rx, ry, 1.3, 0.25, 0.28))
+                as f32;
         let light = spots(self.s_speck ^ 1, x, y, 1.1, 0.3, 0.2) as f32;
-        let pore = spots(self.s_pore, x, y, 0.8, 0.35, 0.2) as f32;
+        let pore = spots(self.s_pore, rx, ry, 0.8, 0.3, 0.2) as f32;
         c = scale3(c, (1.0 - 0.55 * dark + 0.3 * light) * (1.0 - 0.5 * pore));
         // Fresh clay in chips: lighter and more saturated.
         if s.chip > 0.0 {
