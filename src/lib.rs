@@ -10,3 +10,4 @@ pub mod output;
 pub mod pipeline;
 pub mod postprocess;
 pub mod source;
+pub mod synth;
