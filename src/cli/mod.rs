@@ -4,6 +4,7 @@
 mod capture;
 mod client;
 mod postprocess;
+mod synth;
 
 use clap::{Parser, Subcommand};
 
@@ -25,6 +26,8 @@ pub enum Command {
     Capture(capture::CaptureCommand),
     /// Connect to a running brickseg and print (and optionally record) the results it sends.
     Client(client::ClientArgs),
+    /// Generate a synthetic D435 brick-wall session (colour, depth, ground truth) as a capture.
+    Synth(synth::SynthArgs),
     /// Post-process one mask PNG: closing, island removal, hole filling (paper step 4).
     Postprocess(postprocess::PostprocessArgs),
     /// Fuse several mask PNGs with softmax or explicit weights and a threshold (paper step 5).
@@ -36,6 +39,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Capture(cmd) => capture::run(&cmd),
         Command::Client(args) => client::run(&args),
+        Command::Synth(args) => synth::run(&args),
         Command::Postprocess(args) => postprocess::run_postprocess(args),
         Command::Fuse(args) => postprocess::run_fuse(args),
     }
