@@ -447,80 +447,56 @@ fn read_client(
 ) {
     let mut buf = Vec::with_capacity(64);
     let mut chunk = [0u8; 64];
-    loop {
+    'connection: loop {
         let n = match conn.read(&mut chunk) {
             Ok(0) | Err(_) => break,
             Ok(n) => n,
         };
         buf.extend_from_slice(&chunk[..n]);
         loop {
-            let len = match message_len(&buf, CLIENT_MAGIC, MAX_CLIENT_BODY) {
-                Ok(Some(len)) if buf.len() >= len => len,
-                Ok(_) => break,
-                Err(e) => {
-                    return disconnect_for_garbage(
-                        &conn,
-                        id,
-                        peer,
-                        &e.to_string(),
-                        stats,
-                        wants,
-                        subscribers,
-                    );
+            match next_client_message(&buf) {
+                Ok(None) => break,
+                Ok(Some((Message::Subscribe { options }, len))) => {
+                    set_wants_confidence(wants, subscribers, options & SUB_CONFIDENCE != 0);
+                    buf.drain(..len);
                 }
-            };
-            match decode_message(&buf[..len], CLIENT_MAGIC, MAX_CLIENT_BODY) {
-                Ok(Message::Subscribe { options }) => {
-                    let want = options & SUB_CONFIDENCE != 0;
-                    if wants.swap(want, Ordering::SeqCst) != want {
-                        if want {
-                            subscribers.fetch_add(1, Ordering::SeqCst);
-                        } else {
-                            subscribers.fetch_sub(1, Ordering::SeqCst);
-                        }
-                    }
+                Ok(Some((_ping, len))) => {
+                    buf.drain(..len);
                 }
-                Ok(Message::Ping) => {}
-                Ok(other) => {
-                    let what = format!("a server message from a client: {other:?}");
-                    return disconnect_for_garbage(&conn, id, peer, &what, stats, wants, subscribers);
-                }
-                Err(e) => {
-                    return disconnect_for_garbage(
-                        &conn,
-                        id,
-                        peer,
-                        &e.to_string(),
-                        stats,
-                        wants,
-                        subscribers,
-                    );
+                Err(what) => {
+                    tracing::warn!(client = id, %peer, error = %what, "result client sent garbage, disconnecting");
+                    stats.protocol_errors.fetch_add(1, Ordering::Relaxed);
+                    break 'connection;
                 }
             }
-            buf.drain(..len);
         }
     }
-    if wants.swap(false, Ordering::SeqCst) {
-        subscribers.fetch_sub(1, Ordering::SeqCst);
-    }
+    set_wants_confidence(wants, subscribers, false);
     conn.shutdown();
 }
 
-fn disconnect_for_garbage(
-    conn: &Conn,
-    id: u64,
-    peer: &str,
-    what: &str,
-    stats: &ServerStats,
-    wants: &AtomicBool,
-    subscribers: &AtomicUsize,
-) {
-    tracing::warn!(client = id, %peer, error = what, "result client sent garbage, disconnecting");
-    stats.protocol_errors.fetch_add(1, Ordering::Relaxed);
-    if wants.swap(false, Ordering::SeqCst) {
-        subscribers.fetch_sub(1, Ordering::SeqCst);
+/// The next complete client message at the start of `buf` and its length; `None` when more
+/// bytes are needed; an error for anything that is not a client message.
+fn next_client_message(buf: &[u8]) -> Result<Option<(Message, usize)>, String> {
+    let len = match message_len(buf, CLIENT_MAGIC, MAX_CLIENT_BODY).map_err(|e| e.to_string())? {
+        Some(len) if buf.len() >= len => len,
+        _ => return Ok(None),
+    };
+    match decode_message(&buf[..len], CLIENT_MAGIC, MAX_CLIENT_BODY).map_err(|e| e.to_string())? {
+        msg @ (Message::Subscribe { .. } | Message::Ping) => Ok(Some((msg, len))),
+        other => Err(format!("a server message from a client: {other:?}")),
     }
-    conn.shutdown();
+}
+
+/// Keeps the count of confidence subscribers in step with one client's choice.
+fn set_wants_confidence(wants: &AtomicBool, subscribers: &AtomicUsize, want: bool) {
+    if wants.swap(want, Ordering::SeqCst) != want {
+        if want {
+            subscribers.fetch_add(1, Ordering::SeqCst);
+        } else {
+            subscribers.fetch_sub(1, Ordering::SeqCst);
+        }
+    }
 }
 
 /// The fan-out thread: owns the client list, hands each message to each client's queue.
