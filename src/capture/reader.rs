@@ -18,6 +18,10 @@ use super::format::{
 };
 use crate::frame::{Frame, StreamDescription};
 
+/// Largest step by which a record buffer grows while it is read: a frame of 848x480 is read in
+/// two or three steps, and a lying length field costs at most this much beyond the file's data.
+const READ_STEP: usize = 1 << 20;
+
 /// What the reader found after the last frame record.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Ending {
@@ -169,11 +173,18 @@ impl<R: Read> CaptureReader<R> {
             return self.broken(CaptureError::RecordTooLarge { frame: index, offset, len, max });
         }
         let total = len as usize + CRC_BYTES;
-        self.body.resize(total, 0);
-        let got = read_full(&mut self.input, &mut self.body, offset + RECORD_PREFIX as u64)?;
-        if got < total {
-            let at = offset + (RECORD_PREFIX + got) as u64;
-            return self.broken(CaptureError::Truncated { frame: index, offset, at });
+        // Grow the buffer only as far as the data really goes, so a length field that lies
+        // (within the stream's cap) costs no more memory than the file holds.
+        self.body.clear();
+        while self.body.len() < total {
+            let start = self.body.len();
+            self.body.resize((start + READ_STEP).min(total), 0);
+            let got =
+                read_full(&mut self.input, &mut self.body[start..], offset + (RECORD_PREFIX + start) as u64)?;
+            if start + got < self.body.len() {
+                let at = offset + (RECORD_PREFIX + start + got) as u64;
+                return self.broken(CaptureError::Truncated { frame: index, offset, at });
+            }
         }
         self.pos = offset + (RECORD_PREFIX + total) as u64;
         self.next_frame += 1;
