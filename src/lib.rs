@@ -5,3 +5,4 @@
 //! README. Libraries log through the `tracing` facade; only the binary installs a subscriber.
 
 pub mod frame;
+pub mod preprocess;

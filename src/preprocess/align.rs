@@ -1,0 +1,508 @@
+//! Depth <-> colour alignment and librealsense's projection models.
+//!
+//! Two behaviours, because librealsense itself has two and they disagree:
+//!
+//! - [`AlignMode::Library`]: what the pyrealsense2 2.59.1 x86-64 binary does (its SSE path,
+//!   `src/proc/sse/sse-align.cpp`), bit for bit (checked against
+//!   `shared/reference/librealsense_align`). For each depth pixel with `z != 0`, the normalised
+//!   corner rays `((x +- 0.5 - ppx) / fx, (y +- 0.5 - ppy) / fy)` are precomputed (with the
+//!   depth stream's inverse Brown-Conrady applied if, and only if, that is its model); then
+//!   `Z = z * units`, `P = (Z * xn, Z * yn, Z)`, `X = r0 * Px + (r3 * Py + (r6 * Z + t0))` (rs2's
+//!   column-major `r`, same for Y and Z), `u = X / Z' * fx + ppx`, and `u + 0.5` is **truncated**
+//!   toward zero (`cvttps2dq`; the source says `_mm_cvtps_epi32` but the binary truncates). Only a
+//!   **modified** Brown-Conrady colour model is distorted; the D435 colour stream's inverse
+//!   Brown-Conrady coefficients are ignored. Both corners are used when the depth stream has fewer
+//!   pixels per degree than the target (`rs2_fov`), else only the top-left. The depth value goes
+//!   into every target pixel of the rectangle, clipped per pixel, keeping the minimum on overlap.
+//! - [`AlignMode::Scalar`]: the generic `align_images` of `src/proc/align.cpp` with rsutil's
+//!   `rs2_deproject_pixel_to_point` / `rs2_transform_point_to_point` / `rs2_project_point_to_pixel`:
+//!   full distortion models, both corners always, `int(p + 0.5)`, and a rectangle that leaves the
+//!   image is dropped whole.
+//!
+//! Colour -> depth ([`Aligner::color_to_depth`]) fills each depth pixel with `z != 0` from the
+//! colour pixel its rectangle lands on (the last one written wins). In library mode the SSE code
+//! distorts with the modified model for both modified and inverse colour models here, and uses one
+//! corner: the top-left, or, when the colour frame is smaller in both dimensions, the bottom-right
+//! (a reference-assignment quirk copies that map over the top-left one). Outputs are zero first.
+//!
+//! Extrinsics come as brickseg's row-major [`Extrinsics`]; they are converted to rs2's
+//! column-major order once, so the arithmetic reads the same elements as librealsense.
+
+use serde::{Deserialize, Serialize};
+
+use super::{PreprocessError, Result, check_len};
+use crate::frame::{DistortionModel, Extrinsics, Intrinsics};
+
+/// Which librealsense behaviour to reproduce.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlignMode {
+    /// The 2.59.1 SSE binary (what the author's pipeline produced on x86-64).
+    Library,
+    /// The generic scalar `align_images` with full distortion models.
+    Scalar,
+}
+
+/// rs2's `FLT_EPSILON` test of `is_intrinsics_distortion_zero`.
+fn distortion_is_zero(i: &Intrinsics) -> bool {
+    i.coeffs.iter().all(|c| c.abs() < f32::EPSILON)
+}
+
+/// `rs2_deproject_pixel_to_point`: pixel + depth (metres) -> point in the stream's frame.
+pub fn deproject_pixel_to_point(i: &Intrinsics, pixel: [f32; 2], depth: f32) -> [f32; 3] {
+    let c = &i.coeffs;
+    let mut x = (pixel[0] - i.ppx) / i.fx;
+    let mut y = (pixel[1] - i.ppy) / i.fy;
+    let (xo, yo) = (x, y);
+    if !distortion_is_zero(i) {
+        match i.model {
+            DistortionModel::InverseBrownConrady => {
+                // 10 iterations, "determined empirically" (rs.cpp).
+                for _ in 0..10 {
+                    let r2 = x * x + y * y;
+                    let icdist = 1.0f32 / (1.0 + ((c[4] * r2 + c[1]) * r2 + c[0]) * r2);
+                    let xq = x / icdist;
+                    let yq = y / icdist;
+                    let dx = 2.0 * c[2] * xq * yq + c[3] * (r2 + 2.0 * xq * xq);
+                    let dy = 2.0 * c[3] * xq * yq + c[2] * (r2 + 2.0 * yq * yq);
+                    x = (xo - dx) * icdist;
+                    y = (yo - dy) * icdist;
+                }
+            }
+            DistortionModel::BrownConrady => {
+                for _ in 0..10 {
+                    let r2 = x * x + y * y;
+                    let icdist = 1.0f32 / (1.0 + ((c[4] * r2 + c[1]) * r2 + c[0]) * r2);
+                    let dx = 2.0 * c[2] * x * y + c[3] * (r2 + 2.0 * x * x);
+                    let dy = 2.0 * c[3] * x * y + c[2] * (r2 + 2.0 * y * y);
+                    x = (xo - dx) * icdist;
+                    y = (yo - dy) * icdist;
+                }
+            }
+            DistortionModel::None | DistortionModel::ModifiedBrownConrady => {}
+        }
+    }
+    [depth * x, depth * y, depth]
+}
+
+/// `rs2_project_point_to_pixel`: point -> pixel, with the stream's forward model.
+pub fn project_point_to_pixel(i: &Intrinsics, p: [f32; 3]) -> [f32; 2] {
+    let c = &i.coeffs;
+    let mut x = p[0] / p[2];
+    let mut y = p[1] / p[2];
+    match i.model {
+        DistortionModel::ModifiedBrownConrady | DistortionModel::InverseBrownConrady => {
+            let r2 = x * x + y * y;
+            let f = 1.0 + c[0] * r2 + c[1] * r2 * r2 + c[4] * r2 * r2 * r2;
+            x *= f;
+            y *= f;
+            let dx = x + 2.0 * c[2] * x * y + c[3] * (r2 + 2.0 * x * x);
+            let dy = y + 2.0 * c[3] * x * y + c[2] * (r2 + 2.0 * y * y);
+            x = dx;
+            y = dy;
+        }
+        DistortionModel::BrownConrady => {
+            let r2 = x * x + y * y;
+            let f = 1.0 + c[0] * r2 + c[1] * r2 * r2 + c[4] * r2 * r2 * r2;
+            let dx = x * f + 2.0 * c[2] * x * y + c[3] * (r2 + 2.0 * x * x);
+            let dy = y * f + 2.0 * c[3] * x * y + c[2] * (r2 + 2.0 * y * y);
+            x = dx;
+            y = dy;
+        }
+        DistortionModel::None => {}
+    }
+    [x * i.fx + i.ppx, y * i.fy + i.ppy]
+}
+
+/// `rs2_transform_point_to_point` with rs2's column-major rotation `r`.
+#[inline]
+fn transform_cm(r: &[f32; 9], t: &[f32; 3], p: [f32; 3]) -> [f32; 3] {
+    [
+        r[0] * p[0] + r[3] * p[1] + r[6] * p[2] + t[0],
+        r[1] * p[0] + r[4] * p[1] + r[7] * p[2] + t[1],
+        r[2] * p[0] + r[5] * p[1] + r[8] * p[2] + t[2],
+    ]
+}
+
+/// `rs2_fov` in degrees.
+pub fn fov_deg(i: &Intrinsics) -> [f32; 2] {
+    // 57.2957795f: librealsense's radians-to-degrees constant (rs.cpp).
+    let rad_to_deg = 57.295_78_f32;
+    [
+        ((i.ppx + 0.5).atan2(i.fx) + (i.width as f32 - (i.ppx + 0.5)).atan2(i.fx)) * rad_to_deg,
+        ((i.ppy + 0.5).atan2(i.fy) + (i.height as f32 - (i.ppy + 0.5)).atan2(i.fy)) * rad_to_deg,
+    ]
+}
+
+/// `cvttps2dq`: truncation toward zero; NaN and out-of-range give `i32::MIN` (0x80000000).
+#[inline(always)]
+fn cvtt(f: f32) -> i32 {
+    if f >= -2_147_483_648.0 && f < 2_147_483_648.0 { f as i32 } else { i32::MIN }
+}
+
+/// The modified Brown-Conrady distortion of the SSE path (`distorte_x_y`), including its slip:
+/// the y tangential term reuses the x one (`r4`), as the binary does.
+#[inline(always)]
+fn sse_distort_modified(c: &[f32; 5], x: f32, y: f32) -> (f32, f32) {
+    let r2 = x * x + y * y;
+    let r3 = c[1] * (r2 * r2) + c[4] * (r2 * (r2 * r2));
+    let f = 1.0 + (c[0] * r2 + r3);
+    let xf = x * f;
+    let yf = y * f;
+    let r4 = c[3] * (r2 + 2.0 * (xf * xf));
+    let dx = xf + (2.0 * (c[2] * (xf * yf)) + r4);
+    let dy = yf + (2.0 * (c[3] * (xf * yf)) + r4);
+    (dx, dy)
+}
+
+fn check_intrinsics(what: &'static str, i: &Intrinsics) -> Result<()> {
+    let ok = i.width > 0
+        && i.height > 0
+        && i.fx.is_finite()
+        && i.fy.is_finite()
+        && i.fx > 0.0
+        && i.fy > 0.0
+        && i.ppx.is_finite()
+        && i.ppy.is_finite()
+        && i.coeffs.iter().all(|c| c.is_finite());
+    if ok {
+        Ok(())
+    } else {
+        Err(PreprocessError::BadCalibration {
+            what,
+            reason: format!(
+                "{}x{} fx {} fy {} ppx {} ppy {} coeffs {:?}: need a non-empty size, finite values and fx, fy > 0",
+                i.width, i.height, i.fx, i.fy, i.ppx, i.ppy, i.coeffs
+            ),
+        })
+    }
+}
+
+/// Depth <-> colour alignment with cached per-pixel maps and no allocation per frame.
+#[derive(Debug, Clone)]
+pub struct Aligner {
+    depth: Intrinsics,
+    color: Intrinsics,
+    rot_cm: [f32; 9],
+    trans: [f32; 3],
+    units: f32,
+    mode: AlignMode,
+    both_corners: bool,
+    /// Normalised rays of the top-left and bottom-right corners (library mode).
+    ray_tl: Vec<[f32; 2]>,
+    ray_br: Vec<[f32; 2]>,
+    /// Target pixel of each corner, per depth pixel.
+    px_tl: Vec<[i32; 2]>,
+    px_br: Vec<[i32; 2]>,
+}
+
+impl Aligner {
+    /// An aligner from the depth stream to the colour stream.
+    pub fn new(
+        depth: &Intrinsics,
+        color: &Intrinsics,
+        depth_to_color: &Extrinsics,
+        depth_units_m: f32,
+        mode: AlignMode,
+    ) -> Result<Self> {
+        check_intrinsics("depth intrinsics", depth)?;
+        check_intrinsics("colour intrinsics", color)?;
+        let e = depth_to_color;
+        if e.rotation.iter().chain(&e.translation).any(|v| !v.is_finite()) {
+            return Err(PreprocessError::BadCalibration {
+                what: "depth-to-colour extrinsics",
+                reason: format!("non-finite value in {e:?}"),
+            });
+        }
+        if !(depth_units_m.is_finite() && depth_units_m > 0.0) {
+            return Err(PreprocessError::BadCalibration {
+                what: "depth units",
+                reason: format!("{depth_units_m} m is not positive"),
+            });
+        }
+        let fd = fov_deg(depth);
+        let fc = fov_deg(color);
+        let ppa_d = [depth.width as f32 / fd[0], depth.height as f32 / fd[1]];
+        let ppa_c = [color.width as f32 / fc[0], color.height as f32 / fc[1]];
+        // sse-align.cpp `is_special_resolution`.
+        let special = (depth.width, depth.height, color.width, color.height) == (640, 240, 320, 180)
+            || (depth.width, depth.height, color.width, color.height) == (640, 480, 640, 360);
+        let both_corners = ppa_d[0] < ppa_c[0] || ppa_d[1] < ppa_c[1] || special;
+        let n = depth.width as usize * depth.height as usize;
+        let mut a = Aligner {
+            depth: *depth,
+            color: *color,
+            rot_cm: e.rotation_column_major(),
+            trans: e.translation,
+            units: depth_units_m,
+            mode,
+            both_corners,
+            ray_tl: Vec::new(),
+            ray_br: Vec::new(),
+            px_tl: vec![[0; 2]; n],
+            px_br: vec![[0; 2]; n],
+        };
+        if mode == AlignMode::Library {
+            a.ray_tl = a.rays(-0.5);
+            a.ray_br = a.rays(0.5);
+        }
+        Ok(a)
+    }
+
+    /// Whether depth -> colour uses both pixel corners (library mode's `rs2_fov` test).
+    pub fn uses_both_corners(&self) -> bool {
+        self.both_corners
+    }
+
+    /// `pre_compute_x_y_map`: normalised rays of one corner of every depth pixel.
+    fn rays(&self, offset: f32) -> Vec<[f32; 2]> {
+        let d = &self.depth;
+        let c = &d.coeffs;
+        let mut out = Vec::with_capacity(d.width as usize * d.height as usize);
+        for h in 0..d.height {
+            for w in 0..d.width {
+                let mut x = (w as f32 + offset - d.ppx) / d.fx;
+                let mut y = (h as f32 + offset - d.ppy) / d.fy;
+                if d.model == DistortionModel::InverseBrownConrady {
+                    let r2 = x * x + y * y;
+                    let f = 1.0 + c[0] * r2 + c[1] * r2 * r2 + c[4] * r2 * r2 * r2;
+                    let ux = x * f + 2.0 * c[2] * x * y + c[3] * (r2 + 2.0 * x * x);
+                    let uy = y * f + 2.0 * c[3] * x * y + c[2] * (r2 + 2.0 * y * y);
+                    x = ux;
+                    y = uy;
+                }
+                out.push([x, y]);
+            }
+        }
+        out
+    }
+
+    /// `get_texture_map_sse`: the target pixel of one corner for every depth pixel.
+    fn fill_texture_map(rays: &[[f32; 2]], depth: &[u16], ctx: &MapCtx, out: &mut [[i32; 2]]) {
+        let r = &ctx.r;
+        let t = &ctx.t;
+        let to = &ctx.to;
+        for ((o, ray), &z) in out.iter_mut().zip(rays).zip(depth) {
+            if z == 0 {
+                *o = [0, 0];
+                continue;
+            }
+            let d = z as f32 * ctx.scale;
+            let px = d * ray[0];
+            let py = d * ray[1];
+            let x = r[0] * px + (r[3] * py + (r[6] * d + t[0]));
+            let y = r[1] * px + (r[4] * py + (r[7] * d + t[1]));
+            let zc = r[2] * px + (r[5] * py + (r[8] * d + t[2]));
+            let (mut x, mut y) = (x / zc, y / zc);
+            if ctx.distort {
+                (x, y) = sse_distort_modified(&to.coeffs, x, y);
+            }
+            let u = x * to.fx + to.ppx;
+            let v = y * to.fy + to.ppy;
+            *o = [cvtt(u + 0.5), cvtt(v + 0.5)];
+        }
+    }
+
+    fn library_maps(&mut self, depth: &[u16], distort: bool, want_tl: bool, want_br: bool) {
+        let ctx = MapCtx { r: self.rot_cm, t: self.trans, to: self.color, scale: self.units, distort };
+        if want_tl {
+            Self::fill_texture_map(&self.ray_tl, depth, &ctx, &mut self.px_tl);
+        }
+        if want_br {
+            Self::fill_texture_map(&self.ray_br, depth, &ctx, &mut self.px_br);
+        }
+    }
+
+    fn scalar_maps(&mut self, depth: &[u16]) {
+        let (w, h) = (self.depth.width as usize, self.depth.height as usize);
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let z = depth[i];
+                if z == 0 {
+                    continue;
+                }
+                let zm = self.units * f32::from(z);
+                for (off, out) in [(-0.5f32, &mut self.px_tl[i]), (0.5f32, &mut self.px_br[i])] {
+                    let p = deproject_pixel_to_point(&self.depth, [x as f32 + off, y as f32 + off], zm);
+                    let q = transform_cm(&self.rot_cm, &self.trans, p);
+                    let px = project_point_to_pixel(&self.color, q);
+                    *out = [(px[0] + 0.5f32) as i32, (px[1] + 0.5f32) as i32];
+                }
+            }
+        }
+    }
+
+    fn check_depth(&self, depth: &[u16]) -> Result<()> {
+        check_len(
+            "aligner depth input",
+            depth.len(),
+            self.depth.width as usize,
+            self.depth.height as usize,
+            1,
+        )
+    }
+
+    /// Depth -> colour: `out` (colour width x height, Z16 in the input's units) gets the depth
+    /// seen by every colour pixel, 0 where none lands.
+    pub fn depth_to_color(&mut self, depth: &[u16], out: &mut [u16]) -> Result<()> {
+        self.check_depth(depth)?;
+        let (cw, ch) = (self.color.width as usize, self.color.height as usize);
+        check_len("aligned depth output", out.len(), cw, ch, 1)?;
+        out.fill(0);
+        let scalar = self.mode == AlignMode::Scalar;
+        if scalar {
+            self.scalar_maps(depth);
+        } else {
+            let distort = self.color.model == DistortionModel::ModifiedBrownConrady;
+            self.library_maps(depth, distort, true, self.both_corners);
+        }
+        let br = if scalar || self.both_corners { &self.px_br } else { &self.px_tl };
+        for (i, &z) in depth.iter().enumerate() {
+            if z == 0 {
+                continue;
+            }
+            let [x0, y0] = self.px_tl[i];
+            let [x1, y1] = br[i];
+            if scalar && (x0 < 0 || y0 < 0 || x1 >= cw as i32 || y1 >= ch as i32) {
+                continue;
+            }
+            // Per-pixel clipping, done on the bounds (same pixels, no huge empty loops).
+            let (xa, ya) = (x0.max(0), y0.max(0));
+            let (xb, yb) = (x1.min(cw as i32 - 1), y1.min(ch as i32 - 1));
+            if xb < xa || yb < ya {
+                continue;
+            }
+            for yy in ya..=yb {
+                let row = &mut out[yy as usize * cw..(yy as usize + 1) * cw];
+                for px in &mut row[xa as usize..=xb as usize] {
+                    *px = if *px != 0 { (*px).min(z) } else { z };
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Colour -> depth: `out` (depth width x height x `bpp`) gets, for each depth pixel with
+    /// `z != 0`, the colour pixel it sees; 0 elsewhere. `color` is colour width x height x `bpp`.
+    pub fn color_to_depth(&mut self, depth: &[u16], color: &[u8], bpp: usize, out: &mut [u8]) -> Result<()> {
+        self.check_depth(depth)?;
+        if !(1..=4).contains(&bpp) {
+            return Err(PreprocessError::OutOfRange {
+                what: "colour bytes per pixel",
+                value: bpp as f64,
+                min: 1.0,
+                max: 4.0,
+            });
+        }
+        let (cw, ch) = (self.color.width as usize, self.color.height as usize);
+        let (dw, dh) = (self.depth.width as usize, self.depth.height as usize);
+        check_len("colour input", color.len(), cw, ch, bpp)?;
+        check_len("colour-to-depth output", out.len(), dw, dh, bpp)?;
+        out.fill(0);
+        let scalar = self.mode == AlignMode::Scalar;
+        // Library: which single corner (see the module docs).
+        let use_br_only = !scalar && ch < dh && cw < dw;
+        if scalar {
+            self.scalar_maps(depth);
+        } else {
+            let distort = matches!(
+                self.color.model,
+                DistortionModel::ModifiedBrownConrady | DistortionModel::InverseBrownConrady
+            );
+            self.library_maps(depth, distort, !use_br_only, use_br_only);
+        }
+        for (i, &z) in depth.iter().enumerate() {
+            if z == 0 {
+                continue;
+            }
+            let ([x0, y0], [x1, y1]) = if scalar {
+                (self.px_tl[i], self.px_br[i])
+            } else if use_br_only {
+                (self.px_br[i], self.px_br[i])
+            } else {
+                (self.px_tl[i], self.px_tl[i])
+            };
+            if scalar && (x0 < 0 || y0 < 0 || x1 >= cw as i32 || y1 >= ch as i32) {
+                continue;
+            }
+            // The last pixel written wins: the bottom-right-most in-image pixel of the rectangle.
+            let (xb, yb) = (x1.min(cw as i32 - 1), y1.min(ch as i32 - 1));
+            if xb < x0.max(0) || yb < y0.max(0) {
+                continue;
+            }
+            let src = (yb as usize * cw + xb as usize) * bpp;
+            out[i * bpp..(i + 1) * bpp].copy_from_slice(&color[src..src + bpp]);
+        }
+        Ok(())
+    }
+}
+
+struct MapCtx {
+    r: [f32; 9],
+    t: [f32; 3],
+    to: Intrinsics,
+    scale: f32,
+    distort: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn depth_i() -> Intrinsics {
+        Intrinsics::pinhole(8, 6, 6.0, 6.0, 3.5, 2.5)
+    }
+
+    #[test]
+    fn identity_pinhole_maps_each_pixel_to_itself() {
+        let d = depth_i();
+        let mut a = Aligner::new(&d, &d, &Extrinsics::IDENTITY, 0.001, AlignMode::Library).unwrap();
+        assert!(!a.uses_both_corners());
+        let depth: Vec<u16> = (0..48).map(|i| if i % 7 == 0 { 0 } else { 200 + i as u16 }).collect();
+        let mut out = vec![0u16; 48];
+        a.depth_to_color(&depth, &mut out).unwrap();
+        // Top-left corner (x - 0.5) + 0.5 truncated: the pixel itself.
+        assert_eq!(out, depth);
+        let colour: Vec<u8> = (0..48).map(|i| i as u8).collect();
+        let mut back = vec![0u8; 48];
+        a.color_to_depth(&depth, &colour, 1, &mut back).unwrap();
+        for i in 0..48 {
+            assert_eq!(back[i], if depth[i] == 0 { 0 } else { i as u8 });
+        }
+    }
+
+    #[test]
+    fn project_deproject_round_trip_inverse_model() {
+        let i = Intrinsics {
+            model: DistortionModel::BrownConrady,
+            coeffs: [0.10588, -0.03982, -0.00062, 0.00163, -0.58355],
+            ..Intrinsics::pinhole(848, 480, 600.13, 599.74, 421.09, 244.27)
+        };
+        // rs2's 10 fixed-point iterations converge well in the middle; near the corner, with the
+        // strong k3 of these coefficients, they stop about 0.27 px short (librealsense's behaviour).
+        for &(u, v, tol) in &[(100.0f32, 80.0f32, 0.05f32), (421.0, 244.0, 0.05), (800.0, 450.0, 0.5)] {
+            let p = deproject_pixel_to_point(&i, [u, v], 0.2);
+            let q = project_point_to_pixel(&i, p);
+            assert!((q[0] - u).abs() < tol && (q[1] - v).abs() < tol, "{u},{v} -> {q:?}");
+        }
+    }
+
+    #[test]
+    fn bad_calibration_is_rejected() {
+        let d = depth_i();
+        let z = Intrinsics { fx: 0.0, ..d };
+        assert!(Aligner::new(&z, &d, &Extrinsics::IDENTITY, 0.001, AlignMode::Library).is_err());
+        let n = Intrinsics { ppy: f32::NAN, ..d };
+        assert!(Aligner::new(&d, &n, &Extrinsics::IDENTITY, 0.001, AlignMode::Scalar).is_err());
+        let mut e = Extrinsics::IDENTITY;
+        e.translation[0] = f32::INFINITY;
+        assert!(Aligner::new(&d, &d, &e, 0.001, AlignMode::Library).is_err());
+        let mut a = Aligner::new(&d, &d, &Extrinsics::IDENTITY, 0.001, AlignMode::Library).unwrap();
+        assert!(a.depth_to_color(&[0u16; 47], &mut [0u16; 48]).is_err());
+        assert!(a.color_to_depth(&[0u16; 48], &[0u8; 48], 5, &mut [0u8; 240]).is_err());
+        assert_eq!(cvtt(f32::NAN), i32::MIN);
+        assert_eq!(cvtt(-1.5), -1);
+        assert_eq!(cvtt(3e9), i32::MIN);
+    }
+}

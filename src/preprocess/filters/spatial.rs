@@ -1,0 +1,418 @@
+//! Spatial edge-preserving filter (librealsense `src/proc/spatial-filter.h/.cpp`).
+//!
+//! A recursive 1-D exponential moving average run left->right, right->left, top->bottom and
+//! bottom->top (one "iteration" = one horizontal and one vertical pass; `magnitude` iterations),
+//! after Gastal & Oliveira's domain transform (SIGGRAPH 2011): a neighbour is blended in only when
+//! it differs by less than `delta`, so real edges survive. librealsense has two code paths and
+//! they are *not* the same algorithm; both are reproduced with their quirks:
+//!
+//! - **DISPARITY32 (`f32`)**, the path used in the recommended chain: a two-state machine per line
+//!   ("valid" = the float's bits read as `i32` are `> 0`). In the valid state a valid sample `cur`
+//!   with `|prev - cur| < delta` (`prev` = the previous *raw* sample) becomes
+//!   `cur * alpha + state * (1 - alpha)`, else it re-seeds `state = cur`; an invalid sample
+//!   switches to the invalid state, and the next valid one re-seeds. Hole filling (modes 1..5,
+//!   radius 2, 4, 8, 16, 255) runs once after all iterations, left->right then right->left per row,
+//!   filling at most `radius - 1` pixels of a run (`intertial_holes_fill`). Quirk kept: the
+//!   right->left fill of a row's last pixel copies the *next row's first pixel* (librealsense reads
+//!   past the row; on the last row it would read past the frame, which we skip).
+//! - **Z16 (`u16`)**: left->right over pixels 1..w-2 only, blending when `1 <= |b - a| <= delta`
+//!   and rounding `+0.5`; right->left with `a > 1` (a value of 1 counts as a hole) and
+//!   `|b - a| <= delta`; hole filling inline in every horizontal pass; the top->bottom pass has
+//!   **no validity test** (`|above - cur| < delta` alone), the bottom->top pass requires both
+//!   values `>= 1`.
+//!
+//! Options (librealsense ranges): alpha 0.25..=1 (default 0.5), delta 1..=50 (default 20, raw
+//! units of the frame), magnitude 1..=5 (default 2), holes_fill 0..=5 (default 0).
+//!
+//! Fast path: the float vertical pass runs row by row with per-column state vectors (cache
+//! friendly, same arithmetic per column); [`SpatialFilter::process_disparity_reference`] runs it
+//! column by column as librealsense does, and a property test compares the bits.
+
+use serde::{Deserialize, Serialize};
+
+use crate::preprocess::{PreprocessError, Result, check_len, check_range};
+
+/// Spatial filter parameters, as librealsense's options.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpatialParams {
+    /// FILTER_SMOOTH_ALPHA, weight of the current pixel, 0.25..=1.
+    pub alpha: f32,
+    /// FILTER_SMOOTH_DELTA, edge threshold in raw units of the frame, 1..=50.
+    pub delta: u8,
+    /// FILTER_MAGNITUDE, number of iterations, 1..=5.
+    pub magnitude: u8,
+    /// HOLES_FILL, 0 = off, 1..=4 = radius 2^mode, 5 = radius 255.
+    #[serde(default)]
+    pub holes_fill: u8,
+}
+
+impl SpatialParams {
+    /// librealsense's defaults (spatial-filter.cpp): 0.5, 20, 2, 0.
+    pub const LIBREALSENSE_DEFAULT: SpatialParams =
+        SpatialParams { alpha: 0.5, delta: 20, magnitude: 2, holes_fill: 0 };
+    /// The paper author's settings: 0.7, 10, 2, 0.
+    pub const AUTHOR: SpatialParams = SpatialParams { alpha: 0.7, delta: 10, magnitude: 2, holes_fill: 0 };
+
+    /// Checks every option against librealsense's range.
+    pub fn validate(&self) -> Result<()> {
+        check_range("spatial alpha", f64::from(self.alpha), 0.25, 1.0)?;
+        check_range("spatial delta", f64::from(self.delta), 1.0, 50.0)?;
+        check_range("spatial magnitude", f64::from(self.magnitude), 1.0, 5.0)?;
+        check_range("spatial holes_fill", f64::from(self.holes_fill), 0.0, 5.0)
+    }
+
+    /// The hole-filling radius of `holes_fill` (spatial-filter.cpp `on_set`).
+    pub fn holes_radius(&self) -> usize {
+        match self.holes_fill {
+            0 => 0,
+            5 => 255,
+            m => 1 << m,
+        }
+    }
+}
+
+/// The spatial filter, with scratch rows for the float vertical pass.
+#[derive(Debug, Clone)]
+pub struct SpatialFilter {
+    params: SpatialParams,
+    col_state: Vec<LineState>,
+}
+
+/// Per-line state of the float recursion.
+#[derive(Debug, Clone, Copy, Default)]
+struct LineState {
+    state: f32,
+    prev: f32,
+    valid: bool,
+}
+
+#[inline(always)]
+fn fp_valid(x: f32) -> bool {
+    (x.to_bits() as i32) > 0
+}
+
+impl LineState {
+    #[inline(always)]
+    fn seed(x: f32) -> Self {
+        LineState { state: x, prev: x, valid: fp_valid(x) }
+    }
+
+    /// One sample of the float recursion; returns the value to write, if any.
+    #[inline(always)]
+    fn step(&mut self, cur: f32, alpha: f32, one_minus_alpha: f32, delta: f32) -> Option<f32> {
+        if self.valid {
+            if fp_valid(cur) {
+                let d = self.prev - cur;
+                self.prev = cur;
+                if d < delta && d > -delta {
+                    let f = cur * alpha + self.state * one_minus_alpha;
+                    self.state = f;
+                    return Some(f);
+                }
+                self.state = cur;
+            } else {
+                self.prev = cur;
+                self.valid = false;
+            }
+        } else if fp_valid(cur) {
+            self.prev = cur;
+            self.state = cur;
+            self.valid = true;
+        }
+        None
+    }
+}
+
+fn check_frame(what: &'static str, len: usize, width: usize, height: usize) -> Result<()> {
+    if width < 2 || height < 2 {
+        return Err(PreprocessError::Dimensions { what, width, height, reason: "at least 2x2 needed" });
+    }
+    check_len(what, len, width, height, 1)
+}
+
+impl SpatialFilter {
+    /// A filter with validated parameters.
+    pub fn new(params: SpatialParams) -> Result<Self> {
+        params.validate()?;
+        Ok(SpatialFilter { params, col_state: Vec::new() })
+    }
+
+    /// Its parameters.
+    pub fn params(&self) -> SpatialParams {
+        self.params
+    }
+
+    /// Filters a Z16 frame in place.
+    pub fn process_z16(&mut self, data: &mut [u16], width: usize, height: usize) -> Result<()> {
+        check_frame("spatial z16 frame", data.len(), width, height)?;
+        let alpha = self.params.alpha;
+        let delta = u16::from(self.params.delta);
+        let radius = self.params.holes_radius();
+        for _ in 0..self.params.magnitude {
+            for row in data.chunks_exact_mut(width) {
+                z16_row(row, alpha, delta, radius);
+            }
+            z16_vertical(data, width, height, alpha, delta);
+        }
+        Ok(())
+    }
+
+    /// Filters a DISPARITY32 frame in place (fast vertical pass).
+    pub fn process_disparity(&mut self, data: &mut [f32], width: usize, height: usize) -> Result<()> {
+        check_frame("spatial disparity frame", data.len(), width, height)?;
+        let (alpha, delta) = (self.params.alpha, f32::from(self.params.delta));
+        let oma = 1.0f32 - alpha;
+        self.col_state.resize(width, LineState::default());
+        for _ in 0..self.params.magnitude {
+            fp_horizontal(data, width, alpha, oma, delta);
+            // Top to bottom, all columns at once.
+            for (s, &x) in self.col_state.iter_mut().zip(&data[..width]) {
+                *s = LineState::seed(x);
+            }
+            for v in 1..height {
+                let row = &mut data[v * width..(v + 1) * width];
+                for (s, px) in self.col_state.iter_mut().zip(row.iter_mut()) {
+                    if let Some(f) = s.step(*px, alpha, oma, delta) {
+                        *px = f;
+                    }
+                }
+            }
+            // Bottom to top.
+            for (s, &x) in self.col_state.iter_mut().zip(&data[(height - 1) * width..]) {
+                *s = LineState::seed(x);
+            }
+            for v in (0..height - 1).rev() {
+                let row = &mut data[v * width..(v + 1) * width];
+                for (s, px) in self.col_state.iter_mut().zip(row.iter_mut()) {
+                    if let Some(f) = s.step(*px, alpha, oma, delta) {
+                        *px = f;
+                    }
+                }
+            }
+        }
+        fp_holes_fill(data, width, self.params.holes_radius());
+        Ok(())
+    }
+
+    /// The plain version of [`Self::process_disparity`]: each column in turn, as librealsense.
+    pub fn process_disparity_reference(&self, data: &mut [f32], width: usize, height: usize) -> Result<()> {
+        check_frame("spatial disparity frame", data.len(), width, height)?;
+        let (alpha, delta) = (self.params.alpha, f32::from(self.params.delta));
+        let oma = 1.0f32 - alpha;
+        for _ in 0..self.params.magnitude {
+            fp_horizontal(data, width, alpha, oma, delta);
+            for u in 0..width {
+                let mut s = LineState::seed(data[u]);
+                for v in 1..height {
+                    let i = v * width + u;
+                    if let Some(f) = s.step(data[i], alpha, oma, delta) {
+                        data[i] = f;
+                    }
+                }
+                let mut s = LineState::seed(data[(height - 1) * width + u]);
+                for v in (0..height - 1).rev() {
+                    let i = v * width + u;
+                    if let Some(f) = s.step(data[i], alpha, oma, delta) {
+                        data[i] = f;
+                    }
+                }
+            }
+        }
+        fp_holes_fill(data, width, self.params.holes_radius());
+        Ok(())
+    }
+}
+
+/// `recursive_filter_horizontal_fp`: every row left->right, then right->left.
+fn fp_horizontal(data: &mut [f32], width: usize, alpha: f32, oma: f32, delta: f32) {
+    for row in data.chunks_exact_mut(width) {
+        let mut s = LineState::seed(row[0]);
+        for px in row[1..].iter_mut() {
+            if let Some(f) = s.step(*px, alpha, oma, delta) {
+                *px = f;
+            }
+        }
+        let mut s = LineState::seed(row[width - 1]);
+        for px in row[..width - 1].iter_mut().rev() {
+            if let Some(f) = s.step(*px, alpha, oma, delta) {
+                *px = f;
+            }
+        }
+    }
+}
+
+/// `intertial_holes_fill` of the float path (radius 0 = off).
+fn fp_holes_fill(data: &mut [f32], width: usize, radius: usize) {
+    if radius == 0 {
+        return;
+    }
+    let height = data.len() / width;
+    for j in 0..height {
+        let base = j * width;
+        let mut cur_fill = 0usize;
+        for i in 1..width {
+            if data[base + i].is_empty_bits() {
+                cur_fill += 1;
+                if cur_fill < radius {
+                    data[base + i] = data[base + i - 1];
+                }
+            } else {
+                cur_fill = 0;
+            }
+        }
+        cur_fill = 0;
+        for i in (1..width).rev() {
+            let p = base + i;
+            if data[p].is_empty_bits() {
+                cur_fill += 1;
+                // librealsense reads data[p + 1] even at the row's end (the next row's first
+                // pixel); past the frame's end there is nothing to read, so nothing is filled.
+                if cur_fill < radius && p + 1 < data.len() {
+                    data[p] = data[p + 1];
+                }
+            } else {
+                cur_fill = 0;
+            }
+        }
+    }
+}
+
+use super::DepthSample;
+
+/// `recursive_filter_horizontal<uint16_t>` on one row.
+fn z16_row(row: &mut [u16], alpha: f32, delta: u16, radius: usize) {
+    let w = row.len();
+    let oma = 1.0f32 - alpha;
+    // Left to right over pixels 1..=w-2.
+    let mut val0 = row[0];
+    let mut cur_fill = 0usize;
+    for u in 1..w - 1 {
+        let mut val1 = row[u];
+        if val0 >= 1 {
+            if val1 >= 1 {
+                cur_fill = 0;
+                let diff = val1.abs_diff(val0);
+                if diff >= 1 && diff <= delta {
+                    let f = f32::from(val1) * alpha + f32::from(val0) * oma;
+                    val1 = (f + 0.5f32) as u16;
+                    row[u] = val1;
+                }
+            } else if radius != 0 {
+                cur_fill += 1;
+                if cur_fill < radius {
+                    val1 = val0;
+                    row[u] = val1;
+                }
+            }
+        }
+        val0 = val1;
+    }
+    // Right to left over pixels w-2..=0.
+    let mut val1 = row[w - 1];
+    cur_fill = 0;
+    for u in (0..w - 1).rev() {
+        let mut val0 = row[u];
+        if val1 >= 1 {
+            if val0 > 1 {
+                cur_fill = 0;
+                let diff = val1.abs_diff(val0);
+                if diff <= delta {
+                    let f = f32::from(val0) * alpha + f32::from(val1) * oma;
+                    val0 = (f + 0.5f32) as u16;
+                    row[u] = val0;
+                }
+            } else if radius != 0 {
+                cur_fill += 1;
+                if cur_fill < radius {
+                    val0 = val1;
+                    row[u] = val0;
+                }
+            }
+        }
+        val1 = val0;
+    }
+}
+
+/// `recursive_filter_vertical<uint16_t>`: row-major already in librealsense.
+fn z16_vertical(data: &mut [u16], width: usize, height: usize, alpha: f32, delta: u16) {
+    let oma = 1.0f32 - alpha;
+    // Top to bottom: no validity test.
+    for v in 1..height {
+        let (above, rest) = data[(v - 1) * width..].split_at_mut(width);
+        for (im0, imw) in above.iter().zip(rest[..width].iter_mut()) {
+            if im0.abs_diff(*imw) < delta {
+                let f = f32::from(*imw) * alpha + f32::from(*im0) * oma;
+                *imw = (f + 0.5f32) as u16;
+            }
+        }
+    }
+    // Bottom to top: both values valid.
+    for v in (0..height - 1).rev() {
+        let (cur, below) = data[v * width..].split_at_mut(width);
+        for (im0, imw) in cur.iter_mut().zip(below[..width].iter()) {
+            if *im0 >= 1 && *imw >= 1 && im0.abs_diff(*imw) < delta {
+                let f = f32::from(*im0) * alpha + f32::from(*imw) * oma;
+                *im0 = (f + 0.5f32) as u16;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn validates_ranges() {
+        assert!(SpatialFilter::new(SpatialParams { alpha: 0.2, ..SpatialParams::AUTHOR }).is_err());
+        assert!(SpatialFilter::new(SpatialParams { delta: 51, ..SpatialParams::AUTHOR }).is_err());
+        assert!(SpatialFilter::new(SpatialParams { magnitude: 0, ..SpatialParams::AUTHOR }).is_err());
+        assert!(SpatialFilter::new(SpatialParams { holes_fill: 6, ..SpatialParams::AUTHOR }).is_err());
+        let mut f = SpatialFilter::new(SpatialParams::AUTHOR).unwrap();
+        assert!(f.process_z16(&mut [0u16; 5], 5, 1).is_err());
+        assert!(f.process_disparity(&mut [0f32; 5], 2, 2).is_err());
+    }
+
+    #[test]
+    fn edge_is_preserved_and_flat_noise_smoothed() {
+        let mut f = SpatialFilter::new(SpatialParams::LIBREALSENSE_DEFAULT).unwrap();
+        let w = 8;
+        let mut d: Vec<u16> =
+            (0..w * 4).map(|i| if i % w < 4 { 1000 + (i % 2) as u16 * 6 } else { 1500 }).collect();
+        f.process_z16(&mut d, w, 4).unwrap();
+        for r in 0..4 {
+            assert!(d[r * w..r * w + 4].iter().all(|&v| (1000..=1006).contains(&v)));
+            assert!(d[r * w + 4..r * w + 8].iter().all(|&v| v == 1500));
+        }
+    }
+
+    fn frame() -> impl Strategy<Value = (usize, usize, Vec<f32>)> {
+        (2usize..12, 2usize..10).prop_flat_map(|(w, h)| {
+            let px = prop_oneof![
+                3 => 3000.0f32..3100.0,
+                1 => Just(0.0f32),
+                1 => Just(-5.0f32),
+                1 => 2000.0f32..4000.0,
+            ];
+            (Just(w), Just(h), proptest::collection::vec(px, w * h))
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn fast_vertical_equals_reference((w, h, data) in frame(), alpha in 0.25f32..1.0,
+                                          delta in 1u8..=50, magnitude in 1u8..=5, holes in 0u8..=5) {
+            let p = SpatialParams { alpha, delta, magnitude, holes_fill: holes };
+            let mut f = SpatialFilter::new(p).unwrap();
+            let mut a = data.clone();
+            let mut b = data;
+            f.process_disparity(&mut a, w, h).unwrap();
+            f.process_disparity_reference(&mut b, w, h).unwrap();
+            let ab: Vec<u32> = a.iter().map(|x| x.to_bits()).collect();
+            let bb: Vec<u32> = b.iter().map(|x| x.to_bits()).collect();
+            prop_assert_eq!(ab, bb);
+        }
+    }
+}

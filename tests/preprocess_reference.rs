@@ -1,0 +1,309 @@
+//! brickseg's pre-processing against librealsense 2.59.1 (pyrealsense2), bit for bit.
+//!
+//! Inputs and expected outputs are `shared/reference/librealsense_filters` and
+//! `librealsense_align` (see their README and manifest.json for every parameter). Integer outputs
+//! must be equal; float disparity must be equal to the last bit (our arithmetic is the library's:
+//! `f32`, same operation order, no FMA), so no tolerance is needed anywhere.
+
+use brickseg::frame::{DistortionModel, Extrinsics, Intrinsics};
+use brickseg::preprocess::align::{AlignMode, Aligner};
+use brickseg::preprocess::chain::DepthChain;
+use brickseg::preprocess::config::ChainConfig;
+use brickseg::preprocess::depth_units_m_from_um;
+use brickseg::preprocess::filters::{
+    DecimationFilter, DisparityTransform, HoleFillMode, HoleFillingFilter, SpatialFilter, SpatialParams,
+    TemporalFilter, TemporalParams,
+};
+
+const REF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference");
+
+fn load<T: npyz::Deserialize>(rel: &str) -> (Vec<usize>, Vec<T>) {
+    let path = format!("{REF}/{rel}");
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+    let shape = npy.shape().iter().map(|&d| d as usize).collect();
+    (shape, npy.into_vec::<T>().unwrap())
+}
+
+const UNITS: [(&str, f32); 2] = [("u100um", 100.0), ("u1mm", 1000.0)];
+/// Sequence window intrinsics (README "Intrinsics").
+fn seq_intrinsics() -> Intrinsics {
+    Intrinsics {
+        model: DistortionModel::BrownConrady,
+        ..Intrinsics::pinhole(424, 240, 424.2, 424.2, 422.8, 114.5)
+    }
+}
+fn full_intrinsics() -> Intrinsics {
+    Intrinsics {
+        model: DistortionModel::BrownConrady,
+        ..Intrinsics::pinhole(848, 480, 424.2, 424.2, 422.8, 234.5)
+    }
+}
+const BASELINE_MM: f32 = 50.0;
+const W: usize = 424;
+const H: usize = 240;
+
+fn frame0(unit: &str) -> Vec<u16> {
+    let (shape, data) = load::<u16>(&format!("librealsense_filters/{unit}_input.npy"));
+    assert_eq!(shape, vec![6, H, W]);
+    data[..W * H].to_vec()
+}
+
+/// Number of differing elements, and the first few positions for the failure message.
+fn diff_report<T: PartialEq + std::fmt::Debug>(got: &[T], want: &[T], width: usize) -> (usize, String) {
+    assert_eq!(got.len(), want.len());
+    let bad: Vec<usize> = (0..got.len()).filter(|&i| got[i] != want[i]).collect();
+    let first: Vec<String> = bad
+        .iter()
+        .take(5)
+        .map(|&i| format!("(x {}, y {}): got {:?} want {:?}", i % width, i / width, got[i], want[i]))
+        .collect();
+    (bad.len(), first.join("; "))
+}
+
+fn assert_same<T: PartialEq + std::fmt::Debug>(what: &str, got: &[T], want: &[T], width: usize) {
+    let (n, first) = diff_report(got, want, width);
+    assert_eq!(n, 0, "{what}: {n} of {} values differ: {first}", got.len());
+}
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn disparity_transform_bit_exact() {
+    for (unit, um) in UNITS {
+        let input = frame0(unit);
+        let t = DisparityTransform::new(BASELINE_MM, 424.2, depth_units_m_from_um(um)).unwrap();
+        let mut disp = vec![0f32; W * H];
+        t.depth_to_disparity(&input, &mut disp).unwrap();
+        let (_, want) = load::<f32>(&format!("librealsense_filters/{unit}_frame0_disparity.npy"));
+        assert_same(&format!("{unit} disparity bits"), &bits(&disp), &bits(&want), W);
+        let mut back = vec![0u16; W * H];
+        t.disparity_to_depth(&want, &mut back).unwrap();
+        let (_, want_rt) =
+            load::<u16>(&format!("librealsense_filters/{unit}_frame0_disparity_roundtrip.npy"));
+        assert_same(&format!("{unit} disparity round trip"), &back, &want_rt, W);
+    }
+}
+
+#[test]
+fn spatial_z16_bit_exact() {
+    let cases = [
+        ("default", SpatialParams::LIBREALSENSE_DEFAULT),
+        ("author", SpatialParams::AUTHOR),
+        ("holes", SpatialParams { holes_fill: 2, ..SpatialParams::LIBREALSENSE_DEFAULT }),
+    ];
+    for (unit, _) in UNITS {
+        let input = frame0(unit);
+        for (name, p) in cases {
+            let mut f = SpatialFilter::new(p).unwrap();
+            let mut d = input.clone();
+            f.process_z16(&mut d, W, H).unwrap();
+            let (_, want) = load::<u16>(&format!("librealsense_filters/{unit}_frame0_spatial_{name}.npy"));
+            assert_same(&format!("{unit} spatial {name}"), &d, &want, W);
+        }
+    }
+}
+
+#[test]
+fn spatial_disparity_bit_exact() {
+    for (unit, _) in UNITS {
+        let (_, disp) = load::<f32>(&format!("librealsense_filters/{unit}_frame0_disparity.npy"));
+        let (_, want) =
+            load::<f32>(&format!("librealsense_filters/{unit}_frame0_spatial_disparity_author.npy"));
+        let mut f = SpatialFilter::new(SpatialParams::AUTHOR).unwrap();
+        let mut fast = disp.clone();
+        f.process_disparity(&mut fast, W, H).unwrap();
+        assert_same(&format!("{unit} spatial disparity (fast)"), &bits(&fast), &bits(&want), W);
+        let mut plain = disp;
+        f.process_disparity_reference(&mut plain, W, H).unwrap();
+        assert_same(&format!("{unit} spatial disparity (plain)"), &bits(&plain), &bits(&want), W);
+    }
+}
+
+#[test]
+fn temporal_sequences_bit_exact() {
+    let cases = [
+        ("default", TemporalParams::LIBREALSENSE_DEFAULT),
+        ("author", TemporalParams::AUTHOR),
+        ("extra", TemporalParams { alpha: 0.5, delta: 15, persistence: 6 }),
+    ];
+    for (unit, _) in UNITS {
+        let (_, input) = load::<u16>(&format!("librealsense_filters/{unit}_input.npy"));
+        for (name, p) in cases {
+            let (shape, want) = load::<u16>(&format!("librealsense_filters/{unit}_temporal_{name}.npy"));
+            assert_eq!(shape, vec![6, H, W]);
+            let mut f = TemporalFilter::<u16>::new(p).unwrap();
+            for k in 0..6 {
+                let mut d = input[k * W * H..(k + 1) * W * H].to_vec();
+                f.process(&mut d, W, H).unwrap();
+                assert_same(
+                    &format!("{unit} temporal {name} frame {k}"),
+                    &d,
+                    &want[k * W * H..(k + 1) * W * H],
+                    W,
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn hole_filling_bit_exact() {
+    let modes = [HoleFillMode::FillFromLeft, HoleFillMode::FarestFromAround, HoleFillMode::NearestFromAround];
+    for (unit, _) in UNITS {
+        let input = frame0(unit);
+        for mode in modes {
+            let mut d = input.clone();
+            HoleFillingFilter::new(mode).process(&mut d, W, H).unwrap();
+            let (_, want) = load::<u16>(&format!(
+                "librealsense_filters/{unit}_frame0_hole_filling_mode{}.npy",
+                mode.code()
+            ));
+            assert_same(&format!("{unit} hole filling {mode:?}"), &d, &want, W);
+        }
+    }
+}
+
+#[test]
+fn decimation_bit_exact() {
+    for (unit, _) in UNITS {
+        let (_, full) = load::<u16>(&format!("librealsense_filters/{unit}_full_frame0.npy"));
+        for (name, input, w, h) in [("frame0", frame0(unit), W, H), ("full_frame0", full, 848, 480)] {
+            for mag in [2u8, 3] {
+                let f = DecimationFilter::new(mag).unwrap();
+                let (_, _, pw, ph) = f.output_size(w, h);
+                let (shape, want) =
+                    load::<u16>(&format!("librealsense_filters/{unit}_{name}_decimation_mag{mag}.npy"));
+                assert_eq!(shape, vec![ph, pw], "{unit} {name} m{mag} padded size");
+                let mut out = vec![0u16; pw * ph];
+                f.process(&input, w, h, &mut out).unwrap();
+                assert_same(&format!("{unit} {name} decimation {mag}"), &out, &want, pw);
+            }
+        }
+    }
+    // Scaled intrinsics as reported by the library (manifest options_readback.output_intrinsics).
+    let o = DecimationFilter::new(2).unwrap().output_intrinsics(&full_intrinsics());
+    assert_eq!(
+        (o.width, o.height, o.fx, o.ppx, o.ppy),
+        (424, 240, 212.10000610351562, 211.39999389648438, 117.25)
+    );
+    let o = DecimationFilter::new(3).unwrap().output_intrinsics(&full_intrinsics());
+    assert_eq!((o.width, o.height, o.fx, o.ppy), (284, 160, 141.40000915527344, 78.16666412353516));
+}
+
+#[test]
+fn author_chain_bit_exact_both_units() {
+    let config = ChainConfig::author_default();
+    for (unit, um) in UNITS {
+        let (_, input) = load::<u16>(&format!("librealsense_filters/{unit}_input.npy"));
+        let (_, want) = load::<u16>(&format!("librealsense_filters/{unit}_chain_author.npy"));
+        let mut chain =
+            DepthChain::new(&config, &seq_intrinsics(), depth_units_m_from_um(um), BASELINE_MM).unwrap();
+        for k in 0..6 {
+            let out = chain.process(&input[k * W * H..(k + 1) * W * H]).unwrap();
+            assert_eq!((out.width, out.height), (W, H));
+            assert_same(&format!("{unit} chain frame {k}"), out.depth, &want[k * W * H..(k + 1) * W * H], W);
+        }
+    }
+}
+
+fn colour_intrinsics(coeffs: [f32; 5]) -> Intrinsics {
+    Intrinsics {
+        model: DistortionModel::InverseBrownConrady,
+        coeffs,
+        ..Intrinsics::pinhole(848, 480, 600.13, 599.74, 421.09, 244.27)
+    }
+}
+
+/// The reference extrinsics: the library's float32 values, column-major as rs2 stores them.
+fn reference_extrinsics() -> Extrinsics {
+    Extrinsics::from_rs2_column_major(
+        [
+            0.9999862909317017,
+            0.0,
+            -0.0052359639666974545,
+            0.0,
+            1.0,
+            0.0,
+            0.0052359639666974545,
+            0.0,
+            0.9999862909317017,
+        ],
+        [0.014999999664723873, 0.0, 0.0003000000142492354],
+    )
+}
+
+const AUTHOR_COEFFS: [f32; 5] = [0.10588, -0.03982, -0.00062, 0.00163, -0.58355];
+
+#[test]
+fn align_depth_to_colour_library_mode_bit_exact() {
+    let cases = [
+        ("u100um", 100.0, [0.0; 5], "zero"),
+        ("u100um", 100.0, AUTHOR_COEFFS, "author"),
+        ("u1mm", 1000.0, [0.0; 5], "zero"),
+    ];
+    for (unit, um, coeffs, name) in cases {
+        let (_, depth) = load::<u16>(&format!("librealsense_filters/{unit}_full_frame0.npy"));
+        let (_, want) = load::<u16>(&format!("librealsense_align/{unit}_align_coeffs_{name}.npy"));
+        let mut a = Aligner::new(
+            &full_intrinsics(),
+            &colour_intrinsics(coeffs),
+            &reference_extrinsics(),
+            depth_units_m_from_um(um),
+            AlignMode::Library,
+        )
+        .unwrap();
+        assert!(a.uses_both_corners(), "depth has fewer pixels per degree than colour");
+        let mut out = vec![0u16; 848 * 480];
+        a.depth_to_color(&depth, &mut out).unwrap();
+        let (n, first) = diff_report(&out, &want, 848);
+        let identical = 1.0 - n as f64 / out.len() as f64;
+        println!("align {unit} coeffs {name}: {n} px differ, identical share {identical:.6}");
+        assert_eq!(n, 0, "align {unit} {name}: {n} px differ: {first}");
+    }
+}
+
+/// The generic scalar `align_images` port differs from the SSE binary exactly as the README's
+/// numpy model of it says: only within 2 px of the border with zero coefficients.
+#[test]
+fn align_scalar_mode_differs_only_at_the_border() {
+    let (_, depth) = load::<u16>("librealsense_filters/u100um_full_frame0.npy");
+    let (_, want) = load::<u16>("librealsense_align/u100um_align_coeffs_zero.npy");
+    let mut a = Aligner::new(
+        &full_intrinsics(),
+        &colour_intrinsics([0.0; 5]),
+        &reference_extrinsics(),
+        depth_units_m_from_um(100.0),
+        AlignMode::Scalar,
+    )
+    .unwrap();
+    let mut out = vec![0u16; 848 * 480];
+    a.depth_to_color(&depth, &mut out).unwrap();
+    let (w, h) = (848usize, 480usize);
+    let mut differ = 0;
+    let mut inside = 0;
+    let mut zero_only_scalar = 0;
+    let mut zero_only_lib = 0;
+    for i in 0..out.len() {
+        if out[i] != want[i] {
+            differ += 1;
+            let (x, y) = (i % w, i / w);
+            if x > 2 && y > 2 && x < w - 3 && y < h - 3 {
+                inside += 1;
+            }
+            if out[i] == 0 {
+                zero_only_scalar += 1;
+            }
+            if want[i] == 0 {
+                zero_only_lib += 1;
+            }
+        }
+    }
+    println!(
+        "scalar align vs library: {differ} differ, {inside} inside, {zero_only_scalar} zero only in scalar, {zero_only_lib} only in library"
+    );
+    // README: 1349 px differ, 0 zero only in the library, 310 zero only in the scalar model.
+    assert_eq!((differ, zero_only_lib, zero_only_scalar, inside), (1349, 0, 310, 0));
+}
