@@ -266,7 +266,7 @@ impl StreamDescription {
                 return Err("colour stream format is Z16".to_string());
             }
         }
-        if self.color.format == PixelFormat::Yuyv && self.color.width % 2 != 0 {
+        if self.color.format == PixelFormat::Yuyv && !self.color.width.is_multiple_of(2) {
             return Err(format!("YUYV colour width {} is odd", self.color.width));
         }
         for (name, s, i) in

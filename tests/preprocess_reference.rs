@@ -5,6 +5,10 @@
 //! must be equal; float disparity must be equal to the last bit (our arithmetic is the library's:
 //! `f32`, same operation order, no FMA), so no tolerance is needed anywhere.
 
+// The manifest prints float32 values with all the digits of their f64 value; they are copied as
+// printed so the tests read the same literals as the manifest.
+#![allow(clippy::excessive_precision)]
+
 use brickseg::frame::{DistortionModel, Extrinsics, Intrinsics};
 use brickseg::preprocess::align::{AlignMode, Aligner};
 use brickseg::preprocess::chain::DepthChain;

@@ -137,7 +137,7 @@ pub fn fov_deg(i: &Intrinsics) -> [f32; 2] {
 /// `cvttps2dq`: truncation toward zero; NaN and out-of-range give `i32::MIN` (0x80000000).
 #[inline(always)]
 fn cvtt(f: f32) -> i32 {
-    if f >= -2_147_483_648.0 && f < 2_147_483_648.0 { f as i32 } else { i32::MIN }
+    if (-2_147_483_648.0..2_147_483_648.0).contains(&f) { f as i32 } else { i32::MIN }
 }
 
 /// The modified Brown-Conrady distortion of the SSE path (`distorte_x_y`), including its slip:

@@ -28,7 +28,7 @@ fn clamp_u8(v: i32) -> u8 {
 
 /// YUYV (YUY2) -> RGB8. `yuyv` is `width * height * 2` bytes, `rgb` `width * height * 3`.
 pub fn yuyv_to_rgb(yuyv: &[u8], width: usize, height: usize, rgb: &mut [u8]) -> Result<()> {
-    if width % 2 != 0 {
+    if !width.is_multiple_of(2) {
         return Err(PreprocessError::Dimensions { what: "YUYV frame", width, height, reason: "odd width" });
     }
     check_len("YUYV input", yuyv.len(), width, height, 2)?;
@@ -119,7 +119,7 @@ pub fn rgb_to_hsv_pixel_reference(r: u8, g: u8, b: u8) -> [u8; 3] {
 /// RGB8 -> HSV8 planes interleaved (`H S V` per pixel, same layout as the input).
 pub fn rgb_to_hsv(rgb: &[u8], hsv: &mut [u8]) -> Result<()> {
     check_len("HSV output", hsv.len(), rgb.len(), 1, 1)?;
-    if rgb.len() % 3 != 0 {
+    if !rgb.len().is_multiple_of(3) {
         return Err(PreprocessError::BufferSize {
             what: "RGB input",
             expected: rgb.len() / 3 * 3,

@@ -95,7 +95,7 @@ impl DecimationFilter {
                             }
                         }
                     }
-                    *o = if count == 0 { 0 } else { (sum / count) as u16 };
+                    *o = sum.checked_div(count).unwrap_or(0) as u16;
                 }
             }
         }
@@ -129,9 +129,10 @@ mod tests {
         let o = d.output_intrinsics(&i);
         // manifest.json options_readback of u100um_frame0_decimation_mag3.
         assert_eq!((o.width, o.height), (144, 80));
-        assert_eq!(o.fx, 141.40000915527344);
-        assert_eq!(o.ppx, 140.93333435058594);
-        assert_eq!(o.ppy, 38.16666793823242);
+        // The float32 values, written as the exact f64 the manifest prints.
+        assert_eq!(f64::from(o.fx), 141.40000915527344);
+        assert_eq!(f64::from(o.ppx), 140.93333435058594);
+        assert_eq!(f64::from(o.ppy), 38.16666793823242);
         assert!(DecimationFilter::new(0).is_err());
         assert!(DecimationFilter::new(9).is_err());
     }

@@ -287,8 +287,8 @@ fn z16_row(row: &mut [u16], alpha: f32, delta: u16, radius: usize) {
     // Left to right over pixels 1..=w-2.
     let mut val0 = row[0];
     let mut cur_fill = 0usize;
-    for u in 1..w - 1 {
-        let mut val1 = row[u];
+    for px in row[1..w - 1].iter_mut() {
+        let mut val1 = *px;
         if val0 >= 1 {
             if val1 >= 1 {
                 cur_fill = 0;
@@ -296,13 +296,13 @@ fn z16_row(row: &mut [u16], alpha: f32, delta: u16, radius: usize) {
                 if diff >= 1 && diff <= delta {
                     let f = f32::from(val1) * alpha + f32::from(val0) * oma;
                     val1 = (f + 0.5f32) as u16;
-                    row[u] = val1;
+                    *px = val1;
                 }
             } else if radius != 0 {
                 cur_fill += 1;
                 if cur_fill < radius {
                     val1 = val0;
-                    row[u] = val1;
+                    *px = val1;
                 }
             }
         }
@@ -311,8 +311,8 @@ fn z16_row(row: &mut [u16], alpha: f32, delta: u16, radius: usize) {
     // Right to left over pixels w-2..=0.
     let mut val1 = row[w - 1];
     cur_fill = 0;
-    for u in (0..w - 1).rev() {
-        let mut val0 = row[u];
+    for px in row[..w - 1].iter_mut().rev() {
+        let mut val0 = *px;
         if val1 >= 1 {
             if val0 > 1 {
                 cur_fill = 0;
@@ -320,13 +320,13 @@ fn z16_row(row: &mut [u16], alpha: f32, delta: u16, radius: usize) {
                 if diff <= delta {
                     let f = f32::from(val0) * alpha + f32::from(val1) * oma;
                     val0 = (f + 0.5f32) as u16;
-                    row[u] = val0;
+                    *px = val0;
                 }
             } else if radius != 0 {
                 cur_fill += 1;
                 if cur_fill < radius {
                     val0 = val1;
-                    row[u] = val0;
+                    *px = val0;
                 }
             }
         }
