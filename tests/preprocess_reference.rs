@@ -311,3 +311,58 @@ fn align_scalar_mode_differs_only_at_the_border() {
     // README: 1349 px differ, 0 zero only in the library, 310 zero only in the scalar model.
     assert_eq!((differ, zero_only_lib, zero_only_scalar, inside), (1349, 0, 310, 0));
 }
+
+fn reference_description(units_um: f32) -> brickseg::frame::StreamDescription {
+    use brickseg::frame::*;
+    StreamDescription {
+        device: DeviceInfo {
+            model: "reference set".into(),
+            serial: "0".into(),
+            firmware: "0".into(),
+            usb_speed: UsbSpeed::Unknown,
+        },
+        depth: StreamInfo { width: 848, height: 480, format: PixelFormat::Z16, fps: 30 },
+        color: StreamInfo { width: 848, height: 480, format: PixelFormat::Rgb8, fps: 30 },
+        depth_units_um: units_um,
+        depth_intrinsics: full_intrinsics(),
+        color_intrinsics: colour_intrinsics([0.0; 5]),
+        depth_to_color: reference_extrinsics(),
+        baseline_mm: BASELINE_MM,
+        settings: CameraSettings {
+            preset: "synthetic".into(),
+            depth_table: DepthTable {
+                depth_units_um: units_um as u32,
+                depth_clamp_min: 0,
+                depth_clamp_max: 65535,
+                disparity_shift: 86,
+            },
+            laser_power_mw: None,
+        },
+        provenance: vec![],
+    }
+}
+
+/// The whole per-frame pipeline, with an empty chain, aligns exactly like the library, and its
+/// wall-plane height puts the brick faces at 0 and the recessed joints (4-10 mm) below.
+#[test]
+fn pipeline_aligns_like_the_library_and_exposes_recessed_joints() {
+    use brickseg::preprocess::config::PreprocessConfig;
+    use brickseg::preprocess::pipeline::Preprocessor;
+    let mut cfg = PreprocessConfig::author_default();
+    cfg.chain.filters.clear();
+    let (_, depth) = load::<u16>("librealsense_filters/u100um_full_frame0.npy");
+    let (_, want) = load::<u16>("librealsense_align/u100um_align_coeffs_zero.npy");
+    let mut p = Preprocessor::new(&cfg, &reference_description(100.0)).unwrap();
+    let colour = vec![0u8; 848 * 480 * 3];
+    let out = p.process(&depth, &colour).unwrap();
+    assert_same("pipeline aligned depth", &out.depth, &want, 848);
+    let plane = out.plane.expect("a plane");
+    assert!(plane.normal[2] < -0.99, "wall faces the camera: {plane:?}");
+    let mut h: Vec<f32> = out.height_mm.iter().copied().filter(|v| v.is_finite()).collect();
+    h.sort_by(f32::total_cmp);
+    let median = h[h.len() / 2];
+    let recessed = h.iter().filter(|&&v| v < -3.0).count() as f64 / h.len() as f64;
+    println!("plane {plane:?}: median height {median:.3} mm, {:.1} % below -3 mm", 100.0 * recessed);
+    assert!(median.abs() < 1.0, "brick faces near 0: median {median}");
+    assert!((0.05..0.4).contains(&recessed), "joints recessed: {recessed}");
+}

@@ -18,10 +18,11 @@
 //! Mortar is grey, low-saturation and rough; brick faces are saturated red and smoother at this
 //! scale, so S statistics and gradient energy separate them where hue alone fails (shadows).
 //!
-//! Fast path: five integral images (exact `u64` sums), so the cost per pixel does not depend on
-//! `r`; every statistic is then formed from the exact integer sums, so the plain version
+//! Fast path: one integral image of the five sums (wrapping `u32`, exact for every window), so
+//! the cost per pixel does not depend on `r`. Every statistic is formed in `f32` from the exact
+//! integer window sums by one shared function, so the plain version
 //! ([`TextureFeatures::compute_reference`], direct summation over each window) gives bit-identical
-//! `f32` output, which a property test checks.
+//! output, which a property test checks.
 
 use super::{PreprocessError, Result, check_len, check_range};
 
@@ -42,8 +43,10 @@ pub const N_PLANES: usize = 5;
 #[derive(Debug, Clone, Default)]
 pub struct TextureFeatures {
     radius: usize,
-    /// Integral images, `(w + 1) * (h + 1)` each: V, V^2, S, S^2, gradient energy.
-    sums: [Vec<u64>; 5],
+    /// Integral image, `(w + 1) * (h + 1)` cells of the five running sums (V, V^2, S, S^2,
+    /// gradient energy). Kept in wrapping `u32`: the four-corner difference of a window is exact
+    /// modulo 2^32, and every window sum is below 2^32 (at most 225 * 130050 for the gradient).
+    integral: Vec<[u32; 5]>,
     grad: Vec<u32>,
 }
 
@@ -66,18 +69,14 @@ fn gradient_energy(hsv: &[u8], width: usize, height: usize, out: &mut [u32]) {
     }
 }
 
-/// The five statistics from exact sums over `n` pixels.
+/// The five statistics from exact window sums over `n` pixels (`f32`, shared by both paths).
 #[inline(always)]
-fn stats(n: u64, s: [u64; 5]) -> [f32; 5] {
-    let nf = n as f64;
-    let std = |sum: u64, sq: u64| ((n * sq - sum * sum) as f64).sqrt() / nf;
-    [
-        (s[0] as f64 / nf) as f32,
-        std(s[0], s[1]) as f32,
-        (s[2] as f64 / nf) as f32,
-        std(s[2], s[3]) as f32,
-        (s[4] as f64 / nf) as f32,
-    ]
+fn stats(n: u32, s: [u32; 5]) -> [f32; 5] {
+    let nf = n as f32;
+    let (n64, s0, s2) = (u64::from(n), u64::from(s[0]), u64::from(s[2]));
+    let var_v = (n64 * u64::from(s[1]) - s0 * s0) as f32;
+    let var_s = (n64 * u64::from(s[3]) - s2 * s2) as f32;
+    [s[0] as f32 / nf, var_v.sqrt() / nf, s[2] as f32 / nf, var_s.sqrt() / nf, s[4] as f32 / nf]
 }
 
 impl TextureFeatures {
@@ -89,12 +88,7 @@ impl TextureFeatures {
 
     fn check(&self, hsv: &[u8], width: usize, height: usize, out: &[f32]) -> Result<()> {
         if width == 0 || height == 0 {
-            return Err(PreprocessError::Dimensions {
-                what: "texture input",
-                width,
-                height,
-                reason: "empty",
-            });
+            return Err(PreprocessError::Dimensions { what: "texture input", width, height, reason: "empty" });
         }
         check_len("texture HSV input", hsv.len(), width, height, 3)?;
         check_len("texture feature planes", out.len(), width, height, N_PLANES)
@@ -107,42 +101,46 @@ impl TextureFeatures {
         self.grad.resize(n_px, 0);
         gradient_energy(hsv, width, height, &mut self.grad);
         let iw = width + 1;
-        for s in &mut self.sums {
-            s.resize(iw * (height + 1), 0);
-            s[..iw].fill(0);
-        }
+        self.integral.resize(iw * (height + 1), [0; 5]);
+        self.integral[..iw].fill([0; 5]);
         for y in 0..height {
-            let mut row = [0u64; 5];
-            for s in &mut self.sums {
-                s[(y + 1) * iw] = 0;
-            }
+            let mut run = [0u32; 5];
+            let (above, below) = self.integral[y * iw..(y + 2) * iw].split_at_mut(iw);
+            below[0] = [0; 5];
+            let pix = &hsv[3 * y * width..3 * (y + 1) * width];
+            let grad = &self.grad[y * width..(y + 1) * width];
             for x in 0..width {
-                let i = y * width + x;
-                let (v, s) = vs(hsv, i);
-                let vals = [v, v * v, s, s * s, self.grad[i]];
+                let (v, s) = (u32::from(pix[3 * x + 2]), u32::from(pix[3 * x + 1]));
+                let vals = [v, v * v, s, s * s, grad[x]];
+                let up = above[x + 1];
+                let cell = &mut below[x + 1];
                 for k in 0..5 {
-                    row[k] += u64::from(vals[k]);
-                    let above = self.sums[k][y * iw + x + 1];
-                    self.sums[k][(y + 1) * iw + x + 1] = above + row[k];
+                    run[k] = run[k].wrapping_add(vals[k]);
+                    cell[k] = up[k].wrapping_add(run[k]);
                 }
             }
         }
         let r = self.radius;
+        let (p0, rest) = out.split_at_mut(n_px);
+        let (p1, rest) = rest.split_at_mut(n_px);
+        let (p2, rest) = rest.split_at_mut(n_px);
+        let (p3, p4) = rest.split_at_mut(n_px);
         for y in 0..height {
             let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(height));
+            let top = &self.integral[y0 * iw..(y0 + 1) * iw];
+            let bot = &self.integral[y1 * iw..(y1 + 1) * iw];
+            let ny = (y1 - y0) as u32;
             for x in 0..width {
                 let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(width));
-                let n = ((y1 - y0) * (x1 - x0)) as u64;
-                let mut s = [0u64; 5];
-                for (k, sk) in s.iter_mut().enumerate() {
-                    let t = &self.sums[k];
-                    *sk = t[y1 * iw + x1] + t[y0 * iw + x0] - t[y0 * iw + x1] - t[y1 * iw + x0];
+                let n = ny * (x1 - x0) as u32;
+                let (a, b, c, d) = (bot[x1], top[x0], top[x1], bot[x0]);
+                let mut s = [0u32; 5];
+                for k in 0..5 {
+                    s[k] = a[k].wrapping_add(b[k]).wrapping_sub(c[k]).wrapping_sub(d[k]);
                 }
                 let f = stats(n, s);
                 let i = y * width + x;
-                for (k, v) in f.into_iter().enumerate() {
-                    out[k * n_px + i] = v;
-                }
+                (p0[i], p1[i], p2[i], p3[i], p4[i]) = (f[0], f[1], f[2], f[3], f[4]);
             }
         }
         Ok(())
@@ -157,14 +155,14 @@ impl TextureFeatures {
         let r = self.radius;
         for y in 0..height {
             for x in 0..width {
-                let mut s = [0u64; 5];
-                let mut n = 0u64;
+                let mut s = [0u32; 5];
+                let mut n = 0u32;
                 for yy in y.saturating_sub(r)..(y + r + 1).min(height) {
                     for xx in x.saturating_sub(r)..(x + r + 1).min(width) {
                         let j = yy * width + xx;
                         let (v, sat) = vs(hsv, j);
                         for (k, val) in [v, v * v, sat, sat * sat, grad[j]].into_iter().enumerate() {
-                            s[k] += u64::from(val);
+                            s[k] += val;
                         }
                         n += 1;
                     }

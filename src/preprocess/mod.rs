@@ -17,6 +17,7 @@
 //! - [`features`]: local colour + texture statistics per pixel (integral images).
 //! - [`plane`]: robust wall-plane fit and per-pixel height relative to it.
 //! - [`tiles`]: resize, crop, overlapping tiles and stitching.
+//! - [`pipeline`]: one frame through all of the above, as configured.
 //!
 //! Conventions: images are row-major and tightly packed; depth is Z16 with 0 = invalid; the
 //! disparity domain is librealsense's DISPARITY32 (`f32`, 1/32 pixel).
@@ -27,6 +28,7 @@ pub mod color;
 pub mod config;
 pub mod features;
 pub mod filters;
+pub mod pipeline;
 pub mod plane;
 pub mod tiles;
 

@@ -12,7 +12,7 @@
 //! Fit: valid pixels on a grid of `step` pixels are deprojected (rsutil's model, the given
 //! intrinsics, millimetres). RANSAC ([`PlaneFitter::iterations`] random triples from a SplitMix64
 //! generator with a fixed seed, so the fit is deterministic) picks the plane with the most points
-//! within `inlier_mm`; since brick faces cover most of a wall, that is the face plane, not the
+//! within `inlier_mm` (counted on an even subset of at most 2048 points); since brick faces cover most of a wall, that is the face plane, not the
 //! mortar. It is refined twice by least squares of `Z = a X + b Y + c` on its inliers (3x3 normal
 //! equations, solved by Cramer's rule in `f64`; adequate because the camera faces the wall, so
 //! the plane is never parallel to the optical axis).
@@ -54,6 +54,10 @@ impl Plane {
         Some(Plane { normal, d })
     }
 }
+
+/// Points used to score each RANSAC candidate (2048: the inlier share is then known to about
+/// +-1 %, plenty to rank planes whose shares differ by the joints' 10-30 %).
+const SCORE_POINTS: usize = 2048;
 
 /// SplitMix64 (Steele, Lea & Flood 2014): tiny, deterministic, good enough to pick samples.
 #[derive(Debug, Clone)]
@@ -164,10 +168,13 @@ impl PlaneFitter {
         }
         let mut rng = SplitMix64(self.seed);
         let mut best: Option<(usize, Plane)> = None;
+        // Candidates are scored on an evenly spread subset of at most SCORE_POINTS points; the
+        // refinement below uses all of them.
+        let stride = n.div_ceil(SCORE_POINTS).max(1);
         for _ in 0..self.iterations {
             let (a, b, c) = (rng.below(n), rng.below(n), rng.below(n));
             let Some(p) = Plane::through(points[a], points[b], points[c]) else { continue };
-            let count = points.iter().filter(|&&q| p.height(q).abs() < self.inlier_mm).count();
+            let count = points.iter().step_by(stride).filter(|&&q| p.height(q).abs() < self.inlier_mm).count();
             if best.is_none_or(|(bc, _)| count > bc) {
                 best = Some((count, p));
             }

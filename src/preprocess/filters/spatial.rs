@@ -24,9 +24,12 @@
 //! Options (librealsense ranges): alpha 0.25..=1 (default 0.5), delta 1..=50 (default 20, raw
 //! units of the frame), magnitude 1..=5 (default 2), holes_fill 0..=5 (default 0).
 //!
-//! Fast path: the float vertical pass runs row by row with per-column state vectors (cache
-//! friendly, same arithmetic per column); [`SpatialFilter::process_disparity_reference`] runs it
-//! column by column as librealsense does, and a property test compares the bits.
+//! Fast path ([`SpatialFilter::process_disparity`]): the float state machine rewritten as one
+//! compare and select per sample (derivation at `FastKernel`), eight rows interleaved in the
+//! horizontal pass and whole rows at a time (per-column state vectors) in the vertical pass.
+//! [`SpatialFilter::process_disparity_reference`] is the plain state machine, line by line and
+//! column by column as librealsense runs it; a property test (with zeros, negatives, NaN and
+//! signed zeros in the input) checks the two agree bit for bit.
 
 use serde::{Deserialize, Serialize};
 
@@ -76,7 +79,111 @@ impl SpatialParams {
 #[derive(Debug, Clone)]
 pub struct SpatialFilter {
     params: SpatialParams,
-    col_state: Vec<LineState>,
+    cols: ColumnState,
+}
+
+/// The branch-free form of the float recursion, used by the fast path.
+///
+/// Reading the state machine of `LineState::step` case by case: the next "valid" flag is always
+/// the validity of `cur`; `prev` is always `cur` afterwards (it is only read in the valid state,
+/// which `cur` then decides); `state` matters only while valid, and is the blend when
+/// `valid && cur valid && |prev - cur| < delta`, else `cur`; and the pixel is rewritten with that
+/// same value (rewriting `cur` itself leaves its bits unchanged). So one step is a compare and a
+/// select, without branches, and independent lines can be interleaved.
+#[derive(Debug, Clone, Copy)]
+struct FastKernel {
+    alpha: f32,
+    oma: f32,
+    delta: f32,
+}
+
+impl FastKernel {
+    fn new(alpha: f32, delta: f32) -> Self {
+        FastKernel { alpha, oma: 1.0f32 - alpha, delta }
+    }
+
+    #[inline(always)]
+    fn step(&self, cur: f32, state: &mut f32, prev: &mut f32, valid: &mut bool) -> f32 {
+        let cv = fp_valid(cur);
+        let d = *prev - cur;
+        let take = *valid & cv & (d < self.delta) & (d > -self.delta);
+        let f = cur * self.alpha + *state * self.oma;
+        let s = if take { f } else { cur };
+        *state = s;
+        *prev = cur;
+        *valid = cv;
+        s
+    }
+}
+
+/// Per-column state of the vertical pass, structure of arrays so a row is one straight loop.
+#[derive(Debug, Clone, Default)]
+struct ColumnState {
+    state: Vec<f32>,
+    prev: Vec<f32>,
+    valid: Vec<bool>,
+}
+
+impl ColumnState {
+    fn resize(&mut self, width: usize) {
+        self.state.resize(width, 0.0);
+        self.prev.resize(width, 0.0);
+        self.valid.resize(width, false);
+    }
+
+    fn seed(&mut self, row: &[f32]) {
+        self.state.copy_from_slice(row);
+        self.prev.copy_from_slice(row);
+        for (v, &x) in self.valid.iter_mut().zip(row) {
+            *v = fp_valid(x);
+        }
+    }
+
+    #[inline]
+    fn step_row(&mut self, row: &mut [f32], k: &FastKernel) {
+        let it = row.iter_mut().zip(self.state.iter_mut()).zip(self.prev.iter_mut()).zip(self.valid.iter_mut());
+        for (((px, st), pv), vl) in it {
+            *px = k.step(*px, st, pv, vl);
+        }
+    }
+}
+
+/// Rows processed together by [`fp_horizontal_fast`]: enough independent chains to hide the
+/// latency of the multiply-add recursion.
+const INTERLEAVE: usize = 8;
+
+/// The horizontal pass of the fast path: `INTERLEAVE` rows at a time, left->right then right->left.
+fn fp_horizontal_fast(data: &mut [f32], width: usize, k: &FastKernel) {
+    let height = data.len() / width;
+    let mut r0 = 0;
+    while r0 < height {
+        let n = INTERLEAVE.min(height - r0);
+        let block = &mut data[r0 * width..(r0 + n) * width];
+        let mut st = [0f32; INTERLEAVE];
+        let mut pv = [0f32; INTERLEAVE];
+        let mut vl = [false; INTERLEAVE];
+        for j in 0..n {
+            let x = block[j * width];
+            (st[j], pv[j], vl[j]) = (x, x, fp_valid(x));
+        }
+        for u in 1..width {
+            for j in 0..n {
+                let px = &mut block[j * width + u];
+                *px = k.step(*px, &mut st[j], &mut pv[j], &mut vl[j]);
+            }
+        }
+        for j in 0..n {
+            let x = block[j * width + width - 1];
+            (st[j], pv[j], vl[j]) = (x, x, fp_valid(x));
+        }
+        for u in (0..width - 1).rev() {
+            for j in 0..n {
+                let px = &mut block[j * width + u];
+                *px = k.step(*px, &mut st[j], &mut pv[j], &mut vl[j]);
+            }
+        }
+        r0 += n;
+    }
 }
 
 /// Per-line state of the float recursion.
@@ -135,7 +242,7 @@ impl SpatialFilter {
     /// A filter with validated parameters.
     pub fn new(params: SpatialParams) -> Result<Self> {
         params.validate()?;
-        Ok(SpatialFilter { params, col_state: Vec::new() })
+        Ok(SpatialFilter { params, cols: ColumnState::default() })
     }
 
     /// Its parameters.
@@ -158,37 +265,23 @@ impl SpatialFilter {
         Ok(())
     }
 
-    /// Filters a DISPARITY32 frame in place (fast vertical pass).
+    /// Filters a DISPARITY32 frame in place (fast path: branch-free step, 8 rows interleaved
+    /// in the horizontal pass, whole rows at a time in the vertical pass).
     pub fn process_disparity(&mut self, data: &mut [f32], width: usize, height: usize) -> Result<()> {
         check_frame("spatial disparity frame", data.len(), width, height)?;
-        let (alpha, delta) = (self.params.alpha, f32::from(self.params.delta));
-        let oma = 1.0f32 - alpha;
-        self.col_state.resize(width, LineState::default());
+        let k = FastKernel::new(self.params.alpha, f32::from(self.params.delta));
+        self.cols.resize(width);
         for _ in 0..self.params.magnitude {
-            fp_horizontal(data, width, alpha, oma, delta);
+            fp_horizontal_fast(data, width, &k);
             // Top to bottom, all columns at once.
-            for (s, &x) in self.col_state.iter_mut().zip(&data[..width]) {
-                *s = LineState::seed(x);
-            }
+            self.cols.seed(&data[..width]);
             for v in 1..height {
-                let row = &mut data[v * width..(v + 1) * width];
-                for (s, px) in self.col_state.iter_mut().zip(row.iter_mut()) {
-                    if let Some(f) = s.step(*px, alpha, oma, delta) {
-                        *px = f;
-                    }
-                }
+                self.cols.step_row(&mut data[v * width..(v + 1) * width], &k);
             }
             // Bottom to top.
-            for (s, &x) in self.col_state.iter_mut().zip(&data[(height - 1) * width..]) {
-                *s = LineState::seed(x);
-            }
+            self.cols.seed(&data[(height - 1) * width..]);
             for v in (0..height - 1).rev() {
-                let row = &mut data[v * width..(v + 1) * width];
-                for (s, px) in self.col_state.iter_mut().zip(row.iter_mut()) {
-                    if let Some(f) = s.step(*px, alpha, oma, delta) {
-                        *px = f;
-                    }
-                }
+                self.cols.step_row(&mut data[v * width..(v + 1) * width], &k);
             }
         }
         fp_holes_fill(data, width, self.params.holes_radius());
@@ -389,12 +482,15 @@ mod tests {
     }
 
     fn frame() -> impl Strategy<Value = (usize, usize, Vec<f32>)> {
-        (2usize..12, 2usize..10).prop_flat_map(|(w, h)| {
+        (2usize..21, 2usize..12).prop_flat_map(|(w, h)| {
             let px = prop_oneof![
-                3 => 3000.0f32..3100.0,
-                1 => Just(0.0f32),
+                6 => 3000.0f32..3100.0,
+                2 => Just(0.0f32),
                 1 => Just(-5.0f32),
-                1 => 2000.0f32..4000.0,
+                1 => Just(-0.0f32),
+                1 => Just(f32::NAN),
+                1 => Just(f32::from_bits(1)),
+                2 => 2000.0f32..4000.0,
             ];
             (Just(w), Just(h), proptest::collection::vec(px, w * h))
         })
