@@ -46,12 +46,18 @@ fn row(name: &str, ms: f64, baseline: Option<(&str, f64)>) {
 }
 
 fn main() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference/librealsense_filters/u100um_full_frame0.npy");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/reference/librealsense_filters/u100um_full_frame0.npy"
+    );
     let bytes = std::fs::read(path).expect("reference frame");
     let depth: Vec<u16> = npyz::NpyFile::new(&bytes[..]).unwrap().into_vec().unwrap();
     assert_eq!(depth.len(), W * H);
     let units = depth_units_m_from_um(100.0);
-    let di = Intrinsics { model: DistortionModel::BrownConrady, ..Intrinsics::pinhole(848, 480, 424.2, 424.2, 422.8, 234.5) };
+    let di = Intrinsics {
+        model: DistortionModel::BrownConrady,
+        ..Intrinsics::pinhole(848, 480, 424.2, 424.2, 422.8, 234.5)
+    };
     let ci = Intrinsics {
         model: DistortionModel::InverseBrownConrady,
         ..Intrinsics::pinhole(848, 480, 600.13, 599.74, 421.09, 244.27)
@@ -177,5 +183,8 @@ fn main() {
     row("wall plane fit + heights", plane_ms, None);
 
     let total = chain_ms + align_ms + hsv_ms + plane_ms;
-    println!("{:<42} {total:>8.3} ms   (goal: <= 10 ms on one core)", "sum: chain + align + HSV + plane height");
+    println!(
+        "{:<42} {total:>8.3} ms   (goal: <= 10 ms on one core)",
+        "sum: chain + align + HSV + plane height"
+    );
 }

@@ -282,12 +282,10 @@ impl Aligner {
         let r = &ctx.r;
         let t = &ctx.t;
         let to = &ctx.to;
+        // Computed for every pixel, as the SSE code does (z = 0 pixels are skipped when moving),
+        // so the loop has no branch on the data.
         for ((o, ray), &z) in out.iter_mut().zip(rays).zip(depth) {
-            if z == 0 {
-                *o = [0, 0];
-                continue;
-            }
-            let d = z as f32 * ctx.scale;
+            let d = f32::from(z) * ctx.scale;
             let px = d * ray[0];
             let py = d * ray[1];
             let x = r[0] * px + (r[3] * py + (r[6] * d + t[0]));
@@ -373,10 +371,11 @@ impl Aligner {
             if xb < xa || yb < ya {
                 continue;
             }
-            for yy in ya..=yb {
-                let row = &mut out[yy as usize * cw..(yy as usize + 1) * cw];
-                for px in &mut row[xa as usize..=xb as usize] {
-                    *px = if *px != 0 { (*px).min(z) } else { z };
+            let zm1 = z - 1;
+            for yy in ya as usize..=yb as usize {
+                for px in &mut out[yy * cw + xa as usize..=yy * cw + xb as usize] {
+                    // min with "0 = unset": 0 - 1 wraps to 65535, above any z - 1.
+                    *px = px.wrapping_sub(1).min(zm1) + 1;
                 }
             }
         }

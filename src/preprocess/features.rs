@@ -88,7 +88,12 @@ impl TextureFeatures {
 
     fn check(&self, hsv: &[u8], width: usize, height: usize, out: &[f32]) -> Result<()> {
         if width == 0 || height == 0 {
-            return Err(PreprocessError::Dimensions { what: "texture input", width, height, reason: "empty" });
+            return Err(PreprocessError::Dimensions {
+                what: "texture input",
+                width,
+                height,
+                reason: "empty",
+            });
         }
         check_len("texture HSV input", hsv.len(), width, height, 3)?;
         check_len("texture feature planes", out.len(), width, height, N_PLANES)

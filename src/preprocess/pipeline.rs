@@ -55,12 +55,19 @@ impl Preprocessor {
     /// Builds every stage for the streams of `desc`.
     pub fn new(config: &PreprocessConfig, desc: &StreamDescription) -> Result<Self> {
         config.validate()?;
-        desc.validate().map_err(|reason| PreprocessError::BadCalibration { what: "stream description", reason })?;
+        desc.validate()
+            .map_err(|reason| PreprocessError::BadCalibration { what: "stream description", reason })?;
         let units = depth_units_m_from_um(desc.depth_units_um);
         let chain = DepthChain::new(&config.chain, &desc.depth_intrinsics, units, desc.baseline_mm)?;
         let depth_i = *chain.output_intrinsics();
         let (aligner, plane_i) = if config.align.enabled {
-            let a = Aligner::new(&depth_i, &desc.color_intrinsics, &desc.depth_to_color, units, config.align.mode)?;
+            let a = Aligner::new(
+                &depth_i,
+                &desc.color_intrinsics,
+                &desc.depth_to_color,
+                units,
+                config.align.mode,
+            )?;
             let pi = match config.align.mode {
                 AlignMode::Library => Intrinsics { model: DistortionModel::None, ..desc.color_intrinsics },
                 AlignMode::Scalar => desc.color_intrinsics,
@@ -72,7 +79,11 @@ impl Preprocessor {
         let (w, h) = (plane_i.width as usize, plane_i.height as usize);
         let f = &config.features;
         let texture = if f.texture { Some(TextureFeatures::new(f.texture_radius)?) } else { None };
-        let plane = if f.plane_height { Some(PlaneFitter::new(&plane_i, units, f.plane_inlier_mm, f.plane_seed)?) } else { None };
+        let plane = if f.plane_height {
+            Some(PlaneFitter::new(&plane_i, units, f.plane_inlier_mm, f.plane_seed)?)
+        } else {
+            None
+        };
         let colour_used = config.align.enabled;
         if !colour_used && (f.hsv || f.texture) {
             return Err(PreprocessError::Config(

@@ -174,7 +174,8 @@ impl PlaneFitter {
         for _ in 0..self.iterations {
             let (a, b, c) = (rng.below(n), rng.below(n), rng.below(n));
             let Some(p) = Plane::through(points[a], points[b], points[c]) else { continue };
-            let count = points.iter().step_by(stride).filter(|&&q| p.height(q).abs() < self.inlier_mm).count();
+            let count =
+                points.iter().step_by(stride).filter(|&&q| p.height(q).abs() < self.inlier_mm).count();
             if best.is_none_or(|(bc, _)| count > bc) {
                 best = Some((count, p));
             }

@@ -141,7 +141,8 @@ impl ColumnState {
 
     #[inline]
     fn step_row(&mut self, row: &mut [f32], k: &FastKernel) {
-        let it = row.iter_mut().zip(self.state.iter_mut()).zip(self.prev.iter_mut()).zip(self.valid.iter_mut());
+        let it =
+            row.iter_mut().zip(self.state.iter_mut()).zip(self.prev.iter_mut()).zip(self.valid.iter_mut());
         for (((px, st), pv), vl) in it {
             *px = k.step(*px, st, pv, vl);
         }
