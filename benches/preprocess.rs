@@ -62,10 +62,9 @@ fn main() {
         model: DistortionModel::InverseBrownConrady,
         ..Intrinsics::pinhole(848, 480, 600.13, 599.74, 421.09, 244.27)
     };
-    let e = Extrinsics::from_rs2_column_major(
-        [0.99998629, 0.0, -0.0052359640, 0.0, 1.0, 0.0, 0.0052359640, 0.0, 0.99998629],
-        [0.015, 0.0, 0.0003],
-    );
+    // The reference set's depth-to-colour transform: 0.3 degrees about y, t = (15, 0, 0.3) mm.
+    let (c, s) = (0.3f32.to_radians().cos(), 0.3f32.to_radians().sin());
+    let e = Extrinsics::from_rs2_column_major([c, 0.0, -s, 0.0, 1.0, 0.0, s, 0.0, c], [0.015, 0.0, 0.0003]);
     // Brick-red with mortar-grey joints and deterministic noise.
     let mut seed = 0x1234_5678_9abc_def0u64;
     let rgb: Vec<u8> = (0..W * H)
