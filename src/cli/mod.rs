@@ -2,6 +2,7 @@
 //! its clap `Args` and a `run` function; this file only lists them.
 
 mod capture;
+mod preprocess;
 
 use clap::{Parser, Subcommand};
 
@@ -21,11 +22,14 @@ pub enum Command {
     /// Inspect, export and import capture files.
     #[command(subcommand)]
     Capture(capture::CaptureCommand),
+    /// Run the depth filters, alignment and feature planes on a capture (or one depth image).
+    Preprocess(preprocess::PreprocessArgs),
 }
 
 /// Runs one parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match &cli.command {
         Command::Capture(cmd) => capture::run(cmd),
+        Command::Preprocess(args) => preprocess::run(args),
     }
 }
