@@ -269,47 +269,59 @@ fn align_depth_to_colour_library_mode_bit_exact() {
     }
 }
 
-/// The generic scalar `align_images` port differs from the SSE binary exactly as the README's
-/// numpy model of it says: only within 2 px of the border with zero coefficients.
+/// The generic scalar `align_images` port ([`AlignMode::Scalar`]) differs from the SSE binary
+/// exactly as the reference README's numpy model of `align.cpp` says, in all three cases: with
+/// zero coefficients only within 2 px of the border (whole rectangles that cross it are
+/// dropped); with the author's coefficients almost everywhere (the scalar path distorts).
 #[test]
-fn align_scalar_mode_differs_only_at_the_border() {
-    let (_, depth) = load::<u16>("librealsense_filters/u100um_full_frame0.npy");
-    let (_, want) = load::<u16>("librealsense_align/u100um_align_coeffs_zero.npy");
-    let mut a = Aligner::new(
-        &full_intrinsics(),
-        &colour_intrinsics([0.0; 5]),
-        &reference_extrinsics(),
-        depth_units_m_from_um(100.0),
-        AlignMode::Scalar,
-    )
-    .unwrap();
-    let mut out = vec![0u16; 848 * 480];
-    a.depth_to_color(&depth, &mut out).unwrap();
+fn align_scalar_mode_differs_exactly_as_the_readme_says() {
+    // (unit, um, coeffs, name, px differ, 0 only in library, 0 only in scalar, max |diff| where both set)
+    let cases = [
+        ("u100um", 100.0, [0.0; 5], "zero", 1349, 0, 310, 48),
+        ("u100um", 100.0, AUTHOR_COEFFS, "author", 314221, 1315, 17616, 180),
+        ("u1mm", 1000.0, [0.0; 5], "zero", 1020, 0, 284, 5),
+    ];
     let (w, h) = (848usize, 480usize);
-    let mut differ = 0;
-    let mut inside = 0;
-    let mut zero_only_scalar = 0;
-    let mut zero_only_lib = 0;
-    for i in 0..out.len() {
-        if out[i] != want[i] {
-            differ += 1;
-            let (x, y) = (i % w, i / w);
-            if x > 2 && y > 2 && x < w - 3 && y < h - 3 {
-                inside += 1;
-            }
-            if out[i] == 0 {
-                zero_only_scalar += 1;
-            }
-            if want[i] == 0 {
-                zero_only_lib += 1;
+    for (unit, um, coeffs, name, n_differ, n_zero_lib, n_zero_scalar, max_diff) in cases {
+        let (_, depth) = load::<u16>(&format!("librealsense_filters/{unit}_full_frame0.npy"));
+        let (_, want) = load::<u16>(&format!("librealsense_align/{unit}_align_coeffs_{name}.npy"));
+        let mut a = Aligner::new(
+            &full_intrinsics(),
+            &colour_intrinsics(coeffs),
+            &reference_extrinsics(),
+            depth_units_m_from_um(um),
+            AlignMode::Scalar,
+        )
+        .unwrap();
+        let mut out = vec![0u16; w * h];
+        a.depth_to_color(&depth, &mut out).unwrap();
+        let (mut differ, mut inside, mut zero_scalar, mut zero_lib, mut max) = (0, 0, 0, 0, 0u16);
+        for i in 0..out.len() {
+            if out[i] != want[i] {
+                differ += 1;
+                let (x, y) = (i % w, i / w);
+                if x > 2 && y > 2 && x < w - 3 && y < h - 3 {
+                    inside += 1;
+                }
+                match (out[i], want[i]) {
+                    (0, _) => zero_scalar += 1,
+                    (_, 0) => zero_lib += 1,
+                    (a, b) => max = max.max(a.abs_diff(b)),
+                }
             }
         }
+        println!(
+            "scalar align {unit} {name}: {differ} differ ({inside} more than 2 px inside), {zero_scalar} zero only in scalar, {zero_lib} only in library, max diff {max}"
+        );
+        assert_eq!(
+            (differ, zero_lib, zero_scalar, max),
+            (n_differ, n_zero_lib, n_zero_scalar, max_diff),
+            "{unit} {name}"
+        );
+        if name == "zero" {
+            assert_eq!(inside, 0, "{unit}: only border pixels differ");
+        }
     }
-    println!(
-        "scalar align vs library: {differ} differ, {inside} inside, {zero_only_scalar} zero only in scalar, {zero_only_lib} only in library"
-    );
-    // README: 1349 px differ, 0 zero only in the library, 310 zero only in the scalar model.
-    assert_eq!((differ, zero_only_lib, zero_only_scalar, inside), (1349, 0, 310, 0));
 }
 
 fn reference_description(units_um: f32) -> brickseg::frame::StreamDescription {
@@ -365,4 +377,59 @@ fn pipeline_aligns_like_the_library_and_exposes_recessed_joints() {
     println!("plane {plane:?}: median height {median:.3} mm, {:.1} % below -3 mm", 100.0 * recessed);
     assert!(median.abs() < 1.0, "brick faces near 0: median {median}");
     assert!((0.05..0.4).contains(&recessed), "joints recessed: {recessed}");
+}
+
+/// Counts heap allocations made by the current thread (the other tests of this binary run on
+/// other threads and do not disturb the count).
+struct CountingAlloc;
+
+thread_local! {
+    static ALLOCS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+// SAFETY: forwards every call unchanged to the system allocator; the counter is a const-initialised
+// thread-local `Cell`, whose access neither allocates nor re-enters the allocator.
+unsafe impl std::alloc::GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+
+fn allocations() -> u64 {
+    ALLOCS.with(|c| c.get())
+}
+
+/// Steady state: once the buffers have grown, a frame through the whole configured pipeline
+/// (author chain, library alignment, HSV, texture, plane fit and heights) allocates nothing.
+#[test]
+fn steady_state_frame_allocates_nothing() {
+    use brickseg::preprocess::config::PreprocessConfig;
+    use brickseg::preprocess::pipeline::Preprocessor;
+    let (_, depth) = load::<u16>("librealsense_filters/u100um_full_frame0.npy");
+    let colour: Vec<u8> = (0..848 * 480 * 3).map(|i| (i * 31 % 251) as u8).collect();
+    let mut p =
+        Preprocessor::new(&PreprocessConfig::author_default(), &reference_description(100.0)).unwrap();
+    for _ in 0..2 {
+        p.process(&depth, &colour).unwrap();
+    }
+    let before = allocations();
+    assert!(before > 0, "the counter sees this thread's allocations (building the stages)");
+    let out = p.process(&depth, &colour).unwrap();
+    let after = allocations();
+    assert!(out.plane.is_some());
+    assert_eq!(after - before, 0, "allocations in a steady-state frame");
 }
