@@ -3,8 +3,9 @@
 //! **YUYV -> RGB** (`src/proc/color-formats-converter.cpp`, scalar `unpack_yuy2` path): integer
 //! BT.601 limited range per pixel pair `Y0 U Y1 V`: `c = Y - 16`, `d = U - 128`, `e = V - 128`,
 //! `R = clamp((298c + 409e + 128) >> 8)`, `G = clamp((298c - 100d - 208e + 128) >> 8)`,
-//! `B = clamp((298c + 516d + 128) >> 8)`. (librealsense's SSSE3 path approximates the same with
-//! 16-bit `mulhi` and can differ by one in a few pixels; brickseg follows the scalar formula.)
+//! `B = clamp((298c + 516d + 128) >> 8)`. (librealsense's SSSE3 path evaluates the same formula
+//! with 16-bit `mulhi` products, which may round differently; not compared here, there being no
+//! reference file. brickseg follows the scalar formula, as `d435-protocol.md` 8.8 gives it.)
 //!
 //! **HSV scale: OpenCV's 8-bit `COLOR_RGB2HSV`**, the one the paper's Python code used:
 //! H in **0..=179** (degrees / 2), S and V in 0..=255. [`HSV_HUE_MAX`] is the one place that

@@ -251,8 +251,20 @@ impl SpatialFilter {
         self.params
     }
 
-    /// Filters a Z16 frame in place.
+    /// Filters a Z16 frame in place (fast path: the horizontal pass branch-free, eight rows
+    /// interleaved; the vertical pass is row-major in librealsense already).
     pub fn process_z16(&mut self, data: &mut [u16], width: usize, height: usize) -> Result<()> {
+        check_frame("spatial z16 frame", data.len(), width, height)?;
+        let k = Z16Kernel::new(self.params.alpha, self.params.delta, self.params.holes_radius());
+        for _ in 0..self.params.magnitude {
+            z16_horizontal_fast(data, width, &k);
+            z16_vertical(data, width, height, k.alpha, k.delta);
+        }
+        Ok(())
+    }
+
+    /// The plain version of [`Self::process_z16`]: librealsense's loops, one row at a time.
+    pub fn process_z16_reference(&self, data: &mut [u16], width: usize, height: usize) -> Result<()> {
         check_frame("spatial z16 frame", data.len(), width, height)?;
         let alpha = self.params.alpha;
         let delta = u16::from(self.params.delta);
@@ -428,6 +440,114 @@ fn z16_row(row: &mut [u16], alpha: f32, delta: u16, radius: usize) {
     }
 }
 
+/// Branch-free form of the Z16 horizontal recursion (both directions), for the fast path.
+///
+/// Left->right, per sample with `a` the previous output and `b` the input: blend when `a >= 1`,
+/// `b >= 1` and `1 <= |b - a| <= delta`; otherwise, when `a >= 1`, `b == 0` and holes filling is
+/// on, count the run and copy `a` while the run is shorter than the radius; the run counter
+/// restarts only at a valid pair. Right->left the same with `a > 1` for the new sample and no
+/// lower bound on the difference. Every branch of `z16_row` becomes a select.
+#[derive(Debug, Clone, Copy)]
+struct Z16Kernel {
+    alpha: f32,
+    oma: f32,
+    delta: u16,
+    radius: usize,
+}
+
+impl Z16Kernel {
+    fn new(alpha: f32, delta: u8, radius: usize) -> Self {
+        Z16Kernel { alpha, oma: 1.0f32 - alpha, delta: u16::from(delta), radius }
+    }
+
+    /// Left->right: `prev` is the previous output, `cur` the input; returns the output.
+    #[inline(always)]
+    fn step_lr(&self, prev: u16, cur: u16, fill: &mut usize) -> u16 {
+        let (pok, cok) = (prev >= 1, cur >= 1);
+        let diff = cur.abs_diff(prev);
+        let blend = pok & cok & (diff >= 1) & (diff <= self.delta);
+        let f = (f32::from(cur) * self.alpha + f32::from(prev) * self.oma + 0.5f32) as u16;
+        let try_fill = pok & !cok & (self.radius != 0);
+        let counted = *fill + 1;
+        *fill = if pok & cok {
+            0
+        } else if try_fill {
+            counted
+        } else {
+            *fill
+        };
+        let do_fill = try_fill & (counted < self.radius);
+        if blend {
+            f
+        } else if do_fill {
+            prev
+        } else {
+            cur
+        }
+    }
+
+    /// Right->left: `prev` is the output to the right, `cur` the input.
+    #[inline(always)]
+    fn step_rl(&self, prev: u16, cur: u16, fill: &mut usize) -> u16 {
+        let (pok, cok) = (prev >= 1, cur > 1);
+        let blend = pok & cok & (prev.abs_diff(cur) <= self.delta);
+        let f = (f32::from(cur) * self.alpha + f32::from(prev) * self.oma + 0.5f32) as u16;
+        let try_fill = pok & !cok & (self.radius != 0);
+        let counted = *fill + 1;
+        *fill = if pok & cok {
+            0
+        } else if try_fill {
+            counted
+        } else {
+            *fill
+        };
+        let do_fill = try_fill & (counted < self.radius);
+        if blend {
+            f
+        } else if do_fill {
+            prev
+        } else {
+            cur
+        }
+    }
+}
+
+/// The Z16 horizontal pass, `INTERLEAVE` rows at a time.
+fn z16_horizontal_fast(data: &mut [u16], width: usize, k: &Z16Kernel) {
+    let height = data.len() / width;
+    let mut r0 = 0;
+    while r0 < height {
+        let n = INTERLEAVE.min(height - r0);
+        let block = &mut data[r0 * width..(r0 + n) * width];
+        let mut prev = [0u16; INTERLEAVE];
+        let mut fill = [0usize; INTERLEAVE];
+        for j in 0..n {
+            prev[j] = block[j * width];
+        }
+        for u in 1..width - 1 {
+            for j in 0..n {
+                let px = &mut block[j * width + u];
+                let out = k.step_lr(prev[j], *px, &mut fill[j]);
+                *px = out;
+                prev[j] = out;
+            }
+        }
+        for j in 0..n {
+            prev[j] = block[j * width + width - 1];
+            fill[j] = 0;
+        }
+        for u in (0..width - 1).rev() {
+            for j in 0..n {
+                let px = &mut block[j * width + u];
+                let out = k.step_rl(prev[j], *px, &mut fill[j]);
+                *px = out;
+                prev[j] = out;
+            }
+        }
+        r0 += n;
+    }
+}
+
 /// `recursive_filter_vertical<uint16_t>`: row-major already in librealsense.
 fn z16_vertical(data: &mut [u16], width: usize, height: usize, alpha: f32, delta: u16) {
     let oma = 1.0f32 - alpha;
@@ -497,7 +617,26 @@ mod tests {
         })
     }
 
+    fn z16_frame() -> impl Strategy<Value = (usize, usize, Vec<u16>)> {
+        (2usize..21, 2usize..12).prop_flat_map(|(w, h)| {
+            let px = prop_oneof![6 => 1780u16..1800, 2 => Just(0u16), 1 => Just(1u16), 1 => Just(2u16), 2 => any::<u16>()];
+            (Just(w), Just(h), proptest::collection::vec(px, w * h))
+        })
+    }
+
     proptest! {
+        #[test]
+        fn z16_fast_equals_reference((w, h, data) in z16_frame(), alpha in 0.25f32..1.0,
+                                     delta in 1u8..=50, magnitude in 1u8..=5, holes in 0u8..=5) {
+            let p = SpatialParams { alpha, delta, magnitude, holes_fill: holes };
+            let mut f = SpatialFilter::new(p).unwrap();
+            let mut a = data.clone();
+            let mut b = data;
+            f.process_z16(&mut a, w, h).unwrap();
+            f.process_z16_reference(&mut b, w, h).unwrap();
+            prop_assert_eq!(a, b);
+        }
+
         #[test]
         fn fast_vertical_equals_reference((w, h, data) in frame(), alpha in 0.25f32..1.0,
                                           delta in 1u8..=50, magnitude in 1u8..=5, holes in 0u8..=5) {
