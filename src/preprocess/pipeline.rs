@@ -122,15 +122,16 @@ impl Preprocessor {
     /// A plane fit that finds too few points leaves `plane` `None` and the heights NaN.
     pub fn process(&mut self, depth: &[u16], color: &[u8]) -> Result<&PreprocessOutput> {
         let out = &mut self.out;
+        // Check the colour frame first, so a bad frame leaves the temporal history untouched.
+        let (cw, ch) = self.color_size;
+        if self.aligner.is_some() {
+            check_len("colour frame", color.len(), cw, ch, self.color_format.bytes_per_pixel())?;
+        }
         let filtered = self.chain.process(depth)?;
         match &mut self.aligner {
             Some(a) => {
-                let (cw, ch) = self.color_size;
                 match self.color_format {
-                    PixelFormat::Rgb8 => {
-                        check_len("colour frame", color.len(), cw, ch, 3)?;
-                        out.rgb.copy_from_slice(color);
-                    }
+                    PixelFormat::Rgb8 => out.rgb.copy_from_slice(color),
                     PixelFormat::Yuyv => yuyv_to_rgb(color, cw, ch, &mut out.rgb)?,
                     PixelFormat::Z16 => {
                         return Err(PreprocessError::Config("colour stream format is Z16".to_string()));
@@ -160,5 +161,69 @@ impl Preprocessor {
             }
         }
         Ok(&self.out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::*;
+
+    fn desc(color: PixelFormat) -> StreamDescription {
+        let i = Intrinsics::pinhole(16, 8, 20.0, 20.0, 8.0, 4.0);
+        StreamDescription {
+            device: DeviceInfo {
+                model: "t".into(),
+                serial: "0".into(),
+                firmware: "0".into(),
+                usb_speed: UsbSpeed::Unknown,
+            },
+            depth: StreamInfo { width: 16, height: 8, format: PixelFormat::Z16, fps: 30 },
+            color: StreamInfo { width: 16, height: 8, format: color, fps: 30 },
+            depth_units_um: 100.0,
+            depth_intrinsics: i,
+            color_intrinsics: i,
+            depth_to_color: Extrinsics::IDENTITY,
+            baseline_mm: 50.0,
+            settings: CameraSettings {
+                preset: "synthetic".into(),
+                depth_table: DepthTable {
+                    depth_units_um: 100,
+                    depth_clamp_min: 0,
+                    depth_clamp_max: 65535,
+                    disparity_shift: 86,
+                },
+                laser_power_mw: None,
+            },
+            provenance: vec![],
+        }
+    }
+
+    #[test]
+    fn yuyv_colour_and_bad_inputs() {
+        let cfg = PreprocessConfig::author_default();
+        let mut p = Preprocessor::new(&cfg, &desc(PixelFormat::Yuyv)).unwrap();
+        let depth = vec![1800u16; 128];
+        let yuyv: Vec<u8> = (0..64).flat_map(|_| [81u8, 90, 81, 240]).collect();
+        let out = p.process(&depth, &yuyv).unwrap();
+        assert_eq!((out.width, out.height), (16, 8));
+        assert!(out.rgb.chunks_exact(3).all(|c| c[0] > 240 && c[1] < 5), "BT.601 red");
+        assert!(out.hsv.chunks_exact(3).all(|c| c[0] == 0 || c[0] == 179));
+        // A flat wall: every height is ~0 (within the 0.1 mm depth step).
+        assert!(out.height_mm.iter().all(|h| h.abs() < 0.1), "{:?}", &out.height_mm[..4]);
+        assert!(matches!(p.process(&depth[1..], &yuyv), Err(PreprocessError::BufferSize { .. })));
+        assert!(matches!(p.process(&depth, &yuyv[1..]), Err(PreprocessError::BufferSize { .. })));
+        // No depth at all: no plane, NaN heights, no error.
+        let out = p.process(&[0u16; 128], &yuyv).unwrap();
+        assert!(out.plane.is_none() && out.height_mm.iter().all(|h| h.is_nan()));
+        let mut no_align = cfg.clone();
+        no_align.align.enabled = false;
+        assert!(matches!(
+            Preprocessor::new(&no_align, &desc(PixelFormat::Rgb8)),
+            Err(PreprocessError::Config(_))
+        ));
+        let mut bad = desc(PixelFormat::Rgb8);
+        bad.color_intrinsics.fx = f32::NAN;
+        assert!(Preprocessor::new(&cfg, &bad).is_err());
     }
 }
