@@ -6,5 +6,7 @@
 
 pub mod capture;
 pub mod frame;
+pub mod output;
+pub mod pipeline;
 pub mod preprocess;
 pub mod source;

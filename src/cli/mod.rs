@@ -2,6 +2,7 @@
 //! its clap `Args` and a `run` function; this file only lists them.
 
 mod capture;
+mod client;
 mod preprocess;
 
 use clap::{Parser, Subcommand};
@@ -22,6 +23,8 @@ pub enum Command {
     /// Inspect, export and import capture files.
     #[command(subcommand)]
     Capture(capture::CaptureCommand),
+    /// Connect to a running brickseg and print (and optionally record) the results it sends.
+    Client(client::ClientArgs),
     /// Run the depth filters, alignment and feature planes on a capture (or one depth image).
     Preprocess(preprocess::PreprocessArgs),
 }
@@ -30,6 +33,7 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match &cli.command {
         Command::Capture(cmd) => capture::run(cmd),
+        Command::Client(args) => client::run(args),
         Command::Preprocess(args) => preprocess::run(args),
     }
 }
