@@ -17,7 +17,8 @@
 //! - [`features`]: local colour + texture statistics per pixel (integral images).
 //! - [`plane`]: robust wall-plane fit and per-pixel height relative to it.
 //! - [`tiles`]: resize, crop, overlapping tiles and stitching.
-//! - [`pipeline`]: one frame through all of the above, as configured.
+//! - [`pipeline`]: one frame through all of the above, as configured; [`stage`] wraps it as a
+//!   stage of the real-time pipeline (`crate::pipeline::Stage`).
 //!
 //! Conventions: images are row-major and tightly packed; depth is Z16 with 0 = invalid; the
 //! disparity domain is librealsense's DISPARITY32 (`f32`, 1/32 pixel).
@@ -30,6 +31,7 @@ pub mod features;
 pub mod filters;
 pub mod pipeline;
 pub mod plane;
+pub mod stage;
 pub mod tiles;
 
 use thiserror::Error;
