@@ -433,3 +433,51 @@ fn steady_state_frame_allocates_nothing() {
     assert!(out.plane.is_some());
     assert_eq!(after - before, 0, "allocations in a steady-state frame");
 }
+
+/// Colour -> depth is consistent with depth -> colour: feeding the aligned depth back as a
+/// 2-byte "colour" image, each depth pixel reads the colour pixel its top-left corner lands on.
+/// That pixel is shared with the rectangles of the up-left, up and left neighbours (their
+/// bottom-right corners are this pixel's top-left), and depth -> colour kept the minimum there;
+/// so the value read is never above the pixel's own depth, and is the minimum of that 2x2
+/// neighbourhood except where parallax or rounding lets a further rectangle reach it.
+#[test]
+fn colour_to_depth_reads_back_the_aligned_depth() {
+    let (_, depth) = load::<u16>("librealsense_filters/u100um_full_frame0.npy");
+    let (_, aligned) = load::<u16>("librealsense_align/u100um_align_coeffs_zero.npy");
+    let mut a = Aligner::new(
+        &full_intrinsics(),
+        &colour_intrinsics([0.0; 5]),
+        &reference_extrinsics(),
+        depth_units_m_from_um(100.0),
+        AlignMode::Library,
+    )
+    .unwrap();
+    let bytes: Vec<u8> = aligned.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let mut back = vec![0u8; 848 * 480 * 2];
+    a.color_to_depth(&depth, &bytes, 2, &mut back).unwrap();
+    let (w, mut checked, mut min2x2) = (848usize, 0usize, 0usize);
+    for (i, &z) in depth.iter().enumerate() {
+        let got = u16::from_le_bytes([back[2 * i], back[2 * i + 1]]);
+        if z == 0 {
+            assert_eq!(got, 0, "no depth, nothing fetched at {i}");
+            continue;
+        }
+        assert!(got <= z, "pixel {i}: read {got} above its own depth {z}");
+        let (x, y) = (i % w, i / w);
+        // 0: the corner lands outside the colour image (the colour stream's field of view is
+        // narrower: fx 600 against 424 at the same size).
+        if x == 0 || y == 0 || got == 0 {
+            continue;
+        }
+        checked += 1;
+        let m = [i - w - 1, i - w, i - 1, i].iter().map(|&j| depth[j]).filter(|&v| v != 0).min().unwrap();
+        if got == m {
+            min2x2 += 1;
+        }
+    }
+    let share = min2x2 as f64 / checked as f64;
+    println!("colour->depth: {min2x2} of {checked} px read the 2x2 minimum ({:.2} %)", 100.0 * share);
+    // Measured 87.0 %: the rest sit where the rectangles are shifted by parallax (about 3 px per
+    // centimetre of depth at 180 mm with the 15 mm baseline) or span two colour pixels.
+    assert!(share > 0.85, "share {share}");
+}
