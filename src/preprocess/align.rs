@@ -188,12 +188,9 @@ pub struct Aligner {
     units: f32,
     mode: AlignMode,
     both_corners: bool,
-    /// Normalised rays of the top-left and bottom-right corners (library mode).
-    ray_tl: Vec<[f32; 2]>,
-    ray_br: Vec<[f32; 2]>,
-    /// Target pixel of each corner, per depth pixel.
-    px_tl: Vec<[i32; 2]>,
-    px_br: Vec<[i32; 2]>,
+    /// The top-left and bottom-right pixel corners: rays and target pixels.
+    tl: Corner,
+    br: Corner,
 }
 
 impl Aligner {
@@ -237,14 +234,12 @@ impl Aligner {
             units: depth_units_m,
             mode,
             both_corners,
-            ray_tl: Vec::new(),
-            ray_br: Vec::new(),
-            px_tl: vec![[0; 2]; n],
-            px_br: vec![[0; 2]; n],
+            tl: Corner::new(n),
+            br: Corner::new(n),
         };
         if mode == AlignMode::Library {
-            a.ray_tl = a.rays(-0.5);
-            a.ray_br = a.rays(0.5);
+            (a.tl.rx, a.tl.ry) = a.rays(-0.5);
+            (a.br.rx, a.br.ry) = a.rays(0.5);
         }
         Ok(a)
     }
@@ -255,10 +250,11 @@ impl Aligner {
     }
 
     /// `pre_compute_x_y_map`: normalised rays of one corner of every depth pixel.
-    fn rays(&self, offset: f32) -> Vec<[f32; 2]> {
+    fn rays(&self, offset: f32) -> (Vec<f32>, Vec<f32>) {
         let d = &self.depth;
         let c = &d.coeffs;
-        let mut out = Vec::with_capacity(d.width as usize * d.height as usize);
+        let n = d.width as usize * d.height as usize;
+        let (mut rx, mut ry) = (Vec::with_capacity(n), Vec::with_capacity(n));
         for h in 0..d.height {
             for w in 0..d.width {
                 let mut x = (w as f32 + offset - d.ppx) / d.fx;
@@ -271,23 +267,25 @@ impl Aligner {
                     x = ux;
                     y = uy;
                 }
-                out.push([x, y]);
+                rx.push(x);
+                ry.push(y);
             }
         }
-        out
+        (rx, ry)
     }
 
     /// `get_texture_map_sse`: the target pixel of one corner for every depth pixel.
-    fn fill_texture_map(rays: &[[f32; 2]], depth: &[u16], ctx: &MapCtx, out: &mut [[i32; 2]]) {
+    fn fill_texture_map(c: &mut Corner, depth: &[u16], ctx: &MapCtx) {
         let r = &ctx.r;
         let t = &ctx.t;
         let to = &ctx.to;
         // Computed for every pixel, as the SSE code does (z = 0 pixels are skipped when moving),
-        // so the loop has no branch on the data.
-        for ((o, ray), &z) in out.iter_mut().zip(rays).zip(depth) {
+        // so the loop has no branch on the data and vectorises (structure of arrays).
+        let it = c.px.iter_mut().zip(c.py.iter_mut()).zip(c.rx.iter().zip(&c.ry)).zip(depth);
+        for (((ox, oy), (&rx, &ry)), &z) in it {
             let d = f32::from(z) * ctx.scale;
-            let px = d * ray[0];
-            let py = d * ray[1];
+            let px = d * rx;
+            let py = d * ry;
             let x = r[0] * px + (r[3] * py + (r[6] * d + t[0]));
             let y = r[1] * px + (r[4] * py + (r[7] * d + t[1]));
             let zc = r[2] * px + (r[5] * py + (r[8] * d + t[2]));
@@ -297,17 +295,18 @@ impl Aligner {
             }
             let u = x * to.fx + to.ppx;
             let v = y * to.fy + to.ppy;
-            *o = [cvtt(u + 0.5), cvtt(v + 0.5)];
+            *ox = cvtt(u + 0.5);
+            *oy = cvtt(v + 0.5);
         }
     }
 
     fn library_maps(&mut self, depth: &[u16], distort: bool, want_tl: bool, want_br: bool) {
         let ctx = MapCtx { r: self.rot_cm, t: self.trans, to: self.color, scale: self.units, distort };
         if want_tl {
-            Self::fill_texture_map(&self.ray_tl, depth, &ctx, &mut self.px_tl);
+            Self::fill_texture_map(&mut self.tl, depth, &ctx);
         }
         if want_br {
-            Self::fill_texture_map(&self.ray_br, depth, &ctx, &mut self.px_br);
+            Self::fill_texture_map(&mut self.br, depth, &ctx);
         }
     }
 
@@ -321,11 +320,11 @@ impl Aligner {
                     continue;
                 }
                 let zm = self.units * f32::from(z);
-                for (off, out) in [(-0.5f32, &mut self.px_tl[i]), (0.5f32, &mut self.px_br[i])] {
+                for (off, c) in [(-0.5f32, &mut self.tl), (0.5f32, &mut self.br)] {
                     let p = deproject_pixel_to_point(&self.depth, [x as f32 + off, y as f32 + off], zm);
                     let q = transform_cm(&self.rot_cm, &self.trans, p);
                     let px = project_point_to_pixel(&self.color, q);
-                    *out = [(px[0] + 0.5f32) as i32, (px[1] + 0.5f32) as i32];
+                    (c.px[i], c.py[i]) = ((px[0] + 0.5f32) as i32, (px[1] + 0.5f32) as i32);
                 }
             }
         }
@@ -355,13 +354,13 @@ impl Aligner {
             let distort = self.color.model == DistortionModel::ModifiedBrownConrady;
             self.library_maps(depth, distort, true, self.both_corners);
         }
-        let br = if scalar || self.both_corners { &self.px_br } else { &self.px_tl };
+        let br = if scalar || self.both_corners { &self.br } else { &self.tl };
         for (i, &z) in depth.iter().enumerate() {
             if z == 0 {
                 continue;
             }
-            let [x0, y0] = self.px_tl[i];
-            let [x1, y1] = br[i];
+            let (x0, y0) = (self.tl.px[i], self.tl.py[i]);
+            let (x1, y1) = (br.px[i], br.py[i]);
             if scalar && (x0 < 0 || y0 < 0 || x1 >= cw as i32 || y1 >= ch as i32) {
                 continue;
             }
@@ -416,11 +415,11 @@ impl Aligner {
                 continue;
             }
             let ([x0, y0], [x1, y1]) = if scalar {
-                (self.px_tl[i], self.px_br[i])
+                (self.tl.at(i), self.br.at(i))
             } else if use_br_only {
-                (self.px_br[i], self.px_br[i])
+                (self.br.at(i), self.br.at(i))
             } else {
-                (self.px_tl[i], self.px_tl[i])
+                (self.tl.at(i), self.tl.at(i))
             };
             if scalar && (x0 < 0 || y0 < 0 || x1 >= cw as i32 || y1 >= ch as i32) {
                 continue;
@@ -434,6 +433,25 @@ impl Aligner {
             out[i * bpp..(i + 1) * bpp].copy_from_slice(&color[src..src + bpp]);
         }
         Ok(())
+    }
+}
+
+/// One pixel corner for every depth pixel: its normalised ray (library mode) and target pixel.
+#[derive(Debug, Clone, Default)]
+struct Corner {
+    rx: Vec<f32>,
+    ry: Vec<f32>,
+    px: Vec<i32>,
+    py: Vec<i32>,
+}
+
+impl Corner {
+    fn new(n: usize) -> Self {
+        Corner { rx: Vec::new(), ry: Vec::new(), px: vec![0; n], py: vec![0; n] }
+    }
+
+    fn at(&self, i: usize) -> [i32; 2] {
+        [self.px[i], self.py[i]]
     }
 }
 
