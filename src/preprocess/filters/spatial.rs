@@ -25,8 +25,9 @@
 //! units of the frame), magnitude 1..=5 (default 2), holes_fill 0..=5 (default 0).
 //!
 //! Fast path ([`SpatialFilter::process_disparity`]): the float state machine rewritten as one
-//! compare and select per sample (derivation at `FastKernel`), eight rows interleaved in the
-//! horizontal pass and whole rows at a time (per-column state vectors) in the vertical pass.
+//! compare and select per sample (derivation at `FastKernel`), run over whole rows at a time
+//! with per-column state vectors (so it vectorises); the horizontal pass runs that way on the
+//! transposed frame. The Z16 fast path interleaves eight rows in its horizontal pass.
 //! [`SpatialFilter::process_disparity_reference`] is the plain state machine, line by line and
 //! column by column as librealsense runs it; a property test (with zeros, negatives, NaN and
 //! signed zeros in the input) checks the two agree bit for bit.
@@ -80,6 +81,8 @@ impl SpatialParams {
 pub struct SpatialFilter {
     params: SpatialParams,
     cols: ColumnState,
+    /// The frame transposed, for the horizontal pass of the fast path.
+    transposed: Vec<f32>,
 }
 
 /// The branch-free form of the float recursion, used by the fast path.
@@ -149,43 +152,23 @@ impl ColumnState {
     }
 }
 
-/// Rows processed together by [`fp_horizontal_fast`]: enough independent chains to hide the
-/// latency of the multiply-add recursion.
-const INTERLEAVE: usize = 8;
-
-/// The horizontal pass of the fast path: `INTERLEAVE` rows at a time, left->right then right->left.
-fn fp_horizontal_fast(data: &mut [f32], width: usize, k: &FastKernel) {
-    let height = data.len() / width;
-    let mut r0 = 0;
-    while r0 < height {
-        let n = INTERLEAVE.min(height - r0);
-        let block = &mut data[r0 * width..(r0 + n) * width];
-        let mut st = [0f32; INTERLEAVE];
-        let mut pv = [0f32; INTERLEAVE];
-        let mut vl = [false; INTERLEAVE];
-        for j in 0..n {
-            let x = block[j * width];
-            (st[j], pv[j], vl[j]) = (x, x, fp_valid(x));
-        }
-        for u in 1..width {
-            for j in 0..n {
-                let px = &mut block[j * width + u];
-                *px = k.step(*px, &mut st[j], &mut pv[j], &mut vl[j]);
+/// Transposes `src` (`width x height`, row-major) into `dst` (`height x width`), in 16x16 blocks.
+fn transpose<T: Copy>(src: &[T], width: usize, height: usize, dst: &mut [T]) {
+    const B: usize = 16;
+    for y0 in (0..height).step_by(B) {
+        for x0 in (0..width).step_by(B) {
+            for y in y0..(y0 + B).min(height) {
+                for x in x0..(x0 + B).min(width) {
+                    dst[x * height + y] = src[y * width + x];
+                }
             }
         }
-        for j in 0..n {
-            let x = block[j * width + width - 1];
-            (st[j], pv[j], vl[j]) = (x, x, fp_valid(x));
-        }
-        for u in (0..width - 1).rev() {
-            for j in 0..n {
-                let px = &mut block[j * width + u];
-                *px = k.step(*px, &mut st[j], &mut pv[j], &mut vl[j]);
-            }
-        }
-        r0 += n;
     }
 }
+
+/// Rows processed together by the Z16 fast path: enough independent chains to hide the latency
+/// of the multiply-add recursion.
+const INTERLEAVE: usize = 8;
 
 /// Per-line state of the float recursion.
 #[derive(Debug, Clone, Copy, Default)]
@@ -243,7 +226,7 @@ impl SpatialFilter {
     /// A filter with validated parameters.
     pub fn new(params: SpatialParams) -> Result<Self> {
         params.validate()?;
-        Ok(SpatialFilter { params, cols: ColumnState::default() })
+        Ok(SpatialFilter { params, cols: ColumnState::default(), transposed: Vec::new() })
     }
 
     /// Its parameters.
@@ -278,14 +261,28 @@ impl SpatialFilter {
         Ok(())
     }
 
-    /// Filters a DISPARITY32 frame in place (fast path: branch-free step, 8 rows interleaved
-    /// in the horizontal pass, whole rows at a time in the vertical pass).
+    /// Filters a DISPARITY32 frame in place (fast path: branch-free step over whole rows, the
+    /// horizontal pass on the transposed frame).
     pub fn process_disparity(&mut self, data: &mut [f32], width: usize, height: usize) -> Result<()> {
         check_frame("spatial disparity frame", data.len(), width, height)?;
         let k = FastKernel::new(self.params.alpha, f32::from(self.params.delta));
-        self.cols.resize(width);
+        self.transposed.resize(data.len(), 0.0);
         for _ in 0..self.params.magnitude {
-            fp_horizontal_fast(data, width, &k);
+            // Horizontal: on the transposed frame, rows become columns, so the pass is the
+            // same whole-row loop as the vertical one.
+            transpose(data, width, height, &mut self.transposed);
+            self.cols.resize(height);
+            let t = &mut self.transposed;
+            self.cols.seed(&t[..height]);
+            for u in 1..width {
+                self.cols.step_row(&mut t[u * height..(u + 1) * height], &k);
+            }
+            self.cols.seed(&t[(width - 1) * height..]);
+            for u in (0..width - 1).rev() {
+                self.cols.step_row(&mut t[u * height..(u + 1) * height], &k);
+            }
+            transpose(&self.transposed, height, width, data);
+            self.cols.resize(width);
             // Top to bottom, all columns at once.
             self.cols.seed(&data[..width]);
             for v in 1..height {
