@@ -481,3 +481,23 @@ fn colour_to_depth_reads_back_the_aligned_depth() {
     // centimetre of depth at 180 mm with the 15 mm baseline) or span two colour pixels.
     assert!(share > 0.85, "share {share}");
 }
+
+/// The per-pixel ray path (a depth stream with an inverse Brown-Conrady model, whose rays are
+/// not separable) gives the same alignment as the separable path when the coefficients are zero.
+#[test]
+fn align_per_pixel_rays_equal_separable_rays() {
+    let (_, depth) = load::<u16>("librealsense_filters/u100um_full_frame0.npy");
+    let (_, want) = load::<u16>("librealsense_align/u100um_align_coeffs_zero.npy");
+    let di = Intrinsics { model: DistortionModel::InverseBrownConrady, ..full_intrinsics() };
+    let mut a = Aligner::new(
+        &di,
+        &colour_intrinsics([0.0; 5]),
+        &reference_extrinsics(),
+        depth_units_m_from_um(100.0),
+        AlignMode::Library,
+    )
+    .unwrap();
+    let mut out = vec![0u16; 848 * 480];
+    a.depth_to_color(&depth, &mut out).unwrap();
+    assert_same("per-pixel rays", &out, &want, 848);
+}

@@ -238,8 +238,8 @@ impl Aligner {
             br: Corner::new(n),
         };
         if mode == AlignMode::Library {
-            (a.tl.rx, a.tl.ry) = a.rays(-0.5);
-            (a.br.rx, a.br.ry) = a.rays(0.5);
+            a.tl.set_rays(depth, -0.5);
+            a.br.set_rays(depth, 0.5);
         }
         Ok(a)
     }
@@ -249,54 +249,23 @@ impl Aligner {
         self.both_corners
     }
 
-    /// `pre_compute_x_y_map`: normalised rays of one corner of every depth pixel.
-    fn rays(&self, offset: f32) -> (Vec<f32>, Vec<f32>) {
-        let d = &self.depth;
-        let c = &d.coeffs;
-        let n = d.width as usize * d.height as usize;
-        let (mut rx, mut ry) = (Vec::with_capacity(n), Vec::with_capacity(n));
-        for h in 0..d.height {
-            for w in 0..d.width {
-                let mut x = (w as f32 + offset - d.ppx) / d.fx;
-                let mut y = (h as f32 + offset - d.ppy) / d.fy;
-                if d.model == DistortionModel::InverseBrownConrady {
-                    let r2 = x * x + y * y;
-                    let f = 1.0 + c[0] * r2 + c[1] * r2 * r2 + c[4] * r2 * r2 * r2;
-                    let ux = x * f + 2.0 * c[2] * x * y + c[3] * (r2 + 2.0 * x * x);
-                    let uy = y * f + 2.0 * c[3] * x * y + c[2] * (r2 + 2.0 * y * y);
-                    x = ux;
-                    y = uy;
-                }
-                rx.push(x);
-                ry.push(y);
-            }
-        }
-        (rx, ry)
-    }
-
     /// `get_texture_map_sse`: the target pixel of one corner for every depth pixel.
     fn fill_texture_map(c: &mut Corner, depth: &[u16], ctx: &MapCtx) {
-        let r = &ctx.r;
-        let t = &ctx.t;
-        let to = &ctx.to;
         // Computed for every pixel, as the SSE code does (z = 0 pixels are skipped when moving),
-        // so the loop has no branch on the data and vectorises (structure of arrays).
-        let it = c.px.iter_mut().zip(c.py.iter_mut()).zip(c.rx.iter().zip(&c.ry)).zip(depth);
-        for (((ox, oy), (&rx, &ry)), &z) in it {
-            let d = f32::from(z) * ctx.scale;
-            let px = d * rx;
-            let py = d * ry;
-            let x = r[0] * px + (r[3] * py + (r[6] * d + t[0]));
-            let y = r[1] * px + (r[4] * py + (r[7] * d + t[1]));
-            let zc = r[2] * px + (r[5] * py + (r[8] * d + t[2]));
-            let (mut x, mut y) = (x / zc, y / zc);
-            if ctx.distort {
-                (x, y) = sse_distort_modified(&to.coeffs, x, y);
+        // so the loops have no branch on the data and vectorise (structure of arrays).
+        if c.separable {
+            let w = c.col_x.len();
+            let rows = c.px.chunks_exact_mut(w).zip(c.py.chunks_exact_mut(w)).zip(depth.chunks_exact(w));
+            for (((ox, oy), zs), &ry) in rows.zip(&c.row_y) {
+                for (((ox, oy), &z), &rx) in ox.iter_mut().zip(oy.iter_mut()).zip(zs).zip(&c.col_x) {
+                    (*ox, *oy) = ctx.map(z, rx, ry);
+                }
             }
-            let u = x * to.fx + to.ppx;
-            let v = y * to.fy + to.ppy;
-            *ox = cvtt(u + 0.5);
-            *oy = cvtt(v + 0.5);
+        } else {
+            let it = c.px.iter_mut().zip(c.py.iter_mut()).zip(c.rx.iter().zip(&c.ry)).zip(depth);
+            for (((ox, oy), (&rx, &ry)), &z) in it {
+                (*ox, *oy) = ctx.map(z, rx, ry);
+            }
         }
     }
 
@@ -437,8 +406,17 @@ impl Aligner {
 }
 
 /// One pixel corner for every depth pixel: its normalised ray (library mode) and target pixel.
+///
+/// `pre_compute_x_y_map`: the ray of corner `(x + offset, y + offset)` is
+/// `((x + offset - ppx) / fx, (y + offset - ppy) / fy)`, distorted only for an inverse
+/// Brown-Conrady depth model. Without that distortion the x part depends on the column alone and
+/// the y part on the row alone, so only `w + h` values are kept (`separable`), which saves most
+/// of the memory traffic of the per-frame map; otherwise one ray per pixel.
 #[derive(Debug, Clone, Default)]
 struct Corner {
+    separable: bool,
+    col_x: Vec<f32>,
+    row_y: Vec<f32>,
     rx: Vec<f32>,
     ry: Vec<f32>,
     px: Vec<i32>,
@@ -447,7 +425,28 @@ struct Corner {
 
 impl Corner {
     fn new(n: usize) -> Self {
-        Corner { rx: Vec::new(), ry: Vec::new(), px: vec![0; n], py: vec![0; n] }
+        Corner { px: vec![0; n], py: vec![0; n], ..Default::default() }
+    }
+
+    fn set_rays(&mut self, d: &Intrinsics, offset: f32) {
+        let c = &d.coeffs;
+        let nx = |w: u32| (w as f32 + offset - d.ppx) / d.fx;
+        let ny = |h: u32| (h as f32 + offset - d.ppy) / d.fy;
+        self.separable = d.model != DistortionModel::InverseBrownConrady;
+        if self.separable {
+            self.col_x = (0..d.width).map(nx).collect();
+            self.row_y = (0..d.height).map(ny).collect();
+            return;
+        }
+        for h in 0..d.height {
+            for w in 0..d.width {
+                let (x, y) = (nx(w), ny(h));
+                let r2 = x * x + y * y;
+                let f = 1.0 + c[0] * r2 + c[1] * r2 * r2 + c[4] * r2 * r2 * r2;
+                self.rx.push(x * f + 2.0 * c[2] * x * y + c[3] * (r2 + 2.0 * x * x));
+                self.ry.push(y * f + 2.0 * c[3] * x * y + c[2] * (r2 + 2.0 * y * y));
+            }
+        }
     }
 
     fn at(&self, i: usize) -> [i32; 2] {
@@ -461,6 +460,27 @@ struct MapCtx {
     to: Intrinsics,
     scale: f32,
     distort: bool,
+}
+
+impl MapCtx {
+    /// `get_texture_map_sse` for one pixel corner: depth step `z`, normalised ray `(rx, ry)`.
+    #[inline(always)]
+    fn map(&self, z: u16, rx: f32, ry: f32) -> (i32, i32) {
+        let (r, t, to) = (&self.r, &self.t, &self.to);
+        let d = f32::from(z) * self.scale;
+        let px = d * rx;
+        let py = d * ry;
+        let x = r[0] * px + (r[3] * py + (r[6] * d + t[0]));
+        let y = r[1] * px + (r[4] * py + (r[7] * d + t[1]));
+        let zc = r[2] * px + (r[5] * py + (r[8] * d + t[2]));
+        let (mut x, mut y) = (x / zc, y / zc);
+        if self.distort {
+            (x, y) = sse_distort_modified(&to.coeffs, x, y);
+        }
+        let u = x * to.fx + to.ppx;
+        let v = y * to.fy + to.ppy;
+        (cvtt(u + 0.5), cvtt(v + 0.5))
+    }
 }
 
 #[cfg(test)]
