@@ -29,11 +29,13 @@
 //! with per-column state vectors (so it vectorises); the horizontal pass runs that way on the
 //! transposed frame. The Z16 fast path interleaves eight rows in its horizontal pass.
 //! [`SpatialFilter::process_disparity_reference`] is the plain state machine, line by line and
-//! column by column as librealsense runs it; a property test (with zeros, negatives, NaN and
-//! signed zeros in the input) checks the two agree bit for bit.
+//! column by column as librealsense runs it, and [`SpatialFilter::process_z16_reference`] the
+//! plain Z16 loops; property tests (with zeros, ones, negatives, NaN and signed zeros in the
+//! input, all hole-filling modes) check each pair agrees bit for bit.
 
 use serde::{Deserialize, Serialize};
 
+use super::DepthSample;
 use crate::preprocess::{PreprocessError, Result, check_len, check_range};
 
 /// Spatial filter parameters, as librealsense's options.
@@ -380,8 +382,6 @@ fn fp_holes_fill(data: &mut [f32], width: usize, radius: usize) {
         }
     }
 }
-
-use super::DepthSample;
 
 /// `recursive_filter_horizontal<uint16_t>` on one row.
 fn z16_row(row: &mut [u16], alpha: f32, delta: u16, radius: usize) {
