@@ -8,5 +8,7 @@ pub mod capture;
 pub mod frame;
 pub mod output;
 pub mod pipeline;
+pub mod postprocess;
 pub mod preprocess;
 pub mod source;
+pub mod synth;

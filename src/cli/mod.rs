@@ -3,7 +3,9 @@
 
 mod capture;
 mod client;
+mod postprocess;
 mod preprocess;
+mod synth;
 
 use clap::{Parser, Subcommand};
 
@@ -25,15 +27,24 @@ pub enum Command {
     Capture(capture::CaptureCommand),
     /// Connect to a running brickseg and print (and optionally record) the results it sends.
     Client(client::ClientArgs),
+    /// Generate a synthetic D435 brick-wall session (colour, depth, ground truth) as a capture.
+    Synth(synth::SynthArgs),
+    /// Post-process one mask PNG: closing, island removal, hole filling (paper step 4).
+    Postprocess(postprocess::PostprocessArgs),
+    /// Fuse several mask PNGs with softmax or explicit weights and a threshold (paper step 5).
+    Fuse(postprocess::FuseArgs),
     /// Run the depth filters, alignment and feature planes on a capture (or one depth image).
     Preprocess(preprocess::PreprocessArgs),
 }
 
 /// Runs one parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match &cli.command {
-        Command::Capture(cmd) => capture::run(cmd),
-        Command::Client(args) => client::run(args),
-        Command::Preprocess(args) => preprocess::run(args),
+    match cli.command {
+        Command::Capture(cmd) => capture::run(&cmd),
+        Command::Client(args) => client::run(&args),
+        Command::Synth(args) => synth::run(&args),
+        Command::Postprocess(args) => postprocess::run_postprocess(args),
+        Command::Fuse(args) => postprocess::run_fuse(args),
+        Command::Preprocess(args) => preprocess::run(&args),
     }
 }
