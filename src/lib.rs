@@ -9,5 +9,6 @@ pub mod frame;
 pub mod output;
 pub mod pipeline;
 pub mod postprocess;
+pub mod preprocess;
 pub mod source;
 pub mod synth;

@@ -4,6 +4,7 @@
 mod capture;
 mod client;
 mod postprocess;
+mod preprocess;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -32,6 +33,8 @@ pub enum Command {
     Postprocess(postprocess::PostprocessArgs),
     /// Fuse several mask PNGs with softmax or explicit weights and a threshold (paper step 5).
     Fuse(postprocess::FuseArgs),
+    /// Run the depth filters, alignment and feature planes on a capture (or one depth image).
+    Preprocess(preprocess::PreprocessArgs),
 }
 
 /// Runs one parsed command.
@@ -42,5 +45,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Synth(args) => synth::run(&args),
         Command::Postprocess(args) => postprocess::run_postprocess(args),
         Command::Fuse(args) => postprocess::run_fuse(args),
+        Command::Preprocess(args) => preprocess::run(&args),
     }
 }
