@@ -5,6 +5,7 @@ mod capture;
 mod client;
 mod postprocess;
 mod preprocess;
+mod run;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -27,6 +28,8 @@ pub enum Command {
     Capture(capture::CaptureCommand),
     /// Connect to a running brickseg and print (and optionally record) the results it sends.
     Client(client::ClientArgs),
+    /// Run the real-time service: source, pipeline, result server, health logs, systemd.
+    Run(run::RunArgs),
     /// Generate a synthetic D435 brick-wall session (colour, depth, ground truth) as a capture.
     Synth(synth::SynthArgs),
     /// Post-process one mask PNG: closing, island removal, hole filling (paper step 4).
@@ -42,6 +45,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Capture(cmd) => capture::run(&cmd),
         Command::Client(args) => client::run(&args),
+        Command::Run(args) => run::run(&args),
         Command::Synth(args) => synth::run(&args),
         Command::Postprocess(args) => postprocess::run_postprocess(args),
         Command::Fuse(args) => postprocess::run_fuse(args),

@@ -44,7 +44,12 @@ pub struct Slot {
     pub mask: Vec<u8>,
     /// Fused brick confidence 0..255 per colour pixel.
     pub confidence: Vec<u8>,
-    /// Bit i: model i was degraded or failed for this frame.
+    /// One mask per configured model (1 brick, 0 mortar, colour resolution), written by the
+    /// classifier stages.
+    pub model_masks: Vec<Vec<u8>>,
+    /// Bit i: model i wrote a valid mask for this frame.
+    pub models_ok: u32,
+    /// Bit i: model i was configured but disabled or failed for this frame.
     pub failed_models: u32,
     /// Output flags (see `output::protocol`).
     pub flags: u32,
@@ -215,6 +220,7 @@ impl Pipeline {
                             slot.sequence = sequence;
                             slot.arrived = Some(Instant::now());
                             slot.failed_models = 0;
+                            slot.models_ok = 0;
                             slot.flags = 0;
                             sequence += 1;
                             stats_s.frames_in.fetch_add(1, Ordering::SeqCst);

@@ -35,6 +35,7 @@ pub mod metrics;
 pub mod morphology;
 pub mod regularise;
 pub mod runs;
+pub mod stage;
 pub mod step;
 
 pub use components::{

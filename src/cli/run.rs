@@ -1,0 +1,197 @@
+//! `brickseg run`: the daemon. Source -> preprocess -> fuse (with the classifiers, once they
+//! land, in between) -> result server, with a health line every few seconds, systemd
+//! notifications (READY after the first frame is out, watchdog pings only while frames keep
+//! coming out) and a clean stop on SIGTERM/SIGINT.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use brickseg::capture::CaptureSource;
+use brickseg::config::{Config, SourceConfig};
+use brickseg::output::server::Server;
+use brickseg::output::sink::{OutputSink, OutputStats, WORKING_RANGE_MM};
+use brickseg::pipeline::{Pipeline, PipelineStats, Stage};
+use brickseg::postprocess::stage::FuseStage;
+use brickseg::preprocess::stage::PreprocessStage;
+use brickseg::source::FrameSource;
+use clap::Args;
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// The daemon's config file.
+    #[arg(long, default_value = "config/brickseg.toml")]
+    pub config: PathBuf,
+    /// Validate the config (and open the source) and exit: for systemd's ExecStartPre=.
+    #[arg(long)]
+    pub check_config: bool,
+    /// Stop after this many frames are out (for tests and trials).
+    #[arg(long)]
+    pub frames: Option<u64>,
+}
+
+/// How often the supervising loop looks at signals, progress and the health clock. SIGTERM is
+/// noticed within this, and the stop then takes one frame time per stage: well under the 1 s
+/// the unit allows.
+const TICK: Duration = Duration::from_millis(50);
+
+pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    let config = Config::load(&args.config)?;
+    let SourceConfig::Capture { path, replay } = &config.source;
+    let source = CaptureSource::open(path, *replay).with_context(|| format!("opening {}", path.display()))?;
+    let desc = source.description().clone();
+    let (width, height) = (desc.color.width as usize, desc.color.height as usize);
+    let stages: Vec<Box<dyn Stage>> = vec![
+        Box::new(PreprocessStage::new(&config.preprocess, &desc).context("[preprocess]")?),
+        // No classifier is wired in yet (issue 4): the fuse stage then emits its fail-safe,
+        // all brick with the degraded flag, so the mill never cuts on a guess.
+        Box::new(FuseStage::new(width, height, None, config.postprocess.clone(), config.rectangles).context("[postprocess]")?),
+    ];
+    if args.check_config {
+        println!(
+            "{}: OK (source {} {}x{}, {} stages, output {})",
+            config.path.display(),
+            path.display(),
+            width,
+            height,
+            stages.len(),
+            config.output.endpoint
+        );
+        return Ok(());
+    }
+    let server = Server::start(&config.output, width as u32, height as u32)
+        .with_context(|| format!("starting the result server on {}", config.output.endpoint))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(signal, stop.clone()).context("installing signal handlers")?;
+    }
+    // The sink needs the drop count, which lives in the pipeline's stats, created at start:
+    // hand it a cell that is filled once the pipeline exists.
+    let stats_cell: Arc<std::sync::OnceLock<Arc<PipelineStats>>> = Arc::new(std::sync::OnceLock::new());
+    let cell = stats_cell.clone();
+    let dropped = Arc::new(move || cell.get().map_or(0, |s| s.dropped()));
+    let (sink, out_stats) =
+        OutputSink::new(server.publisher(), &desc, config.threshold, config.low_confidence_band, dropped);
+    let mut pipeline = Pipeline::start(Box::new(source), stages, Box::new(sink), config.pipeline)?;
+    let stats = pipeline.stats().clone();
+    let _ = stats_cell.set(stats.clone());
+    tracing::info!(config = %config.path.display(), endpoint = %config.output.endpoint, "brickseg running");
+
+    let watchdog = sd_notify::watchdog_enabled();
+    let mut ready = false;
+    let mut last_out = 0;
+    let mut last_ping = Instant::now();
+    let mut health = HealthClock::new(config.health_interval, &stats);
+    loop {
+        std::thread::sleep(TICK);
+        let out = stats.frames_out.load(Ordering::SeqCst);
+        if !ready && out > 0 {
+            ready = true;
+            notify(&[sd_notify::NotifyState::Ready]);
+        }
+        // Ping only on progress: a pipeline that stopped delivering is restarted by systemd.
+        if let Some(period) = watchdog
+            && out > last_out
+            && last_ping.elapsed() >= period / 3
+        {
+            notify(&[sd_notify::NotifyState::Watchdog]);
+            last_ping = Instant::now();
+        }
+        last_out = out;
+        health.maybe_report(&stats, &out_stats, &server);
+        if stop.load(Ordering::SeqCst) {
+            tracing::info!("stop requested: finishing the frames in flight");
+            notify(&[sd_notify::NotifyState::Stopping]);
+            break;
+        }
+        if args.frames.is_some_and(|n| out >= n) || stats.is_drained() {
+            break;
+        }
+    }
+    let result = pipeline.shutdown();
+    health.report(&stats, &out_stats, &server);
+    server.shutdown();
+    result.context("the frame source failed")?;
+    Ok(())
+}
+
+fn notify(state: &[sd_notify::NotifyState]) {
+    if let Err(e) = sd_notify::notify(state) {
+        tracing::warn!(error = %e, "systemd notification failed");
+    }
+}
+
+/// Prints the health line every interval, with rates over the interval.
+struct HealthClock {
+    interval: Duration,
+    last: Instant,
+    frames_in: u64,
+    frames_out: u64,
+}
+
+impl HealthClock {
+    fn new(interval: Duration, stats: &PipelineStats) -> Self {
+        HealthClock {
+            interval,
+            last: Instant::now(),
+            frames_in: stats.frames_in.load(Ordering::Relaxed),
+            frames_out: stats.frames_out.load(Ordering::Relaxed),
+        }
+    }
+
+    fn maybe_report(&mut self, stats: &PipelineStats, out: &OutputStats, server: &Server) {
+        if self.last.elapsed() >= self.interval {
+            self.report(stats, out, server);
+        }
+    }
+
+    fn report(&mut self, stats: &PipelineStats, out: &OutputStats, server: &Server) {
+        let secs = self.last.elapsed().as_secs_f64().max(1e-6);
+        let frames_in = stats.frames_in.load(Ordering::Relaxed);
+        let frames_out = stats.frames_out.load(Ordering::Relaxed);
+        let fps_in = (frames_in - self.frames_in) as f64 / secs;
+        let fps_out = (frames_out - self.frames_out) as f64 / secs;
+        let mut stages = String::new();
+        for s in &stats.stages {
+            let l = s.busy.take_summary();
+            stages.push_str(&format!(
+                " {}[p50 {:.1} p99 {:.1} max {:.1} ms, drop {}, err {}]",
+                s.name,
+                l.p50_us as f64 / 1e3,
+                l.p99_us as f64 / 1e3,
+                l.max_us as f64 / 1e3,
+                s.dropped_after.load(Ordering::Relaxed),
+                s.errors.load(Ordering::Relaxed)
+            ));
+        }
+        let e2e = stats.end_to_end.take_summary();
+        let wall = out.wall_distance_mm();
+        let in_flight = frames_in.saturating_sub(frames_out + stats.dropped());
+        let s = server.stats();
+        tracing::info!(
+            "health: fps in {fps_in:.1} out {fps_out:.1}; in flight {in_flight}/{}; input drops {}; source errors {};{stages}; end-to-end p50 {:.1} p99 {:.1} max {:.1} ms; wall {wall:.1} mm; low-confidence {:.1} %; clients {} (drops {})",
+            stats.pool_size,
+            stats.dropped_at_input.load(Ordering::Relaxed),
+            stats.source_errors.load(Ordering::Relaxed),
+            e2e.p50_us as f64 / 1e3,
+            e2e.p99_us as f64 / 1e3,
+            e2e.max_us as f64 / 1e3,
+            out.low_confidence_bp.load(Ordering::Relaxed) as f64 / 100.0,
+            s.clients.load(Ordering::Relaxed),
+            s.client_drops.load(Ordering::Relaxed),
+        );
+        if wall > 0.0 && !(WORKING_RANGE_MM.0..=WORKING_RANGE_MM.1).contains(&wall) {
+            tracing::warn!(
+                wall_mm = wall,
+                "the wall is outside the {:.0}..{:.0} mm the disparity shift allows: depth will be missing",
+                WORKING_RANGE_MM.0,
+                WORKING_RANGE_MM.1
+            );
+        }
+        self.last = Instant::now();
+        self.frames_in = frames_in;
+        self.frames_out = frames_out;
+    }
+}

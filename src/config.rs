@@ -1,0 +1,300 @@
+//! The daemon's configuration (`config/brickseg.toml`), in two stages: [`RawConfig`] is what
+//! the TOML says, with unknown keys refused; [`Config::from_raw`] checks every value and
+//! resolves paths, so that a bad config fails at start-up (`brickseg run --check-config`, the
+//! systemd unit's `ExecStartPre=`) with the key that is wrong, never at the first frame.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde::Deserialize;
+use thiserror::Error;
+
+use crate::capture::{Pacing, ReplayOptions};
+use crate::output::server::{Endpoint, ServerConfig};
+use crate::pipeline::PipelineConfig;
+use crate::postprocess::regularise::RectangleFill;
+use crate::postprocess::step::PostprocessConfig;
+use crate::preprocess::config::PreprocessConfig;
+
+/// A config problem, naming the file and the key.
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("{path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: {key}: {message}")]
+    Invalid { path: PathBuf, key: &'static str, message: String },
+}
+
+/// `[source]`: where frames come from.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSource {
+    /// "capture": replay a capture file. ("camera", the D435 over USB, arrives with the
+    /// frame-source adapter over the `uvc` crate.)
+    pub kind: String,
+    /// The capture, relative to the config file's folder.
+    pub path: Option<PathBuf>,
+    /// "recorded" (at the recorded rate) or "fast".
+    #[serde(default = "default_pacing")]
+    pub pacing: String,
+    #[serde(default = "one")]
+    pub speed: f64,
+    #[serde(default)]
+    pub looping: bool,
+}
+
+fn default_pacing() -> String {
+    "recorded".into()
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// `[pipeline]`: queue sizes.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPipeline {
+    #[serde(default = "two")]
+    pub queue_capacity: usize,
+    #[serde(default)]
+    pub lossless: bool,
+}
+
+fn two() -> usize {
+    2
+}
+
+/// `[fusion]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFusion {
+    /// Fused score above which a pixel is brick, 0..255 (the paper: 140).
+    #[serde(default = "default_threshold")]
+    pub threshold: f64,
+    /// Complete near-rectangular bricks after fusion.
+    #[serde(default = "yes")]
+    pub rectangle_fill: bool,
+}
+
+fn default_threshold() -> f64 {
+    140.0
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// `[output]`: the result server.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawOutput {
+    /// HOST:PORT, tcp://HOST:PORT or unix:///PATH. Loopback by default.
+    #[serde(default = "default_endpoint")]
+    pub endpoint: String,
+    #[serde(default = "four")]
+    pub client_queue: usize,
+    #[serde(default = "eight")]
+    pub max_clients: usize,
+    #[serde(default = "default_write_timeout")]
+    pub write_timeout_ms: u64,
+}
+
+fn default_endpoint() -> String {
+    "127.0.0.1:7878".into()
+}
+
+fn four() -> usize {
+    4
+}
+
+fn eight() -> usize {
+    8
+}
+
+fn default_write_timeout() -> u64 {
+    2000
+}
+
+/// `[telemetry]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTelemetry {
+    /// Seconds between health lines.
+    #[serde(default = "default_health")]
+    pub health_interval_s: f64,
+    /// Fused confidence within this distance of the threshold counts as low confidence in the
+    /// health line (0..255 scale).
+    #[serde(default = "default_low_confidence")]
+    pub low_confidence_band: u8,
+}
+
+fn default_low_confidence() -> u8 {
+    40
+}
+
+fn default_health() -> f64 {
+    5.0
+}
+
+/// The file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawConfig {
+    pub source: RawSource,
+    #[serde(default = "default_pipeline")]
+    pub pipeline: RawPipeline,
+    /// The pre-processing config file (schema: `config/preprocess.toml`), relative to this one.
+    pub preprocess: PathBuf,
+    #[serde(default)]
+    pub postprocess: PostprocessConfig,
+    #[serde(default = "default_fusion")]
+    pub fusion: RawFusion,
+    #[serde(default = "default_output")]
+    pub output: RawOutput,
+    #[serde(default = "default_telemetry")]
+    pub telemetry: RawTelemetry,
+}
+
+fn default_pipeline() -> RawPipeline {
+    RawPipeline { queue_capacity: two(), lossless: false }
+}
+
+fn default_fusion() -> RawFusion {
+    RawFusion { threshold: default_threshold(), rectangle_fill: true }
+}
+
+fn default_output() -> RawOutput {
+    RawOutput {
+        endpoint: default_endpoint(),
+        client_queue: four(),
+        max_clients: eight(),
+        write_timeout_ms: default_write_timeout(),
+    }
+}
+
+fn default_telemetry() -> RawTelemetry {
+    RawTelemetry { health_interval_s: default_health(), low_confidence_band: default_low_confidence() }
+}
+
+/// Where frames come from, checked.
+#[derive(Debug, Clone)]
+pub enum SourceConfig {
+    Capture { path: PathBuf, replay: ReplayOptions },
+}
+
+/// The validated configuration.
+#[derive(Debug, Clone)]
+pub struct Config {
+    pub path: PathBuf,
+    pub source: SourceConfig,
+    pub pipeline: PipelineConfig,
+    pub preprocess: PreprocessConfig,
+    pub postprocess: PostprocessConfig,
+    pub threshold: f64,
+    pub rectangles: RectangleFill,
+    pub output: ServerConfig,
+    pub health_interval: Duration,
+    pub low_confidence_band: u8,
+}
+
+impl Config {
+    /// Reads and validates a config file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
+        let raw: RawConfig = toml::from_str(&text)
+            .map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+        Config::from_raw(raw, path)
+    }
+
+    /// Checks every value of `raw`; relative paths are taken from `path`'s folder.
+    pub fn from_raw(raw: RawConfig, path: &Path) -> Result<Config, ConfigError> {
+        let invalid =
+            |key: &'static str, message: String| ConfigError::Invalid { path: path.to_path_buf(), key, message };
+        let base = path.parent().unwrap_or(Path::new("."));
+        let source = match raw.source.kind.as_str() {
+            "capture" => {
+                let rel = raw.source.path.ok_or_else(|| invalid("source.path", "a capture source needs a path".into()))?;
+                let file = base.join(rel);
+                if !file.is_file() {
+                    return Err(invalid("source.path", format!("{} is not a file", file.display())));
+                }
+                let pacing = match raw.source.pacing.as_str() {
+                    "fast" => Pacing::AsFastAsPossible,
+                    "recorded" => {
+                        if !(raw.source.speed.is_finite() && raw.source.speed > 0.0 && raw.source.speed <= 100.0) {
+                            return Err(invalid("source.speed", format!("{} is not in (0, 100]", raw.source.speed)));
+                        }
+                        Pacing::Recorded { speed: raw.source.speed }
+                    }
+                    other => return Err(invalid("source.pacing", format!("{other:?} is not \"recorded\" or \"fast\""))),
+                };
+                SourceConfig::Capture { path: file, replay: ReplayOptions { pacing, looping: raw.source.looping } }
+            }
+            "camera" => {
+                return Err(invalid(
+                    "source.kind",
+                    "the live camera is not wired into the daemon yet (the uvc crate streams; its frame-source adapter is the next step)".into(),
+                ));
+            }
+            other => return Err(invalid("source.kind", format!("{other:?} is not \"capture\" or \"camera\""))),
+        };
+        if !(1..=16).contains(&raw.pipeline.queue_capacity) {
+            return Err(invalid("pipeline.queue_capacity", format!("{} is not in 1..=16", raw.pipeline.queue_capacity)));
+        }
+        let pre_path = base.join(&raw.preprocess);
+        let pre_text = std::fs::read_to_string(&pre_path)
+            .map_err(|source| ConfigError::Read { path: pre_path.clone(), source })?;
+        let preprocess = PreprocessConfig::from_toml_str(&pre_text)
+            .map_err(|e| ConfigError::Parse { path: pre_path.clone(), message: e.to_string() })?;
+        raw.postprocess.validate().map_err(|e| invalid("postprocess", e.to_string()))?;
+        if !(0.0..255.0).contains(&raw.fusion.threshold) {
+            return Err(invalid("fusion.threshold", format!("{} is not in 0..255", raw.fusion.threshold)));
+        }
+        let rectangles = RectangleFill { enabled: raw.fusion.rectangle_fill, ..RectangleFill::default() };
+        let endpoint: Endpoint = raw.output.endpoint.parse().map_err(|e: String| invalid("output.endpoint", e))?;
+        if let Endpoint::Tcp(addr) = &endpoint
+            && !is_loopback(addr)
+        {
+            tracing::warn!(%addr, "the result server listens beyond loopback: the controller's network must be trusted");
+        }
+        if !(1..=64).contains(&raw.output.client_queue) {
+            return Err(invalid("output.client_queue", format!("{} is not in 1..=64", raw.output.client_queue)));
+        }
+        if !(1..=64).contains(&raw.output.max_clients) {
+            return Err(invalid("output.max_clients", format!("{} is not in 1..=64", raw.output.max_clients)));
+        }
+        if !(10..=60_000).contains(&raw.output.write_timeout_ms) {
+            return Err(invalid("output.write_timeout_ms", format!("{} is not in 10..=60000", raw.output.write_timeout_ms)));
+        }
+        let h = raw.telemetry.health_interval_s;
+        if !(h.is_finite() && (0.1..=3600.0).contains(&h)) {
+            return Err(invalid("telemetry.health_interval_s", format!("{h} is not in 0.1..=3600")));
+        }
+        Ok(Config {
+            path: path.to_path_buf(),
+            source,
+            pipeline: PipelineConfig { queue_capacity: raw.pipeline.queue_capacity, lossless: raw.pipeline.lossless },
+            preprocess,
+            postprocess: raw.postprocess,
+            threshold: raw.fusion.threshold,
+            rectangles,
+            output: ServerConfig {
+                endpoint,
+                client_queue: raw.output.client_queue,
+                max_clients: raw.output.max_clients,
+                write_timeout: Duration::from_millis(raw.output.write_timeout_ms),
+            },
+            health_interval: Duration::from_secs_f64(h),
+            low_confidence_band: raw.telemetry.low_confidence_band,
+        })
+    }
+}
+
+fn is_loopback(addr: &SocketAddr) -> bool {
+    addr.ip().is_loopback()
+}
