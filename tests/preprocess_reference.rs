@@ -501,3 +501,56 @@ fn align_per_pixel_rays_equal_separable_rays() {
     a.depth_to_color(&depth, &mut out).unwrap();
     assert_same("per-pixel rays", &out, &want, 848);
 }
+
+/// On the synthetic wall (`brickseg synth`, scenario red-clean: mortar recessed 3-7 mm), the
+/// wall-plane height separates the classes: brick faces sit near 0, mortar below.
+#[test]
+fn plane_height_separates_mortar_on_the_synthetic_wall() {
+    use brickseg::frame::{Frame, MASK_BRICK, MASK_MORTAR};
+    use brickseg::preprocess::config::PreprocessConfig;
+    use brickseg::preprocess::pipeline::Preprocessor;
+    use brickseg::synth::{Generator, Scenario};
+    let mut g = Generator::new(&Scenario::by_name("red-clean").unwrap(), 1);
+    let mut frame = Frame::default();
+    g.render(0, &mut frame);
+    let mut cfg = PreprocessConfig::author_default();
+    cfg.features.texture = false;
+    let mut p = Preprocessor::new(&cfg, &g.description()).unwrap();
+    let out = p.process(&frame.depth, &frame.color).unwrap();
+    let mask = frame.mask.as_ref().expect("ground truth");
+    let median = |class: u8| {
+        let mut v: Vec<f32> = out
+            .height_mm
+            .iter()
+            .zip(mask)
+            .filter(|(h, m)| **m == class && h.is_finite())
+            .map(|(h, _)| *h)
+            .collect();
+        v.sort_by(f32::total_cmp);
+        (v[v.len() / 2], v.len())
+    };
+    let (brick, nb) = median(MASK_BRICK);
+    let (mortar, nm) = median(MASK_MORTAR);
+    println!("synthetic wall: median height brick {brick:.2} mm ({nb} px), mortar {mortar:.2} mm ({nm} px)");
+    assert!(brick.abs() < 1.0, "brick faces near the plane: {brick}");
+    assert!(mortar < -2.0, "mortar recessed: {mortar}");
+    // The height alone, thresholded at -1.5 mm, as a classifier (ignore pixels and NaN left out).
+    let (mut right, mut brick_called_mortar, mut n) = (0usize, 0usize, 0usize);
+    for (h, &m) in out.height_mm.iter().zip(mask) {
+        if !h.is_finite() || (m != MASK_BRICK && m != MASK_MORTAR) {
+            continue;
+        }
+        n += 1;
+        let says_mortar = *h < -1.5;
+        right += usize::from(says_mortar == (m == MASK_MORTAR));
+        brick_called_mortar += usize::from(says_mortar && m == MASK_BRICK);
+    }
+    let acc = right as f64 / n as f64;
+    let fnr = brick_called_mortar as f64 / n as f64;
+    println!(
+        "height < -1.5 mm as mortar: accuracy {:.2} %, brick called mortar {:.2} % of pixels",
+        100.0 * acc,
+        100.0 * fnr
+    );
+    assert!(acc > 0.9, "accuracy {acc}");
+}
