@@ -213,12 +213,18 @@ impl Config {
 
     /// Checks every value of `raw`; relative paths are taken from `path`'s folder.
     pub fn from_raw(raw: RawConfig, path: &Path) -> Result<Config, ConfigError> {
-        let invalid =
-            |key: &'static str, message: String| ConfigError::Invalid { path: path.to_path_buf(), key, message };
+        let invalid = |key: &'static str, message: String| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            key,
+            message,
+        };
         let base = path.parent().unwrap_or(Path::new("."));
         let source = match raw.source.kind.as_str() {
             "capture" => {
-                let rel = raw.source.path.ok_or_else(|| invalid("source.path", "a capture source needs a path".into()))?;
+                let rel = raw
+                    .source
+                    .path
+                    .ok_or_else(|| invalid("source.path", "a capture source needs a path".into()))?;
                 let file = base.join(rel);
                 if !file.is_file() {
                     return Err(invalid("source.path", format!("{} is not a file", file.display())));
@@ -226,14 +232,28 @@ impl Config {
                 let pacing = match raw.source.pacing.as_str() {
                     "fast" => Pacing::AsFastAsPossible,
                     "recorded" => {
-                        if !(raw.source.speed.is_finite() && raw.source.speed > 0.0 && raw.source.speed <= 100.0) {
-                            return Err(invalid("source.speed", format!("{} is not in (0, 100]", raw.source.speed)));
+                        if !(raw.source.speed.is_finite()
+                            && raw.source.speed > 0.0
+                            && raw.source.speed <= 100.0)
+                        {
+                            return Err(invalid(
+                                "source.speed",
+                                format!("{} is not in (0, 100]", raw.source.speed),
+                            ));
                         }
                         Pacing::Recorded { speed: raw.source.speed }
                     }
-                    other => return Err(invalid("source.pacing", format!("{other:?} is not \"recorded\" or \"fast\""))),
+                    other => {
+                        return Err(invalid(
+                            "source.pacing",
+                            format!("{other:?} is not \"recorded\" or \"fast\""),
+                        ));
+                    }
                 };
-                SourceConfig::Capture { path: file, replay: ReplayOptions { pacing, looping: raw.source.looping } }
+                SourceConfig::Capture {
+                    path: file,
+                    replay: ReplayOptions { pacing, looping: raw.source.looping },
+                }
             }
             "camera" => {
                 return Err(invalid(
@@ -241,10 +261,15 @@ impl Config {
                     "the live camera is not wired into the daemon yet (the uvc crate streams; its frame-source adapter is the next step)".into(),
                 ));
             }
-            other => return Err(invalid("source.kind", format!("{other:?} is not \"capture\" or \"camera\""))),
+            other => {
+                return Err(invalid("source.kind", format!("{other:?} is not \"capture\" or \"camera\"")));
+            }
         };
         if !(1..=16).contains(&raw.pipeline.queue_capacity) {
-            return Err(invalid("pipeline.queue_capacity", format!("{} is not in 1..=16", raw.pipeline.queue_capacity)));
+            return Err(invalid(
+                "pipeline.queue_capacity",
+                format!("{} is not in 1..=16", raw.pipeline.queue_capacity),
+            ));
         }
         let pre_path = base.join(&raw.preprocess);
         let pre_text = std::fs::read_to_string(&pre_path)
@@ -256,20 +281,30 @@ impl Config {
             return Err(invalid("fusion.threshold", format!("{} is not in 0..255", raw.fusion.threshold)));
         }
         let rectangles = RectangleFill { enabled: raw.fusion.rectangle_fill, ..RectangleFill::default() };
-        let endpoint: Endpoint = raw.output.endpoint.parse().map_err(|e: String| invalid("output.endpoint", e))?;
+        let endpoint: Endpoint =
+            raw.output.endpoint.parse().map_err(|e: String| invalid("output.endpoint", e))?;
         if let Endpoint::Tcp(addr) = &endpoint
             && !is_loopback(addr)
         {
             tracing::warn!(%addr, "the result server listens beyond loopback: the controller's network must be trusted");
         }
         if !(1..=64).contains(&raw.output.client_queue) {
-            return Err(invalid("output.client_queue", format!("{} is not in 1..=64", raw.output.client_queue)));
+            return Err(invalid(
+                "output.client_queue",
+                format!("{} is not in 1..=64", raw.output.client_queue),
+            ));
         }
         if !(1..=64).contains(&raw.output.max_clients) {
-            return Err(invalid("output.max_clients", format!("{} is not in 1..=64", raw.output.max_clients)));
+            return Err(invalid(
+                "output.max_clients",
+                format!("{} is not in 1..=64", raw.output.max_clients),
+            ));
         }
         if !(10..=60_000).contains(&raw.output.write_timeout_ms) {
-            return Err(invalid("output.write_timeout_ms", format!("{} is not in 10..=60000", raw.output.write_timeout_ms)));
+            return Err(invalid(
+                "output.write_timeout_ms",
+                format!("{} is not in 10..=60000", raw.output.write_timeout_ms),
+            ));
         }
         let h = raw.telemetry.health_interval_s;
         if !(h.is_finite() && (0.1..=3600.0).contains(&h)) {
@@ -278,7 +313,10 @@ impl Config {
         Ok(Config {
             path: path.to_path_buf(),
             source,
-            pipeline: PipelineConfig { queue_capacity: raw.pipeline.queue_capacity, lossless: raw.pipeline.lossless },
+            pipeline: PipelineConfig {
+                queue_capacity: raw.pipeline.queue_capacity,
+                lossless: raw.pipeline.lossless,
+            },
             preprocess,
             postprocess: raw.postprocess,
             threshold: raw.fusion.threshold,

@@ -47,7 +47,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         Box::new(PreprocessStage::new(&config.preprocess, &desc).context("[preprocess]")?),
         // No classifier is wired in yet (issue 4): the fuse stage then emits its fail-safe,
         // all brick with the degraded flag, so the mill never cuts on a guess.
-        Box::new(FuseStage::new(width, height, None, config.postprocess.clone(), config.rectangles).context("[postprocess]")?),
+        Box::new(
+            FuseStage::new(width, height, None, config.postprocess.clone(), config.rectangles)
+                .context("[postprocess]")?,
+        ),
     ];
     if args.check_config {
         println!(

@@ -100,7 +100,8 @@ impl Sink for OutputSink {
         } else {
             self.stats.not_published.fetch_add(1, Ordering::Relaxed);
         }
-        let (lo, hi) = (self.threshold.saturating_sub(self.low_band), self.threshold.saturating_add(self.low_band));
+        let (lo, hi) =
+            (self.threshold.saturating_sub(self.low_band), self.threshold.saturating_add(self.low_band));
         let low = slot.confidence.iter().filter(|&&c| c > lo && c < hi).count() as u64;
         let bp = (low * 10_000).checked_div(slot.confidence.len() as u64).unwrap_or(0);
         self.stats.low_confidence_bp.store(bp as u32, Ordering::Relaxed);

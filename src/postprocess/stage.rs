@@ -10,12 +10,12 @@
 
 use crate::output::protocol::FLAG_DEGRADED;
 use crate::pipeline::{Slot, Stage, StageError};
-use crate::postprocess::fusion::Fuser;
-use crate::postprocess::regularise::{RectangleFill, fill_rectangles};
-use crate::postprocess::step::{PostprocessConfig, Postprocessor};
 use crate::postprocess::PostprocessError;
 use crate::postprocess::components::{Components, ComponentsWorkspace};
+use crate::postprocess::fusion::Fuser;
 use crate::postprocess::fusion::MAX_MODELS;
+use crate::postprocess::regularise::{RectangleFill, fill_rectangles};
+use crate::postprocess::step::{PostprocessConfig, Postprocessor};
 
 const NAME: &str = "fuse";
 
@@ -98,7 +98,8 @@ impl Stage for FuseStage {
         }
         if self.rectangles.enabled {
             let (ws, comps) = (&mut self.components_ws, &mut self.components);
-            fill_rectangles(self.width, self.height, &mut slot.mask, &self.rectangles, ws, comps).map_err(err)?;
+            fill_rectangles(self.width, self.height, &mut slot.mask, &self.rectangles, ws, comps)
+                .map_err(err)?;
         }
         Ok(())
     }

@@ -1,0 +1,143 @@
+//! The daemon (`brickseg run`) as systemd would run it: config check, results on a socket,
+//! the fail-safe output while no classifier is wired in, and a prompt stop on SIGTERM.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use brickseg::config::{Config, ConfigError};
+use brickseg::output::client::ResultClient;
+use brickseg::output::protocol::{FLAG_DEGRADED, Message};
+use brickseg::output::server::Endpoint;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn brickseg() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_brickseg"))
+}
+
+/// A config like the shipped one, with the source and endpoint replaced.
+fn write_config(dir: &Path, endpoint: &str, extra: &str) -> PathBuf {
+    let shipped = std::fs::read_to_string(format!("{ROOT}/config/brickseg.toml")).unwrap();
+    let text = shipped
+        .replace("\"../captures/red-clean.bsc\"", &format!("{:?}", format!("{ROOT}/captures/red-clean.bsc")))
+        .replace("\"preprocess.toml\"", &format!("{:?}", format!("{ROOT}/config/preprocess.toml")))
+        .replace("\"127.0.0.1:7878\"", &format!("{endpoint:?}"))
+        .replace("health_interval_s = 5.0", "health_interval_s = 0.5")
+        + extra;
+    let path = dir.join("brickseg.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn the_shipped_config_is_valid() {
+    let config = Config::load(Path::new(&format!("{ROOT}/config/brickseg.toml"))).unwrap();
+    assert_eq!(config.threshold, 140.0);
+    assert_eq!(config.pipeline.queue_capacity, 2);
+    let out = brickseg()
+        .args(["run", "--check-config", "--config"])
+        .arg(format!("{ROOT}/config/brickseg.toml"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains(": OK"));
+}
+
+#[test]
+fn bad_configs_name_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        ("[bogus]\nx = 1\n", "unknown field"),
+        ("", ""), // the valid baseline
+    ];
+    for (extra, want) in cases {
+        let path = write_config(dir.path(), "127.0.0.1:0", extra);
+        match Config::load(&path) {
+            Ok(_) => assert!(want.is_empty(), "{extra:?} was accepted"),
+            Err(e) => assert!(!want.is_empty() && e.to_string().contains(want), "{extra:?}: {e}"),
+        }
+    }
+    let edits = [
+        ("threshold = 140.0", "threshold = 300.0", "fusion.threshold"),
+        ("kind = \"capture\"", "kind = \"webcam\"", "source.kind"),
+        ("kind = \"capture\"", "kind = \"camera\"", "source.kind"),
+        ("queue_capacity = 2", "queue_capacity = 0", "pipeline.queue_capacity"),
+        ("speed = 1.0", "speed = -2.0", "source.speed"),
+        ("kernel_size = 5", "kernel_size = 4", "postprocess"),
+        ("\"127.0.0.1:0\"", "\"nowhere\"", "output.endpoint"),
+        ("red-clean.bsc", "missing.bsc", "source.path"),
+    ];
+    for (from, to, key) in edits {
+        let path = write_config(dir.path(), "127.0.0.1:0", "");
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains(from), "{from}");
+        std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+        let err = Config::load(&path).err().unwrap_or_else(|| panic!("{to} was accepted"));
+        assert!(matches!(err, ConfigError::Invalid { .. } | ConfigError::Parse { .. }), "{err}");
+        assert!(err.to_string().contains(key), "{to}: {err}");
+        // The same through the command systemd runs before start.
+        let out = brickseg().args(["run", "--check-config", "--config"]).arg(&path).output().unwrap();
+        assert!(!out.status.success(), "{to}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(key),
+            "{to}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+#[test]
+fn results_reach_a_client_and_sigterm_stops_promptly() {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("results.sock");
+    let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
+    let mut child = brickseg().args(["run", "--config"]).arg(&config).stderr(Stdio::piped()).spawn().unwrap();
+    let start = Instant::now();
+    while !socket.exists() {
+        if start.elapsed() > Duration::from_secs(30) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the daemon never opened its socket");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut client = ResultClient::connect(&Endpoint::Unix(socket.clone()), 0).unwrap();
+    assert_eq!(client.next_message().unwrap(), Message::Hello { width: 848, height: 480 });
+    let mut last = None;
+    for _ in 0..3 {
+        match client.next_message().unwrap() {
+            Message::Result(r) => {
+                // No classifier is configured: the fail-safe says brick everywhere, flagged.
+                assert_ne!(r.header.flags & FLAG_DEGRADED, 0);
+                assert!(r.mask.iter().all(|&m| m == 1));
+                assert!(
+                    r.header.wall_distance_mm > 150.0 && r.header.wall_distance_mm < 220.0,
+                    "{}",
+                    r.header.wall_distance_mm
+                );
+                assert_eq!(r.header.intrinsics.width, 848);
+                if let Some(prev) = last {
+                    assert!(r.header.sequence > prev);
+                }
+                last = Some(r.header.sequence);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+    // Let one health line go out, then stop the daemon as systemd does.
+    std::thread::sleep(Duration::from_millis(700));
+    let status = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let stopped = Instant::now();
+    let out = child.wait_with_output().unwrap();
+    let waited = stopped.elapsed();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("stop requested"), "{log}");
+    assert!(log.contains("health: fps in"), "{log}");
+    // Generous bound for a loaded CI machine; the unit gives 1 s (the daemon needs one tick
+    // plus one frame per stage).
+    assert!(waited < Duration::from_secs(5), "took {waited:?} to stop");
+    assert!(!socket.exists(), "the socket file is removed on exit");
+}
