@@ -111,8 +111,17 @@ fn import_bag_then_export_then_import_round_trips() {
     let out = brickseg().args(["capture", "import-bag", bag, "--out"]).arg(&first).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let folder = dir.path().join("frames");
-    let out = brickseg().args(["capture", "export"]).arg(&first).arg("--out").arg(&folder).output().unwrap();
+    let out = brickseg()
+        .args(["capture", "export", "--preview", "2"])
+        .arg(&first)
+        .arg("--out")
+        .arg(&folder)
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The preview strip: colour, depth view, mask, each 640x480 shrunk by 2.
+    let preview = image::open(folder.join("frame_000000_preview.jpg")).unwrap();
+    assert_eq!((preview.width(), preview.height()), (3 * 320, 240));
     for name in
         ["frame_000001_color.png", "frame_000001_depth.png", "frame_000001_depth_view.png", "capture.toml"]
     {

@@ -355,6 +355,63 @@ pub fn color_as_rgb(desc: &StreamDescription, frame: &Frame) -> Result<Vec<u8>> 
     }
 }
 
+/// Writes `<stem>_preview.jpg` into `dir`: colour, false-colour depth view and mask (brick
+/// white, mortar black, ignore grey; all grey without a mask) side by side, each scaled down
+/// by `shrink` (1 = full size), JPEG quality 85. For documentation and quick looks: the PNG
+/// files of [`export_frame`] are the lossless record.
+pub fn write_preview(
+    desc: &StreamDescription,
+    frame: &Frame,
+    dir: &Path,
+    stem: &str,
+    view: ViewRange,
+    shrink: u32,
+) -> Result<PathBuf> {
+    check_frame(desc, frame)?;
+    if shrink == 0 || shrink > 16 {
+        return Err(ImageIoError::BadArgument(format!("preview shrink {shrink} is not in 1..=16")));
+    }
+    let (cw, ch) = (desc.color.width, desc.color.height);
+    let (dw, dh) = (desc.depth.width, desc.depth.height);
+    let to_image = |w: u32, h: u32, rgb: Vec<u8>| {
+        image::RgbImage::from_raw(w, h, rgb).ok_or(ImageIoError::BufferSize {
+            what: "preview",
+            len: 0,
+            expected: (w * h * 3) as usize,
+        })
+    };
+    let color = to_image(cw, ch, color_as_rgb(desc, frame)?)?;
+    let depth = to_image(dw, dh, depth_view_rgb(&frame.depth, desc.depth_units_um, view))?;
+    let mask_rgb: Vec<u8> = match &frame.mask {
+        Some(m) => m
+            .iter()
+            .flat_map(|&v| {
+                let g = match v {
+                    MASK_BRICK => 255,
+                    MASK_MORTAR => 0,
+                    _ => 128,
+                };
+                [g, g, g]
+            })
+            .collect(),
+        None => vec![128; desc.color.pixels() * 3],
+    };
+    let mask = to_image(cw, ch, mask_rgb)?;
+    let (tw, th) = (cw.div_ceil(shrink), ch.div_ceil(shrink));
+    let mut strip = image::RgbImage::new(3 * tw, th);
+    for (k, img) in [color, depth, mask].into_iter().enumerate() {
+        let small = image::imageops::resize(&img, tw, th, image::imageops::FilterType::Triangle);
+        image::imageops::replace(&mut strip, &small, i64::from(k as u32 * tw), 0);
+    }
+    let path = dir.join(format!("{stem}_preview.jpg"));
+    let file = File::create(&path).map_err(|source| ImageIoError::Io { path: path.clone(), source })?;
+    let mut out = BufWriter::new(file);
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85)
+        .encode_image(&strip)
+        .map_err(|source| ImageIoError::Image { path: path.clone(), source })?;
+    Ok(path)
+}
+
 /// Writes `<stem>_color.png`, `<stem>_depth.png`, `<stem>_depth_view.png` (default
 /// [`ViewRange`]) and, if the frame has a mask, `<stem>_mask.png` into `dir` (which must exist);
 /// returns the paths written, in that order. See the module docs for the content of each.

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use brickseg::capture::bag::scan_bag;
 use brickseg::capture::images::{
-    ViewRange, export_frame_with_view, frame_stem, import_folder, write_folder_description,
+    ViewRange, export_frame_with_view, frame_stem, import_folder, write_folder_description, write_preview,
 };
 use brickseg::capture::{CaptureReader, CaptureWriter, Ending, IndexSource, IndexedReader, WriterOptions};
 use brickseg::frame::Frame;
@@ -42,6 +42,10 @@ pub struct ExportArgs {
     /// instead of each frame's 2nd..98th percentile.
     #[arg(long, value_parser = parse_range_mm)]
     pub depth_range_mm: Option<(f32, f32)>,
+    /// Also write `<stem>_preview.jpg`: colour, depth view and mask side by side, shrunk by
+    /// this factor (e.g. 2 for 424x240 panels).
+    #[arg(long, value_name = "SHRINK")]
+    pub preview: Option<u32>,
 }
 
 #[derive(Debug, Args)]
@@ -107,6 +111,10 @@ fn export(args: &ExportArgs) -> anyhow::Result<()> {
         let stem = frame_stem(i);
         export_frame_with_view(&desc, &frame, &args.out, &stem, view)
             .with_context(|| format!("exporting frame {i} to {}", args.out.display()))?;
+        if let Some(shrink) = args.preview {
+            write_preview(&desc, &frame, &args.out, &stem, view, shrink)
+                .with_context(|| format!("writing the preview of frame {i}"))?;
+        }
         written += 1;
     }
     let toml = write_folder_description(&desc, &args.out)?;
