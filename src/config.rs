@@ -32,9 +32,11 @@ pub enum ConfigError {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawSource {
-    /// "capture": replay a capture file. ("camera", the D435 over USB, arrives with the
-    /// frame-source adapter over the `uvc` crate.)
+    /// "capture": replay a capture file; "camera": the D435 over USB; "simulated": the
+    /// simulated D435 of the `uvc` crate (the whole USB path, without hardware).
     pub kind: String,
+    /// "camera": the serial of the camera to open (the first D435/D435i/D415 found if absent).
+    pub serial: Option<String>,
     /// The capture, relative to the config file's folder.
     pub path: Option<PathBuf>,
     /// "recorded" (at the recorded rate) or "fast".
@@ -184,6 +186,8 @@ fn default_telemetry() -> RawTelemetry {
 #[derive(Debug, Clone)]
 pub enum SourceConfig {
     Capture { path: PathBuf, replay: ReplayOptions },
+    Camera { serial: Option<String> },
+    Simulated,
 }
 
 /// The validated configuration.
@@ -255,14 +259,13 @@ impl Config {
                     replay: ReplayOptions { pacing, looping: raw.source.looping },
                 }
             }
-            "camera" => {
+            "camera" => SourceConfig::Camera { serial: raw.source.serial.clone() },
+            "simulated" => SourceConfig::Simulated,
+            other => {
                 return Err(invalid(
                     "source.kind",
-                    "the live camera is not wired into the daemon yet (the uvc crate streams; its frame-source adapter is the next step)".into(),
+                    format!("{other:?} is not \"capture\", \"camera\" or \"simulated\""),
                 ));
-            }
-            other => {
-                return Err(invalid("source.kind", format!("{other:?} is not \"capture\" or \"camera\"")));
             }
         };
         if !(1..=16).contains(&raw.pipeline.queue_capacity) {

@@ -61,7 +61,6 @@ fn bad_configs_name_the_key() {
     let edits = [
         ("threshold = 140.0", "threshold = 300.0", "fusion.threshold"),
         ("kind = \"capture\"", "kind = \"webcam\"", "source.kind"),
-        ("kind = \"capture\"", "kind = \"camera\"", "source.kind"),
         ("queue_capacity = 2", "queue_capacity = 0", "pipeline.queue_capacity"),
         ("speed = 1.0", "speed = -2.0", "source.speed"),
         ("kernel_size = 5", "kernel_size = 4", "postprocess"),
@@ -87,12 +86,14 @@ fn bad_configs_name_the_key() {
     }
 }
 
-#[test]
-fn results_reach_a_client_and_sigterm_stops_promptly() {
-    let dir = tempfile::tempdir().unwrap();
-    let socket = dir.path().join("results.sock");
-    let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
-    let mut child = brickseg().args(["run", "--config"]).arg(&config).stderr(Stdio::piped()).spawn().unwrap();
+/// Starts the daemon on `config`, reads `n` results from `socket`, stops it with SIGTERM and
+/// returns the results and the daemon's log.
+fn run_and_receive(
+    config: &Path,
+    socket: &Path,
+    n: usize,
+) -> (Vec<brickseg::output::protocol::ResultMessage>, String) {
+    let mut child = brickseg().args(["run", "--config"]).arg(config).stderr(Stdio::piped()).spawn().unwrap();
     let start = Instant::now();
     while !socket.exists() {
         if start.elapsed() > Duration::from_secs(30) {
@@ -102,26 +103,12 @@ fn results_reach_a_client_and_sigterm_stops_promptly() {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    let mut client = ResultClient::connect(&Endpoint::Unix(socket.clone()), 0).unwrap();
+    let mut client = ResultClient::connect(&Endpoint::Unix(socket.to_path_buf()), 0).unwrap();
     assert_eq!(client.next_message().unwrap(), Message::Hello { width: 848, height: 480 });
-    let mut last = None;
-    for _ in 0..3 {
+    let mut results = Vec::new();
+    while results.len() < n {
         match client.next_message().unwrap() {
-            Message::Result(r) => {
-                // No classifier is configured: the fail-safe says brick everywhere, flagged.
-                assert_ne!(r.header.flags & FLAG_DEGRADED, 0);
-                assert!(r.mask.iter().all(|&m| m == 1));
-                assert!(
-                    r.header.wall_distance_mm > 150.0 && r.header.wall_distance_mm < 220.0,
-                    "{}",
-                    r.header.wall_distance_mm
-                );
-                assert_eq!(r.header.intrinsics.width, 848);
-                if let Some(prev) = last {
-                    assert!(r.header.sequence > prev);
-                }
-                last = Some(r.header.sequence);
-            }
+            Message::Result(r) => results.push(*r),
             other => panic!("{other:?}"),
         }
     }
@@ -132,12 +119,66 @@ fn results_reach_a_client_and_sigterm_stops_promptly() {
     let stopped = Instant::now();
     let out = child.wait_with_output().unwrap();
     let waited = stopped.elapsed();
-    let log = String::from_utf8_lossy(&out.stderr);
+    let log = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(out.status.success(), "{log}");
     assert!(log.contains("stop requested"), "{log}");
     assert!(log.contains("health: fps in"), "{log}");
-    // Generous bound for a loaded CI machine; the unit gives 1 s (the daemon needs one tick
-    // plus one frame per stage).
+    // A liveness bound, generous for a loaded CI machine: the unit allows 3 s and the daemon
+    // needs one 50 ms tick plus one frame per stage.
     assert!(waited < Duration::from_secs(5), "took {waited:?} to stop");
     assert!(!socket.exists(), "the socket file is removed on exit");
+    (results, log)
+}
+
+#[test]
+fn no_camera_on_the_bus_is_a_clear_start_up_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "127.0.0.1:0", "");
+    let text =
+        std::fs::read_to_string(&config).unwrap().replacen("kind = \"capture\"", "kind = \"camera\"", 1);
+    std::fs::write(&config, text).unwrap();
+    // This machine has no D435 (CI has no USB at all): the config check says so and fails.
+    let out = brickseg().args(["run", "--check-config", "--config"]).arg(&config).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("no RealSense D435") || err.contains("libusb"), "{err}");
+}
+
+#[test]
+fn results_reach_a_client_and_sigterm_stops_promptly() {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("results.sock");
+    let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
+    let (results, _) = run_and_receive(&config, &socket, 3);
+    for pair in results.windows(2) {
+        assert!(pair[1].header.sequence > pair[0].header.sequence);
+    }
+    for r in &results {
+        // No classifier is configured: the fail-safe says brick everywhere, flagged.
+        assert_ne!(r.header.flags & FLAG_DEGRADED, 0);
+        assert!(r.mask.iter().all(|&m| m == 1));
+        assert!(
+            r.header.wall_distance_mm > 150.0 && r.header.wall_distance_mm < 220.0,
+            "{}",
+            r.header.wall_distance_mm
+        );
+        assert_eq!(r.header.intrinsics.width, 848);
+    }
+}
+
+#[test]
+fn the_simulated_camera_streams_through_the_daemon() {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("sim.sock");
+    let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
+    let text =
+        std::fs::read_to_string(&config).unwrap().replacen("kind = \"capture\"", "kind = \"simulated\"", 1);
+    std::fs::write(&config, text).unwrap();
+    let (results, log) = run_and_receive(&config, &socket, 3);
+    assert!(log.contains("Started(StreamProfile"), "{log}");
+    for r in &results {
+        // The simulated wall stands at 180 mm.
+        assert!((170.0..190.0).contains(&r.header.wall_distance_mm), "{}", r.header.wall_distance_mm);
+        assert_eq!(r.header.depth_units_um, 100.0);
+    }
 }

@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use brickseg::camera::{CameraOptions, CameraSource};
 use brickseg::capture::CaptureSource;
 use brickseg::config::{Config, SourceConfig};
 use brickseg::output::server::Server;
@@ -18,6 +19,8 @@ use brickseg::postprocess::stage::FuseStage;
 use brickseg::preprocess::stage::PreprocessStage;
 use brickseg::source::FrameSource;
 use clap::Args;
+use uvc::sim::{SimD435, SimOptions};
+use uvc::transport::rusb::Usb;
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -39,8 +42,7 @@ const TICK: Duration = Duration::from_millis(50);
 
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let config = Config::load(&args.config)?;
-    let SourceConfig::Capture { path, replay } = &config.source;
-    let source = CaptureSource::open(path, *replay).with_context(|| format!("opening {}", path.display()))?;
+    let (source, source_label) = open_source(&config.source)?;
     let desc = source.description().clone();
     let (width, height) = (desc.color.width as usize, desc.color.height as usize);
     let stages: Vec<Box<dyn Stage>> = vec![
@@ -56,7 +58,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         println!(
             "{}: OK (source {} {}x{}, {} stages, output {})",
             config.path.display(),
-            path.display(),
+            source_label,
             width,
             height,
             stages.len(),
@@ -77,7 +79,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let dropped = Arc::new(move || cell.get().map_or(0, |s| s.dropped()));
     let (sink, out_stats) =
         OutputSink::new(server.publisher(), &desc, config.threshold, config.low_confidence_band, dropped);
-    let mut pipeline = Pipeline::start(Box::new(source), stages, Box::new(sink), config.pipeline)?;
+    let mut pipeline = Pipeline::start(source, stages, Box::new(sink), config.pipeline)?;
     let stats = pipeline.stats().clone();
     let _ = stats_cell.set(stats.clone());
     tracing::info!(config = %config.path.display(), endpoint = %config.output.endpoint, "brickseg running");
@@ -118,6 +120,62 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     server.shutdown();
     result.context("the frame source failed")?;
     Ok(())
+}
+
+/// Opens the configured frame source; also returns a label for logs.
+fn open_source(source: &SourceConfig) -> anyhow::Result<(Box<dyn FrameSource>, String)> {
+    Ok(match source {
+        SourceConfig::Capture { path, replay } => {
+            let s =
+                CaptureSource::open(path, *replay).with_context(|| format!("opening {}", path.display()))?;
+            (Box::new(s), path.display().to_string())
+        }
+        SourceConfig::Simulated => {
+            let sim = SimD435::new(SimOptions { realtime: true, ..SimOptions::default() });
+            let transport = sim.open().context("opening the simulated D435")?;
+            let s =
+                CameraSource::open(Box::new(transport), Arc::new(sim.connector()), CameraOptions::default())?;
+            let label = format!(
+                "simulated {} serial {}",
+                s.description().device.model,
+                s.description().device.serial
+            );
+            (Box::new(s), label)
+        }
+        SourceConfig::Camera { serial } => {
+            let usb = Usb::new().context("initialising libusb")?;
+            let found = usb.list().context("listing USB devices")?;
+            anyhow::ensure!(!found.is_empty(), "no RealSense D435, D435i or D415 on the USB bus");
+            let mut last_err = None;
+            for info in &found {
+                let transport = usb.open(info).with_context(|| {
+                    format!("opening the {} on bus {} address {}", info.model, info.bus, info.address)
+                })?;
+                let connector =
+                    Arc::new(Usb::new().context("initialising libusb")?.connector(serial.clone()));
+                match CameraSource::open(Box::new(transport), connector, CameraOptions::default()) {
+                    Ok(s) if serial.as_ref().is_none_or(|want| *want == s.description().device.serial) => {
+                        let label = format!(
+                            "{} serial {}",
+                            s.description().device.model,
+                            s.description().device.serial
+                        );
+                        return Ok((Box::new(s), label));
+                    }
+                    Ok(s) => {
+                        last_err = Some(anyhow::anyhow!(
+                            "found serial {}, not the configured one",
+                            s.description().device.serial
+                        ))
+                    }
+                    Err(e) => last_err = Some(e.into()),
+                }
+            }
+            return Err(last_err
+                .unwrap_or_else(|| anyhow::anyhow!("no camera matched"))
+                .context("opening the camera"));
+        }
+    })
 }
 
 fn notify(state: &[sd_notify::NotifyState]) {

@@ -1,0 +1,202 @@
+//! The live camera as a [`FrameSource`]: a D435 opened through the `uvc` crate (over rusb, or
+//! the simulated D435), configured with brickseg's depth table (100 um units, clamps
+//! 100..246 mm, disparity shift 86), streaming Z16 depth and YUYV colour, paired by timestamp.
+//!
+//! The stream description comes from the camera itself: intrinsics and depth-to-colour
+//! extrinsics from its calibration tables (CRC-checked by `uvc`), serial and firmware from the
+//! hardware monitor, the depth table as read back after writing it. Reconnects, the watchdog
+//! and dropped transfers are `uvc`'s; they reach the logs through its health events.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use uvc::advanced::DepthConfig;
+use uvc::calib::{Distortion, Intrinsics as UvcIntrinsics};
+use uvc::descriptors::Link;
+use uvc::device::{Camera, HwmPipe};
+use uvc::stream::{Pairer, StreamKind, StreamOptions, StreamRequest, Streamer, VideoFrame};
+use uvc::{Connector, Transport};
+
+use crate::frame::{
+    CameraSettings, DepthTable, DeviceInfo, DistortionModel, Extrinsics, Frame, Intrinsics, PixelFormat,
+    StreamDescription, StreamInfo, UsbSpeed,
+};
+use crate::source::{FrameSource, SourceError};
+
+/// What to stream.
+#[derive(Debug, Clone)]
+pub struct CameraOptions {
+    pub width: u16,
+    pub height: u16,
+    pub fps: u32,
+    pub depth: DepthConfig,
+    /// How depth and colour timestamps may differ and still pair: half a frame period at 30 fps.
+    pub pair_tolerance_us: u32,
+    /// How long `next_frame` waits for a pair before reporting the camera as silent. The
+    /// `uvc` watchdog acts after 10 frame periods; this is longer, so it has had its chance.
+    pub frame_timeout: Duration,
+}
+
+impl Default for CameraOptions {
+    fn default() -> Self {
+        CameraOptions {
+            width: 848,
+            height: 480,
+            fps: 30,
+            depth: DepthConfig::default(),
+            pair_tolerance_us: 16_000,
+            frame_timeout: Duration::from_secs(2),
+        }
+    }
+}
+
+fn camera_err(what: &str, e: impl std::fmt::Display) -> SourceError {
+    SourceError::Camera(format!("{what}: {e}"))
+}
+
+fn intrinsics(i: &UvcIntrinsics) -> Intrinsics {
+    Intrinsics {
+        width: i.width,
+        height: i.height,
+        fx: i.fx,
+        fy: i.fy,
+        ppx: i.ppx,
+        ppy: i.ppy,
+        model: match i.model {
+            Distortion::BrownConrady => DistortionModel::BrownConrady,
+            Distortion::InverseBrownConrady => DistortionModel::InverseBrownConrady,
+        },
+        coeffs: i.coeffs,
+    }
+}
+
+/// A D435 streaming into the pipeline.
+pub struct CameraSource {
+    camera: Option<Camera>,
+    connector: Arc<dyn Connector>,
+    options: CameraOptions,
+    desc: StreamDescription,
+    streamer: Option<Streamer>,
+    pairer: Pairer,
+}
+
+impl CameraSource {
+    /// Opens and configures the camera behind `transport`; `connector` reopens it after a
+    /// disconnect (the same device, found again by serial).
+    pub fn open(
+        transport: Box<dyn Transport>,
+        connector: Arc<dyn Connector>,
+        options: CameraOptions,
+    ) -> Result<CameraSource, SourceError> {
+        let camera = Camera::open(transport, HwmPipe::Xu).map_err(|e| camera_err("opening the camera", e))?;
+        let info = camera.info().map_err(|e| camera_err("reading the camera's identity", e))?;
+        if info.link == Link::Usb2 && options.width == 848 {
+            return Err(SourceError::Camera(
+                "the camera is on a USB 2 link, which offers no 848x480 depth: plug it into a USB 3 port"
+                    .into(),
+            ));
+        }
+        let (coeffs, rgb) =
+            camera.calibration().map_err(|e| camera_err("reading the calibration tables", e))?;
+        let table = camera.configure(&options.depth).map_err(|e| camera_err("writing the depth table", e))?;
+        let (w, h) = (u32::from(options.width), u32::from(options.height));
+        let e = rgb.depth_to_color();
+        let desc = StreamDescription {
+            device: DeviceInfo {
+                model: info.model.to_string(),
+                serial: info.serial.clone(),
+                firmware: info.firmware.to_string(),
+                usb_speed: match info.link {
+                    Link::Usb3 => UsbSpeed::Super,
+                    Link::Usb2 => UsbSpeed::High,
+                },
+            },
+            depth: StreamInfo { width: w, height: h, format: PixelFormat::Z16, fps: options.fps },
+            color: StreamInfo { width: w, height: h, format: PixelFormat::Yuyv, fps: options.fps },
+            depth_units_um: table.depth_units as f32,
+            depth_intrinsics: intrinsics(&coeffs.depth_intrinsics(w, h)),
+            color_intrinsics: intrinsics(&rgb.color_intrinsics(w, h)),
+            depth_to_color: Extrinsics { rotation: e.rotation, translation: e.translation },
+            baseline_mm: coeffs.baseline_mm.abs(),
+            settings: CameraSettings {
+                preset: options.depth.preset.map_or_else(|| "unchanged".to_string(), |p| format!("{p:?}")),
+                depth_table: DepthTable {
+                    depth_units_um: table.depth_units,
+                    depth_clamp_min: table.depth_clamp_min,
+                    depth_clamp_max: table.depth_clamp_max,
+                    disparity_shift: table.disparity_shift.max(0) as u32,
+                },
+                laser_power_mw: None,
+            },
+            provenance: vec![("source".into(), format!("live {} over {:?}", info.model, info.hwm_route))],
+        };
+        desc.validate().map_err(|e| camera_err("the camera's stream description", e))?;
+        let pairer = Pairer::new(options.pair_tolerance_us);
+        Ok(CameraSource { camera: Some(camera), connector, options, desc, streamer: None, pairer })
+    }
+
+    fn fill(&self, depth: &VideoFrame, color: &VideoFrame, frame: &mut Frame) {
+        frame.counter = u64::from(depth.metadata.frame_counter.unwrap_or(0));
+        frame.device_timestamp_us = u64::from(depth.pts_us);
+        frame.host_timestamp_us = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
+        frame.depth.clear();
+        frame.depth.extend(depth.data.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])));
+        frame.color.clear();
+        frame.color.extend_from_slice(&color.data);
+        frame.mask = None;
+    }
+}
+
+impl FrameSource for CameraSource {
+    fn description(&self) -> &StreamDescription {
+        &self.desc
+    }
+
+    fn start(&mut self) -> Result<(), SourceError> {
+        let camera =
+            self.camera.take().ok_or_else(|| SourceError::Camera("the camera was already started".into()))?;
+        let requests = [StreamKind::Depth, StreamKind::Color].map(|kind| StreamRequest {
+            kind,
+            width: self.options.width,
+            height: self.options.height,
+            fps: self.options.fps,
+        });
+        let streamer = Streamer::start(
+            camera,
+            self.connector.clone(),
+            requests.to_vec(),
+            Some(self.options.depth.clone()),
+            StreamOptions::default(),
+        )
+        .map_err(|e| camera_err("starting the streams", e))?;
+        self.streamer = Some(streamer);
+        Ok(())
+    }
+
+    fn next_frame(&mut self, frame: &mut Frame) -> Result<bool, SourceError> {
+        let deadline = std::time::Instant::now() + self.options.frame_timeout;
+        loop {
+            let streamer = self.streamer.as_ref().ok_or(SourceError::NotStarted)?;
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            let Ok(video) = streamer.frames.recv_timeout(left) else {
+                return Err(SourceError::Camera(format!(
+                    "no depth/colour pair for {:?} (the camera's watchdog and reconnects are in the log)",
+                    self.options.frame_timeout
+                )));
+            };
+            if let Some((depth, color)) = self.pairer.push(video) {
+                self.fill(&depth, &color, frame);
+                return Ok(true);
+            }
+        }
+    }
+
+    fn stop(&mut self) -> Result<(), SourceError> {
+        match self.streamer.take() {
+            Some(s) => s.stop().map_err(|e| camera_err("stopping the streams", e)),
+            None => Ok(()),
+        }
+    }
+}
