@@ -167,7 +167,7 @@ impl FrameSource for CameraSource {
             camera,
             self.connector.clone(),
             requests.to_vec(),
-            Some(self.options.depth.clone()),
+            Some(self.options.depth),
             StreamOptions::default(),
         )
         .map_err(|e| camera_err("starting the streams", e))?;
