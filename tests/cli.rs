@@ -160,3 +160,30 @@ fn import_bag_then_export_then_import_round_trips() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn camera_commands_on_the_simulated_d435() {
+    let out = brickseg().args(["devices", "--simulated"]).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("serial         012345678901") && text.contains("advanced mode  on"), "{text}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("usb.txt");
+    let out =
+        brickseg().args(["camera", "configure", "--simulated", "--usb-trace"]).arg(&trace).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("units 100 um, clamp 1000..2460, disparity shift 86"), "{text}");
+    let trace = std::fs::read_to_string(&trace).unwrap();
+    assert!(trace.contains("GET_DESCRIPTOR device -> ok 18: 12 01"), "{trace}");
+
+    let capture = dir.path().join("live.bsc");
+    let out =
+        brickseg().args(["record", "--simulated", "--frames", "4", "--out"]).arg(&capture).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r = brickseg::capture::IndexedReader::open(&capture).unwrap();
+    assert_eq!(r.len(), 4);
+    assert_eq!(r.description().settings.depth_table.disparity_shift, 86);
+    assert_eq!(r.description().device.serial, "012345678901");
+}

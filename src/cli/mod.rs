@@ -1,6 +1,7 @@
 //! Command-line interface: `brickseg <command>`. Each command group lives in its own file with
 //! its clap `Args` and a `run` function; this file only lists them.
 
+mod camera;
 mod capture;
 mod client;
 mod postprocess;
@@ -23,6 +24,13 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// List the connected camera: model, serial, firmware, USB link, advanced mode, depth table.
+    Devices(camera::DevicesArgs),
+    /// Configure the camera.
+    #[command(subcommand)]
+    Camera(camera::CameraCommand),
+    /// Record live frames from the camera into a capture file.
+    Record(camera::RecordArgs),
     /// Inspect, export and import capture files.
     #[command(subcommand)]
     Capture(capture::CaptureCommand),
@@ -43,6 +51,9 @@ pub enum Command {
 /// Runs one parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Devices(args) => camera::devices(&args),
+        Command::Camera(camera::CameraCommand::Configure(args)) => camera::configure(&args),
+        Command::Record(args) => camera::record(&args),
         Command::Capture(cmd) => capture::run(&cmd),
         Command::Client(args) => client::run(&args),
         Command::Run(args) => run::run(&args),

@@ -9,7 +9,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use brickseg::camera::{CameraOptions, CameraSource};
 use brickseg::capture::CaptureSource;
 use brickseg::config::{Config, SourceConfig};
 use brickseg::output::server::Server;
@@ -19,8 +18,6 @@ use brickseg::postprocess::stage::FuseStage;
 use brickseg::preprocess::stage::PreprocessStage;
 use brickseg::source::FrameSource;
 use clap::Args;
-use uvc::sim::{SimD435, SimOptions};
-use uvc::transport::rusb::Usb;
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -130,50 +127,17 @@ fn open_source(source: &SourceConfig) -> anyhow::Result<(Box<dyn FrameSource>, S
                 CaptureSource::open(path, *replay).with_context(|| format!("opening {}", path.display()))?;
             (Box::new(s), path.display().to_string())
         }
-        SourceConfig::Simulated => {
-            let sim = SimD435::new(SimOptions { realtime: true, ..SimOptions::default() });
-            let transport = sim.open().context("opening the simulated D435")?;
-            let s =
-                CameraSource::open(Box::new(transport), Arc::new(sim.connector()), CameraOptions::default())?;
-            let label = format!(
-                "simulated {} serial {}",
-                s.description().device.model,
-                s.description().device.serial
-            );
+        SourceConfig::Simulated | SourceConfig::Camera { .. } => {
+            let select = super::camera::CameraSelect {
+                simulated: matches!(source, SourceConfig::Simulated),
+                serial: match source {
+                    SourceConfig::Camera { serial } => serial.clone(),
+                    _ => None,
+                },
+                usb_trace: None,
+            };
+            let (s, label) = super::camera::open_source(&select)?;
             (Box::new(s), label)
-        }
-        SourceConfig::Camera { serial } => {
-            let usb = Usb::new().context("initialising libusb")?;
-            let found = usb.list().context("listing USB devices")?;
-            anyhow::ensure!(!found.is_empty(), "no RealSense D435, D435i or D415 on the USB bus");
-            let mut last_err = None;
-            for info in &found {
-                let transport = usb.open(info).with_context(|| {
-                    format!("opening the {} on bus {} address {}", info.model, info.bus, info.address)
-                })?;
-                let connector =
-                    Arc::new(Usb::new().context("initialising libusb")?.connector(serial.clone()));
-                match CameraSource::open(Box::new(transport), connector, CameraOptions::default()) {
-                    Ok(s) if serial.as_ref().is_none_or(|want| *want == s.description().device.serial) => {
-                        let label = format!(
-                            "{} serial {}",
-                            s.description().device.model,
-                            s.description().device.serial
-                        );
-                        return Ok((Box::new(s), label));
-                    }
-                    Ok(s) => {
-                        last_err = Some(anyhow::anyhow!(
-                            "found serial {}, not the configured one",
-                            s.description().device.serial
-                        ))
-                    }
-                    Err(e) => last_err = Some(e.into()),
-                }
-            }
-            return Err(last_err
-                .unwrap_or_else(|| anyhow::anyhow!("no camera matched"))
-                .context("opening the camera"));
         }
     })
 }
