@@ -182,3 +182,27 @@ fn the_simulated_camera_streams_through_the_daemon() {
         assert_eq!(r.header.depth_units_um, 100.0);
     }
 }
+
+#[test]
+fn json_logs_are_one_object_a_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "127.0.0.1:0", "");
+    let text =
+        std::fs::read_to_string(&config).unwrap().replacen("pacing = \"recorded\"", "pacing = \"fast\"", 1);
+    std::fs::write(&config, text).unwrap();
+    let out = brickseg()
+        .args(["--log-format", "json", "run", "--frames", "4", "--config"])
+        .arg(&config)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    let lines: Vec<&str> = log.lines().collect();
+    assert!(lines.iter().any(|l| l.contains("health: fps in")), "{log}");
+    for line in lines {
+        assert!(
+            line.starts_with('{') && line.ends_with('}') && line.contains("\"level\""),
+            "not a JSON log line: {line}"
+        );
+    }
+}

@@ -84,7 +84,7 @@ impl Codec {
 /// the start of the file; `frame` is the 0-based position of the record in the file.
 #[derive(Debug, Error)]
 pub enum CaptureError {
-    #[error("I/O error at byte {offset}: {source}")]
+    #[error("I/O error at byte {offset}")]
     Io {
         offset: u64,
         #[source]

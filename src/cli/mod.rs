@@ -18,8 +18,20 @@ pub struct Cli {
     /// Log filter (tracing's EnvFilter syntax), e.g. "info" or "brickseg=debug".
     #[arg(long, global = true, default_value = "info", env = "BRICKSEG_LOG")]
     pub log: String,
+    /// Log format: text, json (one JSON object a line), journald, or auto (the journal when
+    /// systemd runs brickseg, text otherwise).
+    #[arg(long, global = true, value_enum, default_value = "auto", env = "BRICKSEG_LOG_FORMAT")]
+    pub log_format: LogFormat,
     #[command(subcommand)]
     pub command: Command,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    Auto,
+    Text,
+    Json,
+    Journald,
 }
 
 #[derive(Debug, Subcommand)]

@@ -15,7 +15,7 @@ use super::server::Endpoint;
 /// Why receiving failed.
 #[derive(Debug, Error)]
 pub enum ClientError {
-    #[error("connection: {0}")]
+    #[error("connection")]
     Io(#[from] io::Error),
     #[error("the server sent a bad message: {0}")]
     Protocol(#[from] ProtocolError),
