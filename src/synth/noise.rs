@@ -48,13 +48,15 @@ pub fn derive(seed: u64, label: &str) -> u64 {
 /// The top 53 bits of a hash as a uniform number in [0, 1).
 #[inline]
 pub fn unit(h: u64) -> f64 {
-    (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    // Through i64: the value is < 2^53 either way (exact), and the signed conversion is one
+    // instruction on x86-64 where the unsigned one is a branchy sequence.
+    ((h >> 11) as i64) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
 /// Byte `k` (0..8) of a hash as a uniform number in [0, 1] (steps of 1/255).
 #[inline]
 pub fn byte(h: u64, k: u32) -> f64 {
-    ((h >> (8 * k)) & 0xff) as f64 * (1.0 / 255.0)
+    (((h >> (8 * k)) & 0xff) as i64) as f64 * (1.0 / 255.0)
 }
 
 /// Byte `k` of a hash as a uniform number in [-1, 1].

@@ -109,6 +109,11 @@ pub struct Wall {
     joint: f64,
     jitter: f64,
     pitch: f64,
+    inv_pitch: f64,
+    /// Course periods (stretchers, headers, stretcher + header) and their reciprocals.
+    period_s: (f64, f64),
+    period_h: (f64, f64),
+    period_sh: (f64, f64),
     recess: (f64, f64),
     proud: f64,
     skew: f64,
@@ -147,6 +152,13 @@ impl Wall {
             joint,
             jitter: sc.joint_jitter_mm,
             pitch: BRICK_HEIGHT_MM + joint,
+            inv_pitch: 1.0 / (BRICK_HEIGHT_MM + joint),
+            period_s: (STRETCHER_MM + joint, 1.0 / (STRETCHER_MM + joint)),
+            period_h: (HEADER_MM + joint, 1.0 / (HEADER_MM + joint)),
+            period_sh: (
+                STRETCHER_MM + HEADER_MM + 2.0 * joint,
+                1.0 / (STRETCHER_MM + HEADER_MM + 2.0 * joint),
+            ),
             recess: sc.recess_mm,
             proud: sc.proud_mm,
             skew: super::detmath::rad(sc.skew_deg),
@@ -234,7 +246,7 @@ impl Wall {
     /// Course index of a y coordinate (slots include half of each bed joint).
     #[inline]
     fn course_of(&self, y: f64) -> i64 {
-        floor_i((y + self.joint / 2.0) / self.pitch)
+        floor_i((y + self.joint / 2.0) * self.inv_pitch)
     }
 
     /// The slot of `x` in `course`: (brick index in the course, nominal start x, length).
@@ -242,9 +254,13 @@ impl Wall {
     fn slot(&self, course: i64, x: f64) -> (i64, f64, f64, bool) {
         let (units, shift) = self.course_layout(course);
         let j = self.joint;
-        let period: f64 = units.iter().map(|u| u + j).sum();
+        let (period, inv_period) = if units.len() == 1 {
+            if units[0] == STRETCHER_MM { self.period_s } else { self.period_h }
+        } else {
+            self.period_sh
+        };
         let xs = x - shift + j / 2.0;
-        let m = floor_i(xs / period) as f64;
+        let m = floor_i(xs * inv_period) as f64;
         let mut r = xs - m * period;
         let mut c = 0.0;
         let n = units.len();
@@ -328,8 +344,8 @@ impl Wall {
         }
         let mut chip = 0.0;
         if d < CHIP_BAND_MM && b.chip_thr < 1.0 {
-            let c = fbm2(self.s_chip, x * (1.0 / 3.2), y * (1.0 / 3.2), 2);
-            chip = ((c - b.chip_thr) * 6.0).clamp(0.0, 1.0);
+            let c = value2(self.s_chip, x * (1.0 / 2.6), y * (1.0 / 2.6));
+            chip = ((c - b.chip_thr) * 5.0).clamp(0.0, 1.0);
             if chip > 0.0 {
                 let w = 1.0 - d / CHIP_BAND_MM;
                 z += chip * b.chip_depth * w * w.sqrt();
@@ -384,7 +400,14 @@ impl Wall {
     }
 
     /// The coarse surface at (x, y): what the ray caster and the ground truth use.
+    #[inline]
     pub fn surface(&self, x: f64, y: f64) -> Surf {
+        self.surface_impl(x, y, false)
+    }
+
+    /// [`Wall::surface`], optionally always measuring the distance to the neighbouring bricks
+    /// (the plain reference of the skip below, for tests).
+    fn surface_impl(&self, x: f64, y: f64, always_neighbours: bool) -> Surf {
         let course = self.course_of(y);
         let (idx, start, len, header) = self.slot(course, x);
         let b = self.brick_cached(course, idx, start, len, header);
@@ -395,7 +418,16 @@ impl Wall {
             return brick;
         }
         let mut e = b.outside_distance(x, y);
-        if e > 0.0 {
+        // Two neighbouring footprints are at least `sep` apart (joint minus both jitters minus
+        // what skew can swing a corner), so a neighbour is at least `sep - e` away: when that cannot beat
+        // `e`, or (raked joints) neither distance can reach the 1.2 mm fillet, skip the lookups.
+        let reach = (0.5 * (STRETCHER_MM + BRICK_HEIGHT_MM) + 4.0) * self.skew;
+        let sep = self.joint - 2.0 * self.jitter - 2.0 * reach - 0.1;
+        let skip = match self.profile {
+            JointProfile::Concave => sep - e >= e,
+            JointProfile::Raked => sep - e >= e || (e >= 1.2 && sep - e >= 1.2),
+        };
+        if e > 0.0 && (always_neighbours || !skip) {
             // In a joint: the nearest brick may be the neighbour across it. Bricks never leave
             // their slots (jitter + skew < half a joint), so only distances need the neighbours.
             let j2 = self.joint / 2.0;
@@ -597,6 +629,22 @@ mod tests {
                     assert_eq!(a.z.to_bits(), b.z.to_bits(), "{name} at {x} {y}");
                     assert_eq!(a.is_brick, b.is_brick);
                     assert_eq!(a.brick.key, b.brick.key);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn skipping_neighbours_changes_nothing() {
+        for name in super::super::SCENARIOS {
+            let w = wall(name);
+            for i in 0..400 {
+                for j in 0..200 {
+                    let (x, y) = (-300.0 + i as f64 * 1.37, -150.0 + j as f64 * 0.91);
+                    let fast = w.surface_impl(x, y, false);
+                    let full = w.surface_impl(x, y, true);
+                    assert_eq!(fast.z.to_bits(), full.z.to_bits(), "{name} at {x} {y}");
+                    assert_eq!(fast.e_out.to_bits(), full.e_out.to_bits(), "{name} at {x} {y}");
                 }
             }
         }
