@@ -17,7 +17,7 @@
 //! "Brick visible face 54 x 228 mm") is 228 x 54 mm, and a header is 102.5 mm wide (the brief).
 //! Every brick's edges are jittered independently so joints vary around their nominal width.
 
-use super::noise::{byte, fbm2, floor_i, hash2, mix, sbyte, value2};
+use super::noise::{byte, floor_i, hash2, mix, sbyte, value2};
 use super::{Bond, JointProfile, Scenario};
 
 /// Stretcher face length, from the paper (228 x 54 mm visible face).
