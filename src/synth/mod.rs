@@ -29,6 +29,10 @@
 //! with IEEE `+ - * / sqrt` ([`detmath`] replaces libm), hashes instead of stateful generators
 //! ([`noise`]), and rows are split across threads without any cross-row reduction, so the
 //! thread count cannot change a bit (tested). Rendering frame k never depends on earlier frames.
+//!
+//! Cost: about 2.4 G instructions per frame pair (valgrind/callgrind, red-clean), i.e. roughly
+//! 0.4 s on one core and half that on two; `cargo bench --bench synth` prints the figures.
+//! Most of it is the ray casts (two per pixel pair, ~4-5 surface probes each).
 
 pub mod camera;
 mod depth;
