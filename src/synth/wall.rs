@@ -463,16 +463,21 @@ impl Wall {
     /// and the surface there.
     ///
     /// Marches in z from [`Wall::z_top`]. The step is 0.9 x the current gap to the surface
-    /// below (`h(x, y) - z`), at least 0.05 mm and at most 6 mm. That cannot step through
-    /// the surface on the smooth parts (faces tilt and undulate far less than 10 %), and at a
-    /// brick's side the ray lands inside the footprint, which counts as a hit (a brick is a
-    /// column), so the bracket then holds the side wall. The bracket is bisected down to
+    /// below (`h(x, y) - z`), at least 0.05 mm, at most 6 mm and at most 0.5 mm sideways.
+    /// That cannot step through the surface on the smooth parts (faces tilt and undulate far
+    /// less than 10 %); at a brick's side the ray lands inside the footprint, which counts as
+    /// a hit (a brick is a column), so the bracket then holds the side wall; and no corner or
+    /// chip is narrow enough to be clipped whole within one step. The bracket is bisected down to
     /// 0.06 mm and finished with a secant step on the gap (exact on a plane).
     pub fn cast(&self, o: [f64; 3], d: [f64; 3]) -> ([f64; 3], Surf) {
         let inv = 1.0 / d[2];
         let sx = d[0] * inv;
         let sy = d[1] * inv;
         let at = |z: f64| [o[0] + sx * (z - o[2]), o[1] + sy * (z - o[2]), z];
+        // At most 0.5 mm sideways per step: the smallest feature a ray can clip whole (the
+        // rounded corner of a brick, a chip) is wider than that.
+        let lateral = (sx * sx + sy * sy).sqrt();
+        let max_step = (0.5 / lateral.max(1e-9)).min(6.0);
         let probe = |z: f64| {
             let p = at(z);
             let s = self.surface(p[0], p[1]);
@@ -487,7 +492,7 @@ impl Wall {
         let mut z1;
         let (mut g1, mut s1);
         loop {
-            z1 = z0 + (-0.9 * g0).clamp(0.05, 6.0);
+            z1 = z0 + (-0.9 * g0).clamp(0.05, max_step);
             if z1 >= self.z_bottom {
                 let p = at(self.z_bottom);
                 return (p, self.surface(p[0], p[1]));
