@@ -6,5 +6,8 @@
 
 pub mod capture;
 pub mod frame;
+pub mod output;
+pub mod pipeline;
+pub mod postprocess;
 pub mod source;
 pub mod synth;

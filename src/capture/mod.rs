@@ -5,7 +5,9 @@
 //! random access through the footer index, rebuilt by scanning when the writer never
 //! finished. [`replay`] turns a capture into a [`crate::source::FrameSource`].
 
+pub mod bag;
 pub mod format;
+pub mod images;
 pub mod reader;
 pub mod replay;
 pub mod writer;

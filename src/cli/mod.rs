@@ -2,6 +2,9 @@
 //! its clap `Args` and a `run` function; this file only lists them.
 
 mod capture;
+mod client;
+mod postprocess;
+mod synth;
 
 use clap::{Parser, Subcommand};
 
@@ -21,11 +24,23 @@ pub enum Command {
     /// Inspect, export and import capture files.
     #[command(subcommand)]
     Capture(capture::CaptureCommand),
+    /// Connect to a running brickseg and print (and optionally record) the results it sends.
+    Client(client::ClientArgs),
+    /// Generate a synthetic D435 brick-wall session (colour, depth, ground truth) as a capture.
+    Synth(synth::SynthArgs),
+    /// Post-process one mask PNG: closing, island removal, hole filling (paper step 4).
+    Postprocess(postprocess::PostprocessArgs),
+    /// Fuse several mask PNGs with softmax or explicit weights and a threshold (paper step 5).
+    Fuse(postprocess::FuseArgs),
 }
 
 /// Runs one parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match &cli.command {
-        Command::Capture(cmd) => capture::run(cmd),
+    match cli.command {
+        Command::Capture(cmd) => capture::run(&cmd),
+        Command::Client(args) => client::run(&args),
+        Command::Synth(args) => synth::run(&args),
+        Command::Postprocess(args) => postprocess::run_postprocess(args),
+        Command::Fuse(args) => postprocess::run_fuse(args),
     }
 }
