@@ -1,9 +1,12 @@
 //! Render time of synthetic frames (`brickseg::synth`), per scenario, median of a few frames.
+//!
 //! Baseline in the same run: the plain single-threaded path (`set_threads(1)`) on the same
-//! frames, so the figure of the threaded path is read against it.
-//! Run: `cargo bench --bench synth` (env SYNTH_BENCH_FRAMES, default 5).
+//! frames; the threaded path is read against it. On a shared machine the wall time includes
+//! waiting for a core, so the single-threaded path also reports its thread CPU time
+//! (`CLOCK_THREAD_CPUTIME_ID`), the "one idle core" figure.
+//! Run: `cargo bench --bench synth [scenario]` (env SYNTH_BENCH_FRAMES, default 5).
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use brickseg::frame::Frame;
 use brickseg::synth::{Generator, SCENARIOS, Scenario};
@@ -13,37 +16,52 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn time_frames(g: &mut Generator, frames: u32) -> f64 {
+/// CPU time of the calling thread.
+fn thread_cpu() -> Duration {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is always available
+    // on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+/// Medians (wall ms, thread CPU ms) of rendering frames 1..=frames after a warm-up frame.
+fn time_frames(g: &mut Generator, frames: u32) -> (f64, f64) {
     let mut f = Frame::default();
     g.render(0, &mut f); // warm-up: buffers grow to size
-    let mut t = Vec::new();
-    for k in 1..=frames {
-        let s = Instant::now();
+    let (mut wall, mut cpu) = (Vec::new(), Vec::new());
+    for k in 1..=frames.max(1) {
+        let (s, c) = (Instant::now(), thread_cpu());
         g.render(k, &mut f);
-        t.push(s.elapsed().as_secs_f64());
+        cpu.push((thread_cpu() - c).as_secs_f64() * 1e3);
+        wall.push(s.elapsed().as_secs_f64() * 1e3);
     }
     std::hint::black_box(&f);
-    median(t)
+    (median(wall), median(cpu))
 }
 
 fn main() {
     let frames: u32 = std::env::var("SYNTH_BENCH_FRAMES").ok().and_then(|s| s.parse().ok()).unwrap_or(5);
-    let only = std::env::args().nth(1).filter(|a| !a.starts_with('-'));
+    let only = std::env::args().skip(1).find(|a| !a.starts_with('-'));
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     println!(
         "synth render, 848x480 depth + colour + mask, median of {frames} frames, {threads} threads available"
     );
-    println!("{:<14} {:>14} {:>14} {:>8}", "scenario", "1 thread ms", "threaded ms", "speed-up");
+    println!(
+        "{:<14} {:>16} {:>16} {:>16} {:>8}",
+        "scenario", "1 thread wall ms", "1 thread cpu ms", "threaded wall ms", "speed-up"
+    );
     for name in SCENARIOS {
         if only.as_deref().is_some_and(|o| o != *name) {
             continue;
         }
-        let sc = Scenario::by_name(name).unwrap();
+        let sc = Scenario::by_name(name).expect("built-in scenario");
         let mut g = Generator::new(&sc, 1);
         g.set_threads(1);
-        let base = time_frames(&mut g, frames);
+        let (base, cpu) = time_frames(&mut g, frames);
         g.set_threads(threads);
-        let fast = time_frames(&mut g, frames);
-        println!("{:<14} {:>14.1} {:>14.1} {:>8.2}", name, base * 1e3, fast * 1e3, base / fast);
+        let (fast, _) = time_frames(&mut g, frames);
+        println!("{:<14} {:>16.1} {:>16.1} {:>16.1} {:>8.2}", name, base, cpu, fast, base / fast);
     }
 }

@@ -103,6 +103,25 @@ pub fn value2(seed: u64, x: f64, y: f64) -> f64 {
     a + (b - a) * ty
 }
 
+/// [`value2`] with its gradient: (value, d/dx, d/dy), exact (the smoothstep weight has the
+/// derivative 6t(1-t)). Used for shading normals of the fine relief without extra samples.
+#[inline]
+pub fn value2_d(seed: u64, x: f64, y: f64) -> (f64, f64, f64) {
+    let xi = floor_i(x);
+    let yi = floor_i(y);
+    let (fx, fy) = (x - xi as f64, y - yi as f64);
+    let (tx, ty) = (smooth(fx), smooth(fy));
+    let (dtx, dty) = (6.0 * fx * (1.0 - fx), 6.0 * fy * (1.0 - fy));
+    let v00 = unit(hash2(seed, xi, yi));
+    let v10 = unit(hash2(seed, xi + 1, yi));
+    let v01 = unit(hash2(seed, xi, yi + 1));
+    let v11 = unit(hash2(seed, xi + 1, yi + 1));
+    let a = v00 + (v10 - v00) * tx;
+    let b = v01 + (v11 - v01) * tx;
+    let dx = ((v10 - v00) * (1.0 - ty) + (v11 - v01) * ty) * dtx;
+    (a + (b - a) * ty, dx, (b - a) * dty)
+}
+
 /// 1-D value noise in [0, 1].
 pub fn value1(seed: u64, t: f64) -> f64 {
     let ti = floor_i(t);
@@ -151,6 +170,30 @@ pub fn spots(seed: u64, x: f64, y: f64, cell: f64, prob: f64, r_frac: f64) -> f6
     smoothstep(r, 0.6 * r, d)
 }
 
+/// [`spots`] with its gradient: (coverage, d/dx, d/dy).
+#[inline]
+pub fn spots_d(seed: u64, x: f64, y: f64, cell: f64, prob: f64, r_frac: f64) -> (f64, f64, f64) {
+    let (gx, gy) = (x / cell, y / cell);
+    let (cx, cy) = (floor_i(gx), floor_i(gy));
+    let h = hash2(seed, cx, cy);
+    if byte(h, 0) >= prob {
+        return (0.0, 0.0, 0.0);
+    }
+    let r = r_frac.min(0.45) * (0.4 + 0.6 * byte(h, 1));
+    let px = cx as f64 + r + (1.0 - 2.0 * r) * byte(h, 2);
+    let py = cy as f64 + r + (1.0 - 2.0 * r) * byte(h, 3);
+    let (dx, dy) = (gx - px, gy - py);
+    let d = (dx * dx + dy * dy).sqrt();
+    let v = smoothstep(r, 0.6 * r, d);
+    // d/dd of smoothstep(r, 0.6 r, d) = 6 t (1 - t) / (0.6 r - r), t = (d - r) / (0.6 r - r).
+    let t = ((d - r) / (-0.4 * r)).clamp(0.0, 1.0);
+    if t <= 0.0 || t >= 1.0 || d <= 0.0 {
+        return (v, 0.0, 0.0);
+    }
+    let dv_dd = 6.0 * t * (1.0 - t) / (-0.4 * r);
+    (v, dv_dd * dx / d / cell, dv_dd * dy / d / cell)
+}
+
 /// `smoothstep(e0, e1, x)`: 0 below e0, 1 above e1, Hermite in between.
 #[inline]
 pub fn smoothstep(e0: f64, e1: f64, x: f64) -> f64 {
@@ -172,6 +215,34 @@ mod tests {
         }
         let f = fbm2(3, 12.5, -4.25, 4);
         assert!((0.0..=1.0).contains(&f));
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn value2_d_matches_value2_and_its_differences(x in -50.0f64..50.0, y in -50.0f64..50.0) {
+            let (v, dx, dy) = value2_d(9, x, y);
+            proptest::prop_assert_eq!(v.to_bits(), value2(9, x, y).to_bits());
+            let h = 1e-6;
+            let fdx = (value2(9, x + h, y) - value2(9, x - h, y)) / (2.0 * h);
+            let fdy = (value2(9, x, y + h) - value2(9, x, y - h)) / (2.0 * h);
+            // Central differences straddling a lattice line see a kink-free join (the
+            // derivative is 0 there on both sides), so the tolerance can be tight.
+            proptest::prop_assert!((dx - fdx).abs() < 1e-4 && (dy - fdy).abs() < 1e-4,
+                "{} {} vs {} {}", dx, dy, fdx, fdy);
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn spots_d_matches_spots_and_its_differences(x in -20.0f64..20.0, y in -20.0f64..20.0) {
+            let (v, dx, dy) = spots_d(4, x, y, 3.0, 0.6, 0.3);
+            proptest::prop_assert_eq!(v.to_bits(), spots(4, x, y, 3.0, 0.6, 0.3).to_bits());
+            let h = 1e-6;
+            let fdx = (spots(4, x + h, y, 3.0, 0.6, 0.3) - spots(4, x - h, y, 3.0, 0.6, 0.3)) / (2.0 * h);
+            let fdy = (spots(4, x, y + h, 3.0, 0.6, 0.3) - spots(4, x, y - h, 3.0, 0.6, 0.3)) / (2.0 * h);
+            proptest::prop_assert!((dx - fdx).abs() < 1e-3 && (dy - fdy).abs() < 1e-3,
+                "{} {} vs {} {}", dx, dy, fdx, fdy);
+        }
     }
 
     #[test]

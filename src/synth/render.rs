@@ -199,7 +199,8 @@ pub(crate) fn render_color(ctx: &ColorContext, scratch: &mut ColorScratch, rgb: 
             let [xn, yn] = ctx.rays[v * w + u];
             let d = apply(&r_wc, [xn, yn, 1.0]);
             let (p, coarse) = wall.cast(o_c, d);
-            let fine_z = coarse.z + wall.fine_delta(p[0], p[1], &coarse);
+            let (fine_dz, fgx, fgy) = wall.fine_relief(p[0], p[1], &coarse);
+            let fine_z = coarse.z + fine_dz;
             // A hit well below the brick's top surface is on its side wall.
             let side = coarse.is_brick && p[2] > coarse.z + 0.3;
             let n = if side {
@@ -210,10 +211,13 @@ pub(crate) fn render_color(ctx: &ColorContext, scratch: &mut ColorScratch, rgb: 
                 // Back to wall axes (inverse of Brick::local).
                 [b.cos * nlx - b.sin * nly, b.sin * nlx + b.cos * nly, -0.15]
             } else {
+                // Coarse slope by forward differences over 0.15 mm (half a pixel at 180 mm), fine
+                // relief slope analytic.
                 let eps = 0.15;
-                let gx = ((wall.fine_height(p[0] + eps, p[1]) - fine_z) / eps).clamp(-4.0, 4.0);
-                let gy = ((wall.fine_height(p[0], p[1] + eps) - fine_z) / eps).clamp(-4.0, 4.0);
-                [gx, gy, -1.0]
+                let h0 = wall.coarse_near(&coarse, p[0], p[1]);
+                let cgx = (wall.coarse_near(&coarse, p[0] + eps, p[1]) - h0) / eps;
+                let cgy = (wall.coarse_near(&coarse, p[0], p[1] + eps) - h0) / eps;
+                [(cgx + fgx).clamp(-4.0, 4.0), (cgy + fgy).clamp(-4.0, 4.0), -1.0]
             };
             let inv = 1.0 / (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
             let ndl = ((n[0] * l[0] + n[1] * l[1] + n[2] * l[2]) * inv).max(0.0);

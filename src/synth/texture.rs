@@ -76,6 +76,8 @@ pub struct Texture {
     s_soot: u64,
     s_sand: u64,
     s_dirt: u64,
+    /// Must equal the void seed of `Wall` (derive(seed, "pits") ^ 9).
+    s_void: u64,
 }
 
 #[inline]
@@ -112,6 +114,7 @@ impl Texture {
             s_soot: derive(seed, "soot"),
             s_sand: derive(seed, "mortar-sand"),
             s_dirt: derive(seed, "mortar-dirt"),
+            s_void: derive(seed, "pits") ^ 9,
         }
     }
 
@@ -227,9 +230,11 @@ impl Texture {
         // Dark grains (flint, slag) and voids.
         let dark = 1.0 - 0.5 * spots(self.s_sand ^ 4, x, y, 0.9, 0.4, 0.3) as f32;
         let gs = (1.0 + 0.14 * v) * (1.0 + 0.3 * g + 0.18 * g2) * dark;
+        // Voids (the same spots as the relief in `Wall::fine_relief`) hold shadow and dirt.
+        let void = spots(self.s_void, x, y, 3.0, 0.25, 0.3) as f32;
         // Dust and grime settle in the corner where the mortar meets the brick.
         let corner = 1.0 - 0.12 * (1.0 - s.e_out as f32 / 1.5).max(0.0);
-        let gs = gs * corner;
+        let gs = gs * corner * (1.0 - 0.4 * void);
         c = [c[0] * gs * (1.0 + 0.08 * tint), c[1] * gs, c[2] * gs * (1.0 - 0.1 * tint)];
         if self.dirt > 0.0 {
             // Dirt collects in the joints: brown-grey patches, deeper in the recess.

@@ -17,7 +17,7 @@
 //! "Brick visible face 54 x 228 mm") is 228 x 54 mm, and a header is 102.5 mm wide (the brief).
 //! Every brick's edges are jittered independently so joints vary around their nominal width.
 
-use super::noise::{byte, floor_i, hash2, mix, sbyte, value2};
+use super::noise::{byte, floor_i, hash2, mix, sbyte, value2, value2_d};
 use super::{Bond, JointProfile, Scenario};
 
 /// Stretcher face length, from the paper (228 x 54 mm visible face).
@@ -99,6 +99,11 @@ pub struct Surf {
     pub e_out: f64,
     /// How chipped the point is (0..1), for texture.
     pub chip: f64,
+    /// Radius (mm, in the wall plane) of a disc around the point on which the surface has no
+    /// jump (no brick side): inside a footprint the distance to its outline, in a joint the
+    /// distance to the nearest outline that could lie there. The ray caster may step that far
+    /// sideways.
+    pub room: f64,
 }
 
 /// The procedural wall of one scenario and seed.
@@ -174,8 +179,8 @@ impl Wall {
             // Face: proud + 0.3 mm jitter + tilt (0.0025 * 114 + 0.006 * 27 mm) + bow 0.2 +
             // twist 0.2, plus 1 mm of margin.
             z_top: -(sc.proud_mm + 0.3 + 0.45 + 0.2 + 0.2 + 1.0),
-            // Mortar: recess max + sand relief 0.13 + voids 1.5, plus margin.
-            z_bottom: sc.recess_mm.1 + 2.5,
+            // Mortar: recess max + sand relief 0.13, plus margin.
+            z_bottom: sc.recess_mm.1 + 1.5,
             table: BrickTable::default(),
         }
     }
@@ -299,7 +304,7 @@ impl Wall {
             tilt_x: 0.0025 * sbyte(h1, 7),
             tilt_y: 0.006 * sbyte(h2, 0),
             radius: self.radius.0 + (self.radius.1 - self.radius.0) * byte(h2, 1),
-            chip_thr: 1.0 - self.chipping * (0.2 + 0.4 * byte(h2, 2)),
+            chip_thr: 1.0 - self.chipping * (0.3 + 0.4 * byte(h2, 2)),
             chip_depth: 1.2 + 3.0 * byte(h2, 3),
             bow: 0.3 * sbyte(h2, 4),
             twist: 0.2 * sbyte(h2, 5),
@@ -345,7 +350,9 @@ impl Wall {
         let mut chip = 0.0;
         if d < CHIP_BAND_MM && b.chip_thr < 1.0 {
             let c = value2(self.s_chip, x * (1.0 / 2.6), y * (1.0 / 2.6));
-            chip = ((c - b.chip_thr) * 5.0).clamp(0.0, 1.0);
+            // A gentle ramp (full chip 0.4 above the threshold, i.e. over about a millimetre):
+            // steeper ramps leave sub-millimetre slivers of rim between chips.
+            chip = ((c - b.chip_thr) * 2.5).clamp(0.0, 1.0);
             if chip > 0.0 {
                 let w = 1.0 - d / CHIP_BAND_MM;
                 z += chip * b.chip_depth * w * w.sqrt();
@@ -375,28 +382,59 @@ impl Wall {
                 depth - (0.45 * depth).min(2.5) * (1.0 - t) * (1.0 - t)
             }
         };
-        // Coarse sand relief (mortar is rough at the 1 mm scale) and voids (air pockets and
-        // washed-out sand, 1-2 mm across, up to 1.5 mm deep).
+        // Coarse sand relief (mortar is rough at the 1 mm scale). Voids are fine relief: their
+        // walls are steep, and the coarse field must stay free of jumps off the brick sides.
         z + 0.25 * (value2(self.s_sand, x * (1.0 / 1.6), y * (1.0 / 1.6)) - 0.5)
-            + 1.5 * super::noise::spots(self.s_pit ^ 9, x, y, 3.0, 0.25, 0.3)
     }
 
-    /// Sub-millimetre relief on top of the coarse surface `s` at (x, y): brick roughness,
-    /// pores and broken clay in chips, or fine sand grains. Used only for shading.
+    /// Sub-millimetre relief on top of the coarse surface `s` at (x, y) and its gradient
+    /// (dz/dx, dz/dy): brick roughness, pores and broken clay in chips, or fine sand grains.
+    /// Used only for shading.
     #[inline]
-    pub fn fine_delta(&self, x: f64, y: f64, s: &Surf) -> f64 {
+    pub fn fine_relief(&self, x: f64, y: f64, s: &Surf) -> (f64, f64, f64) {
+        // Each term: amplitude x (noise at scale 1/k - 0.5), gradient amplitude x k x dnoise.
+        let term = |seed: u64, amp: f64, k: f64| {
+            let (v, dx, dy) = value2_d(seed, x * k, y * k);
+            (amp * (v - 0.5), amp * k * dx, amp * k * dy)
+        };
         if s.is_brick {
-            let mut z = 0.25 * (value2(self.s_rough, x * (1.0 / 0.9), y * (1.0 / 0.9)) - 0.5);
-            z += 0.12 * (value2(self.s_rough ^ 2, x * (1.0 / 0.4), y * (1.0 / 0.4)) - 0.5);
-            let p = value2(self.s_pit, x * (1.0 / 0.45), y * (1.0 / 0.45));
-            z += 0.25 * super::noise::smoothstep(0.86, 0.97, p);
+            let (a, ax, ay) = term(self.s_rough, 0.25, 1.0 / 0.9);
+            let (b, bx, by) = term(self.s_rough ^ 2, 0.12, 1.0 / 0.4);
+            let (mut z, mut gx, mut gy) = (a + b, ax + bx, ay + by);
+            // Pits: 0.25 mm deep where the pit noise is in its top tail (smoothstep 0.86..0.97).
+            let k = 1.0 / 0.45;
+            let (p, px, py) = value2_d(self.s_pit, x * k, y * k);
+            let t = ((p - 0.86) / 0.11).clamp(0.0, 1.0);
+            z += 0.25 * t * t * (3.0 - 2.0 * t);
+            let dt = if t > 0.0 && t < 1.0 { 0.25 * 6.0 * t * (1.0 - t) / 0.11 * k } else { 0.0 };
+            gx += dt * px;
+            gy += dt * py;
             if s.chip > 0.0 {
-                z += s.chip * 0.5 * (value2(self.s_rough ^ 1, x * 1.5, y * 1.5) - 0.5);
+                let (c, cx, cy) = term(self.s_rough ^ 1, 0.5 * s.chip, 1.5);
+                z += c;
+                gx += cx;
+                gy += cy;
             }
-            z
+            (z, gx, gy)
         } else {
-            0.2 * (value2(self.s_sand ^ 7, x * (1.0 / 0.45), y * (1.0 / 0.45)) - 0.5)
+            let (z, gx, gy) = term(self.s_sand ^ 7, 0.2, 1.0 / 0.45);
+            // Voids: air pockets and washed-out sand, 1-2 mm across, up to 1 mm deep.
+            let (v, vx, vy) = super::noise::spots_d(self.s_pit ^ 9, x, y, 3.0, 0.25, 0.3);
+            (z + 1.0 * v, gx + vx, gy + vy)
         }
+    }
+
+    /// Coarse height near a surface point of the same material: for a brick its own rounded
+    /// box (no lookup), for mortar the full surface.
+    #[inline]
+    pub fn coarse_near(&self, s: &Surf, x: f64, y: f64) -> f64 {
+        if s.is_brick {
+            let h = self.brick_height(&s.brick, x, y).0;
+            if h.is_finite() {
+                return h;
+            }
+        }
+        self.height(x, y)
     }
 
     /// The coarse surface at (x, y): what the ray caster and the ground truth use.
@@ -412,12 +450,22 @@ impl Wall {
         let (idx, start, len, header) = self.slot(course, x);
         let b = self.brick_cached(course, idx, start, len, header);
         let (hb, lx, ly, d_in, chip) = self.brick_height(&b, x, y);
-        let brick = Surf { z: hb, is_brick: true, brick: b, lx, ly, d_in, e_out: 0.0, chip };
+        let brick =
+            Surf { z: hb, is_brick: true, brick: b, lx, ly, d_in, e_out: 0.0, chip, room: d_in.max(0.0) };
         if hb < self.mortar_floor() {
             // No mortar can be nearer than this brick point: skip the mortar field.
             return brick;
         }
         let mut e = b.outside_distance(x, y);
+        // Room in a joint: other bricks lie in their own slots, this one outside its rectangle
+        // (its outline wanders up to 0.6 mm past the rectangle; 0.7 keeps a margin).
+        let j2 = self.joint / 2.0;
+        let top = course as f64 * self.pitch;
+        let d_slot = (x - (start - j2))
+            .min(start + len + j2 - x)
+            .min(y - (top - j2))
+            .min(top + BRICK_HEIGHT_MM + j2 - y);
+        let room = (e.min(d_slot) - 0.7).max(0.0);
         // Two neighbouring footprints are at least `sep` apart (joint minus both jitters minus
         // what skew can swing a corner), so a neighbour is at least `sep - e` away: when that cannot beat
         // `e`, or (raked joints) neither distance can reach the 1.2 mm fillet, skip the lookups.
@@ -430,7 +478,6 @@ impl Wall {
         if e > 0.0 && (always_neighbours || !skip) {
             // In a joint: the nearest brick may be the neighbour across it. Bricks never leave
             // their slots (jitter + skew < half a joint), so only distances need the neighbours.
-            let j2 = self.joint / 2.0;
             let mid_x = start + 0.5 * len;
             let n_idx = if x < mid_x { idx - 1 } else { idx + 1 };
             let nx = if x < mid_x { start - j2 - 1e-6 } else { start + len + j2 + 1e-6 };
@@ -443,7 +490,7 @@ impl Wall {
             e = e.min(self.brick_cached(c2, i3, s3, l3, h3).outside_distance(x, y));
         }
         let hm = self.mortar_height(x, y, e);
-        if hb <= hm { brick } else { Surf { z: hm, is_brick: false, e_out: e, chip: 0.0, ..brick } }
+        if hb <= hm { brick } else { Surf { z: hm, is_brick: false, e_out: e, chip: 0.0, room, ..brick } }
     }
 
     /// Coarse surface z only.
@@ -452,39 +499,38 @@ impl Wall {
         self.surface(x, y).z
     }
 
-    /// Surface z including the fine relief (for normals).
-    #[inline]
-    pub fn fine_height(&self, x: f64, y: f64) -> f64 {
-        let s = self.surface(x, y);
-        s.z + self.fine_delta(x, y, &s)
-    }
-
     /// Casts a ray `o + t d` (wall mm, `d.z > 0`) at the coarse surface and returns the hit
     /// and the surface there.
     ///
-    /// Marches in z from [`Wall::z_top`]. The step is 0.9 x the current gap to the surface
-    /// below (`h(x, y) - z`), at least 0.05 mm, at most 6 mm and at most 0.5 mm sideways.
-    /// That cannot step through the surface on the smooth parts (faces tilt and undulate far
-    /// less than 10 %); at a brick's side the ray lands inside the footprint, which counts as
-    /// a hit (a brick is a column), so the bracket then holds the side wall; and no corner or
-    /// chip is narrow enough to be clipped whole within one step. The bracket is bisected down to
-    /// 0.06 mm and finished with a secant step on the gap (exact on a plane).
+    /// Marches in z from [`Wall::z_top`]. The step is 0.9 / (1 + 2.5 L) x the current gap
+    /// to the surface below (`h(x, y) - z`; L = sideways mm per mm of z), at least 0.05 mm,
+    /// at most 6 mm, and sideways at most the probe's [`Surf::room`] (0.5 mm at least).
+    /// Where the surface rises towards the camera no faster than 2.5 mm per mm, such a step
+    /// cannot pass through it; at a brick's side the ray lands inside the footprint, which
+    /// counts as a hit (a brick is a column), so the bracket then holds the side wall; and no
+    /// brick corner is clipped whole within one step. The bracket is bisected down to 0.06 mm
+    /// and finished with a secant step on the gap (exact on a plane). A property test checks
+    /// it against a uniform 0.01 mm march.
     pub fn cast(&self, o: [f64; 3], d: [f64; 3]) -> ([f64; 3], Surf) {
         let inv = 1.0 / d[2];
         let sx = d[0] * inv;
         let sy = d[1] * inv;
         let at = |z: f64| [o[0] + sx * (z - o[2]), o[1] + sy * (z - o[2]), z];
-        // At most 0.5 mm sideways per step: the smallest feature a ray can clip whole (the
-        // rounded corner of a brick, a chip) is wider than that.
+        // Sideways, a step goes at most as far as the probe's `room` (no brick side within it),
+        // and at least 0.5 mm: the smallest feature a ray could clip whole beyond that (the
+        // rounded corner of a brick) is wider.
         let lateral = (sx * sx + sy * sy).sqrt();
-        let max_step = (0.5 / lateral.max(1e-9)).min(6.0);
+        let inv_lateral = 1.0 / lateral.max(1e-9);
+        // The surface rises towards the camera at most ~2.5 mm per mm sideways (chip walls,
+        // the flanks of a rim between chips): a step of gap / (1 + 2.5 L) cannot pass it.
+        let slope_guard = 0.9 / (1.0 + 2.5 * lateral);
         let probe = |z: f64| {
             let p = at(z);
             let s = self.surface(p[0], p[1]);
             (z - s.z, s)
         };
         let mut z0 = self.z_top;
-        let (mut g0, s0) = probe(z0);
+        let (mut g0, mut s0) = probe(z0);
         debug_assert!(g0 < 0.0, "z_top must lie above all relief");
         if g0 >= 0.0 {
             return (at(z0), s0);
@@ -492,7 +538,8 @@ impl Wall {
         let mut z1;
         let (mut g1, mut s1);
         loop {
-            z1 = z0 + (-0.9 * g0).clamp(0.05, max_step);
+            let max_step = (s0.room.max(0.5) * inv_lateral).min(6.0);
+            z1 = z0 + (-slope_guard * g0).clamp(0.05, max_step.max(0.05));
             if z1 >= self.z_bottom {
                 let p = at(self.z_bottom);
                 return (p, self.surface(p[0], p[1]));
@@ -503,6 +550,7 @@ impl Wall {
             }
             z0 = z1;
             g0 = g1;
+            s0 = s1;
         }
         // Invariant: the gap is < 0 at z0 and >= 0 at z1.
         for _ in 0..8 {
@@ -675,14 +723,14 @@ mod tests {
         // The fast marcher (coarse steps + bisection) against a uniform 0.01 mm march.
         #[test]
         fn cast_matches_reference(x in -500.0f64..500.0, y in -300.0f64..300.0,
-                                  ax in -0.9f64..0.9, ay in -0.6f64..0.6) {
-            let w = wall("tilted");
+                                  ax in -0.9f64..0.9, ay in -0.6f64..0.6, which in 0usize..3) {
+            let w = wall(["tilted", "multicolor", "dirty-mortar"][which]);
             let o = [x, y, -180.0];
             let d = [ax, ay, 1.0];
             let (a, _) = w.cast(o, d);
             let b = w.cast_reference(o, d);
-            // Either both land on the same spot, or the reference found a sliver the coarse
-            // march stepped over; the coarse steps are 0.45 mm sideways, so allow that much.
+            // Both land on the same spot: within 0.05 mm in z, or (a brick side, where z is
+            // steep) within 0.5 mm sideways.
             let lateral = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
             proptest::prop_assert!(lateral < 0.5 || (a[2] - b[2]).abs() < 0.05,
                 "fast {:?} reference {:?}", a, b);
