@@ -719,25 +719,44 @@ mod tests {
         assert!((s1 + l1 / 2.0 - centre).abs() < 1e-9);
     }
 
+    /// The fast marcher (coarse steps + bisection) against a uniform 0.01 mm march: both land
+    /// on the same spot, within 0.05 mm in z, or (a brick side, where z is steep) within 0.5 mm
+    /// sideways. The one allowed miss: a grazing ray that cuts a sliver of brick rim under
+    /// 0.5 mm long (the reference hit then lies within 0.5 mm of the outline), which the
+    /// 0.5 mm minimum step may pass over.
+    fn cast_agrees(which: usize, x: f64, y: f64, ax: f64, ay: f64) -> Result<(), String> {
+        let w = wall(["tilted", "multicolor", "dirty-mortar"][which]);
+        let o = [x, y, -180.0];
+        let d = [ax, ay, 1.0];
+        let (a, _) = w.cast(o, d);
+        let b = w.cast_reference(o, d);
+        let lateral = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+        let rb = w.surface(b[0], b[1]);
+        let sliver = rb.is_brick && rb.d_in < 0.5;
+        if lateral < 0.5 || (a[2] - b[2]).abs() < 0.05 || sliver {
+            Ok(())
+        } else {
+            Err(format!("fast {a:?} reference {b:?}"))
+        }
+    }
+
+    /// Rays the property test once caught clipping a brick corner (an oblique ray that the
+    /// coarse step jumped over), kept as fixed cases.
+    #[test]
+    fn cast_regression_oblique_rays_at_brick_corners() {
+        cast_agrees(0, 104.99335099682975, 107.34236876048853, 0.7291203332388592, -0.5871168110602204)
+            .unwrap();
+        cast_agrees(0, 381.96384599770255, -47.43954830226613, -0.7787498202341219, -0.1583645598412324)
+            .unwrap();
+    }
+
     proptest::proptest! {
-        // The fast marcher (coarse steps + bisection) against a uniform 0.01 mm march.
+        #![proptest_config(proptest::prelude::ProptestConfig { failure_persistence: None, ..Default::default() })]
         #[test]
         fn cast_matches_reference(x in -500.0f64..500.0, y in -300.0f64..300.0,
                                   ax in -0.9f64..0.9, ay in -0.6f64..0.6, which in 0usize..3) {
-            let w = wall(["tilted", "multicolor", "dirty-mortar"][which]);
-            let o = [x, y, -180.0];
-            let d = [ax, ay, 1.0];
-            let (a, _) = w.cast(o, d);
-            let b = w.cast_reference(o, d);
-            // Both land on the same spot: within 0.05 mm in z, or (a brick side, where z is
-            // steep) within 0.5 mm sideways. The one allowed miss: a grazing ray that cuts a
-            // sliver of brick rim under 0.5 mm long (the reference hit then lies within
-            // 0.5 mm of the outline), which the 0.5 mm minimum step may pass over.
-            let lateral = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
-            let rb = w.surface(b[0], b[1]);
-            let sliver = rb.is_brick && rb.d_in < 0.5;
-            proptest::prop_assert!(lateral < 0.5 || (a[2] - b[2]).abs() < 0.05 || sliver,
-                "fast {:?} reference {:?}", a, b);
+            let r = cast_agrees(which, x, y, ax, ay);
+            proptest::prop_assert!(r.is_ok(), "{}", r.unwrap_err());
         }
     }
 }
