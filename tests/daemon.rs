@@ -198,7 +198,7 @@ fn json_logs_are_one_object_a_line() {
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{log}");
     let lines: Vec<&str> = log.lines().collect();
-    assert!(lines.iter().any(|l| l.contains("health: fps in")), "{log}");
+    assert!(lines.iter().any(|l| l.contains("health: fps in") && l.contains("queues [")), "{log}");
     for line in lines {
         assert!(
             line.starts_with('{') && line.ends_with('}') && line.contains("\"level\""),

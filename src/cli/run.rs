@@ -102,7 +102,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             last_ping = Instant::now();
         }
         last_out = out;
-        health.maybe_report(&stats, &out_stats, &server);
+        health.maybe_report(&pipeline, &out_stats, &server);
         if stop.load(Ordering::SeqCst) {
             tracing::info!("stop requested: finishing the frames in flight");
             notify(&[sd_notify::NotifyState::Stopping]);
@@ -113,7 +113,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         }
     }
     let result = pipeline.shutdown();
-    health.report(&stats, &out_stats, &server);
+    health.report(&pipeline, &out_stats, &server);
     server.shutdown();
     result.context("the frame source failed")?;
     Ok(())
@@ -166,13 +166,15 @@ impl HealthClock {
         }
     }
 
-    fn maybe_report(&mut self, stats: &PipelineStats, out: &OutputStats, server: &Server) {
+    fn maybe_report(&mut self, pipeline: &Pipeline, out: &OutputStats, server: &Server) {
         if self.last.elapsed() >= self.interval {
-            self.report(stats, out, server);
+            self.report(pipeline, out, server);
         }
     }
 
-    fn report(&mut self, stats: &PipelineStats, out: &OutputStats, server: &Server) {
+    fn report(&mut self, pipeline: &Pipeline, out: &OutputStats, server: &Server) {
+        let stats = pipeline.stats();
+        let queues: Vec<String> = pipeline.queue_depths().map(|d| d.to_string()).collect();
         let secs = self.last.elapsed().as_secs_f64().max(1e-6);
         let frames_in = stats.frames_in.load(Ordering::Relaxed);
         let frames_out = stats.frames_out.load(Ordering::Relaxed);
@@ -196,8 +198,9 @@ impl HealthClock {
         let in_flight = frames_in.saturating_sub(frames_out + stats.dropped());
         let s = server.stats();
         tracing::info!(
-            "health: fps in {fps_in:.1} out {fps_out:.1}; in flight {in_flight}/{}; input drops {}; source errors {};{stages}; end-to-end p50 {:.1} p99 {:.1} max {:.1} ms; wall {wall:.1} mm; low-confidence {:.1} %; clients {} (drops {})",
+            "health: fps in {fps_in:.1} out {fps_out:.1}; in flight {in_flight}/{}; queues [{}]; input drops {}; source errors {};{stages}; end-to-end p50 {:.1} p99 {:.1} max {:.1} ms; wall {wall:.1} mm; low-confidence {:.1} %; clients {} (drops {})",
             stats.pool_size,
+            queues.join(" "),
             stats.dropped_at_input.load(Ordering::Relaxed),
             stats.source_errors.load(Ordering::Relaxed),
             e2e.p50_us as f64 / 1e3,

@@ -121,6 +121,8 @@ const POLL: std::time::Duration = std::time::Duration::from_millis(20);
 
 /// A running pipeline.
 pub struct Pipeline {
+    /// A receiver of every queue (into each stage, then into the sink), to read their depths.
+    queues: Vec<Receiver<Box<Slot>>>,
     stop: Arc<AtomicBool>,
     stats: Arc<PipelineStats>,
     threads: Vec<JoinHandle<()>>,
@@ -241,12 +243,18 @@ impl Pipeline {
                 result
             })
             .map_err(|e| SourceError::Camera(format!("spawning the source thread: {e}")))?;
-        Ok(Pipeline { stop, stats, threads, source_thread: Some(source_thread) })
+        let queues = links.iter().map(|(_, rx)| rx.clone()).collect();
+        Ok(Pipeline { queues, stop, stats, threads, source_thread: Some(source_thread) })
     }
 
     /// Live statistics.
     pub fn stats(&self) -> &Arc<PipelineStats> {
         &self.stats
+    }
+
+    /// Frames waiting in each queue now: into each stage in order, then into the sink.
+    pub fn queue_depths(&self) -> impl Iterator<Item = usize> + '_ {
+        self.queues.iter().map(Receiver::len)
     }
 
     /// True once the source has ended and every frame has left the sink.
