@@ -56,10 +56,14 @@ fn install_logging(format: cli::LogFormat, filter: tracing_subscriber::EnvFilter
             Err(e) => eprintln!("brickseg: journald unavailable ({e}), logging to stderr"),
         }
     }
+    // Colour only on a terminal: log files and the journal get plain text.
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     match format {
         cli::LogFormat::Json => {
             registry.with(tracing_subscriber::fmt::layer().json().with_writer(std::io::stderr)).init();
         }
-        _ => registry.with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr)).init(),
+        _ => registry
+            .with(tracing_subscriber::fmt::layer().with_ansi(ansi).with_writer(std::io::stderr))
+            .init(),
     }
 }

@@ -206,3 +206,42 @@ fn json_logs_are_one_object_a_line() {
         );
     }
 }
+
+#[test]
+fn sighup_reloads_what_it_can_and_rejects_a_bad_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("hup.sock");
+    let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
+    let mut child = brickseg().args(["run", "--config"]).arg(&config).stderr(Stdio::piped()).spawn().unwrap();
+    let start = Instant::now();
+    while !socket.exists() {
+        if start.elapsed() > Duration::from_secs(30) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the daemon never opened its socket");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let signal = |sig: &str| {
+        assert!(Command::new("kill").args([sig, &child.id().to_string()]).status().unwrap().success());
+        // The supervising loop looks at signals every 50 ms.
+        std::thread::sleep(Duration::from_millis(400));
+    };
+    let good = std::fs::read_to_string(&config).unwrap();
+    std::fs::write(
+        &config,
+        good.replace("threshold = 140.0", "threshold = 150.0")
+            .replace("health_interval_s = 0.5", "health_interval_s = 0.2"),
+    )
+    .unwrap();
+    signal("-HUP");
+    std::fs::write(&config, format!("{good}\n[bogus]\nx = 1\n")).unwrap();
+    signal("-HUP");
+    signal("-TERM");
+    let out = child.wait_with_output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("need a restart") && log.contains("fusion.threshold"), "{log}");
+    assert!(log.contains("health_interval_s=0.2"), "{log}");
+    assert!(log.contains("does not validate; nothing changed") && log.contains("bogus"), "{log}");
+}

@@ -69,6 +69,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(signal, stop.clone()).context("installing signal handlers")?;
     }
+    let hangup = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, hangup.clone())
+        .context("installing signal handlers")?;
     // The sink needs the drop count, which lives in the pipeline's stats, created at start:
     // hand it a cell that is filled once the pipeline exists.
     let stats_cell: Arc<std::sync::OnceLock<Arc<PipelineStats>>> = Arc::new(std::sync::OnceLock::new());
@@ -103,6 +106,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         }
         last_out = out;
         health.maybe_report(&pipeline, &out_stats, &server);
+        if hangup.swap(false, Ordering::SeqCst) {
+            notify(&[sd_notify::NotifyState::Reloading]);
+            reload(&config, &mut health);
+            notify(&[sd_notify::NotifyState::Ready]);
+        }
         if stop.load(Ordering::SeqCst) {
             tracing::info!("stop requested: finishing the frames in flight");
             notify(&[sd_notify::NotifyState::Stopping]);
@@ -140,6 +148,49 @@ fn open_source(source: &SourceConfig) -> anyhow::Result<(Box<dyn FrameSource>, S
             (Box::new(s), label)
         }
     })
+}
+
+/// SIGHUP: re-reads the config file. What a running pipeline can take safely (the health
+/// interval) is applied; a change anywhere else is named in the log as needing a restart; a
+/// config that no longer validates is rejected and the daemon goes on as it was.
+fn reload(running: &Config, health: &mut HealthClock) {
+    let new = match Config::load(&running.path) {
+        Ok(c) => c,
+        Err(e) => {
+            tracing::warn!(error = %e, "SIGHUP: the config does not validate; nothing changed");
+            return;
+        }
+    };
+    health.interval = new.health_interval;
+    let mut restart = Vec::new();
+    let differs = |a: &dyn std::fmt::Debug, b: &dyn std::fmt::Debug| format!("{a:?}") != format!("{b:?}");
+    if differs(&running.source, &new.source) {
+        restart.push("source");
+    }
+    if differs(&running.pipeline, &new.pipeline) {
+        restart.push("pipeline");
+    }
+    if differs(&running.preprocess, &new.preprocess) {
+        restart.push("preprocess");
+    }
+    if differs(&running.postprocess, &new.postprocess) || differs(&running.rectangles, &new.rectangles) {
+        restart.push("postprocess/fusion");
+    }
+    if running.threshold != new.threshold || running.low_confidence_band != new.low_confidence_band {
+        restart.push("fusion.threshold/telemetry.low_confidence_band");
+    }
+    if differs(&running.output, &new.output) {
+        restart.push("output");
+    }
+    if restart.is_empty() {
+        tracing::info!(health_interval_s = new.health_interval.as_secs_f64(), "SIGHUP: config reloaded");
+    } else {
+        tracing::warn!(
+            health_interval_s = new.health_interval.as_secs_f64(),
+            needs_restart = %restart.join(", "),
+            "SIGHUP: config reloaded; the health interval is applied, the other changes need a restart"
+        );
+    }
 }
 
 fn notify(state: &[sd_notify::NotifyState]) {
