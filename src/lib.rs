@@ -5,6 +5,7 @@
 //! README. Libraries log through the `tracing` facade; only the binary installs a subscriber.
 
 pub mod capture;
+pub mod classify;
 pub mod frame;
 pub mod output;
 pub mod pipeline;

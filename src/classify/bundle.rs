@@ -1,0 +1,300 @@
+//! The model bundle: one JSON file holding every trained classifier with its feature domain,
+//! standardisation, model, training time and test-set scores (which set the fusion weights,
+//! paper eq. 5), plus the training metadata.
+//!
+//! Format (version [`BUNDLE_VERSION`]), a JSON object:
+//! - `format`: always [`BUNDLE_FORMAT`]; `version`: the integer format version. Both are read
+//!   first, so a file of another format or version is refused with a clear error before the
+//!   rest is parsed.
+//! - `training`: [`TrainingMeta`] (sources, seed, parameters, sampling, row counts).
+//! - `entries`: one [`BundleEntry`] per classifier: `name`, `classifier` (`domain`,
+//!   `standardiser` {mean, scale}, `model` {kind, model}), `train_seconds`, `test_scores`
+//!   (pixel counts tp/fp/tn/fn and the six metrics, or null).
+//!
+//! linfa's models are stored through their own serde derives (linfa 0.8.1 with feature
+//! `serde`), so a linfa upgrade that changes their fields must bump [`BUNDLE_VERSION`]. Any
+//! change to the feature definitions (features.rs module table) must bump it too.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::features::FeatureDomain;
+use super::model::{Classifier, ModelKind, PixelModel, TrainParams};
+use super::{ClassifyError, Result};
+use crate::postprocess::metrics::{Confusion, Metrics};
+
+/// The `format` field of every bundle.
+pub const BUNDLE_FORMAT: &str = "brickseg-classifier-bundle";
+/// The format version this build writes and reads.
+pub const BUNDLE_VERSION: u32 = 1;
+
+/// Test-set scores of one classifier.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Scores {
+    pub tp: u64,
+    pub fp: u64,
+    pub tn: u64,
+    #[serde(rename = "fn")]
+    pub fn_: u64,
+    pub recall: Option<f64>,
+    pub precision: Option<f64>,
+    pub specificity: Option<f64>,
+    pub npv: Option<f64>,
+    pub f1: Option<f64>,
+    pub accuracy: Option<f64>,
+}
+
+impl Scores {
+    /// From postprocess's counts (the one implementation of the metrics).
+    pub fn from_confusion(c: &Confusion) -> Scores {
+        let Metrics { recall, precision, specificity, npv, f1, accuracy, .. } = c.metrics();
+        Scores { tp: c.tp, fp: c.fp, tn: c.tn, fn_: c.fn_, recall, precision, specificity, npv, f1, accuracy }
+    }
+
+    /// Back to counts.
+    pub fn confusion(&self) -> Confusion {
+        Confusion { tp: self.tp, fp: self.fp, tn: self.tn, fn_: self.fn_, ..Default::default() }
+    }
+}
+
+/// How the bundle was trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingMeta {
+    /// Where the frames came from (capture paths, scenario names, folders).
+    pub sources: Vec<String>,
+    pub seed: u64,
+    pub params: TrainParams,
+    /// Free-form description of the sampling and augmentation used.
+    pub sampling: String,
+    pub train_frames: usize,
+    pub test_frames: usize,
+    /// Training pixels (mortar, brick).
+    pub train_rows: (usize, usize),
+    /// brickseg version that trained it.
+    pub brickseg_version: String,
+}
+
+/// One classifier in the bundle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BundleEntry {
+    /// Unique within the bundle, e.g. `random_forest`.
+    pub name: String,
+    pub classifier: Classifier,
+    pub train_seconds: f64,
+    pub test_scores: Option<Scores>,
+}
+
+/// A set of trained classifiers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Bundle {
+    pub format: String,
+    pub version: u32,
+    pub training: TrainingMeta,
+    pub entries: Vec<BundleEntry>,
+}
+
+#[derive(Deserialize)]
+struct Header {
+    format: Option<String>,
+    version: Option<u32>,
+}
+
+fn problem(path: &Path, p: impl Into<String>) -> ClassifyError {
+    ClassifyError::Bundle { path: path.to_path_buf(), problem: p.into() }
+}
+
+impl Bundle {
+    pub fn new(training: TrainingMeta, entries: Vec<BundleEntry>) -> Bundle {
+        Bundle { format: BUNDLE_FORMAT.into(), version: BUNDLE_VERSION, training, entries }
+    }
+
+    /// Checks the internal consistency `load` relies on: unique names, and for each entry the
+    /// domain's columns = standardiser columns = model columns.
+    pub fn validate(&self, path: &Path) -> Result<()> {
+        for (i, e) in self.entries.iter().enumerate() {
+            if self.entries[..i].iter().any(|o| o.name == e.name) {
+                return Err(problem(path, format!("two classifiers are named {:?}", e.name)));
+            }
+            let c = &e.classifier;
+            let d = c.domain.dim();
+            let s = c.standardiser.dim();
+            let m = c.model.n_features();
+            if d != s || d != m || c.standardiser.scale.len() != s {
+                return Err(problem(
+                    path,
+                    format!(
+                        "classifier {:?}: domain {} has {d} columns but its standardiser has {s} and its model {m}",
+                        e.name, c.domain
+                    ),
+                ));
+            }
+            if c.standardiser.scale.iter().any(|v| !(v.is_finite() && *v > 0.0))
+                || c.standardiser.mean.iter().any(|v| !v.is_finite())
+            {
+                return Err(problem(
+                    path,
+                    format!("classifier {:?}: standardiser holds a bad value", e.name),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the bundle (pretty JSON) to `path`.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        self.validate(path)?;
+        let json = serde_json::to_vec(self).map_err(|e| problem(path, format!("cannot serialise: {e}")))?;
+        std::fs::write(path, json).map_err(|source| ClassifyError::Io { path: path.to_path_buf(), source })
+    }
+
+    /// Reads and checks a bundle.
+    pub fn load(path: &Path) -> Result<Bundle> {
+        let bytes =
+            std::fs::read(path).map_err(|source| ClassifyError::Io { path: path.to_path_buf(), source })?;
+        Bundle::from_slice(&bytes, path)
+    }
+
+    /// Parses a bundle from bytes; `path` names it in errors.
+    pub fn from_slice(bytes: &[u8], path: &Path) -> Result<Bundle> {
+        let header: Header = serde_json::from_slice(bytes)
+            .map_err(|e| problem(path, format!("not a JSON bundle (corrupt or truncated?): {e}")))?;
+        match header.format.as_deref() {
+            Some(BUNDLE_FORMAT) => {}
+            Some(other) => {
+                return Err(problem(path, format!("format is {other:?}, expected {BUNDLE_FORMAT:?}")));
+            }
+            None => return Err(problem(path, format!("no \"format\" field: not a {BUNDLE_FORMAT}"))),
+        }
+        let version = header.version.ok_or_else(|| problem(path, "no \"version\" field"))?;
+        if version != BUNDLE_VERSION {
+            return Err(ClassifyError::BundleVersion {
+                path: path.to_path_buf(),
+                found: version,
+                expected: BUNDLE_VERSION,
+            });
+        }
+        let bundle: Bundle = serde_json::from_slice(bytes)
+            .map_err(|e| problem(path, format!("malformed version-{version} bundle: {e}")))?;
+        bundle.validate(path)?;
+        Ok(bundle)
+    }
+
+    /// The classifier named `name`, checked to be of `domain` when one is asked for.
+    pub fn classifier(&self, name: &str, domain: Option<FeatureDomain>, path: &Path) -> Result<&Classifier> {
+        let e = self.entries.iter().find(|e| e.name == name).ok_or_else(|| {
+            let names: Vec<&str> = self.entries.iter().map(|e| e.name.as_str()).collect();
+            problem(path, format!("no classifier named {name:?}; it holds {names:?}"))
+        })?;
+        if let Some(d) = domain
+            && d != e.classifier.domain
+        {
+            return Err(problem(
+                path,
+                format!(
+                    "classifier {name:?} was trained for feature domain {}, not {d}",
+                    e.classifier.domain
+                ),
+            ));
+        }
+        Ok(&e.classifier)
+    }
+
+    /// Entries of one kind.
+    pub fn of_kind(&self, kind: ModelKind) -> impl Iterator<Item = &BundleEntry> {
+        self.entries.iter().filter(move |e| e.classifier.kind() == kind)
+    }
+}
+
+/// A path for error messages when a bundle is parsed from memory.
+pub fn memory_path() -> PathBuf {
+    PathBuf::from("<memory>")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::classify::model::testdata::blobs;
+
+    fn bundle() -> Bundle {
+        let set = blobs(100, 3, 9);
+        let params = TrainParams::default();
+        let entries = [ModelKind::NaiveBayes, ModelKind::Qda, ModelKind::DecisionTree, ModelKind::Svm]
+            .into_iter()
+            .map(|k| BundleEntry {
+                name: k.name().into(),
+                classifier: Classifier::train(k, FeatureDomain::Hsv, &set, &params, 1).unwrap(),
+                train_seconds: 0.0,
+                test_scores: Some(Scores::from_confusion(&Confusion {
+                    tp: 5,
+                    fp: 1,
+                    tn: 3,
+                    fn_: 1,
+                    ..Default::default()
+                })),
+            })
+            .collect();
+        Bundle::new(
+            TrainingMeta {
+                sources: vec!["blobs".into()],
+                seed: 9,
+                params,
+                sampling: "test".into(),
+                train_frames: 0,
+                test_frames: 0,
+                train_rows: set.class_counts(),
+                brickseg_version: env!("CARGO_PKG_VERSION").into(),
+            },
+            entries,
+        )
+    }
+
+    #[test]
+    fn round_trip_keeps_predictions() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("b.json");
+        let b = bundle();
+        b.save(&path).unwrap();
+        let back = Bundle::load(&path).unwrap();
+        assert_eq!(back, b);
+        let x = blobs(50, 3, 10).x;
+        for (e, f) in b.entries.iter().zip(&back.entries) {
+            let (mut o1, mut o2) = (vec![0u8; 100], vec![0u8; 100]);
+            e.classifier.predict(&x, &mut o1).unwrap();
+            f.classifier.predict(&x, &mut o2).unwrap();
+            assert_eq!(o1, o2, "{}", e.name);
+        }
+        assert_eq!(back.entries[0].test_scores.unwrap().f1, Some(10.0 / 12.0));
+        assert!(back.classifier("qda", Some(FeatureDomain::Hsv), &path).is_ok());
+        let e = back.classifier("qda", Some(FeatureDomain::Rgb), &path).unwrap_err().to_string();
+        assert!(e.contains("trained for feature domain hsv, not rgb"), "{e}");
+        assert!(back.classifier("unet", None, &path).is_err());
+    }
+
+    #[test]
+    fn corrupt_and_mismatched_bundles_are_named_errors() {
+        let p = Path::new("/x/models.json");
+        let good = serde_json::to_string(&bundle()).unwrap();
+        let e = Bundle::from_slice(&good.as_bytes()[..good.len() / 2], p).unwrap_err().to_string();
+        assert!(e.contains("/x/models.json") && e.contains("corrupt or truncated"), "{e}");
+        let v2 = good.replacen("\"version\":1", "\"version\":2", 1);
+        assert!(matches!(
+            Bundle::from_slice(v2.as_bytes(), p),
+            Err(ClassifyError::BundleVersion { found: 2, expected: 1, .. })
+        ));
+        let other = good.replacen(BUNDLE_FORMAT, "something-else", 1);
+        assert!(Bundle::from_slice(other.as_bytes(), p).unwrap_err().to_string().contains("something-else"));
+        let e = Bundle::from_slice(b"{\"version\": 1}", p).unwrap_err().to_string();
+        assert!(e.contains("no \"format\""), "{e}");
+        // A well-formed file whose model does not match its domain.
+        let mut b = bundle();
+        b.entries[0].classifier.domain = FeatureDomain::ColorTexture;
+        let bad = serde_json::to_string(&b).unwrap();
+        let e = Bundle::from_slice(bad.as_bytes(), p).unwrap_err().to_string();
+        assert!(e.contains("has 4 columns"), "{e}");
+        let mut b = bundle();
+        b.entries[1].name = b.entries[0].name.clone();
+        assert!(Bundle::from_slice(serde_json::to_string(&b).unwrap().as_bytes(), p).is_err());
+        assert!(matches!(Bundle::load(Path::new("/nonexistent/b.json")), Err(ClassifyError::Io { .. })));
+    }
+}
