@@ -256,6 +256,9 @@ mod tests {
         let b = bundle();
         b.save(&path).unwrap();
         let back = Bundle::load(&path).unwrap();
+        for (e, f) in b.entries.iter().zip(&back.entries) {
+            assert_eq!(e, f, "{}", e.name);
+        }
         assert_eq!(back, b);
         let x = blobs(50, 3, 10).x;
         for (e, f) in b.entries.iter().zip(&back.entries) {

@@ -518,13 +518,13 @@ mod tests {
     #[test]
     fn plane_relative_depth_sees_recessed_joints() {
         // A tilted wall 150 mm away, rising 0.05 mm per column, with a joint 5 mm deep on every
-        // 8th row (1/8 of the pixels, like mortar on a wall).
+        // 6th row (1/6 of the pixels; 1/3 of the rows the plane fit samples).
         let (w, h) = (64, 48);
         let mut depth = vec![0u16; w * h];
         for y in 0..h {
             for x in 0..w {
                 let mut z = 150.0 + 0.05 * x as f64;
-                if y % 8 == 0 {
+                if y % 6 == 0 {
                     z += 5.0;
                 }
                 depth[y * w + x] = (z * 10.0).round() as u16;
@@ -538,7 +538,7 @@ mod tests {
         assert!(ok.iter().all(|&b| b));
         for y in 0..h {
             for x in 0..w {
-                let want = if y % 8 == 0 { 5.0 } else { 0.0 };
+                let want = if y % 6 == 0 { 5.0 } else { 0.0 };
                 assert!((v[y * w + x] - want).abs() < 0.06, "({x},{y}): {}", v[y * w + x]);
             }
         }

@@ -152,17 +152,17 @@ mod tests {
         let q = Qda::fit(&set).unwrap();
         assert!((q.classes[0].mean[0] - 1.0).abs() < 1e-12);
         assert!((q.classes[1].log_det - 4f64.ln()).abs() < 1e-12);
-        // At x = 3: s0 = -1/2 (ln 2 + 4/2) + ln 0.4 = -2.262925...,
-        //           s1 = -1/2 (ln 4 + 9/4) + ln 0.6 = -2.328951...
+        // At x = 3: s0 = -1/2 (ln 2 + 4/2) + ln 0.4 = -2.262864...,
+        //           s1 = -1/2 (ln 4 + 9/4) + ln 0.6 = -2.328973...
         let s0 = -0.5 * (2f64.ln() + 2.0) + 0.4f64.ln();
         let s1 = -0.5 * (4f64.ln() + 2.25) + 0.6f64.ln();
-        assert!((s0 - -2.262925).abs() < 1e-6 && (s1 - -2.328951).abs() < 1e-6);
+        assert!((s0 - -2.262864).abs() < 1e-6 && (s1 - -2.328973).abs() < 1e-6);
         assert!((q.classes[0].score(&[3.0]) - s0).abs() < 1e-12);
         assert!((q.classes[1].score(&[3.0]) - s1).abs() < 1e-12);
         let mut p = [0f32];
         q.predict_proba(&[3.0], &mut p).unwrap();
-        // 1 / (1 + exp(s0 - s1)) = 0.483495
-        assert!((p[0] - 0.483495).abs() < 1e-5, "{}", p[0]);
+        // 1 / (1 + exp(s0 - s1)) = 0.483479
+        assert!((p[0] - 0.483479).abs() < 1e-5, "{}", p[0]);
         let mut o = [9u8; 2];
         q.predict(&[3.0, 5.0], &mut o).unwrap();
         assert_eq!(o, [0, 1]);
