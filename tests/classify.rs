@@ -1,0 +1,221 @@
+//! The classifiers on generated brick walls: train the seven on one synthetic frame, score them
+//! on another wall, and check the LUT fast path against the exact models on the held-out
+//! pixels (issue 4: at least 99.5 % agreement and at most 0.002 F1 lost).
+//!
+//! Two frames are rendered (about a second each in a test build), so this file stays quick.
+
+use std::sync::OnceLock;
+
+use brickseg::classify::bundle::{Bundle, BundleEntry, Scores, TrainingMeta};
+use brickseg::classify::data::{self, ClassBalance, SampleOptions};
+use brickseg::classify::features::{FeatureDomain, extract};
+use brickseg::classify::lut::{Lut, LutSpec};
+use brickseg::classify::model::{Classifier, ModelKind, PixelModel, TrainParams, TrainingSet};
+use brickseg::classify::{ClassifyError, FeatureMatrix};
+use brickseg::frame::{Frame, MASK_IGNORE};
+use brickseg::postprocess::metrics::{Confusion, MetricsOptions, confusion};
+use brickseg::synth::{Generator, HEIGHT, Scenario, WIDTH};
+use rand::Rng;
+
+const W: usize = WIDTH as usize;
+const H: usize = HEIGHT as usize;
+/// Training rows: a few thousand keeps linfa's SVM (dense N x N kernel, rust-crates.md 1.3) fast.
+const TRAIN_ROWS: usize = 3000;
+/// Held-out pixels scored per model.
+const TEST_ROWS: usize = 20_000;
+
+fn render(scenario: &str, seed: u64, index: u32) -> Frame {
+    let mut f = Frame::default();
+    Generator::new(&Scenario::by_name(scenario).unwrap(), seed).render(index, &mut f);
+    f
+}
+
+/// The colour domain each model uses here: the paper's, with random forest's HSV-D taken as
+/// HSV (no depth aligned to colour on this branch; see the report).
+fn domain(kind: ModelKind) -> FeatureDomain {
+    match kind.paper_domain() {
+        FeatureDomain::HsvD(_) => FeatureDomain::Hsv,
+        d => d,
+    }
+}
+
+struct Setup {
+    test_frame: Frame,
+    /// Held-out pixel indices of the test frame (labelled, not ignore).
+    test_pixels: Vec<usize>,
+    models: Vec<(ModelKind, Classifier, f64)>,
+    train_rows: (usize, usize),
+}
+
+fn features(f: &Frame, d: FeatureDomain) -> FeatureMatrix {
+    extract(d, W, H, &f.color, None).unwrap()
+}
+
+fn setup() -> &'static Setup {
+    static S: OnceLock<Setup> = OnceLock::new();
+    S.get_or_init(|| {
+        let train_frame = render("red-clean", 1, 0);
+        let test_frame = render("red-clean", 2, 5);
+        let mask = train_frame.mask.as_ref().unwrap();
+        let params = TrainParams::default();
+        let opts = SampleOptions { max_per_image: TRAIN_ROWS, balance: ClassBalance::Equal };
+        let mut models = Vec::new();
+        let mut train_rows = (0, 0);
+        for kind in ModelKind::ALL {
+            let d = domain(kind);
+            let mut set = TrainingSet::new(d.dim());
+            data::sample_pixels(&features(&train_frame, d), mask, &opts, &mut data::rng(17), &mut set)
+                .unwrap();
+            train_rows = set.class_counts();
+            let t = std::time::Instant::now();
+            let c = Classifier::train(kind, d, &set, &params, 17).unwrap();
+            models.push((kind, c, t.elapsed().as_secs_f64()));
+        }
+        let tmask = test_frame.mask.as_ref().unwrap();
+        let mut rng = data::rng(99);
+        let mut test_pixels = Vec::with_capacity(TEST_ROWS);
+        while test_pixels.len() < TEST_ROWS {
+            let i = rng.gen_range(0..W * H);
+            if tmask[i] != MASK_IGNORE {
+                test_pixels.push(i);
+            }
+        }
+        Setup { test_frame, test_pixels, models, train_rows }
+    })
+}
+
+fn score(pred: &[u8], truth: &[u8]) -> Confusion {
+    confusion(pred.len(), 1, pred, truth, &MetricsOptions::default()).unwrap()
+}
+
+fn exact_predictions(s: &Setup, c: &Classifier) -> Vec<u8> {
+    let f = features(&s.test_frame, c.domain);
+    let mut rows = Vec::with_capacity(s.test_pixels.len() * c.domain.dim());
+    for &i in &s.test_pixels {
+        rows.extend_from_slice(f.row(i));
+    }
+    let mut out = vec![0u8; s.test_pixels.len()];
+    c.predict(&rows, &mut out).unwrap();
+    out
+}
+
+#[test]
+fn seven_models_segment_a_held_out_wall() {
+    let s = setup();
+    let tmask = s.test_frame.mask.as_ref().unwrap();
+    let truth: Vec<u8> = s.test_pixels.iter().map(|&i| tmask[i]).collect();
+    eprintln!("training rows (mortar, brick) = {:?}", s.train_rows);
+    for (kind, c, secs) in &s.models {
+        let m = score(&exact_predictions(s, c), &truth).metrics();
+        eprintln!(
+            "{:>14} {:>6}: F1 {:.4} accuracy {:.4} recall {:.4} specificity {:.4} (trained in {:.3} s)",
+            kind.name(),
+            c.domain.name(),
+            m.f1.unwrap(),
+            m.accuracy.unwrap(),
+            m.recall.unwrap(),
+            m.specificity.unwrap(),
+            secs
+        );
+        // red-clean is the easy wall: every model must do far better than chance (the paper's
+        // weakest F1 on real walls is 0.85).
+        assert!(m.f1.unwrap() > 0.85, "{kind:?}: F1 {:?}", m.f1);
+    }
+}
+
+#[test]
+fn lut_agrees_with_the_exact_models_on_held_out_pixels() {
+    let s = setup();
+    let tmask = s.test_frame.mask.as_ref().unwrap();
+    let truth: Vec<u8> = s.test_pixels.iter().map(|&i| tmask[i]).collect();
+    let refs: Vec<&Classifier> = s.models.iter().map(|(_, c, _)| c).collect();
+    let t = std::time::Instant::now();
+    let lut = Lut::compile(&refs, LutSpec { rgb_bits: 6, extra: None }).unwrap();
+    eprintln!(
+        "LUT 6 bits/channel, {} cells, compiled in {:.2} s",
+        lut.table.len(),
+        t.elapsed().as_secs_f64()
+    );
+    let c = &s.test_frame.color;
+    for (bit, (kind, model, _)) in s.models.iter().enumerate() {
+        let exact = exact_predictions(s, model);
+        let fast: Vec<u8> = s
+            .test_pixels
+            .iter()
+            .map(|&i| (lut.lookup([c[3 * i], c[3 * i + 1], c[3 * i + 2]], 0.0) >> bit) & 1)
+            .collect();
+        let agree = exact.iter().zip(&fast).filter(|(a, b)| a == b).count() as f64 / exact.len() as f64;
+        let f1_exact = score(&exact, &truth).metrics().f1.unwrap();
+        let f1_fast = score(&fast, &truth).metrics().f1.unwrap();
+        eprintln!(
+            "{:>14}: LUT agreement {:.4} %, F1 exact {f1_exact:.5} LUT {f1_fast:.5} (lost {:.5})",
+            kind.name(),
+            100.0 * agree,
+            f1_exact - f1_fast
+        );
+        assert!(agree >= 0.995, "{kind:?}: agreement {agree}");
+        assert!(f1_exact - f1_fast <= 0.002, "{kind:?}: F1 lost {}", f1_exact - f1_fast);
+    }
+}
+
+#[test]
+fn bundle_of_the_seven_round_trips_with_identical_predictions() {
+    let s = setup();
+    let tmask = s.test_frame.mask.as_ref().unwrap();
+    let truth: Vec<u8> = s.test_pixels.iter().map(|&i| tmask[i]).collect();
+    let entries: Vec<BundleEntry> = s
+        .models
+        .iter()
+        .map(|(kind, c, secs)| BundleEntry {
+            name: kind.name().into(),
+            classifier: c.clone(),
+            train_seconds: *secs,
+            test_scores: Some(Scores::from_confusion(&score(&exact_predictions(s, c), &truth))),
+        })
+        .collect();
+    let bundle = Bundle::new(
+        TrainingMeta {
+            sources: vec!["synth red-clean seed 1 frame 0".into()],
+            seed: 17,
+            params: TrainParams::default(),
+            sampling: format!("equal classes, {TRAIN_ROWS} pixels per frame"),
+            train_frames: 1,
+            test_frames: 1,
+            train_rows: s.train_rows,
+            brickseg_version: env!("CARGO_PKG_VERSION").into(),
+        },
+        entries,
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("models.json");
+    bundle.save(&path).unwrap();
+    eprintln!("bundle of seven: {} bytes", std::fs::metadata(&path).unwrap().len());
+    let back = Bundle::load(&path).unwrap();
+    assert_eq!(back, bundle);
+    for (e, (_, c, _)) in back.entries.iter().zip(&s.models) {
+        assert_eq!(exact_predictions(s, &e.classifier), exact_predictions(s, c), "{}", e.name);
+    }
+    // A truncated copy names the file.
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.path().join("cut.json");
+    std::fs::write(&cut, &bytes[..bytes.len() - 10]).unwrap();
+    let e = Bundle::load(&cut).unwrap_err().to_string();
+    assert!(e.contains("cut.json"), "{e}");
+}
+
+#[test]
+fn a_crop_of_one_class_is_refused() {
+    // Keep only the brick pixels of a frame's ground truth: training must name the class that
+    // is missing.
+    let s = setup();
+    let f = features(&s.test_frame, FeatureDomain::Hsv);
+    let tmask = s.test_frame.mask.as_ref().unwrap();
+    let only_brick: Vec<u8> = tmask.iter().map(|&m| if m == 1 { 1 } else { MASK_IGNORE }).collect();
+    let mut set = TrainingSet::new(3);
+    let opts = SampleOptions { max_per_image: 500, balance: ClassBalance::Natural };
+    data::sample_pixels(&f, &only_brick, &opts, &mut data::rng(1), &mut set).unwrap();
+    assert_eq!(set.len(), 500);
+    let e =
+        Classifier::train(ModelKind::Qda, FeatureDomain::Hsv, &set, &TrainParams::default(), 0).unwrap_err();
+    assert!(matches!(e, ClassifyError::OneClass { class: "brick", count: 500 }), "{e}");
+}
