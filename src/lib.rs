@@ -4,11 +4,14 @@
 //! arguments and wires stages together. The module map, with what each depends on, is in the
 //! README. Libraries log through the `tracing` facade; only the binary installs a subscriber.
 
+pub mod camera;
 pub mod capture;
 pub mod classify;
+pub mod config;
 pub mod frame;
 pub mod output;
 pub mod pipeline;
 pub mod postprocess;
+pub mod preprocess;
 pub mod source;
 pub mod synth;

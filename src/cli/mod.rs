@@ -1,9 +1,12 @@
 //! Command-line interface: `brickseg <command>`. Each command group lives in its own file with
 //! its clap `Args` and a `run` function; this file only lists them.
 
+mod camera;
 mod capture;
 mod client;
 mod postprocess;
+mod preprocess;
+mod run;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -21,26 +24,42 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// List the connected camera: model, serial, firmware, USB link, advanced mode, depth table.
+    Devices(camera::DevicesArgs),
+    /// Configure the camera.
+    #[command(subcommand)]
+    Camera(camera::CameraCommand),
+    /// Record live frames from the camera into a capture file.
+    Record(camera::RecordArgs),
     /// Inspect, export and import capture files.
     #[command(subcommand)]
     Capture(capture::CaptureCommand),
     /// Connect to a running brickseg and print (and optionally record) the results it sends.
     Client(client::ClientArgs),
+    /// Run the real-time service: source, pipeline, result server, health logs, systemd.
+    Run(run::RunArgs),
     /// Generate a synthetic D435 brick-wall session (colour, depth, ground truth) as a capture.
     Synth(synth::SynthArgs),
     /// Post-process one mask PNG: closing, island removal, hole filling (paper step 4).
     Postprocess(postprocess::PostprocessArgs),
     /// Fuse several mask PNGs with softmax or explicit weights and a threshold (paper step 5).
     Fuse(postprocess::FuseArgs),
+    /// Run the depth filters, alignment and feature planes on a capture (or one depth image).
+    Preprocess(preprocess::PreprocessArgs),
 }
 
 /// Runs one parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Devices(args) => camera::devices(&args),
+        Command::Camera(camera::CameraCommand::Configure(args)) => camera::configure(&args),
+        Command::Record(args) => camera::record(&args),
         Command::Capture(cmd) => capture::run(&cmd),
         Command::Client(args) => client::run(&args),
+        Command::Run(args) => run::run(&args),
         Command::Synth(args) => synth::run(&args),
         Command::Postprocess(args) => postprocess::run_postprocess(args),
         Command::Fuse(args) => postprocess::run_fuse(args),
+        Command::Preprocess(args) => preprocess::run(&args),
     }
 }
