@@ -8,13 +8,14 @@ use std::sync::OnceLock;
 
 use brickseg::classify::bundle::{Bundle, BundleEntry, Scores, TrainingMeta};
 use brickseg::classify::data::{self, ClassBalance, SampleOptions};
-use brickseg::classify::features::{FeatureDomain, extract};
-use brickseg::classify::lut::{Lut, LutSpec};
+use brickseg::classify::features::{DepthFeature, DepthInput, FeatureDomain, extract};
+use brickseg::classify::lut::{ExtraAxis, Lut, LutSpec};
 use brickseg::classify::model::{Classifier, ModelKind, PixelModel, TrainParams, TrainingSet};
 use brickseg::classify::{ClassifyError, FeatureMatrix};
 use brickseg::frame::{Frame, MASK_IGNORE};
 use brickseg::postprocess::metrics::{Confusion, MetricsOptions, confusion};
-use brickseg::synth::{Generator, HEIGHT, Scenario, WIDTH};
+use brickseg::preprocess::align::{AlignMode, Aligner};
+use brickseg::synth::{DEPTH_UNITS_UM, Generator, HEIGHT, Scenario, WIDTH};
 use rand::Rng;
 
 const W: usize = WIDTH as usize;
@@ -40,6 +41,7 @@ fn domain(kind: ModelKind) -> FeatureDomain {
 }
 
 struct Setup {
+    train_frame: Frame,
     test_frame: Frame,
     /// Held-out pixel indices of the test frame (labelled, not ignore).
     test_pixels: Vec<usize>,
@@ -80,7 +82,7 @@ fn setup() -> &'static Setup {
                 test_pixels.push(i);
             }
         }
-        Setup { test_frame, test_pixels, models, train_rows }
+        Setup { train_frame, test_frame, test_pixels, models, train_rows }
     })
 }
 
@@ -218,4 +220,81 @@ fn a_crop_of_one_class_is_refused() {
     let e =
         Classifier::train(ModelKind::Qda, FeatureDomain::Hsv, &set, &TrainParams::default(), 0).unwrap_err();
     assert!(matches!(e, ClassifyError::OneClass { class: "brick", count: 500 }), "{e}");
+}
+
+/// Depth aligned to the colour frame by preprocess (the synthetic depth camera sits about 15 mm
+/// from the colour camera, so raw depth does not line up with colour).
+fn aligned_depth(f: &Frame) -> Vec<u16> {
+    let units_m = DEPTH_UNITS_UM as f32 * 1e-6;
+    let mut a = Aligner::new(
+        &brickseg::synth::depth_intrinsics(),
+        &brickseg::synth::color_intrinsics(),
+        &brickseg::synth::depth_to_color(),
+        units_m,
+        AlignMode::Library,
+    )
+    .unwrap();
+    let mut out = vec![0u16; W * H];
+    a.depth_to_color(&f.depth, &mut out).unwrap();
+    out
+}
+
+#[test]
+fn plane_relative_depth_models_and_their_lut() {
+    let s = setup();
+    let intr = brickseg::synth::color_intrinsics();
+    let domain = FeatureDomain::HsvD(DepthFeature::PlaneRelative);
+    let depth_of = |f: &Frame| {
+        let d = aligned_depth(f);
+        extract(
+            domain,
+            W,
+            H,
+            &f.color,
+            Some(DepthInput { depth: &d, units_um: DEPTH_UNITS_UM as f32, intrinsics: &intr }),
+        )
+        .unwrap()
+    };
+    let train = depth_of(&s.train_frame);
+    let test = depth_of(&s.test_frame);
+    let valid = test.valid.iter().filter(|&&v| v).count();
+    eprintln!("aligned depth valid on {:.1} % of the test frame", 100.0 * valid as f64 / (W * H) as f64);
+    let mut set = TrainingSet::new(4);
+    let opts = SampleOptions { max_per_image: TRAIN_ROWS, balance: ClassBalance::Equal };
+    data::sample_pixels(&train, s.train_frame.mask.as_ref().unwrap(), &opts, &mut data::rng(5), &mut set)
+        .unwrap();
+    let kinds = [ModelKind::RandomForest, ModelKind::NaiveBayes, ModelKind::DecisionTree];
+    let models: Vec<Classifier> = kinds
+        .iter()
+        .map(|&k| Classifier::train(k, domain, &set, &TrainParams::default(), 5).unwrap())
+        .collect();
+    let tmask = s.test_frame.mask.as_ref().unwrap();
+    let pixels: Vec<usize> = s.test_pixels.iter().copied().filter(|&i| test.valid[i]).collect();
+    let truth: Vec<u8> = pixels.iter().map(|&i| tmask[i]).collect();
+    let rows: Vec<f32> = pixels.iter().flat_map(|&i| test.row(i).to_vec()).collect();
+    let refs: Vec<&Classifier> = models.iter().collect();
+    // Heights from -12 mm (deepest joints, synth: recess 2-10 mm, plus noise) to +4 mm, 0.5 mm cells.
+    let spec = LutSpec { rgb_bits: 5, extra: Some(ExtraAxis { lo: -12.0, hi: 4.0, bits: 5 }) };
+    let lut = Lut::compile(&refs, spec).unwrap();
+    let c = &s.test_frame.color;
+    for (bit, (kind, m)) in kinds.iter().zip(&models).enumerate() {
+        let mut exact = vec![0u8; pixels.len()];
+        m.predict(&rows, &mut exact).unwrap();
+        let fast: Vec<u8> = pixels
+            .iter()
+            .map(|&i| (lut.lookup([c[3 * i], c[3 * i + 1], c[3 * i + 2]], test.row(i)[3]) >> bit) & 1)
+            .collect();
+        let agree = exact.iter().zip(&fast).filter(|(a, b)| a == b).count() as f64 / exact.len() as f64;
+        let f1_exact = score(&exact, &truth).metrics().f1.unwrap();
+        let f1_fast = score(&fast, &truth).metrics().f1.unwrap();
+        eprintln!(
+            "{:>14} {}: F1 exact {f1_exact:.5}, LUT {f1_fast:.5}, agreement {:.3} %",
+            kind.name(),
+            domain.name(),
+            100.0 * agree
+        );
+        assert!(f1_exact > 0.85, "{kind:?}: F1 {f1_exact}");
+        assert!(agree >= 0.995, "{kind:?}: agreement {agree}");
+        assert!(f1_exact - f1_fast <= 0.002, "{kind:?}: F1 lost {}", f1_exact - f1_fast);
+    }
 }

@@ -1,25 +1,25 @@
 //! Per-pixel feature vectors for the classifiers.
 //!
 //! A [`FeatureDomain`] names the feature vector of one pixel (paper-method.md, "colour spaces",
-//! and the domains of Table 1):
+//! and the domains of Table 1). Every column is in the units of src/preprocess/, which owns the
+//! conversions; this module only arranges them into rows:
 //!
 //! | domain | columns | scale |
 //! |---|---|---|
-//! | `Rgb` | R, G, B | each `value / 255`, in [0, 1] |
-//! | `Hsv` | H, S, V | H = hue in degrees / 360, in [0, 1); S = (max - min) / max (0 for black); V = max / 255 |
+//! | `Rgb` | R, G, B | 0..=255 as in the frame |
+//! | `Hsv` | H, S, V | OpenCV 8-bit (`preprocess::color`): H 0..=179 (degrees / 2), S and V 0..=255 |
 //! | `RgbD(d)` | R, G, B, depth | colour as `Rgb`; depth in **mm** (see [`DepthFeature`]) |
 //! | `HsvD(d)` | H, S, V, depth | colour as `Hsv`; depth in mm |
-//! | `ColorTexture` | H, S, V, texture | texture = standard deviation of V over a 5x5 window |
+//! | `ColorTexture` | H, S, V, texture | texture = local standard deviation of V over 5x5 (`preprocess::features::STD_V`, 0..=255 units) |
 //!
-//! HSV follows the usual hexcone definition (the one OpenCV's `cvtColor(RGB2HSV)` computes for
-//! float images, there with H in degrees): H is 0 when max == min. All three are in [0, 1] here,
-//! unlike OpenCV's 8-bit H in 0..180; the models standardise every column ([`Standardiser`]), so
-//! the scale only matters for the documented meaning.
+//! OpenCV's 8-bit HSV is the scale the paper's Python code fed its models
+//! (`preprocess::color`, `HSV_HUE_MAX`). The models standardise every column
+//! ([`Standardiser`]), so the scale fixes meaning, not results.
 //!
-//! **To unify:** another branch (`pre`, src/preprocess/) is writing the project's HSV and texture
-//! features. This module's [`rgb_to_hsv`] and 5x5 texture are a minimal stand-in; when `pre`
-//! merges, this file must call preprocess's conversion (and its colour + texture set after Wang,
-//! Wang & Bu 2011) and keep the scale table above true, or bump the bundle format version.
+//! Colour + texture: preprocess computes five statistics after Wang, Wang & Bu (2011); this
+//! domain takes only the standard deviation of V, so that a row stays a function of (colour,
+//! one extra value) and the LUT applies. A domain with all five is future work (it needs an
+//! exact-only path or a second table axis).
 //!
 //! Every feature row is a function of the pixel's colour and one scalar "extra" (the depth
 //! feature, or the texture value), computed per frame by [`extra_plane`]. [`pixel_features`] maps
@@ -33,6 +33,11 @@
 use serde::{Deserialize, Serialize};
 
 use super::{ClassifyError, Result};
+use crate::frame::Intrinsics;
+use crate::preprocess::PreprocessError;
+use crate::preprocess::color::{rgb_to_hsv, rgb_to_hsv_pixel};
+use crate::preprocess::features::{N_PLANES, STD_V, TextureFeatures};
+use crate::preprocess::plane::PlaneFitter;
 
 /// How depth enters a `-D` domain.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -41,8 +46,9 @@ pub enum DepthFeature {
     /// Depth along the optical axis in mm, as measured (varies with camera distance: the paper
     /// notes raw depth carries little weight for that reason).
     Raw,
-    /// Depth minus a plane fitted to the wall's brick faces, in mm; positive = behind the brick
-    /// face (recessed mortar). See [`fit_wall_plane`].
+    /// Height above the wall plane fitted to the brick faces (`preprocess::plane`, RANSAC), in
+    /// mm: **positive towards the camera**, so brick faces are near 0 and recessed mortar is
+    /// negative (preprocess's sign).
     PlaneRelative,
 }
 
@@ -67,7 +73,7 @@ pub enum ExtraKind {
     DepthRaw,
     /// Plane-relative depth in mm.
     DepthPlane,
-    /// 5x5 standard deviation of V.
+    /// 5x5 standard deviation of V (preprocess's `STD_V`).
     Texture,
 }
 
@@ -139,13 +145,15 @@ impl std::fmt::Display for FeatureDomain {
 }
 
 /// A Z16 depth plane **already aligned to the colour frame** (same width and height; aligning
-/// is preprocess's job), with its unit.
+/// is `preprocess::align`'s job), with its unit and the intrinsics of that grid (the colour
+/// stream's, once aligned), which the wall-plane fit deprojects through.
 #[derive(Debug, Clone, Copy)]
 pub struct DepthInput<'a> {
     /// Z16 values, 0 = invalid.
     pub depth: &'a [u16],
     /// Micrometres per step (StreamDescription::depth_units_um).
     pub units_um: f32,
+    pub intrinsics: &'a Intrinsics,
 }
 
 /// An `n x dim` row-major feature matrix with a validity flag per row.
@@ -169,119 +177,29 @@ impl FeatureMatrix {
     }
 }
 
-/// RGB (0..=255 each, as f32 so LUT cell centres can be fractional) to (H, S, V) in [0, 1]:
-/// H = hue degrees / 360, S = (max - min) / max, V = max / 255. Grey (max == min) has H = 0;
-/// black has S = 0.
-pub fn rgb_to_hsv(rgb: [f32; 3]) -> [f32; 3] {
-    let [r, g, b] = rgb;
-    let max = r.max(g).max(b);
-    let min = r.min(g).min(b);
-    let delta = max - min;
-    let v = max / 255.0;
-    let s = if max > 0.0 { delta / max } else { 0.0 };
-    let h_deg = if delta <= 0.0 {
-        0.0
-    } else if max == r {
-        let h = 60.0 * (g - b) / delta;
-        if h < 0.0 { h + 360.0 } else { h }
-    } else if max == g {
-        60.0 * (b - r) / delta + 120.0
-    } else {
-        60.0 * (r - g) / delta + 240.0
-    };
-    // 359.99.. / 360 can round to 1.0 in f32; keep H in [0, 1).
-    let h = (h_deg / 360.0).min(1.0 - f32::EPSILON);
-    [h, s, v]
-}
-
-/// The feature row of one pixel: colour (0..=255 per channel) and the domain's extra value
-/// (ignored by RGB and HSV). `out.len()` must be `domain.dim()`.
-pub fn pixel_features(domain: FeatureDomain, rgb: [f32; 3], extra: f32, out: &mut [f32]) {
-    let c =
-        if domain.uses_hsv() { rgb_to_hsv(rgb) } else { [rgb[0] / 255.0, rgb[1] / 255.0, rgb[2] / 255.0] };
-    out[..3].copy_from_slice(&c);
+/// The feature row of one pixel: its colour and the domain's extra value (ignored by RGB and
+/// HSV). `out.len()` must be `domain.dim()`.
+#[inline]
+pub fn pixel_features(domain: FeatureDomain, rgb: [u8; 3], extra: f32, out: &mut [f32]) {
+    let c = if domain.uses_hsv() { rgb_to_hsv_pixel(rgb[0], rgb[1], rgb[2]) } else { rgb };
+    for (o, v) in out.iter_mut().zip(c) {
+        *o = f32::from(v);
+    }
     if domain.dim() == 4 {
         out[3] = extra;
     }
 }
 
-/// Half-width of the texture window: 5x5 (a minimal local-contrast measure; the Wang et al. set
-/// arrives with src/preprocess/).
-pub const TEXTURE_RADIUS: usize = 2;
+/// Texture window half-width: 2 gives 5x5 (preprocess's default, `author_default`).
+pub const TEXTURE_RADIUS: u8 = 2;
+/// RANSAC inlier distance of the wall-plane fit in mm (preprocess's default, `author_default`).
+pub const PLANE_INLIER_MM: f32 = 1.5;
+/// RANSAC seed of the wall-plane fit (preprocess's default, `author_default`), so the same
+/// frame always gives the same features.
+pub const PLANE_SEED: u64 = 0x6272_6963_6b73_6567;
 
-/// Fewest valid depth pixels for a plane fit (3 determine a plane; 64 keeps the fit from
-/// resting on a few noisy pixels).
-pub const MIN_PLANE_PIXELS: usize = 64;
-
-/// Plane-fit subsampling: every 4th pixel of every 4th row (25 k samples of an 848x480 frame,
-/// plenty for 3 parameters).
-const PLANE_STRIDE: usize = 4;
-
-/// A plane `z = a x + b y + c` in mm over pixel coordinates.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Plane {
-    pub a: f64,
-    pub b: f64,
-    pub c: f64,
-}
-
-impl Plane {
-    pub fn at(&self, x: usize, y: usize) -> f64 {
-        self.a * x as f64 + self.b * y as f64 + self.c
-    }
-}
-
-fn lsq_plane(points: &[(f64, f64, f64)]) -> Option<Plane> {
-    // Normal equations of z = a x + b y + c, centred for conditioning.
-    let n = points.len() as f64;
-    let (mx, my, mz) = points.iter().fold((0.0, 0.0, 0.0), |s, p| (s.0 + p.0, s.1 + p.1, s.2 + p.2));
-    let (mx, my, mz) = (mx / n, my / n, mz / n);
-    let (mut sxx, mut sxy, mut syy, mut sxz, mut syz) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for &(x, y, z) in points {
-        let (dx, dy, dz) = (x - mx, y - my, z - mz);
-        sxx += dx * dx;
-        sxy += dx * dy;
-        syy += dy * dy;
-        sxz += dx * dz;
-        syz += dy * dz;
-    }
-    let det = sxx * syy - sxy * sxy;
-    if det.abs() < 1e-9 {
-        return None;
-    }
-    let a = (sxz * syy - syz * sxy) / det;
-    let b = (syz * sxx - sxz * sxy) / det;
-    Some(Plane { a, b, c: mz - a * mx - b * my })
-}
-
-/// Fits the plane of the brick faces to a depth plane (mm over pixel coordinates): a
-/// least-squares plane through all valid (subsampled) pixels, then a second fit through the
-/// pixels at or in front of it (residual <= median). The brick faces are the front of the wall
-/// and cover most of it (about 3x more brick than mortar, paper: UNet loss weights), so the
-/// second fit leaves the recessed mortar out.
-pub fn fit_wall_plane(width: usize, height: usize, depth: DepthInput<'_>) -> Result<Plane> {
-    let mm = depth.units_um as f64 * 1e-3;
-    let mut pts = Vec::new();
-    for y in (0..height).step_by(PLANE_STRIDE) {
-        for x in (0..width).step_by(PLANE_STRIDE) {
-            let d = depth.depth[y * width + x];
-            if d != 0 {
-                pts.push((x as f64, y as f64, d as f64 * mm));
-            }
-        }
-    }
-    if pts.len() < MIN_PLANE_PIXELS {
-        return Err(ClassifyError::TooLittleDepth { valid: pts.len(), needed: MIN_PLANE_PIXELS });
-    }
-    let first = lsq_plane(&pts)
-        .ok_or(ClassifyError::TooLittleDepth { valid: pts.len(), needed: MIN_PLANE_PIXELS })?;
-    let mut res: Vec<f64> = pts.iter().map(|&(x, y, z)| z - first.at(x as usize, y as usize)).collect();
-    let mut sorted = res.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted[sorted.len() / 2];
-    let front: Vec<_> =
-        pts.iter().zip(res.iter_mut()).filter(|(_, r)| **r <= median).map(|(p, _)| *p).collect();
-    Ok(lsq_plane(&front).unwrap_or(first))
+fn pre(e: PreprocessError) -> ClassifyError {
+    ClassifyError::Preprocess(e)
 }
 
 fn check_image(width: usize, height: usize, color: &[u8]) -> Result<()> {
@@ -310,7 +228,18 @@ pub fn extra_plane(
     let n = width * height;
     match domain.extra() {
         ExtraKind::None => Ok(None),
-        ExtraKind::Texture => Ok(Some((texture_plane(width, height, color), vec![true; n]))),
+        ExtraKind::Texture => {
+            let mut hsv = vec![0u8; n * 3];
+            rgb_to_hsv(color, &mut hsv).map_err(pre)?;
+            let mut planes = vec![0f32; n * N_PLANES];
+            TextureFeatures::new(TEXTURE_RADIUS)
+                .map_err(pre)?
+                .compute(&hsv, width, height, &mut planes)
+                .map_err(pre)?;
+            planes.truncate((STD_V + 1) * n);
+            let std_v = planes.split_off(STD_V * n);
+            Ok(Some((std_v, vec![true; n])))
+        }
         kind @ (ExtraKind::DepthRaw | ExtraKind::DepthPlane) => {
             let depth = depth.ok_or_else(|| ClassifyError::DepthRequired { domain: domain.name().into() })?;
             if depth.depth.len() != n {
@@ -326,65 +255,40 @@ pub fn extra_plane(
                     message: format!("{} um per step is not positive", depth.units_um),
                 });
             }
-            let mm = depth.units_um as f64 * 1e-3;
-            let plane = if kind == ExtraKind::DepthPlane {
-                Some(fit_wall_plane(width, height, depth)?)
-            } else {
-                None
-            };
             let mut values = vec![0.0f32; n];
+            if kind == ExtraKind::DepthPlane {
+                let i = depth.intrinsics;
+                if i.width as usize != width || i.height as usize != height {
+                    return Err(ClassifyError::ImageSize {
+                        what: format!(
+                            "intrinsics of the aligned depth ({}x{}) for a frame",
+                            i.width, i.height
+                        ),
+                        width,
+                        height,
+                    });
+                }
+                let mut fitter =
+                    PlaneFitter::new(i, depth.units_um * 1e-6, PLANE_INLIER_MM, PLANE_SEED).map_err(pre)?;
+                let plane = fitter.fit(depth.depth).map_err(pre)?;
+                fitter.heights(&plane, depth.depth, &mut values).map_err(pre)?;
+            } else {
+                let mm = depth.units_um * 1e-3;
+                for (v, &d) in values.iter_mut().zip(depth.depth) {
+                    *v = f32::from(d) * mm;
+                }
+            }
             let mut valid = vec![false; n];
-            for y in 0..height {
-                for x in 0..width {
-                    let i = y * width + x;
-                    let d = depth.depth[i];
-                    if d == 0 {
-                        continue;
-                    }
-                    let z = d as f64 * mm;
-                    values[i] = match plane {
-                        Some(p) => (z - p.at(x, y)) as f32,
-                        None => z as f32,
-                    };
-                    valid[i] = true;
+            for ((ok, v), &d) in valid.iter_mut().zip(values.iter_mut()).zip(depth.depth) {
+                if d != 0 && v.is_finite() {
+                    *ok = true;
+                } else {
+                    *v = 0.0;
                 }
             }
             Ok(Some((values, valid)))
         }
     }
-}
-
-/// Standard deviation of V (max channel / 255) over a (2r+1)^2 window clipped to the image,
-/// through integral images of V and V^2 (f64, so no cancellation at 848x480).
-pub fn texture_plane(width: usize, height: usize, color: &[u8]) -> Vec<f32> {
-    let r = TEXTURE_RADIUS;
-    let w1 = width + 1;
-    let mut s = vec![0.0f64; w1 * (height + 1)];
-    let mut s2 = vec![0.0f64; w1 * (height + 1)];
-    for y in 0..height {
-        let (mut row, mut row2) = (0.0, 0.0);
-        for x in 0..width {
-            let p = &color[(y * width + x) * 3..][..3];
-            let v = p[0].max(p[1]).max(p[2]) as f64 / 255.0;
-            row += v;
-            row2 += v * v;
-            s[(y + 1) * w1 + x + 1] = s[y * w1 + x + 1] + row;
-            s2[(y + 1) * w1 + x + 1] = s2[y * w1 + x + 1] + row2;
-        }
-    }
-    let mut out = vec![0.0f32; width * height];
-    for y in 0..height {
-        let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(height));
-        for x in 0..width {
-            let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(width));
-            let area = ((y1 - y0) * (x1 - x0)) as f64;
-            let sum = s[y1 * w1 + x1] - s[y0 * w1 + x1] - s[y1 * w1 + x0] + s[y0 * w1 + x0];
-            let sum2 = s2[y1 * w1 + x1] - s2[y0 * w1 + x1] - s2[y1 * w1 + x0] + s2[y0 * w1 + x0];
-            let mean = sum / area;
-            out[y * width + x] = (sum2 / area - mean * mean).max(0.0).sqrt() as f32;
-        }
-    }
-    out
 }
 
 /// Features of every pixel of a frame (row-major pixel order).
@@ -402,7 +306,7 @@ pub fn extract(
     let mut valid = vec![true; n];
     for i in 0..n {
         let p = &color[i * 3..i * 3 + 3];
-        let rgb = [p[0] as f32, p[1] as f32, p[2] as f32];
+        let rgb = [p[0], p[1], p[2]];
         let e = match &extra {
             Some((v, ok)) => {
                 if !ok[i] {
@@ -481,31 +385,29 @@ mod tests {
     use super::*;
 
     #[test]
-    fn hsv_of_primaries_and_greys() {
-        assert_eq!(rgb_to_hsv([255.0, 0.0, 0.0]), [0.0, 1.0, 1.0]);
-        let g = rgb_to_hsv([0.0, 255.0, 0.0]);
-        assert!((g[0] - 1.0 / 3.0).abs() < 1e-6 && g[1] == 1.0 && g[2] == 1.0);
-        let b = rgb_to_hsv([0.0, 0.0, 255.0]);
-        assert!((b[0] - 2.0 / 3.0).abs() < 1e-6);
-        assert_eq!(rgb_to_hsv([0.0, 0.0, 0.0]), [0.0, 0.0, 0.0]);
-        assert_eq!(rgb_to_hsv([128.0, 128.0, 128.0]), [0.0, 0.0, 128.0 / 255.0]);
-        // A brick red: (180, 80, 60): max 180, min 60, delta 120; H = 60 * (80-60)/120 = 10 deg.
-        let h = rgb_to_hsv([180.0, 80.0, 60.0]);
-        assert!((h[0] - 10.0 / 360.0).abs() < 1e-6);
-        assert!((h[1] - 120.0 / 180.0).abs() < 1e-6);
-        assert!((h[2] - 180.0 / 255.0).abs() < 1e-6);
-        // Magenta-ish red (255, 0, 1): hue just below 360 deg stays below 1.
-        assert!(rgb_to_hsv([255.0, 0.0, 1.0])[0] < 1.0);
+    fn hsv_columns_are_preprocess_opencv_scale() {
+        let mut row = [0f32; 3];
+        // A brick red (180, 80, 60): H = 10 deg -> 5, S = 255 * 120 / 180 = 170, V = 180.
+        pixel_features(FeatureDomain::Hsv, [180, 80, 60], 0.0, &mut row);
+        assert_eq!(row, [5.0, 170.0, 180.0]);
+        pixel_features(FeatureDomain::Hsv, [0, 0, 255], 0.0, &mut row);
+        assert_eq!(row, [120.0, 255.0, 255.0]);
+        pixel_features(FeatureDomain::Rgb, [1, 2, 3], 0.0, &mut row);
+        assert_eq!(row, [1.0, 2.0, 3.0]);
+        let mut row4 = [0f32; 4];
+        pixel_features(FeatureDomain::HsvD(DepthFeature::Raw), [128, 128, 128], 151.5, &mut row4);
+        assert_eq!(row4, [0.0, 0.0, 128.0, 151.5]);
     }
 
     #[test]
     fn extraction_layouts_and_invalid_depth() {
         let color = [255u8, 0, 0, 0, 0, 255, 10, 20, 30, 40, 50, 60];
         let depth = [1000u16, 0, 1200, 1300];
-        let d = DepthInput { depth: &depth, units_um: 100.0 };
+        let intr = Intrinsics::pinhole(2, 2, 600.0, 600.0, 1.0, 1.0);
+        let d = DepthInput { depth: &depth, units_um: 100.0, intrinsics: &intr };
         let m = extract(FeatureDomain::RgbD(DepthFeature::Raw), 2, 2, &color, Some(d)).unwrap();
         assert_eq!(m.dim, 4);
-        assert_eq!(m.row(0), &[1.0, 0.0, 0.0, 100.0]);
+        assert_eq!(m.row(0), &[255.0, 0.0, 0.0, 100.0]);
         assert!(!m.valid[1]);
         assert_eq!(m.row(1), &[0.0; 4]);
         assert!((m.row(2)[3] - 120.0).abs() < 1e-4);
@@ -517,48 +419,56 @@ mod tests {
 
     #[test]
     fn plane_relative_depth_sees_recessed_joints() {
-        // A tilted wall 150 mm away, rising 0.05 mm per column, with a joint 5 mm deep on every
-        // 6th row (1/6 of the pixels; 1/3 of the rows the plane fit samples).
+        // A wall facing the camera 150 mm away with joints 5 mm deep on every 6th row (1/6 of
+        // the pixels) and a hole of invalid depth.
         let (w, h) = (64, 48);
+        let intr = Intrinsics::pinhole(w as u32, h as u32, 60.0, 60.0, 31.5, 23.5);
         let mut depth = vec![0u16; w * h];
         for y in 0..h {
             for x in 0..w {
-                let mut z = 150.0 + 0.05 * x as f64;
-                if y % 6 == 0 {
-                    z += 5.0;
-                }
-                depth[y * w + x] = (z * 10.0).round() as u16;
+                let z = if y % 6 == 0 { 155.0 } else { 150.0 };
+                depth[y * w + x] = (z * 10.0f64).round() as u16;
             }
         }
+        depth[10 * w + 10] = 0;
         let color = vec![100u8; w * h * 3];
-        let d = DepthInput { depth: &depth, units_um: 100.0 };
+        let d = DepthInput { depth: &depth, units_um: 100.0, intrinsics: &intr };
         let (v, ok) = extra_plane(FeatureDomain::HsvD(DepthFeature::PlaneRelative), w, h, &color, Some(d))
             .unwrap()
             .unwrap();
-        assert!(ok.iter().all(|&b| b));
+        assert!(!ok[10 * w + 10] && v[10 * w + 10] == 0.0);
         for y in 0..h {
             for x in 0..w {
-                let want = if y % 6 == 0 { 5.0 } else { 0.0 };
-                assert!((v[y * w + x] - want).abs() < 0.06, "({x},{y}): {}", v[y * w + x]);
+                if (x, y) == (10, 10) {
+                    continue;
+                }
+                let want = if y % 6 == 0 { -5.0 } else { 0.0 };
+                assert!((v[y * w + x] - want).abs() < 0.05, "({x},{y}): {}", v[y * w + x]);
             }
         }
+        let bad = Intrinsics::pinhole(10, 10, 60.0, 60.0, 5.0, 5.0);
+        let d = DepthInput { depth: &depth, units_um: 100.0, intrinsics: &bad };
+        assert!(extract(FeatureDomain::RgbD(DepthFeature::PlaneRelative), w, h, &color, Some(d)).is_err());
     }
 
     #[test]
-    fn texture_is_zero_on_flat_and_known_on_a_step() {
+    fn texture_is_preprocess_std_of_v() {
         let (w, h) = (10, 10);
         let flat = vec![77u8; w * h * 3];
-        assert!(texture_plane(w, h, &flat).iter().all(|&t| t.abs() < 1e-6));
+        let (t, _) = extra_plane(FeatureDomain::ColorTexture, w, h, &flat, None).unwrap().unwrap();
+        assert!(t.iter().all(|&t| t.abs() < 1e-6));
         // Left half black, right half white: at (4,5) the 5x5 window holds 3 black and 2 white
-        // columns: p = 0.4, sd = sqrt(p (1 - p)) = 0.4899.
+        // columns: p = 0.4, sd = 255 sqrt(p (1 - p)) = 124.92.
         let mut step = vec![0u8; w * h * 3];
         for y in 0..h {
             for x in 5..w {
                 step[(y * w + x) * 3..][..3].fill(255);
             }
         }
-        let t = texture_plane(w, h, &step);
-        assert!((t[5 * w + 4] - (0.24f32).sqrt()).abs() < 1e-5);
+        let (t, _) = extra_plane(FeatureDomain::ColorTexture, w, h, &step, None).unwrap().unwrap();
+        assert!((t[5 * w + 4] - 255.0 * 0.24f32.sqrt()).abs() < 1e-3, "{}", t[5 * w + 4]);
+        let m = extract(FeatureDomain::ColorTexture, w, h, &step, None).unwrap();
+        assert_eq!(m.row(5 * w + 4)[3], t[5 * w + 4]);
     }
 
     #[test]

@@ -4,12 +4,15 @@
 //!
 //! Why it is exact where it can be: every domain's feature row is a function of the pixel's
 //! colour and one extra scalar ([`super::features`]), so a cell's entry is the exact model's
-//! decision at the cell's centre. The fast path therefore equals the exact path on cell centres
-//! (property-tested below) and differs from it only where the model's boundary crosses a cell;
-//! the agreement on real pixels is measured (tests/classify.rs), never assumed.
+//! decision at the cell's representative (an actual pixel colour, and the middle of the extra
+//! cell). The fast path therefore equals the exact path on representatives (property-tested
+//! below) and differs from it only where the model's boundary crosses a cell; the agreement on
+//! real pixels is measured (tests/classify.rs), never assumed.
 //!
 //! Quantisation: a colour channel with `b` bits keeps its top `b` bits (cell width 2^(8-b)
-//! levels, centre at the middle of the cell). The extra axis spans `[lo, hi)` in `2^bits` equal
+//! levels); the cell's representative level is the upper of its two middle levels,
+//! `(q << (8 - b)) + 2^(7 - b)` (the level itself when b = 8). Representatives are real pixel
+//! colours, so HSV goes through preprocess's integer conversion unchanged. The extra axis spans `[lo, hi)` in `2^bits` equal
 //! cells; values outside are clamped into the first or last cell (e.g. depth deeper than the
 //! deepest joint). Pixels whose extra is undefined (no depth) get no decision; the caller marks
 //! them ignore.
@@ -76,9 +79,9 @@ impl LutSpec {
         1usize << (3 * self.rgb_bits as u32 + self.extra_bits())
     }
 
-    fn rgb_centre(&self, q: usize) -> f32 {
+    fn rgb_centre(&self, q: usize) -> u8 {
         let shift = 8 - self.rgb_bits as u32;
-        (q << shift) as f32 + ((1u32 << shift) - 1) as f32 / 2.0
+        ((q << shift) + ((1usize << shift) >> 1)) as u8
     }
 
     /// Table index of a pixel.
@@ -95,8 +98,8 @@ impl LutSpec {
         }
     }
 
-    /// The (colour, extra) centre of cell `index`.
-    pub fn centre(&self, index: usize) -> ([f32; 3], f32) {
+    /// The (colour, extra) representative of cell `index`.
+    pub fn centre(&self, index: usize) -> ([u8; 3], f32) {
         let eb = self.extra_bits();
         let (c, e) = (index >> eb, index & ((1 << eb) - 1));
         let b = self.rgb_bits as u32;
@@ -272,8 +275,9 @@ mod tests {
                     g + rng.gen_range(-20.0..10.0),
                 ]
             };
-            let rgb = rgb.map(|v: f32| v.round().clamp(0.0, 255.0));
-            let depth = if brick { rng.gen_range(-1.5..1.5) } else { rng.gen_range(1.0..8.0) };
+            let rgb = rgb.map(|v: f32| v.round().clamp(0.0, 255.0) as u8);
+            // Recessed mortar is negative (preprocess's height sign).
+            let depth = if brick { rng.gen_range(-1.5..1.5) } else { rng.gen_range(-8.0..-1.0) };
             pixel_features(domain, rgb, depth, &mut row);
             set.x.extend_from_slice(&row);
             set.y.push(brick as u8);
@@ -290,8 +294,8 @@ mod tests {
         let spec = LutSpec { rgb_bits: 5, extra: Some(ExtraAxis { lo: -4.0, hi: 12.0, bits: 4 }) };
         let idx = spec.index([255, 8, 7], 0.5);
         let (rgb, e) = spec.centre(idx);
-        // 5 bits: cells of 8 levels, centres at 8q + 3.5.
-        assert_eq!(rgb, [251.5, 11.5, 3.5]);
+        // 5 bits: cells of 8 levels, representatives at 8q + 4.
+        assert_eq!(rgb, [252, 12, 4]);
         // Extra cells of 1 mm from -4: 0.5 is in cell 4, centre 0.5.
         assert_eq!(e, 0.5);
         assert_eq!(spec.index([0, 0, 0], -100.0), 0);
@@ -311,7 +315,7 @@ mod tests {
         )
         .unwrap();
         let dep = trained(ModelKind::NaiveBayes, FeatureDomain::HsvD(DepthFeature::PlaneRelative));
-        let axis = Some(ExtraAxis { lo: -4.0, hi: 12.0, bits: 2 });
+        let axis = Some(ExtraAxis { lo: -12.0, hi: 4.0, bits: 2 });
         assert!(Lut::compile(&[&hsv], LutSpec { rgb_bits: 0, extra: None }).is_err());
         assert!(
             Lut::compile(
@@ -330,9 +334,9 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(256))]
 
-        /// The fast path equals the reference at every cell centre, for every bit.
+        /// The fast path equals the reference at every cell representative, for every bit.
         #[test]
-        fn lut_equals_exact_models_at_cell_centres(r: u8, g: u8, b: u8, e in -10.0f32..20.0) {
+        fn lut_equals_exact_models_at_cell_representatives(r: u8, g: u8, b: u8, e in -20.0f32..10.0) {
             use std::sync::OnceLock;
             static SETUP: OnceLock<(Vec<Classifier>, Lut)> = OnceLock::new();
             let (models, lut) = SETUP.get_or_init(|| {
@@ -344,14 +348,14 @@ mod tests {
                     trained(ModelKind::AdaBoost, FeatureDomain::Rgb),
                 ];
                 let refs: Vec<&Classifier> = models.iter().collect();
-                let spec = LutSpec { rgb_bits: 4, extra: Some(ExtraAxis { lo: -4.0, hi: 12.0, bits: 3 }) };
+                let spec = LutSpec { rgb_bits: 4, extra: Some(ExtraAxis { lo: -12.0, hi: 4.0, bits: 3 }) };
                 let lut = Lut::compile(&refs, spec).unwrap();
                 (models, lut)
             });
             let idx = lut.spec.index([r, g, b], e);
             let (rgb, ec) = lut.spec.centre(idx);
-            // The centre falls in its own cell.
-            prop_assert_eq!(lut.spec.index(rgb.map(|v| v as u8), ec), idx);
+            // The representative falls in its own cell.
+            prop_assert_eq!(lut.spec.index(rgb, ec), idx);
             for (bit, m) in models.iter().enumerate() {
                 let mut row = vec![0f32; m.domain.dim()];
                 pixel_features(m.domain, rgb, ec, &mut row);

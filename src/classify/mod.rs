@@ -42,8 +42,8 @@ pub enum ClassifyError {
     ImageSize { what: String, width: usize, height: usize },
     #[error("feature domain {domain} needs a depth plane aligned to the colour frame, none was given")]
     DepthRequired { domain: String },
-    #[error("depth plane holds {valid} valid pixels; fitting the wall plane needs at least {needed}")]
-    TooLittleDepth { valid: usize, needed: usize },
+    #[error("features: {0}")]
+    Preprocess(#[from] crate::preprocess::PreprocessError),
     #[error("feature matrix: value {value} at row {row}, column {col} is not finite")]
     NonFinite { row: usize, col: usize, value: f32 },
     #[error("label {value} at row {row} is neither 0 (mortar) nor 1 (brick)")]
