@@ -136,6 +136,7 @@ fn main() {
         .map(|(k, c, ms)| BundleEntry {
             name: k.name().into(),
             classifier: c.clone(),
+            train_rows: (1500, 1500),
             train_seconds: ms / 1e3,
             test_scores: None,
         })
@@ -148,7 +149,6 @@ fn main() {
             sampling: "equal classes, 3000 pixels".into(),
             train_frames: 1,
             test_frames: 0,
-            train_rows: (1500, 1500),
             brickseg_version: env!("CARGO_PKG_VERSION").into(),
         },
         entries,

@@ -11,6 +11,7 @@ use brickseg::classify::data::{self, ClassBalance, SampleOptions};
 use brickseg::classify::features::{DepthFeature, DepthInput, FeatureDomain, extract};
 use brickseg::classify::lut::{ExtraAxis, Lut, LutSpec};
 use brickseg::classify::model::{Classifier, ModelKind, PixelModel, TrainParams, TrainingSet};
+use brickseg::classify::train::{LabelledFrame, TrainConfig, segment, train_bundle};
 use brickseg::classify::{ClassifyError, FeatureMatrix};
 use brickseg::frame::{Frame, MASK_IGNORE};
 use brickseg::postprocess::metrics::{Confusion, MetricsOptions, confusion};
@@ -171,6 +172,7 @@ fn bundle_of_the_seven_round_trips_with_identical_predictions() {
         .map(|(kind, c, secs)| BundleEntry {
             name: kind.name().into(),
             classifier: c.clone(),
+            train_rows: s.train_rows,
             train_seconds: *secs,
             test_scores: Some(Scores::from_confusion(&score(&exact_predictions(s, c), &truth))),
         })
@@ -183,7 +185,6 @@ fn bundle_of_the_seven_round_trips_with_identical_predictions() {
             sampling: format!("equal classes, {TRAIN_ROWS} pixels per frame"),
             train_frames: 1,
             test_frames: 1,
-            train_rows: s.train_rows,
             brickseg_version: env!("CARGO_PKG_VERSION").into(),
         },
         entries,
@@ -297,4 +298,112 @@ fn plane_relative_depth_models_and_their_lut() {
         assert!(agree >= 0.995, "{kind:?}: agreement {agree}");
         assert!(f1_exact - f1_fast <= 0.002, "{kind:?}: F1 lost {}", f1_exact - f1_fast);
     }
+}
+
+/// A `cw x ch` crop at (x0, y0) of a frame, with aligned depth and the crop's intrinsics.
+fn crop(
+    f: &Frame,
+    depth: &[u16],
+    recording: &str,
+    x0: usize,
+    y0: usize,
+    cw: usize,
+    ch: usize,
+) -> LabelledFrame {
+    let mut color = Vec::with_capacity(cw * ch * 3);
+    let mut mask = Vec::with_capacity(cw * ch);
+    let mut d = Vec::with_capacity(cw * ch);
+    let m = f.mask.as_ref().unwrap();
+    for y in y0..y0 + ch {
+        color.extend_from_slice(&f.color[3 * (y * W + x0)..3 * (y * W + x0 + cw)]);
+        mask.extend_from_slice(&m[y * W + x0..y * W + x0 + cw]);
+        d.extend_from_slice(&depth[y * W + x0..y * W + x0 + cw]);
+    }
+    let mut intrinsics = brickseg::synth::color_intrinsics();
+    intrinsics.width = cw as u32;
+    intrinsics.height = ch as u32;
+    intrinsics.ppx -= x0 as f32;
+    intrinsics.ppy -= y0 as f32;
+    LabelledFrame {
+        recording: recording.into(),
+        width: cw,
+        height: ch,
+        color,
+        mask,
+        depth: Some(d),
+        depth_units_um: DEPTH_UNITS_UM as f32,
+        intrinsics,
+    }
+}
+
+#[test]
+fn train_bundle_splits_trains_and_scores_all_seven() {
+    let s = setup();
+    let mut frames = Vec::new();
+    for (name, f) in [("a", &s.train_frame), ("b", &s.test_frame)] {
+        let d = aligned_depth(f);
+        for k in 0..5 {
+            frames.push(crop(f, &d, name, 200 + 100 * k, 100 + 50 * k, 240, 180));
+        }
+    }
+    let mut cfg = TrainConfig::paper(true);
+    cfg.sample.max_per_image = 400;
+    cfg.max_rows = 2000;
+    let bundle = train_bundle(&frames, &cfg, vec!["synth crops".into()]).unwrap();
+    // 5 frames per recording: 1 test frame each (round(5 / 5)), 4 training frames x 4 (augmented).
+    assert_eq!((bundle.training.train_frames, bundle.training.test_frames), (8, 2));
+    assert_eq!(bundle.entries.len(), 7);
+    for e in &bundle.entries {
+        let sc = e.test_scores.unwrap();
+        eprintln!(
+            "{:>14} {:>6}: rows {:?}, test F1 {:.4}, accuracy {:.4}",
+            e.name,
+            e.classifier.domain.name(),
+            e.train_rows,
+            sc.f1.unwrap(),
+            sc.accuracy.unwrap()
+        );
+        assert!(sc.f1.unwrap() > 0.85, "{}: {:?}", e.name, sc);
+        assert!(e.train_rows.0 + e.train_rows.1 <= 2000);
+        assert_eq!(sc.confusion().scored(), sc.tp + sc.fp + sc.tn + sc.fn_);
+    }
+    assert_eq!(bundle.entries[5].classifier.domain, FeatureDomain::HsvD(DepthFeature::Raw));
+    // The same inputs give the same bundle (seeded split, sampling and bootstrap), apart from
+    // training times and linfa-trees' ties: its leaves take the modal class by iterating a
+    // std HashMap (random order per process), so a leaf with equal class weights, which
+    // bootstrap duplicates make likely, can flip between runs. Trees are compared by their
+    // decisions instead.
+    let again = train_bundle(&frames, &cfg, vec!["synth crops".into()]).unwrap();
+    assert_eq!(again.training, bundle.training);
+    for (a, b) in again.entries.iter().zip(&bundle.entries) {
+        let trees = matches!(a.classifier.kind(), ModelKind::DecisionTree | ModelKind::RandomForest);
+        if !trees {
+            assert_eq!(a.classifier, b.classifier, "{} not reproducible", a.name);
+            assert_eq!(a.test_scores, b.test_scores, "{}", a.name);
+            continue;
+        }
+        let (mut same, mut n) = (0usize, 0usize);
+        for f in &frames {
+            let (ma, mb) = (segment(&a.classifier, f).unwrap(), segment(&b.classifier, f).unwrap());
+            same += ma.iter().zip(&mb).filter(|(x, y)| x == y).count();
+            n += ma.len();
+        }
+        let agree = same as f64 / n as f64;
+        eprintln!("{}: rerun agrees on {:.4} % of pixels", a.name, 100.0 * agree);
+        assert!(agree > 0.999, "{}: rerun agrees on {agree}", a.name);
+    }
+    // Only brick labelled: a typed error naming the missing class.
+    let bricks: Vec<LabelledFrame> = frames
+        .iter()
+        .cloned()
+        .map(|mut f| {
+            f.mask.iter_mut().for_each(|m| *m = if *m == 1 { 1 } else { MASK_IGNORE });
+            f
+        })
+        .collect();
+    assert!(matches!(
+        train_bundle(&bricks, &cfg, vec![]),
+        Err(ClassifyError::OneClass { class: "brick", .. })
+    ));
+    assert!(matches!(train_bundle(&[], &cfg, vec![]), Err(ClassifyError::EmptyTrainingSet)));
 }

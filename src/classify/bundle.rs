@@ -8,7 +8,8 @@
 //!   rest is parsed.
 //! - `training`: [`TrainingMeta`] (sources, seed, parameters, sampling, row counts).
 //! - `entries`: one [`BundleEntry`] per classifier: `name`, `classifier` (`domain`,
-//!   `standardiser` {mean, scale}, `model` {kind, model}), `train_seconds`, `test_scores`
+//!   `standardiser` {mean, scale}, `model` {kind, model}), `train_rows` (mortar, brick),
+//!   `train_seconds`, `test_scores`
 //!   (pixel counts tp/fp/tn/fn and the six metrics, or null).
 //!
 //! linfa's models are stored through their own serde derives (linfa 0.8.1 with feature
@@ -69,8 +70,6 @@ pub struct TrainingMeta {
     pub sampling: String,
     pub train_frames: usize,
     pub test_frames: usize,
-    /// Training pixels (mortar, brick).
-    pub train_rows: (usize, usize),
     /// brickseg version that trained it.
     pub brickseg_version: String,
 }
@@ -81,6 +80,8 @@ pub struct BundleEntry {
     /// Unique within the bundle, e.g. `random_forest`.
     pub name: String,
     pub classifier: Classifier,
+    /// Training pixels (mortar, brick).
+    pub train_rows: (usize, usize),
     pub train_seconds: f64,
     pub test_scores: Option<Scores>,
 }
@@ -224,6 +225,7 @@ mod tests {
             .map(|k| BundleEntry {
                 name: k.name().into(),
                 classifier: Classifier::train(k, FeatureDomain::Hsv, &set, &params, 1).unwrap(),
+                train_rows: set.class_counts(),
                 train_seconds: 0.0,
                 test_scores: Some(Scores::from_confusion(&Confusion {
                     tp: 5,
@@ -242,7 +244,6 @@ mod tests {
                 sampling: "test".into(),
                 train_frames: 0,
                 test_frames: 0,
-                train_rows: set.class_counts(),
                 brickseg_version: env!("CARGO_PKG_VERSION").into(),
             },
             entries,

@@ -17,6 +17,8 @@
 //!   resamples instead of weighting, and neither serialises).
 //! - [`lut`]: any set of up to eight classifiers compiled into one byte per quantised
 //!   (R, G, B, extra) cell, one bit per classifier; the exact models stay the reference.
+//! - [`train`]: labelled frames -> split, augmentation, sampling, training, test scores -> a
+//!   bundle (the library side of `brickseg train`).
 //! - [`bundle`]: a single JSON file with a format name and version, every classifier with its
 //!   domain, normalisation and model, training metadata and test scores.
 
@@ -25,6 +27,7 @@ pub mod data;
 pub mod features;
 pub mod lut;
 pub mod model;
+pub mod train;
 
 use std::path::PathBuf;
 

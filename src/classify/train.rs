@@ -1,0 +1,210 @@
+//! From labelled frames to a scored bundle: the library side of `brickseg train` (issue 4,
+//! "Training and evaluation").
+//!
+//! Steps, all seeded: the 4:1 split per recording ([`data::split_per_recording`]); each training
+//! frame plus its augmentations ([`data::default_augmentations`], paper: flips, contrast,
+//! brightness); per model, its domain's features of every such frame and a pixel sample of
+//! each ([`data::sample_pixels`]), capped at `max_rows` for the model (linfa's SVM builds a dense
+//! N x N kernel, rust-crates.md 1.3); training; then every test frame segmented by the exact
+//! model and scored with postprocess's metrics (pixels without features, e.g. no depth, left
+//! out as ignore).
+
+use std::time::Instant;
+
+use rand::seq::SliceRandom;
+
+use super::bundle::{Bundle, BundleEntry, Scores, TrainingMeta};
+use super::data::{self, SampleOptions};
+use super::features::{DepthInput, FeatureDomain, extract};
+use super::model::{Classifier, ModelKind, PixelModel, TrainParams, TrainingSet};
+use super::{ClassifyError, Result};
+use crate::frame::{Intrinsics, MASK_BRICK, MASK_IGNORE, MASK_MORTAR};
+use crate::postprocess::metrics::{Confusion, MetricsOptions, confusion};
+
+/// One labelled frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelledFrame {
+    /// Which recording it belongs to (the split is 4:1 within each).
+    pub recording: String,
+    pub width: usize,
+    pub height: usize,
+    /// RGB8.
+    pub color: Vec<u8>,
+    /// 1 brick, 0 mortar, 255 ignore.
+    pub mask: Vec<u8>,
+    /// Z16 depth aligned to colour, when there is depth.
+    pub depth: Option<Vec<u16>>,
+    pub depth_units_um: f32,
+    /// Intrinsics of the colour grid (for the wall-plane fit).
+    pub intrinsics: Intrinsics,
+}
+
+impl LabelledFrame {
+    fn depth_input(&self) -> Option<DepthInput<'_>> {
+        self.depth.as_deref().map(|d| DepthInput {
+            depth: d,
+            units_um: self.depth_units_um,
+            intrinsics: &self.intrinsics,
+        })
+    }
+}
+
+/// What to train.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainConfig {
+    /// Each model and its domain; [`TrainConfig::paper`] gives Table 1's.
+    pub models: Vec<(ModelKind, FeatureDomain)>,
+    pub params: TrainParams,
+    pub sample: SampleOptions,
+    /// Apply the paper's augmentation to training frames.
+    pub augment: bool,
+    /// Most training rows per model (a random subset above it); the SVM is the one that needs it.
+    pub max_rows: usize,
+    pub seed: u64,
+}
+
+impl TrainConfig {
+    /// Table 1's models and domains; `depth` false swaps HSV-D for HSV (colour-only bundles for
+    /// photos). 3000 rows per model (a few thousand keeps the SVM near a second,
+    /// rust-crates.md 1.2).
+    pub fn paper(depth: bool) -> TrainConfig {
+        let models = ModelKind::ALL
+            .into_iter()
+            .map(|k| {
+                let d = match k.paper_domain() {
+                    FeatureDomain::HsvD(_) if !depth => FeatureDomain::Hsv,
+                    d => d,
+                };
+                (k, d)
+            })
+            .collect();
+        TrainConfig {
+            models,
+            params: TrainParams::default(),
+            sample: SampleOptions { max_per_image: 2000, balance: data::ClassBalance::Equal },
+            augment: true,
+            max_rows: 3000,
+            seed: 0x6272_6963_6b73,
+        }
+    }
+}
+
+/// The exact mask of one frame: 0/1, and 255 where the domain's features are undefined.
+pub fn segment(c: &Classifier, frame: &LabelledFrame) -> Result<Vec<u8>> {
+    let f = extract(c.domain, frame.width, frame.height, &frame.color, frame.depth_input())?;
+    let mut out = vec![0u8; frame.width * frame.height];
+    c.predict(&f.data, &mut out)?;
+    for (o, &ok) in out.iter_mut().zip(&f.valid) {
+        if !ok {
+            *o = MASK_IGNORE;
+        }
+    }
+    Ok(out)
+}
+
+/// Scores a mask of [`segment`] against the frame's ground truth (255s of either left out).
+pub fn score(mask: &[u8], frame: &LabelledFrame) -> Result<Confusion> {
+    let ignore: Vec<u8> = mask.iter().map(|&m| if m == MASK_IGNORE { MASK_IGNORE } else { 0 }).collect();
+    let pred: Vec<u8> = mask.iter().map(|&m| if m == MASK_IGNORE { 0 } else { m }).collect();
+    let opts = MetricsOptions { ignore: Some(&ignore), boundary_tolerance_px: 0 };
+    confusion(frame.width, frame.height, &pred, &frame.mask, &opts).map_err(|e| {
+        ClassifyError::InvalidParameter {
+            what: format!("scoring a frame of recording {:?}", frame.recording),
+            message: e.to_string(),
+        }
+    })
+}
+
+/// Trains and scores every model of `cfg` on `frames`; `sources` names them in the metadata.
+pub fn train_bundle(frames: &[LabelledFrame], cfg: &TrainConfig, sources: Vec<String>) -> Result<Bundle> {
+    if frames.is_empty() {
+        return Err(ClassifyError::EmptyTrainingSet);
+    }
+    let names: Vec<&str> = frames.iter().map(|f| f.recording.as_str()).collect();
+    let (train_idx, test_idx) = data::split_per_recording(&names, cfg.seed);
+    // Augmented training frames.
+    let mut train_frames = Vec::new();
+    for &i in &train_idx {
+        let augs = if cfg.augment { data::default_augmentations(i, cfg.seed) } else { vec![None] };
+        for aug in augs {
+            let mut f = frames[i].clone();
+            if let Some(a) = aug {
+                data::augment(a, f.width, f.height, &mut f.color, &mut f.mask, f.depth.as_deref_mut())?;
+            }
+            train_frames.push(f);
+        }
+    }
+    let mut entries = Vec::new();
+    for (m, &(kind, domain)) in cfg.models.iter().enumerate() {
+        let mut set = TrainingSet::new(domain.dim());
+        let mut rng = data::rng(cfg.seed.wrapping_add(m as u64));
+        for f in &train_frames {
+            let feats = extract(domain, f.width, f.height, &f.color, f.depth_input())?;
+            data::sample_pixels(&feats, &f.mask, &cfg.sample, &mut rng, &mut set)?;
+        }
+        if set.is_empty() {
+            // Equal balance takes nothing from a frame that lacks a class: say which is missing.
+            let brick: usize =
+                train_frames.iter().map(|f| f.mask.iter().filter(|&&m| m == MASK_BRICK).count()).sum();
+            let mortar: usize =
+                train_frames.iter().map(|f| f.mask.iter().filter(|&&m| m == MASK_MORTAR).count()).sum();
+            return Err(match (brick, mortar) {
+                (b, 0) if b > 0 => ClassifyError::OneClass { class: "brick", count: b },
+                (0, m) if m > 0 => ClassifyError::OneClass { class: "mortar", count: m },
+                _ => ClassifyError::EmptyTrainingSet,
+            });
+        }
+        if set.len() > cfg.max_rows {
+            let mut idx: Vec<usize> = (0..set.len()).collect();
+            idx.shuffle(&mut rng);
+            idx.truncate(cfg.max_rows);
+            idx.sort_unstable();
+            let mut sub = TrainingSet::new(set.dim);
+            for i in idx {
+                sub.x.extend_from_slice(&set.x[i * set.dim..(i + 1) * set.dim]);
+                sub.y.push(set.y[i]);
+            }
+            set = sub;
+        }
+        let train_rows = set.class_counts();
+        let t = Instant::now();
+        let classifier = Classifier::train(kind, domain, &set, &cfg.params, cfg.seed)?;
+        let train_seconds = t.elapsed().as_secs_f64();
+        let mut total = Confusion::default();
+        for &i in &test_idx {
+            total.add(&score(&segment(&classifier, &frames[i])?, &frames[i])?);
+        }
+        let test_scores = (!test_idx.is_empty()).then(|| Scores::from_confusion(&total));
+        tracing::info!(
+            model = kind.name(),
+            domain = domain.name(),
+            rows = set.len(),
+            train_seconds,
+            "trained"
+        );
+        let name = if cfg.models.iter().filter(|(k, _)| *k == kind).count() > 1 {
+            format!("{}-{}", kind.name(), domain.name())
+        } else {
+            kind.name().to_string()
+        };
+        entries.push(BundleEntry { name, classifier, train_rows, train_seconds, test_scores });
+    }
+    Ok(Bundle::new(
+        TrainingMeta {
+            sources,
+            seed: cfg.seed,
+            params: cfg.params,
+            sampling: format!(
+                "{:?}, at most {} pixels per frame, {} rows per model, augmentation {}",
+                cfg.sample.balance,
+                cfg.sample.max_per_image,
+                cfg.max_rows,
+                if cfg.augment { "on (flip, contrast, brightness)" } else { "off" }
+            ),
+            train_frames: train_idx.len(),
+            test_frames: test_idx.len(),
+            brickseg_version: env!("CARGO_PKG_VERSION").into(),
+        },
+        entries,
+    ))
+}
