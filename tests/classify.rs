@@ -11,7 +11,7 @@ use brickseg::classify::data::{self, ClassBalance, SampleOptions};
 use brickseg::classify::features::{DepthFeature, DepthInput, FeatureDomain, extract};
 use brickseg::classify::lut::{ExtraAxis, Lut, LutSpec};
 use brickseg::classify::model::{Classifier, ModelKind, PixelModel, TrainParams, TrainingSet};
-use brickseg::classify::train::{LabelledFrame, TrainConfig, segment, train_bundle};
+use brickseg::classify::train::{FrameAdapter, LabelledFrame, TrainConfig, segment, train_bundle};
 use brickseg::classify::{ClassifyError, FeatureMatrix};
 use brickseg::frame::{Frame, MASK_IGNORE};
 use brickseg::postprocess::metrics::{Confusion, MetricsOptions, confusion};
@@ -406,4 +406,22 @@ fn train_bundle_splits_trains_and_scores_all_seven() {
         Err(ClassifyError::OneClass { class: "brick", .. })
     ));
     assert!(matches!(train_bundle(&[], &cfg, vec![]), Err(ClassifyError::EmptyTrainingSet)));
+}
+
+#[test]
+fn frame_adapter_aligns_depth_and_skips_unlabelled_frames() {
+    let s = setup();
+    let g = Generator::new(&Scenario::by_name("red-clean").unwrap(), 1);
+    let mut a = FrameAdapter::new(&g.description()).unwrap();
+    let l = a.labelled(&s.train_frame, "r").unwrap().unwrap();
+    assert_eq!((l.width, l.height, l.recording.as_str()), (W, H, "r"));
+    assert_eq!(&l.mask, s.train_frame.mask.as_ref().unwrap());
+    assert_eq!(l.color, s.train_frame.color);
+    assert_eq!(l.depth.as_deref(), Some(&aligned_depth(&s.train_frame)[..]));
+    let mut unlabelled = s.train_frame.clone();
+    unlabelled.mask = None;
+    assert!(a.labelled(&unlabelled, "r").unwrap().is_none());
+    let mut short = s.train_frame.clone();
+    short.mask.as_mut().unwrap().truncate(10);
+    assert!(matches!(a.labelled(&short, "r"), Err(ClassifyError::Length { .. })));
 }

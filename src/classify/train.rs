@@ -18,8 +18,10 @@ use super::data::{self, SampleOptions};
 use super::features::{DepthInput, FeatureDomain, extract};
 use super::model::{Classifier, ModelKind, PixelModel, TrainParams, TrainingSet};
 use super::{ClassifyError, Result};
-use crate::frame::{Intrinsics, MASK_BRICK, MASK_IGNORE, MASK_MORTAR};
+use crate::frame::{Frame, Intrinsics, MASK_BRICK, MASK_IGNORE, MASK_MORTAR, PixelFormat, StreamDescription};
 use crate::postprocess::metrics::{Confusion, MetricsOptions, confusion};
+use crate::preprocess::align::{AlignMode, Aligner};
+use crate::preprocess::color::yuyv_to_rgb;
 
 /// One labelled frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -207,4 +209,75 @@ pub fn train_bundle(frames: &[LabelledFrame], cfg: &TrainConfig, sources: Vec<St
         },
         entries,
     ))
+}
+
+/// Turns frames of one session (a capture or a generator) into [`LabelledFrame`]s: colour to
+/// RGB8 (YUYV through preprocess's librealsense formula), depth aligned to colour through
+/// preprocess's aligner (library mode), the colour intrinsics for the plane fit.
+pub struct FrameAdapter {
+    description: StreamDescription,
+    aligner: Option<Aligner>,
+}
+
+impl FrameAdapter {
+    pub fn new(description: &StreamDescription) -> Result<FrameAdapter> {
+        description
+            .validate()
+            .map_err(|m| ClassifyError::InvalidParameter { what: "stream description".into(), message: m })?;
+        let d = description;
+        let aligner = Aligner::new(
+            &d.depth_intrinsics,
+            &d.color_intrinsics,
+            &d.depth_to_color,
+            d.depth_scale_m(),
+            AlignMode::Library,
+        )?;
+        Ok(FrameAdapter { description: description.clone(), aligner: Some(aligner) })
+    }
+
+    /// The labelled frame, or `None` when the frame carries no ground truth.
+    pub fn labelled(&mut self, frame: &Frame, recording: &str) -> Result<Option<LabelledFrame>> {
+        let Some(mask) = &frame.mask else { return Ok(None) };
+        let d = &self.description;
+        let (w, h) = (d.color.width as usize, d.color.height as usize);
+        let color = match d.color.format {
+            PixelFormat::Rgb8 => frame.color.clone(),
+            PixelFormat::Yuyv => {
+                let mut rgb = vec![0u8; w * h * 3];
+                yuyv_to_rgb(&frame.color, w, h, &mut rgb)?;
+                rgb
+            }
+            PixelFormat::Z16 => {
+                return Err(ClassifyError::InvalidParameter {
+                    what: "colour stream".into(),
+                    message: "format is Z16".into(),
+                });
+            }
+        };
+        if mask.len() != w * h {
+            return Err(ClassifyError::Length {
+                what: format!("mask of frame {}", frame.counter),
+                expected: w * h,
+                got: mask.len(),
+            });
+        }
+        let depth = match (&mut self.aligner, frame.depth.is_empty()) {
+            (Some(a), false) => {
+                let mut out = vec![0u16; w * h];
+                a.depth_to_color(&frame.depth, &mut out)?;
+                Some(out)
+            }
+            _ => None,
+        };
+        Ok(Some(LabelledFrame {
+            recording: recording.to_string(),
+            width: w,
+            height: h,
+            color,
+            mask: mask.clone(),
+            depth,
+            depth_units_um: d.depth_units_um,
+            intrinsics: d.color_intrinsics,
+        }))
+    }
 }
