@@ -130,6 +130,7 @@ impl Bundle {
                     ),
                 ));
             }
+            c.model.validate().map_err(|m| problem(path, format!("classifier {:?}: {m}", e.name)))?;
             if c.standardiser.scale.iter().any(|v| !(v.is_finite() && *v > 0.0))
                 || c.standardiser.mean.iter().any(|v| !v.is_finite())
             {
@@ -214,6 +215,8 @@ pub fn memory_path() -> PathBuf {
 
 #[cfg(test)]
 mod tests {
+    use proptest::prelude::*;
+
     use super::*;
     use crate::classify::model::testdata::blobs;
 
@@ -296,9 +299,34 @@ mod tests {
         let bad = serde_json::to_string(&b).unwrap();
         let e = Bundle::from_slice(bad.as_bytes(), p).unwrap_err().to_string();
         assert!(e.contains("has 4 columns"), "{e}");
+        // A tree split on a column the rows do not have.
         let mut b = bundle();
+        let j = serde_json::to_string(&b).unwrap().replacen("\"feature_idx\":", "\"feature_idx\":7", 1);
+        let e = Bundle::from_slice(j.as_bytes(), p).unwrap_err().to_string();
+        assert!(e.contains("decision_tree model parameters are inconsistent"), "{e}");
         b.entries[1].name = b.entries[0].name.clone();
         assert!(Bundle::from_slice(serde_json::to_string(&b).unwrap().as_bytes(), p).is_err());
         assert!(matches!(Bundle::load(Path::new("/nonexistent/b.json")), Err(ClassifyError::Io { .. })));
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Damaged bundles (bytes overwritten or cut) give an error or, where the damage happens
+        /// to keep a valid bundle, a bundle; never a panic.
+        #[test]
+        fn damaged_bundles_never_panic(pos in 0usize..100_000, byte: u8, cut in 0usize..100_000) {
+            use std::sync::OnceLock;
+            static GOOD: OnceLock<Vec<u8>> = OnceLock::new();
+            let good = GOOD.get_or_init(|| serde_json::to_vec(&bundle()).unwrap());
+            let mut bytes = good.clone();
+            let p = pos % bytes.len();
+            bytes[p] = byte;
+            bytes.truncate(bytes.len() - cut % 64);
+            let p = Path::new("damaged.json");
+            if let Ok(b) = Bundle::from_slice(&bytes, p) {
+                prop_assert!(b.validate(p).is_ok());
+            }
+        }
     }
 }

@@ -238,6 +238,61 @@ impl Model {
         }
     }
 
+    /// Checks what prediction relies on, so a damaged or hand-edited bundle gives an error here
+    /// instead of a panic or nonsense later: shapes, labels 0/1, finite parameters, split
+    /// features inside the row. (linfa's naive Bayes and SVM keep their parameters private; for
+    /// those only the column count is checked, by the caller.)
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        let tree_ok = |t: &linfa_trees::DecisionTree<f32, usize>, dim: usize| {
+            t.iter_nodes().all(|n| {
+                if n.is_leaf() {
+                    matches!(n.prediction(), Some(0 | 1))
+                } else {
+                    let (f, thr, _) = n.split();
+                    f < dim && thr.is_finite()
+                }
+            })
+        };
+        let ok = match self {
+            Model::Knn(m) => {
+                m.k >= 1
+                    && m.k <= m.y.len()
+                    && m.x.len() == m.y.len() * m.dim
+                    && m.y.iter().all(|&y| y <= 1)
+                    && m.x.iter().all(|v| v.is_finite())
+            }
+            Model::NaiveBayes(_) | Model::Svm(_) => true,
+            Model::Qda(m) => {
+                m.classes.iter().all(|c| {
+                    c.mean.len() == m.dim
+                        && c.chol.len() == m.dim * m.dim
+                        && finite(&c.mean)
+                        && finite(&c.chol)
+                        && c.log_det.is_finite()
+                        && c.log_prior.is_finite()
+                        && (0..m.dim).all(|i| c.chol[i * m.dim + i] > 0.0)
+                }) && m.dim <= qda::QDA_MAX_DIM
+            }
+            Model::DecisionTree(m) => tree_ok(&m.tree, m.dim),
+            Model::RandomForest(m) => {
+                !m.trees.is_empty()
+                    && m.trees.len() < u16::MAX as usize
+                    && m.trees.iter().all(|t| tree_ok(t, m.dim))
+            }
+            Model::AdaBoost(m) => {
+                !m.stumps.is_empty()
+                    && m.stumps.len() == m.alphas.len()
+                    && finite(&m.alphas)
+                    && m.alphas.iter().sum::<f64>() > 0.0
+                    && m.stumps
+                        .iter()
+                        .all(|s| s.feature < m.dim && s.left <= 1 && s.right <= 1 && !s.threshold.is_nan())
+            }
+        };
+        if ok { Ok(()) } else { Err(format!("{} model parameters are inconsistent", self.kind().name())) }
+    }
+
     fn inner(&self) -> &dyn PixelModel {
         match self {
             Model::Knn(m) => m,
