@@ -6,6 +6,7 @@
 
 pub mod camera;
 pub mod capture;
+pub mod classify;
 pub mod config;
 pub mod frame;
 pub mod output;

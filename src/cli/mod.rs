@@ -3,6 +3,7 @@
 
 mod camera;
 mod capture;
+mod classify;
 mod client;
 mod postprocess;
 mod preprocess;
@@ -52,6 +53,10 @@ pub enum Command {
     Run(run::RunArgs),
     /// Generate a synthetic D435 brick-wall session (colour, depth, ground truth) as a capture.
     Synth(synth::SynthArgs),
+    /// Train the seven classic pixel classifiers into a model bundle (paper settings).
+    Train(classify::TrainArgs),
+    /// Score a model bundle on labelled captures: the paper's Table 1, as text, JSON and CSV.
+    Eval(classify::EvalArgs),
     /// Post-process one mask PNG: closing, island removal, hole filling (paper step 4).
     Postprocess(postprocess::PostprocessArgs),
     /// Fuse several mask PNGs with softmax or explicit weights and a threshold (paper step 5).
@@ -70,6 +75,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Client(args) => client::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Synth(args) => synth::run(&args),
+        Command::Train(args) => classify::run_train(&args),
+        Command::Eval(args) => classify::run_eval(&args),
         Command::Postprocess(args) => postprocess::run_postprocess(args),
         Command::Fuse(args) => postprocess::run_fuse(args),
         Command::Preprocess(args) => preprocess::run(&args),

@@ -1,0 +1,427 @@
+//! The classifiers on generated brick walls: train the seven on one synthetic frame, score them
+//! on another wall, and check the LUT fast path against the exact models on the held-out
+//! pixels (issue 4: at least 99.5 % agreement and at most 0.002 F1 lost).
+//!
+//! Two frames are rendered (about a second each in a test build), so this file stays quick.
+
+use std::sync::OnceLock;
+
+use brickseg::classify::bundle::{Bundle, BundleEntry, Scores, TrainingMeta};
+use brickseg::classify::data::{self, ClassBalance, SampleOptions};
+use brickseg::classify::features::{DepthFeature, DepthInput, FeatureDomain, extract};
+use brickseg::classify::lut::{ExtraAxis, Lut, LutSpec};
+use brickseg::classify::model::{Classifier, ModelKind, PixelModel, TrainParams, TrainingSet};
+use brickseg::classify::train::{FrameAdapter, LabelledFrame, TrainConfig, segment, train_bundle};
+use brickseg::classify::{ClassifyError, FeatureMatrix};
+use brickseg::frame::{Frame, MASK_IGNORE};
+use brickseg::postprocess::metrics::{Confusion, MetricsOptions, confusion};
+use brickseg::preprocess::align::{AlignMode, Aligner};
+use brickseg::synth::{DEPTH_UNITS_UM, Generator, HEIGHT, Scenario, WIDTH};
+use rand::Rng;
+
+const W: usize = WIDTH as usize;
+const H: usize = HEIGHT as usize;
+/// Training rows: a few thousand keeps linfa's SVM (dense N x N kernel, rust-crates.md 1.3) fast.
+const TRAIN_ROWS: usize = 3000;
+/// Held-out pixels scored per model.
+const TEST_ROWS: usize = 20_000;
+
+fn render(scenario: &str, seed: u64, index: u32) -> Frame {
+    let mut f = Frame::default();
+    Generator::new(&Scenario::by_name(scenario).unwrap(), seed).render(index, &mut f);
+    f
+}
+
+/// The colour domain each model uses here: the paper's, with random forest's HSV-D taken as
+/// HSV (no depth aligned to colour on this branch; see the report).
+fn domain(kind: ModelKind) -> FeatureDomain {
+    match kind.paper_domain() {
+        FeatureDomain::HsvD(_) => FeatureDomain::Hsv,
+        d => d,
+    }
+}
+
+struct Setup {
+    train_frame: Frame,
+    test_frame: Frame,
+    /// Held-out pixel indices of the test frame (labelled, not ignore).
+    test_pixels: Vec<usize>,
+    models: Vec<(ModelKind, Classifier, f64)>,
+    train_rows: (usize, usize),
+}
+
+fn features(f: &Frame, d: FeatureDomain) -> FeatureMatrix {
+    extract(d, W, H, &f.color, None).unwrap()
+}
+
+fn setup() -> &'static Setup {
+    static S: OnceLock<Setup> = OnceLock::new();
+    S.get_or_init(|| {
+        let train_frame = render("red-clean", 1, 0);
+        let test_frame = render("red-clean", 2, 5);
+        let mask = train_frame.mask.as_ref().unwrap();
+        let params = TrainParams::default();
+        let opts = SampleOptions { max_per_image: TRAIN_ROWS, balance: ClassBalance::Equal };
+        let mut models = Vec::new();
+        let mut train_rows = (0, 0);
+        for kind in ModelKind::ALL {
+            let d = domain(kind);
+            let mut set = TrainingSet::new(d.dim());
+            data::sample_pixels(&features(&train_frame, d), mask, &opts, &mut data::rng(17), &mut set)
+                .unwrap();
+            train_rows = set.class_counts();
+            let t = std::time::Instant::now();
+            let c = Classifier::train(kind, d, &set, &params, 17).unwrap();
+            models.push((kind, c, t.elapsed().as_secs_f64()));
+        }
+        let tmask = test_frame.mask.as_ref().unwrap();
+        let mut rng = data::rng(99);
+        let mut test_pixels = Vec::with_capacity(TEST_ROWS);
+        while test_pixels.len() < TEST_ROWS {
+            let i = rng.gen_range(0..W * H);
+            if tmask[i] != MASK_IGNORE {
+                test_pixels.push(i);
+            }
+        }
+        Setup { train_frame, test_frame, test_pixels, models, train_rows }
+    })
+}
+
+fn score(pred: &[u8], truth: &[u8]) -> Confusion {
+    confusion(pred.len(), 1, pred, truth, &MetricsOptions::default()).unwrap()
+}
+
+fn exact_predictions(s: &Setup, c: &Classifier) -> Vec<u8> {
+    let f = features(&s.test_frame, c.domain);
+    let mut rows = Vec::with_capacity(s.test_pixels.len() * c.domain.dim());
+    for &i in &s.test_pixels {
+        rows.extend_from_slice(f.row(i));
+    }
+    let mut out = vec![0u8; s.test_pixels.len()];
+    c.predict(&rows, &mut out).unwrap();
+    out
+}
+
+#[test]
+fn seven_models_segment_a_held_out_wall() {
+    let s = setup();
+    let tmask = s.test_frame.mask.as_ref().unwrap();
+    let truth: Vec<u8> = s.test_pixels.iter().map(|&i| tmask[i]).collect();
+    eprintln!("training rows (mortar, brick) = {:?}", s.train_rows);
+    for (kind, c, secs) in &s.models {
+        let m = score(&exact_predictions(s, c), &truth).metrics();
+        eprintln!(
+            "{:>14} {:>6}: F1 {:.4} accuracy {:.4} recall {:.4} specificity {:.4} (trained in {:.3} s)",
+            kind.name(),
+            c.domain.name(),
+            m.f1.unwrap(),
+            m.accuracy.unwrap(),
+            m.recall.unwrap(),
+            m.specificity.unwrap(),
+            secs
+        );
+        // red-clean is the easy wall: every model must do far better than chance (the paper's
+        // weakest F1 on real walls is 0.85).
+        assert!(m.f1.unwrap() > 0.85, "{kind:?}: F1 {:?}", m.f1);
+    }
+}
+
+#[test]
+fn lut_agrees_with_the_exact_models_on_held_out_pixels() {
+    let s = setup();
+    let tmask = s.test_frame.mask.as_ref().unwrap();
+    let truth: Vec<u8> = s.test_pixels.iter().map(|&i| tmask[i]).collect();
+    let refs: Vec<&Classifier> = s.models.iter().map(|(_, c, _)| c).collect();
+    let t = std::time::Instant::now();
+    let lut = Lut::compile(&refs, LutSpec { rgb_bits: 6, extra: None }).unwrap();
+    eprintln!(
+        "LUT 6 bits/channel, {} cells, compiled in {:.2} s",
+        lut.table.len(),
+        t.elapsed().as_secs_f64()
+    );
+    let c = &s.test_frame.color;
+    for (bit, (kind, model, _)) in s.models.iter().enumerate() {
+        let exact = exact_predictions(s, model);
+        let fast: Vec<u8> = s
+            .test_pixels
+            .iter()
+            .map(|&i| (lut.lookup([c[3 * i], c[3 * i + 1], c[3 * i + 2]], 0.0) >> bit) & 1)
+            .collect();
+        let agree = exact.iter().zip(&fast).filter(|(a, b)| a == b).count() as f64 / exact.len() as f64;
+        let f1_exact = score(&exact, &truth).metrics().f1.unwrap();
+        let f1_fast = score(&fast, &truth).metrics().f1.unwrap();
+        eprintln!(
+            "{:>14}: LUT agreement {:.4} %, F1 exact {f1_exact:.5} LUT {f1_fast:.5} (lost {:.5})",
+            kind.name(),
+            100.0 * agree,
+            f1_exact - f1_fast
+        );
+        assert!(agree >= 0.995, "{kind:?}: agreement {agree}");
+        assert!(f1_exact - f1_fast <= 0.002, "{kind:?}: F1 lost {}", f1_exact - f1_fast);
+    }
+}
+
+#[test]
+fn bundle_of_the_seven_round_trips_with_identical_predictions() {
+    let s = setup();
+    let tmask = s.test_frame.mask.as_ref().unwrap();
+    let truth: Vec<u8> = s.test_pixels.iter().map(|&i| tmask[i]).collect();
+    let entries: Vec<BundleEntry> = s
+        .models
+        .iter()
+        .map(|(kind, c, secs)| BundleEntry {
+            name: kind.name().into(),
+            classifier: c.clone(),
+            train_rows: s.train_rows,
+            train_seconds: *secs,
+            test_scores: Some(Scores::from_confusion(&score(&exact_predictions(s, c), &truth))),
+        })
+        .collect();
+    let bundle = Bundle::new(
+        TrainingMeta {
+            sources: vec!["synth red-clean seed 1 frame 0".into()],
+            seed: 17,
+            params: TrainParams::default(),
+            sampling: format!("equal classes, {TRAIN_ROWS} pixels per frame"),
+            train_frames: 1,
+            test_frames: 1,
+            brickseg_version: env!("CARGO_PKG_VERSION").into(),
+        },
+        entries,
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("models.json");
+    bundle.save(&path).unwrap();
+    eprintln!("bundle of seven: {} bytes", std::fs::metadata(&path).unwrap().len());
+    let back = Bundle::load(&path).unwrap();
+    assert_eq!(back, bundle);
+    for (e, (_, c, _)) in back.entries.iter().zip(&s.models) {
+        assert_eq!(exact_predictions(s, &e.classifier), exact_predictions(s, c), "{}", e.name);
+    }
+    // A truncated copy names the file.
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.path().join("cut.json");
+    std::fs::write(&cut, &bytes[..bytes.len() - 10]).unwrap();
+    let e = Bundle::load(&cut).unwrap_err().to_string();
+    assert!(e.contains("cut.json"), "{e}");
+}
+
+#[test]
+fn a_crop_of_one_class_is_refused() {
+    // Keep only the brick pixels of a frame's ground truth: training must name the class that
+    // is missing.
+    let s = setup();
+    let f = features(&s.test_frame, FeatureDomain::Hsv);
+    let tmask = s.test_frame.mask.as_ref().unwrap();
+    let only_brick: Vec<u8> = tmask.iter().map(|&m| if m == 1 { 1 } else { MASK_IGNORE }).collect();
+    let mut set = TrainingSet::new(3);
+    let opts = SampleOptions { max_per_image: 500, balance: ClassBalance::Natural };
+    data::sample_pixels(&f, &only_brick, &opts, &mut data::rng(1), &mut set).unwrap();
+    assert_eq!(set.len(), 500);
+    let e =
+        Classifier::train(ModelKind::Qda, FeatureDomain::Hsv, &set, &TrainParams::default(), 0).unwrap_err();
+    assert!(matches!(e, ClassifyError::OneClass { class: "brick", count: 500 }), "{e}");
+}
+
+/// Depth aligned to the colour frame by preprocess (the synthetic depth camera sits about 15 mm
+/// from the colour camera, so raw depth does not line up with colour).
+fn aligned_depth(f: &Frame) -> Vec<u16> {
+    let units_m = DEPTH_UNITS_UM as f32 * 1e-6;
+    let mut a = Aligner::new(
+        &brickseg::synth::depth_intrinsics(),
+        &brickseg::synth::color_intrinsics(),
+        &brickseg::synth::depth_to_color(),
+        units_m,
+        AlignMode::Library,
+    )
+    .unwrap();
+    let mut out = vec![0u16; W * H];
+    a.depth_to_color(&f.depth, &mut out).unwrap();
+    out
+}
+
+#[test]
+fn plane_relative_depth_models_and_their_lut() {
+    let s = setup();
+    let intr = brickseg::synth::color_intrinsics();
+    let domain = FeatureDomain::HsvD(DepthFeature::PlaneRelative);
+    let depth_of = |f: &Frame| {
+        let d = aligned_depth(f);
+        extract(
+            domain,
+            W,
+            H,
+            &f.color,
+            Some(DepthInput { depth: &d, units_um: DEPTH_UNITS_UM as f32, intrinsics: &intr }),
+        )
+        .unwrap()
+    };
+    let train = depth_of(&s.train_frame);
+    let test = depth_of(&s.test_frame);
+    let valid = test.valid.iter().filter(|&&v| v).count();
+    eprintln!("aligned depth valid on {:.1} % of the test frame", 100.0 * valid as f64 / (W * H) as f64);
+    let mut set = TrainingSet::new(4);
+    let opts = SampleOptions { max_per_image: TRAIN_ROWS, balance: ClassBalance::Equal };
+    data::sample_pixels(&train, s.train_frame.mask.as_ref().unwrap(), &opts, &mut data::rng(5), &mut set)
+        .unwrap();
+    let kinds = [ModelKind::RandomForest, ModelKind::NaiveBayes, ModelKind::DecisionTree];
+    let models: Vec<Classifier> = kinds
+        .iter()
+        .map(|&k| Classifier::train(k, domain, &set, &TrainParams::default(), 5).unwrap())
+        .collect();
+    let tmask = s.test_frame.mask.as_ref().unwrap();
+    let pixels: Vec<usize> = s.test_pixels.iter().copied().filter(|&i| test.valid[i]).collect();
+    let truth: Vec<u8> = pixels.iter().map(|&i| tmask[i]).collect();
+    let rows: Vec<f32> = pixels.iter().flat_map(|&i| test.row(i).to_vec()).collect();
+    let refs: Vec<&Classifier> = models.iter().collect();
+    // Heights from -12 mm (deepest joints, synth: recess 2-10 mm, plus noise) to +4 mm, 0.5 mm cells.
+    let spec = LutSpec { rgb_bits: 5, extra: Some(ExtraAxis { lo: -12.0, hi: 4.0, bits: 5 }) };
+    let lut = Lut::compile(&refs, spec).unwrap();
+    let c = &s.test_frame.color;
+    for (bit, (kind, m)) in kinds.iter().zip(&models).enumerate() {
+        let mut exact = vec![0u8; pixels.len()];
+        m.predict(&rows, &mut exact).unwrap();
+        let fast: Vec<u8> = pixels
+            .iter()
+            .map(|&i| (lut.lookup([c[3 * i], c[3 * i + 1], c[3 * i + 2]], test.row(i)[3]) >> bit) & 1)
+            .collect();
+        let agree = exact.iter().zip(&fast).filter(|(a, b)| a == b).count() as f64 / exact.len() as f64;
+        let f1_exact = score(&exact, &truth).metrics().f1.unwrap();
+        let f1_fast = score(&fast, &truth).metrics().f1.unwrap();
+        eprintln!(
+            "{:>14} {}: F1 exact {f1_exact:.5}, LUT {f1_fast:.5}, agreement {:.3} %",
+            kind.name(),
+            domain.name(),
+            100.0 * agree
+        );
+        assert!(f1_exact > 0.85, "{kind:?}: F1 {f1_exact}");
+        assert!(agree >= 0.995, "{kind:?}: agreement {agree}");
+        assert!(f1_exact - f1_fast <= 0.002, "{kind:?}: F1 lost {}", f1_exact - f1_fast);
+    }
+}
+
+/// A `cw x ch` crop at (x0, y0) of a frame, with aligned depth and the crop's intrinsics.
+fn crop(
+    f: &Frame,
+    depth: &[u16],
+    recording: &str,
+    x0: usize,
+    y0: usize,
+    cw: usize,
+    ch: usize,
+) -> LabelledFrame {
+    let mut color = Vec::with_capacity(cw * ch * 3);
+    let mut mask = Vec::with_capacity(cw * ch);
+    let mut d = Vec::with_capacity(cw * ch);
+    let m = f.mask.as_ref().unwrap();
+    for y in y0..y0 + ch {
+        color.extend_from_slice(&f.color[3 * (y * W + x0)..3 * (y * W + x0 + cw)]);
+        mask.extend_from_slice(&m[y * W + x0..y * W + x0 + cw]);
+        d.extend_from_slice(&depth[y * W + x0..y * W + x0 + cw]);
+    }
+    let mut intrinsics = brickseg::synth::color_intrinsics();
+    intrinsics.width = cw as u32;
+    intrinsics.height = ch as u32;
+    intrinsics.ppx -= x0 as f32;
+    intrinsics.ppy -= y0 as f32;
+    LabelledFrame {
+        recording: recording.into(),
+        width: cw,
+        height: ch,
+        color,
+        mask,
+        depth: Some(d),
+        depth_units_um: DEPTH_UNITS_UM as f32,
+        intrinsics,
+    }
+}
+
+#[test]
+fn train_bundle_splits_trains_and_scores_all_seven() {
+    let s = setup();
+    let mut frames = Vec::new();
+    for (name, f) in [("a", &s.train_frame), ("b", &s.test_frame)] {
+        let d = aligned_depth(f);
+        for k in 0..5 {
+            frames.push(crop(f, &d, name, 200 + 100 * k, 100 + 50 * k, 240, 180));
+        }
+    }
+    let mut cfg = TrainConfig::paper(true);
+    cfg.sample.max_per_image = 400;
+    cfg.max_rows = 2000;
+    let bundle = train_bundle(&frames, &cfg, vec!["synth crops".into()]).unwrap();
+    // 5 frames per recording: 1 test frame each (round(5 / 5)), 4 training frames x 4 (augmented).
+    assert_eq!((bundle.training.train_frames, bundle.training.test_frames), (8, 2));
+    assert_eq!(bundle.entries.len(), 7);
+    for e in &bundle.entries {
+        let sc = e.test_scores.unwrap();
+        eprintln!(
+            "{:>14} {:>6}: rows {:?}, test F1 {:.4}, accuracy {:.4}",
+            e.name,
+            e.classifier.domain.name(),
+            e.train_rows,
+            sc.f1.unwrap(),
+            sc.accuracy.unwrap()
+        );
+        assert!(sc.f1.unwrap() > 0.85, "{}: {:?}", e.name, sc);
+        assert!(e.train_rows.0 + e.train_rows.1 <= 2000);
+        assert_eq!(sc.confusion().scored(), sc.tp + sc.fp + sc.tn + sc.fn_);
+    }
+    assert_eq!(bundle.entries[5].classifier.domain, FeatureDomain::HsvD(DepthFeature::Raw));
+    // The same inputs give the same bundle (seeded split, sampling and bootstrap), apart from
+    // training times and linfa-trees' ties: its leaves take the modal class by iterating a
+    // std HashMap (random order per process), so a leaf with equal class weights, which
+    // bootstrap duplicates make likely, can flip between runs. Trees are compared by their
+    // decisions instead.
+    let again = train_bundle(&frames, &cfg, vec!["synth crops".into()]).unwrap();
+    assert_eq!(again.training, bundle.training);
+    for (a, b) in again.entries.iter().zip(&bundle.entries) {
+        let trees = matches!(a.classifier.kind(), ModelKind::DecisionTree | ModelKind::RandomForest);
+        if !trees {
+            assert_eq!(a.classifier, b.classifier, "{} not reproducible", a.name);
+            assert_eq!(a.test_scores, b.test_scores, "{}", a.name);
+            continue;
+        }
+        let (mut same, mut n) = (0usize, 0usize);
+        for f in &frames {
+            let (ma, mb) = (segment(&a.classifier, f).unwrap(), segment(&b.classifier, f).unwrap());
+            same += ma.iter().zip(&mb).filter(|(x, y)| x == y).count();
+            n += ma.len();
+        }
+        let agree = same as f64 / n as f64;
+        eprintln!("{}: rerun agrees on {:.4} % of pixels", a.name, 100.0 * agree);
+        assert!(agree > 0.999, "{}: rerun agrees on {agree}", a.name);
+    }
+    // Only brick labelled: a typed error naming the missing class.
+    let bricks: Vec<LabelledFrame> = frames
+        .iter()
+        .cloned()
+        .map(|mut f| {
+            f.mask.iter_mut().for_each(|m| *m = if *m == 1 { 1 } else { MASK_IGNORE });
+            f
+        })
+        .collect();
+    assert!(matches!(
+        train_bundle(&bricks, &cfg, vec![]),
+        Err(ClassifyError::OneClass { class: "brick", .. })
+    ));
+    assert!(matches!(train_bundle(&[], &cfg, vec![]), Err(ClassifyError::EmptyTrainingSet)));
+}
+
+#[test]
+fn frame_adapter_aligns_depth_and_skips_unlabelled_frames() {
+    let s = setup();
+    let g = Generator::new(&Scenario::by_name("red-clean").unwrap(), 1);
+    let mut a = FrameAdapter::new(&g.description()).unwrap();
+    let l = a.labelled(&s.train_frame, "r").unwrap().unwrap();
+    assert_eq!((l.width, l.height, l.recording.as_str()), (W, H, "r"));
+    assert_eq!(&l.mask, s.train_frame.mask.as_ref().unwrap());
+    assert_eq!(l.color, s.train_frame.color);
+    assert_eq!(l.depth.as_deref(), Some(&aligned_depth(&s.train_frame)[..]));
+    let mut unlabelled = s.train_frame.clone();
+    unlabelled.mask = None;
+    assert!(a.labelled(&unlabelled, "r").unwrap().is_none());
+    let mut short = s.train_frame.clone();
+    short.mask.as_mut().unwrap().truncate(10);
+    assert!(matches!(a.labelled(&short, "r"), Err(ClassifyError::Length { .. })));
+}
