@@ -187,3 +187,52 @@ fn camera_commands_on_the_simulated_d435() {
     assert_eq!(r.description().settings.depth_table.disparity_shift, 86);
     assert_eq!(r.description().device.serial, "012345678901");
 }
+
+#[test]
+fn train_then_eval_on_the_sample_capture() {
+    let dir = tempfile::tempdir().unwrap();
+    let bundle = dir.path().join("models.json");
+    let sample = concat!(env!("CARGO_MANIFEST_DIR"), "/captures/red-clean.bsc");
+    let out = brickseg()
+        .args([
+            "train",
+            "--capture",
+            sample,
+            "--per-frame",
+            "400",
+            "--max-rows",
+            "400",
+            "--seed",
+            "3",
+            "--out",
+        ])
+        .arg(&bundle)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json = dir.path().join("table.json");
+    let out = brickseg()
+        .args(["eval", "--capture", sample, "--models"])
+        .arg(&bundle)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for model in ["knn", "naive_bayes", "qda", "svm", "decision_tree", "random_forest", "ada_boost"] {
+        assert!(text.contains(model), "{model} missing from\n{text}");
+    }
+    let table = std::fs::read_to_string(&json).unwrap();
+    assert!(table.contains("\"f1\""), "{table}");
+
+    // A damaged bundle is refused with its name.
+    std::fs::write(&bundle, b"{ not a bundle").unwrap();
+    let out = brickseg().args(["eval", "--capture", sample, "--models"]).arg(&bundle).output().unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("models.json"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
