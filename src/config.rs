@@ -151,6 +151,9 @@ pub struct RawConfig {
     pub pipeline: RawPipeline,
     /// The pre-processing config file (schema: `config/preprocess.toml`), relative to this one.
     pub preprocess: PathBuf,
+    /// The model bundle (`brickseg train`), relative to this file. Without one the fuse stage
+    /// sends its fail-safe (all brick, flagged degraded).
+    pub models: Option<PathBuf>,
     #[serde(default)]
     pub postprocess: PostprocessConfig,
     #[serde(default = "default_fusion")]
@@ -197,6 +200,7 @@ pub struct Config {
     pub source: SourceConfig,
     pub pipeline: PipelineConfig,
     pub preprocess: PreprocessConfig,
+    pub models: Option<PathBuf>,
     pub postprocess: PostprocessConfig,
     pub threshold: f64,
     pub rectangles: RectangleFill,
@@ -279,6 +283,16 @@ impl Config {
             .map_err(|source| ConfigError::Read { path: pre_path.clone(), source })?;
         let preprocess = PreprocessConfig::from_toml_str(&pre_text)
             .map_err(|e| ConfigError::Parse { path: pre_path.clone(), message: e.to_string() })?;
+        let models = match raw.models {
+            Some(rel) => {
+                let file = base.join(rel);
+                if !file.is_file() {
+                    return Err(invalid("models", format!("{} is not a file", file.display())));
+                }
+                Some(file)
+            }
+            None => None,
+        };
         raw.postprocess.validate().map_err(|e| invalid("postprocess", e.to_string()))?;
         if !(0.0..255.0).contains(&raw.fusion.threshold) {
             return Err(invalid("fusion.threshold", format!("{} is not in 0..255", raw.fusion.threshold)));
@@ -321,6 +335,7 @@ impl Config {
                 lossless: raw.pipeline.lossless,
             },
             preprocess,
+            models,
             postprocess: raw.postprocess,
             threshold: raw.fusion.threshold,
             rectangles,

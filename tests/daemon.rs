@@ -22,6 +22,7 @@ fn write_config(dir: &Path, endpoint: &str, extra: &str) -> PathBuf {
     let text = shipped
         .replace("\"../captures/red-clean.bsc\"", &format!("{:?}", format!("{ROOT}/captures/red-clean.bsc")))
         .replace("\"preprocess.toml\"", &format!("{:?}", format!("{ROOT}/config/preprocess.toml")))
+        .replace("\"models-color.json\"", &format!("{:?}", format!("{ROOT}/config/models-color.json")))
         .replace("\"127.0.0.1:7878\"", &format!("{endpoint:?}"))
         .replace("health_interval_s = 5.0", "health_interval_s = 0.5")
         + extra;
@@ -149,20 +150,62 @@ fn results_reach_a_client_and_sigterm_stops_promptly() {
     let dir = tempfile::tempdir().unwrap();
     let socket = dir.path().join("results.sock");
     let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
-    let (results, _) = run_and_receive(&config, &socket, 3);
+    let (results, log) = run_and_receive(&config, &socket, 3);
+    assert!(log.contains("classifiers loaded"), "{log}");
+    // The sample capture loops over its two frames: sequence k is frame k % 2.
+    let mut reader =
+        brickseg::capture::IndexedReader::open(Path::new(&format!("{ROOT}/captures/red-clean.bsc"))).unwrap();
+    let mut truth = Vec::new();
+    for i in 0..2 {
+        let mut f = brickseg::frame::Frame::default();
+        reader.read_frame(i, &mut f).unwrap();
+        truth.push(f.mask.unwrap());
+    }
     for pair in results.windows(2) {
         assert!(pair[1].header.sequence > pair[0].header.sequence);
     }
     for r in &results {
-        // No classifier is configured: the fail-safe says brick everywhere, flagged.
-        assert_ne!(r.header.flags & FLAG_DEGRADED, 0);
-        assert!(r.mask.iter().all(|&m| m == 1));
+        assert_eq!(r.header.flags & FLAG_DEGRADED, 0, "all models ran");
         assert!(
             r.header.wall_distance_mm > 150.0 && r.header.wall_distance_mm < 220.0,
             "{}",
             r.header.wall_distance_mm
         );
         assert_eq!(r.header.intrinsics.width, 848);
+        let gt = &truth[(r.header.sequence % 2) as usize];
+        let (mut right, mut scored, mut brick_as_mortar) = (0usize, 0usize, 0usize);
+        for (&m, &t) in r.mask.iter().zip(gt) {
+            if t == 255 {
+                continue;
+            }
+            scored += 1;
+            right += usize::from(m == t);
+            brick_as_mortar += usize::from(t == 1 && m == 0);
+        }
+        let accuracy = right as f64 / scored as f64;
+        assert!(accuracy > 0.95, "frame {}: accuracy {accuracy}", r.header.sequence);
+        assert!(
+            (brick_as_mortar as f64) / (scored as f64) < 0.02,
+            "brick called mortar on frame {}",
+            r.header.sequence
+        );
+    }
+}
+
+#[test]
+fn without_models_the_output_is_the_all_brick_fail_safe() {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("failsafe.sock");
+    let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
+    let text = std::fs::read_to_string(&config).unwrap();
+    let without: String =
+        text.lines().filter(|l| !l.starts_with("models =")).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&config, without).unwrap();
+    let (results, log) = run_and_receive(&config, &socket, 2);
+    assert!(log.contains("no model bundle configured"), "{log}");
+    for r in &results {
+        assert_ne!(r.header.flags & FLAG_DEGRADED, 0);
+        assert!(r.mask.iter().all(|&m| m == 1));
     }
 }
 

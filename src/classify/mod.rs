@@ -27,6 +27,7 @@ pub mod data;
 pub mod features;
 pub mod lut;
 pub mod model;
+pub mod stage;
 pub mod train;
 
 use std::path::PathBuf;
