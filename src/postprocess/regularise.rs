@@ -33,7 +33,7 @@ use super::{PostprocessError, check_binary};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RectangleFill {
-    /// On by default: on the held-out synthetic walls of `benches/postprocess.rs` it lowered the
+    /// On by default: on the held-out synthetic walls of `tests/benches/postprocess.rs` it lowered the
     /// brick-called-mortar rate from 0.183 % to 0.123 % of pixels with F1 0.9860 -> 0.9861
     /// (mortar called brick 2.101 % -> 2.141 %).
     #[serde(default = "default_enabled")]
@@ -65,7 +65,7 @@ fn default_min_area() -> u32 {
     2000
 }
 
-/// Chosen on the tuning seeds of the synthetic benchmark (see `benches/postprocess.rs`).
+/// Chosen on the tuning seeds of the synthetic benchmark (see `tests/benches/postprocess.rs`).
 fn default_min_fill_ratio() -> f64 {
     0.85
 }
