@@ -56,6 +56,42 @@ fn one() -> f64 {
     1.0
 }
 
+/// `[camera]`: the live (or simulated) camera's streams and depth table.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawCamera {
+    #[serde(default = "default_width")]
+    pub width: u16,
+    #[serde(default = "default_height")]
+    pub height: u16,
+    #[serde(default = "default_fps")]
+    pub fps: u32,
+    /// The depth table written, and read back, at start-up.
+    #[serde(default)]
+    pub depth: uvc::advanced::DepthConfig,
+}
+
+fn default_width() -> u16 {
+    848
+}
+
+fn default_height() -> u16 {
+    480
+}
+
+fn default_fps() -> u32 {
+    30
+}
+
+fn default_camera() -> RawCamera {
+    RawCamera {
+        width: default_width(),
+        height: default_height(),
+        fps: default_fps(),
+        depth: Default::default(),
+    }
+}
+
 /// `[pipeline]`: queue sizes.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -147,6 +183,8 @@ fn default_health() -> f64 {
 #[serde(deny_unknown_fields)]
 pub struct RawConfig {
     pub source: RawSource,
+    #[serde(default = "default_camera")]
+    pub camera: RawCamera,
     #[serde(default = "default_pipeline")]
     pub pipeline: RawPipeline,
     /// The pre-processing config file (schema: `config/preprocess.toml`), relative to this one.
@@ -198,6 +236,8 @@ pub enum SourceConfig {
 pub struct Config {
     pub path: PathBuf,
     pub source: SourceConfig,
+    /// For the camera and simulated sources.
+    pub camera: crate::camera::CameraOptions,
     pub pipeline: PipelineConfig,
     pub preprocess: PreprocessConfig,
     pub models: Option<PathBuf>,
@@ -272,6 +312,32 @@ impl Config {
                 ));
             }
         };
+        raw.camera.depth.validate().map_err(|e| invalid("camera.depth", e.to_string()))?;
+        if ![6, 15, 30, 60, 90].contains(&raw.camera.fps) {
+            return Err(invalid(
+                "camera.fps",
+                format!("{} is not one of the D435's 6, 15, 30, 60, 90", raw.camera.fps),
+            ));
+        }
+        if raw.camera.width == 0
+            || raw.camera.height == 0
+            || raw.camera.width > 1280
+            || raw.camera.height > 720
+        {
+            return Err(invalid(
+                "camera",
+                format!("{}x{} is not a D435 depth size", raw.camera.width, raw.camera.height),
+            ));
+        }
+        let camera = crate::camera::CameraOptions {
+            width: raw.camera.width,
+            height: raw.camera.height,
+            fps: raw.camera.fps,
+            depth: raw.camera.depth,
+            // Half a frame period: depth and colour of one exposure are closer than that.
+            pair_tolerance_us: 500_000 / raw.camera.fps,
+            ..crate::camera::CameraOptions::default()
+        };
         if !(1..=16).contains(&raw.pipeline.queue_capacity) {
             return Err(invalid(
                 "pipeline.queue_capacity",
@@ -330,6 +396,7 @@ impl Config {
         Ok(Config {
             path: path.to_path_buf(),
             source,
+            camera,
             pipeline: PipelineConfig {
                 queue_capacity: raw.pipeline.queue_capacity,
                 lossless: raw.pipeline.lossless,

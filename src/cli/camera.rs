@@ -117,9 +117,9 @@ pub fn open(select: &CameraSelect) -> anyhow::Result<Opened> {
 }
 
 /// Opens the selected camera as a frame source, checking the serial when one was asked for.
-pub fn open_source(select: &CameraSelect) -> anyhow::Result<(CameraSource, String)> {
+pub fn open_source(select: &CameraSelect, options: CameraOptions) -> anyhow::Result<(CameraSource, String)> {
     let opened = open(select)?;
-    let source = CameraSource::open(opened.transport, opened.connector, CameraOptions::default())?;
+    let source = CameraSource::open(opened.transport, opened.connector, options)?;
     let d = source.description();
     if let Some(want) = &select.serial {
         anyhow::ensure!(
@@ -179,7 +179,7 @@ pub fn configure(args: &ConfigureArgs) -> anyhow::Result<()> {
 }
 
 pub fn record(args: &RecordArgs) -> anyhow::Result<()> {
-    let (mut source, label) = open_source(&args.camera)?;
+    let (mut source, label) = open_source(&args.camera, CameraOptions::default())?;
     let desc = source.description().clone();
     let mut writer = CaptureWriter::create(&args.out, &desc, WriterOptions::default())
         .with_context(|| format!("creating {}", args.out.display()))?;

@@ -42,7 +42,7 @@ const TICK: Duration = Duration::from_millis(50);
 
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let config = Config::load(&args.config)?;
-    let (source, source_label) = open_source(&config.source)?;
+    let (source, source_label) = open_source(&config.source, &config.camera)?;
     let desc = source.description().clone();
     let (width, height) = (desc.color.width as usize, desc.color.height as usize);
     let mut stages: Vec<Box<dyn Stage>> =
@@ -144,7 +144,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
 }
 
 /// Opens the configured frame source; also returns a label for logs.
-fn open_source(source: &SourceConfig) -> anyhow::Result<(Box<dyn FrameSource>, String)> {
+fn open_source(
+    source: &SourceConfig,
+    camera: &brickseg::camera::CameraOptions,
+) -> anyhow::Result<(Box<dyn FrameSource>, String)> {
     Ok(match source {
         SourceConfig::Capture { path, replay } => {
             let s =
@@ -160,7 +163,7 @@ fn open_source(source: &SourceConfig) -> anyhow::Result<(Box<dyn FrameSource>, S
                 },
                 usb_trace: None,
             };
-            let (s, label) = super::camera::open_source(&select)?;
+            let (s, label) = super::camera::open_source(&select, camera.clone())?;
             (Box::new(s), label)
         }
     })
