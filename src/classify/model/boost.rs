@@ -14,7 +14,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{PixelModel, TrainingSet, check_rows};
+use super::{PixelModel, TrainingSet, predict_by_score, proba_by_score};
 use crate::classify::{ClassifyError, Result};
 
 /// A depth-1 tree: `x[feature] < threshold` goes left (linfa-trees' rule).
@@ -148,21 +148,13 @@ impl PixelModel for AdaBoost {
         self.dim
     }
     fn predict(&self, features: &[f32], out: &mut [u8]) -> Result<()> {
-        check_rows(features, out.len(), self.dim)?;
-        for (row, o) in features.chunks_exact(self.dim).zip(out.iter_mut()) {
-            *o = (self.decision(row) >= 0.0) as u8;
-        }
-        Ok(())
+        predict_by_score(features, self.dim, out, |row| self.decision(row))
     }
     fn has_proba(&self) -> bool {
         true
     }
     fn predict_proba(&self, features: &[f32], out: &mut [f32]) -> Result<()> {
-        check_rows(features, out.len(), self.dim)?;
-        for (row, o) in features.chunks_exact(self.dim).zip(out.iter_mut()) {
-            *o = (1.0 / (1.0 + (-self.decision(row)).exp())) as f32;
-        }
-        Ok(())
+        proba_by_score(features, self.dim, out, |row| self.decision(row))
     }
 }
 

@@ -52,6 +52,35 @@ pub trait PixelModel {
     }
 }
 
+/// `predict` for a model scored by a real-valued brick score (log-odds for QDA, the weighted
+/// vote for AdaBoost): score >= 0 is brick.
+pub(crate) fn predict_by_score(
+    features: &[f32],
+    dim: usize,
+    out: &mut [u8],
+    score: impl Fn(&[f32]) -> f64,
+) -> Result<()> {
+    check_rows(features, out.len(), dim)?;
+    for (row, o) in features.chunks_exact(dim).zip(out.iter_mut()) {
+        *o = u8::from(score(row) >= 0.0);
+    }
+    Ok(())
+}
+
+/// `predict_proba` for the same models: the logistic of the score.
+pub(crate) fn proba_by_score(
+    features: &[f32],
+    dim: usize,
+    out: &mut [f32],
+    score: impl Fn(&[f32]) -> f64,
+) -> Result<()> {
+    check_rows(features, out.len(), dim)?;
+    for (row, o) in features.chunks_exact(dim).zip(out.iter_mut()) {
+        *o = (1.0 / (1.0 + (-score(row)).exp())) as f32;
+    }
+    Ok(())
+}
+
 /// Checks `features` holds `rows x dim` values and every one is finite.
 pub(crate) fn check_rows(features: &[f32], rows: usize, dim: usize) -> Result<()> {
     if features.len() != rows * dim {

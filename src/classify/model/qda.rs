@@ -12,7 +12,7 @@
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use super::{PixelModel, TrainingSet, check_rows};
+use super::{PixelModel, TrainingSet, predict_by_score, proba_by_score};
 use crate::classify::{ClassifyError, Result};
 
 /// One class's Gaussian.
@@ -122,21 +122,13 @@ impl PixelModel for Qda {
         self.dim
     }
     fn predict(&self, features: &[f32], out: &mut [u8]) -> Result<()> {
-        check_rows(features, out.len(), self.dim)?;
-        for (row, o) in features.chunks_exact(self.dim).zip(out.iter_mut()) {
-            *o = (self.log_odds(row) >= 0.0) as u8;
-        }
-        Ok(())
+        predict_by_score(features, self.dim, out, |row| self.log_odds(row))
     }
     fn has_proba(&self) -> bool {
         true
     }
     fn predict_proba(&self, features: &[f32], out: &mut [f32]) -> Result<()> {
-        check_rows(features, out.len(), self.dim)?;
-        for (row, o) in features.chunks_exact(self.dim).zip(out.iter_mut()) {
-            *o = (1.0 / (1.0 + (-self.log_odds(row)).exp())) as f32;
-        }
-        Ok(())
+        proba_by_score(features, self.dim, out, |row| self.log_odds(row))
     }
 }
 
