@@ -238,6 +238,46 @@ pub struct StreamDescription {
 }
 
 impl StreamDescription {
+    /// A description of bare streams with no camera behind them (tools, tests, benchmarks):
+    /// sizes from the intrinsics, 30 fps, RGB8 or YUYV colour, 50 mm baseline, no device
+    /// identity, and brickseg's disparity shift with an open clamp in the depth table.
+    pub fn bare(
+        depth_intrinsics: Intrinsics,
+        color_intrinsics: Intrinsics,
+        color_format: PixelFormat,
+        depth_to_color: Extrinsics,
+        depth_units_um: f32,
+    ) -> StreamDescription {
+        let stream =
+            |i: &Intrinsics, format| StreamInfo { width: i.width, height: i.height, format, fps: 30 };
+        StreamDescription {
+            device: DeviceInfo {
+                model: "none".into(),
+                serial: String::new(),
+                firmware: String::new(),
+                usb_speed: UsbSpeed::Unknown,
+            },
+            depth: stream(&depth_intrinsics, PixelFormat::Z16),
+            color: stream(&color_intrinsics, color_format),
+            depth_units_um,
+            depth_intrinsics,
+            color_intrinsics,
+            depth_to_color,
+            baseline_mm: 50.0,
+            settings: CameraSettings {
+                preset: "none".into(),
+                depth_table: DepthTable {
+                    depth_units_um: depth_units_um.round() as u32,
+                    depth_clamp_min: 0,
+                    depth_clamp_max: 65535,
+                    disparity_shift: 86,
+                },
+                laser_power_mw: None,
+            },
+            provenance: Vec::new(),
+        }
+    }
+
     /// Metres per Z16 step.
     pub fn depth_scale_m(&self) -> f32 {
         self.depth_units_um * 1e-6
@@ -316,4 +356,27 @@ pub struct Frame {
     pub mask: Option<Vec<u8>>,
     /// Raw UVC payload metadata, when recorded.
     pub metadata: Option<Vec<u8>>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bare_descriptions_are_valid_and_sized_by_their_intrinsics() {
+        let d = Intrinsics::pinhole(64, 48, 32.0, 32.0, 32.0, 24.0);
+        let c = Intrinsics::pinhole(80, 60, 40.0, 40.0, 40.0, 30.0);
+        let desc = StreamDescription::bare(d, c, PixelFormat::Yuyv, Extrinsics::IDENTITY, 100.0);
+        desc.validate().unwrap();
+        assert_eq!((desc.depth.width, desc.depth.height, desc.depth.format), (64, 48, PixelFormat::Z16));
+        assert_eq!((desc.color.width, desc.color.height, desc.color.format), (80, 60, PixelFormat::Yuyv));
+        assert_eq!(desc.settings.depth_table.depth_units_um, 100);
+        // An odd YUYV width is refused by validation, as for any other description.
+        let odd = Intrinsics::pinhole(81, 60, 40.0, 40.0, 40.0, 30.0);
+        assert!(
+            StreamDescription::bare(d, odd, PixelFormat::Yuyv, Extrinsics::IDENTITY, 100.0)
+                .validate()
+                .is_err()
+        );
+    }
 }

@@ -256,32 +256,8 @@ mod tests {
             model: DistortionModel::BrownConrady,
             ..Intrinsics::pinhole(424, 240, 424.2, 424.2, 422.8, 114.5)
         };
-        StreamDescription {
-            device: DeviceInfo {
-                model: "test".into(),
-                serial: "0".into(),
-                firmware: "0".into(),
-                usb_speed: UsbSpeed::Unknown,
-            },
-            depth: StreamInfo { width: 424, height: 240, format: PixelFormat::Z16, fps: 30 },
-            color: StreamInfo { width: 424, height: 240, format: PixelFormat::Rgb8, fps: 30 },
-            depth_units_um: 100.0,
-            depth_intrinsics: di,
-            color_intrinsics: Intrinsics { model: DistortionModel::None, ..di },
-            depth_to_color: Extrinsics::IDENTITY,
-            baseline_mm: 50.0,
-            settings: CameraSettings {
-                preset: "synthetic".into(),
-                depth_table: DepthTable {
-                    depth_units_um: 100,
-                    depth_clamp_min: 0,
-                    depth_clamp_max: 65535,
-                    disparity_shift: 86,
-                },
-                laser_power_mw: None,
-            },
-            provenance: vec![],
-        }
+        let ci = Intrinsics { model: DistortionModel::None, ..di };
+        StreamDescription::bare(di, ci, PixelFormat::Rgb8, Extrinsics::IDENTITY, 100.0)
     }
 
     /// Capture in, capture out: with alignment off the output depth is the reference chain's.

@@ -63,32 +63,7 @@ mod tests {
     #[test]
     fn writes_aligned_depth_and_wall_distance() {
         let i = Intrinsics::pinhole(16, 8, 20.0, 20.0, 8.0, 4.0);
-        let desc = StreamDescription {
-            device: DeviceInfo {
-                model: "t".into(),
-                serial: "0".into(),
-                firmware: "0".into(),
-                usb_speed: UsbSpeed::Unknown,
-            },
-            depth: StreamInfo { width: 16, height: 8, format: PixelFormat::Z16, fps: 30 },
-            color: StreamInfo { width: 16, height: 8, format: PixelFormat::Rgb8, fps: 30 },
-            depth_units_um: 100.0,
-            depth_intrinsics: i,
-            color_intrinsics: i,
-            depth_to_color: Extrinsics::IDENTITY,
-            baseline_mm: 50.0,
-            settings: CameraSettings {
-                preset: "synthetic".into(),
-                depth_table: DepthTable {
-                    depth_units_um: 100,
-                    depth_clamp_min: 0,
-                    depth_clamp_max: 65535,
-                    disparity_shift: 86,
-                },
-                laser_power_mw: None,
-            },
-            provenance: vec![],
-        };
+        let desc = StreamDescription::bare(i, i, PixelFormat::Rgb8, Extrinsics::IDENTITY, 100.0);
         let mut stage = PreprocessStage::new(&PreprocessConfig::author_default(), &desc).unwrap();
         assert_eq!(stage.name(), "preprocess");
         let mut slot = Slot::for_stream(&desc);

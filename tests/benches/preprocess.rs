@@ -9,10 +9,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use brickseg::frame::{
-    CameraSettings, DepthTable, DeviceInfo, DistortionModel, Extrinsics, Intrinsics, PixelFormat,
-    StreamDescription, StreamInfo, UsbSpeed,
-};
+use brickseg::frame::{DistortionModel, Extrinsics, Intrinsics, PixelFormat, StreamDescription};
 use brickseg::preprocess::align::{AlignMode, Aligner};
 use brickseg::preprocess::chain::DepthChain;
 use brickseg::preprocess::color::{rgb_to_hsv, rgb_to_hsv_reference, yuyv_to_rgb};
@@ -222,30 +219,5 @@ fn main() {
 }
 
 fn description(depth: Intrinsics, color: Intrinsics, depth_to_color: Extrinsics) -> StreamDescription {
-    StreamDescription {
-        device: DeviceInfo {
-            model: "bench".into(),
-            serial: "0".into(),
-            firmware: "0".into(),
-            usb_speed: UsbSpeed::Unknown,
-        },
-        depth: StreamInfo { width: 848, height: 480, format: PixelFormat::Z16, fps: 30 },
-        color: StreamInfo { width: 848, height: 480, format: PixelFormat::Rgb8, fps: 30 },
-        depth_units_um: 100.0,
-        depth_intrinsics: depth,
-        color_intrinsics: color,
-        depth_to_color,
-        baseline_mm: 50.0,
-        settings: CameraSettings {
-            preset: "synthetic".into(),
-            depth_table: DepthTable {
-                depth_units_um: 100,
-                depth_clamp_min: 0,
-                depth_clamp_max: 65535,
-                disparity_shift: 86,
-            },
-            laser_power_mw: None,
-        },
-        provenance: vec![],
-    }
+    StreamDescription::bare(depth, color, PixelFormat::Rgb8, depth_to_color, 100.0)
 }
