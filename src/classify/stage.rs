@@ -100,3 +100,60 @@ impl Stage for ClassifyStage {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::classify::features::{DepthFeature, FeatureDomain};
+    use crate::frame::{Extrinsics, Intrinsics};
+
+    const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/models-color.json");
+
+    fn desc() -> StreamDescription {
+        let i = Intrinsics::pinhole(16, 8, 20.0, 20.0, 8.0, 4.0);
+        StreamDescription::bare(i, i, PixelFormat::Rgb8, Extrinsics::IDENTITY, 100.0)
+    }
+
+    #[test]
+    fn bundles_the_daemon_cannot_serve_are_refused_at_start_up() {
+        let path = Path::new(SHIPPED);
+        let bundle = Bundle::load(path).unwrap();
+        let (_, names, scores) = ClassifyStage::new(&bundle, path, &desc()).unwrap();
+        assert_eq!((names.len(), scores.len()), (7, 7));
+
+        let mut depth = bundle.clone();
+        depth.entries[2].classifier.domain = FeatureDomain::HsvD(DepthFeature::PlaneRelative);
+        let err = ClassifyStage::new(&depth, path, &desc()).err().unwrap().to_string();
+        assert!(err.contains("--no-depth") && err.contains("models-color.json"), "{err}");
+
+        let mut unscored = bundle.clone();
+        unscored.entries[0].test_scores = None;
+        let err = ClassifyStage::new(&unscored, path, &desc()).err().unwrap().to_string();
+        assert!(err.contains("no test scores"), "{err}");
+
+        let mut empty = bundle;
+        empty.entries.clear();
+        assert!(ClassifyStage::new(&empty, path, &desc()).err().unwrap().to_string().contains("no model"));
+    }
+
+    #[test]
+    fn every_model_writes_a_mask_and_yuyv_is_converted() {
+        let path = Path::new(SHIPPED);
+        let bundle = Bundle::load(path).unwrap();
+        let mut d = desc();
+        d.color.format = PixelFormat::Yuyv;
+        let (mut stage, _, _) = ClassifyStage::new(&bundle, path, &d).unwrap();
+        let mut slot = Slot::for_stream(&d);
+        // Brick-red in the left half, mortar-grey in the right, as YUYV (Y0 U Y1 V).
+        slot.frame.color = (0..16 * 8 / 2)
+            .flat_map(|p| if p % 8 < 4 { [95u8, 100, 95, 190] } else { [180, 128, 180, 128] })
+            .collect();
+        stage.process(&mut slot).unwrap();
+        assert_eq!(slot.models_ok, 0b111_1111);
+        assert_eq!(slot.model_masks.len(), 7);
+        for mask in &slot.model_masks {
+            assert_eq!(mask.len(), 128);
+            assert!(mask[0] == 1 && mask[15] == 0, "left brick, right mortar: {mask:?}");
+        }
+    }
+}
