@@ -8,6 +8,7 @@ pub mod camera;
 pub mod capture;
 pub mod classify;
 pub mod config;
+pub mod daemon;
 pub mod frame;
 pub mod output;
 pub mod pipeline;

@@ -22,7 +22,7 @@ fn write_config(dir: &Path, endpoint: &str, extra: &str) -> PathBuf {
     let text = shipped
         .replace("\"../captures/red-clean.bsc\"", &format!("{:?}", format!("{ROOT}/captures/red-clean.bsc")))
         .replace("\"preprocess.toml\"", &format!("{:?}", format!("{ROOT}/config/preprocess.toml")))
-        .replace("\"models-color.json\"", &format!("{:?}", format!("{ROOT}/config/models-color.json")))
+        .replace("\"models-depth.json\"", &format!("{:?}", format!("{ROOT}/config/models-depth.json")))
         .replace("\"127.0.0.1:7878\"", &format!("{endpoint:?}"))
         .replace("health_interval_s = 5.0", "health_interval_s = 0.5")
         + extra;

@@ -1,37 +1,104 @@
 //! The classifiers as a pipeline stage: every model of a bundle compiled once, at start-up,
-//! into one lookup table (see [`super::lut`]), so a frame costs one table read per pixel for
-//! all of them. The stage writes one mask per model into the slot; the fuse stage
+//! into lookup tables (see [`super::lut`]), so a frame costs one table read per pixel and table
+//! for all of them. The stage writes one mask per model into the slot; the fuse stage
 //! post-processes and fuses them with the bundle's test scores (paper eq. 5).
 //!
-//! Only colour-domain models (RGB, HSV) are served here so far: the depth domains need the
-//! per-pixel wall-plane height in the slot, which the preprocess stage does not hand on yet.
-//! A bundle with depth models is refused at start-up with that reason.
+//! **Tables.** One table holds the models that share an extra feature column: one for the
+//! colour-only models (RGB, HSV: the table is indexed by RGB, and HSV is a function of it),
+//! one per depth kind with an extra axis. The paper's bundle (six colour models and the random
+//! forest on HSV-D) needs two. Colour models are kept out of the depth tables although they
+//! would fit: there they would be compiled once per depth cell (32 times the work for kNN and
+//! the SVM, whose exact predictions are the slow part of start-up), to save a 0.3 ms pass.
+//! The extra planes come from the slot: raw depth from `aligned_depth` (times the depth unit),
+//! plane-relative depth from `height_mm`, which the preprocess stage writes. Colour + texture
+//! models are refused: their texture plane is not in the slot (they remain for `eval`).
+//!
+//! **No depth.** Where a pixel has no depth (a hole the filters left, the invalid band), a depth
+//! model cannot decide and votes *brick*: brick is the safe side (the mill leaves it alone), and
+//! fusion with the other models decides the pixel. A single such pixel inside mortar is a
+//! brick island that the post-processing removes.
 
 use std::path::Path;
 
 use super::bundle::Bundle;
 use super::features::ExtraKind;
-use super::lut::{Lut, LutSpec};
+use super::lut::{ExtraAxis, Lut, LutSpec, MAX_CLASSIFIERS};
 use super::{ClassifyError, Result};
-use crate::frame::{PixelFormat, StreamDescription};
+use crate::frame::{MASK_BRICK, PixelFormat, StreamDescription};
 use crate::pipeline::{Slot, Stage, StageError};
 use crate::postprocess::fusion::ModelScore;
 use crate::preprocess::color::yuyv_to_rgb;
 
 const NAME: &str = "classify";
 
-/// Bits per colour channel of the daemon's table: 6 agreed with the exact models on
-/// 99.81-99.99 % of held-out pixels (tests/classify.rs) in a 256 KiB table.
+/// Bits per colour channel of the daemon's tables: 6 agreed with the exact models on
+/// 99.81-99.99 % of held-out pixels (tests/classify.rs) in a 256 KiB colour table.
 pub const DAEMON_RGB_BITS: u8 = 6;
 
-/// Runs every model of a bundle through one lookup table.
-pub struct ClassifyStage {
+/// The raw-depth axis in mm: the working range the disparity shift of 86 gives (about 100 to
+/// 246 mm, config/brickseg.toml `[camera.depth]`), widened a little, in 32 cells of 5 mm.
+/// Depth outside falls into the end cells.
+pub const RAW_DEPTH_AXIS: ExtraAxis = ExtraAxis { lo: 90.0, hi: 250.0, bits: 5 };
+
+/// The plane-relative axis in mm: from the deepest joints (the synthetic walls recess mortar
+/// 2-10 mm; paper: 5-15 mm of raking) to a brick face standing 4 mm proud, in 32 cells of 0.5 mm.
+pub const PLANE_HEIGHT_AXIS: ExtraAxis = ExtraAxis { lo: -12.0, hi: 4.0, bits: 5 };
+
+/// The table geometry the daemon uses for models whose extra column is `extra`.
+pub fn daemon_spec(extra: ExtraKind) -> Option<LutSpec> {
+    let axis = match extra {
+        ExtraKind::None => None,
+        ExtraKind::DepthRaw => Some(RAW_DEPTH_AXIS),
+        ExtraKind::DepthPlane => Some(PLANE_HEIGHT_AXIS),
+        ExtraKind::Texture => return None,
+    };
+    Some(LutSpec { rgb_bits: DAEMON_RGB_BITS, extra: axis })
+}
+
+/// How the daemon groups a bundle's models into tables: for each table its extra column and
+/// the bundle indices of its bits, colour-only models first.
+pub fn table_plan(bundle: &Bundle, path: &Path) -> Result<Vec<(ExtraKind, Vec<usize>)>> {
+    let bad = |problem: String| ClassifyError::Bundle { path: path.to_path_buf(), problem };
+    let mut plan: Vec<(ExtraKind, Vec<usize>)> = Vec::new();
+    for (i, e) in bundle.entries.iter().enumerate() {
+        let kind = e.classifier.domain.extra();
+        if kind == ExtraKind::Texture {
+            return Err(bad(format!(
+                "{} uses the {} domain: its texture plane is not computed in the daemon \
+                 (use it with eval, or train another domain)",
+                e.name,
+                e.classifier.domain.name()
+            )));
+        }
+        match plan.iter_mut().find(|(k, m)| *k == kind && m.len() < MAX_CLASSIFIERS) {
+            Some((_, members)) => members.push(i),
+            None => plan.push((kind, vec![i])),
+        }
+    }
+    plan.sort_by_key(|(k, _)| *k != ExtraKind::None);
+    Ok(plan)
+}
+
+/// One compiled table and where its bits go.
+struct Table {
+    extra: ExtraKind,
     lut: Lut,
+    /// Bundle index (= slot mask index) of bit i.
+    models: Vec<usize>,
+}
+
+/// Runs every model of a bundle through its lookup table(s).
+pub struct ClassifyStage {
+    tables: Vec<Table>,
     models: usize,
     /// Width and height of a YUYV colour stream to convert, None for RGB8.
     yuyv: Option<(usize, usize)>,
+    /// Millimetres per Z16 step.
+    depth_mm: f32,
     rgb: Vec<u8>,
     packed: Vec<u8>,
+    /// The extra plane of the table being run; NaN where the pixel has no depth.
+    extra: Vec<f32>,
 }
 
 impl ClassifyStage {
@@ -48,32 +115,76 @@ impl ClassifyStage {
         }
         let mut scores = Vec::new();
         for e in &bundle.entries {
-            if e.classifier.domain.extra() != ExtraKind::None {
-                return Err(bad(format!(
-                    "{} uses the {} domain: the daemon serves colour-only models so far (train with --no-depth)",
-                    e.name,
-                    e.classifier.domain.name()
-                )));
-            }
             let m = e.test_scores.as_ref().map(|s| s.confusion().metrics());
             let (Some(f1), Some(accuracy)) = (m.and_then(|m| m.f1), m.and_then(|m| m.accuracy)) else {
                 return Err(bad(format!("{} has no test scores to weigh it by", e.name)));
             };
             scores.push(ModelScore { f1, accuracy });
         }
-        let classifiers: Vec<_> = bundle.entries.iter().map(|e| &e.classifier).collect();
-        let lut = Lut::compile(&classifiers, LutSpec { rgb_bits: DAEMON_RGB_BITS, extra: None })?;
+        let mut tables = Vec::new();
+        for (extra, models) in table_plan(bundle, path)? {
+            let spec = daemon_spec(extra).expect("table_plan refuses texture");
+            let classifiers: Vec<_> = models.iter().map(|&i| &bundle.entries[i].classifier).collect();
+            let lut = Lut::compile(&classifiers, spec)?;
+            tables.push(Table { extra, lut, models });
+        }
         let pixels = desc.color.pixels();
         let stage = ClassifyStage {
-            lut,
-            models: classifiers.len(),
+            tables,
+            models: bundle.entries.len(),
             yuyv: (desc.color.format == PixelFormat::Yuyv)
                 .then_some((desc.color.width as usize, desc.color.height as usize)),
+            depth_mm: desc.depth_units_um * 1e-3,
             rgb: vec![0; pixels * 3],
             packed: vec![0; pixels],
+            extra: vec![0.0; pixels],
         };
         Ok((stage, bundle.entries.iter().map(|e| e.name.clone()).collect(), scores))
     }
+
+    /// Whether some model reads the plane-relative height (`slot.height_mm`), so the preprocess
+    /// stage must compute it.
+    pub fn needs_plane_height(&self) -> bool {
+        self.tables.iter().any(|t| t.extra == ExtraKind::DepthPlane)
+    }
+
+    /// Whether some model reads depth at all.
+    pub fn needs_depth(&self) -> bool {
+        self.tables.iter().any(|t| t.extra != ExtraKind::None)
+    }
+}
+
+/// Fills `extra` with the table's extra plane from the slot, NaN where undefined.
+fn extra_plane(
+    kind: ExtraKind,
+    slot: &Slot,
+    depth_mm: f32,
+    extra: &mut [f32],
+) -> std::result::Result<(), String> {
+    let n = extra.len();
+    let check = |what: &str, len: usize| {
+        if len == n {
+            Ok(())
+        } else {
+            Err(format!(
+                "{what} has {len} values for {n} colour pixels (is the preprocess stage configured?)"
+            ))
+        }
+    };
+    match kind {
+        ExtraKind::None | ExtraKind::Texture => {}
+        ExtraKind::DepthRaw => {
+            check("the aligned depth", slot.aligned_depth.len())?;
+            for (e, &d) in extra.iter_mut().zip(&slot.aligned_depth) {
+                *e = if d == 0 { f32::NAN } else { f32::from(d) * depth_mm };
+            }
+        }
+        ExtraKind::DepthPlane => {
+            check("the plane height", slot.height_mm.len())?;
+            extra.copy_from_slice(&slot.height_mm);
+        }
+    }
+    Ok(())
 }
 
 impl Stage for ClassifyStage {
@@ -90,11 +201,29 @@ impl Stage for ClassifyStage {
             }
             None => &slot.frame.color,
         };
-        self.lut.classify(color, None, &mut self.packed).map_err(|e| err(e.to_string()))?;
         slot.model_masks.resize_with(self.models, Vec::new);
-        for (bit, mask) in slot.model_masks.iter_mut().enumerate() {
-            mask.resize(self.packed.len(), 0);
-            Lut::unpack(&self.packed, bit, None, mask);
+        for t in &self.tables {
+            let extra = match t.extra {
+                ExtraKind::None => None,
+                kind => {
+                    extra_plane(kind, slot, self.depth_mm, &mut self.extra).map_err(err)?;
+                    Some(&self.extra[..])
+                }
+            };
+            t.lut.classify(color, extra, &mut self.packed).map_err(|e| err(e.to_string()))?;
+            for (bit, &m) in t.models.iter().enumerate() {
+                let mask = &mut slot.model_masks[m];
+                mask.resize(self.packed.len(), 0);
+                let colour_only = t.lut.domains[bit].extra() == ExtraKind::None;
+                match extra {
+                    Some(e) if !colour_only => {
+                        for ((o, &p), &x) in mask.iter_mut().zip(&self.packed).zip(e) {
+                            *o = if x.is_nan() { MASK_BRICK } else { (p >> bit) & 1 };
+                        }
+                    }
+                    _ => Lut::unpack(&self.packed, bit, None, mask),
+                }
+            }
         }
         slot.models_ok = (1u32 << self.models) - 1;
         Ok(())
@@ -118,13 +247,14 @@ mod tests {
     fn bundles_the_daemon_cannot_serve_are_refused_at_start_up() {
         let path = Path::new(SHIPPED);
         let bundle = Bundle::load(path).unwrap();
-        let (_, names, scores) = ClassifyStage::new(&bundle, path, &desc()).unwrap();
+        let (stage, names, scores) = ClassifyStage::new(&bundle, path, &desc()).unwrap();
         assert_eq!((names.len(), scores.len()), (7, 7));
+        assert!(!stage.needs_depth() && !stage.needs_plane_height());
 
-        let mut depth = bundle.clone();
-        depth.entries[2].classifier.domain = FeatureDomain::HsvD(DepthFeature::PlaneRelative);
-        let err = ClassifyStage::new(&depth, path, &desc()).err().unwrap().to_string();
-        assert!(err.contains("--no-depth") && err.contains("models-color.json"), "{err}");
+        let mut texture = bundle.clone();
+        texture.entries[2].classifier.domain = FeatureDomain::ColorTexture;
+        let err = ClassifyStage::new(&texture, path, &desc()).err().unwrap().to_string();
+        assert!(err.contains("texture") && err.contains("models-color.json"), "{err}");
 
         let mut unscored = bundle.clone();
         unscored.entries[0].test_scores = None;
@@ -134,6 +264,24 @@ mod tests {
         let mut empty = bundle;
         empty.entries.clear();
         assert!(ClassifyStage::new(&empty, path, &desc()).err().unwrap().to_string().contains("no model"));
+    }
+
+    #[test]
+    fn models_are_grouped_by_their_extra_column() {
+        let path = Path::new(SHIPPED);
+        let mut bundle = Bundle::load(path).unwrap();
+        assert_eq!(table_plan(&bundle, path).unwrap(), vec![(ExtraKind::None, (0..7).collect())]);
+        bundle.entries[4].classifier.domain = FeatureDomain::HsvD(DepthFeature::Raw);
+        bundle.entries[1].classifier.domain = FeatureDomain::RgbD(DepthFeature::PlaneRelative);
+        bundle.entries[6].classifier.domain = FeatureDomain::HsvD(DepthFeature::PlaneRelative);
+        assert_eq!(
+            table_plan(&bundle, path).unwrap(),
+            vec![
+                (ExtraKind::None, vec![0, 2, 3, 5]),
+                (ExtraKind::DepthPlane, vec![1, 6]),
+                (ExtraKind::DepthRaw, vec![4])
+            ]
+        );
     }
 
     #[test]

@@ -211,6 +211,14 @@ pub fn train_bundle(frames: &[LabelledFrame], cfg: &TrainConfig, sources: Vec<St
     ))
 }
 
+/// The intrinsics of depth aligned in library mode: the colour grid without its distortion,
+/// because librealsense's SSE path ignores the colour stream's inverse Brown-Conrady
+/// coefficients (reference/README.md, "Align", step 5). The preprocess stage deprojects its
+/// aligned depth through the same, so training and the daemon fit the same wall plane.
+pub fn aligned_grid(color: &Intrinsics) -> Intrinsics {
+    Intrinsics { model: crate::frame::DistortionModel::None, ..*color }
+}
+
 /// Turns frames of one session (a capture or a generator) into [`LabelledFrame`]s: colour to
 /// RGB8 (YUYV through preprocess's librealsense formula), depth aligned to colour through
 /// preprocess's aligner (library mode), the colour intrinsics for the plane fit.
@@ -277,7 +285,7 @@ impl FrameAdapter {
             mask: mask.clone(),
             depth,
             depth_units_um: d.depth_units_um,
-            intrinsics: d.color_intrinsics,
+            intrinsics: aligned_grid(&d.color_intrinsics),
         }))
     }
 }

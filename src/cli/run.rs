@@ -10,15 +10,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use brickseg::capture::CaptureSource;
-use brickseg::classify::bundle::Bundle;
-use brickseg::classify::stage::ClassifyStage;
 use brickseg::config::{Config, SourceConfig};
 use brickseg::output::server::Server;
 use brickseg::output::sink::{OutputSink, OutputStats, WORKING_RANGE_MM};
-use brickseg::pipeline::{Pipeline, PipelineStats, Stage};
-use brickseg::postprocess::fusion::Fuser;
-use brickseg::postprocess::stage::FuseStage;
-use brickseg::preprocess::stage::PreprocessStage;
+use brickseg::pipeline::{Pipeline, PipelineStats};
 use brickseg::source::FrameSource;
 use clap::Args;
 
@@ -45,28 +40,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let (source, source_label) = open_source(&config.source, &config.camera)?;
     let desc = source.description().clone();
     let (width, height) = (desc.color.width as usize, desc.color.height as usize);
-    let mut stages: Vec<Box<dyn Stage>> =
-        vec![Box::new(PreprocessStage::new(&config.preprocess, &desc).context("[preprocess]")?)];
-    // Without a bundle the fuse stage emits its fail-safe, all brick with the degraded flag,
-    // so the mill never cuts on a guess.
-    let fuser = match &config.models {
-        Some(path) => {
-            let bundle = Bundle::load(path)?;
-            let (stage, names, scores) = ClassifyStage::new(&bundle, path, &desc)?;
-            let fuser = Fuser::from_scores(&scores, config.threshold).context("fusion weights")?;
-            tracing::info!(models = %names.join(", "), weights = ?fuser.weights(), "classifiers loaded");
-            stages.push(Box::new(stage));
-            Some(fuser)
-        }
-        None => {
-            tracing::warn!("no model bundle configured: every frame goes out as the all-brick fail-safe");
-            None
-        }
-    };
-    stages.push(Box::new(
-        FuseStage::new(width, height, fuser, config.postprocess.clone(), config.rectangles)
-            .context("[postprocess]")?,
-    ));
+    let built = brickseg::daemon::build(&config, &desc)?;
+    if built.model_names.is_empty() {
+        tracing::warn!("no model bundle configured: every frame goes out as the all-brick fail-safe");
+    } else {
+        tracing::info!(models = %built.model_names.join(", "), weights = ?built.weights, "classifiers loaded");
+    }
+    let stages = built.stages;
     if args.check_config {
         println!(
             "{}: OK (source {} {}x{}, {} stages, output {})",

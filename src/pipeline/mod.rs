@@ -40,6 +40,10 @@ pub struct Slot {
     pub frame: Frame,
     /// Depth aligned to the colour frame (Z16, colour resolution).
     pub aligned_depth: Vec<u16>,
+    /// Height above the fitted wall plane per colour pixel in mm (mortar negative; NaN where
+    /// there is no depth or no plane), written by the preprocess stage when its config asks
+    /// for it (the plane-relative depth models need it); empty otherwise.
+    pub height_mm: Vec<f32>,
     /// The output mask, one byte per colour pixel: 1 brick, 0 mortar.
     pub mask: Vec<u8>,
     /// Fused brick confidence 0..255 per colour pixel.
@@ -70,6 +74,7 @@ impl Slot {
                 ..Frame::default()
             },
             aligned_depth: Vec::with_capacity(color_pixels),
+            height_mm: Vec::with_capacity(color_pixels),
             mask: Vec::with_capacity(color_pixels),
             confidence: Vec::with_capacity(color_pixels),
             ..Slot::default()

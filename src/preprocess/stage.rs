@@ -1,10 +1,13 @@
 //! The pre-processing step as a stage of the real-time pipeline ([`crate::pipeline::Stage`]).
 //!
 //! It runs [`Preprocessor`] on the slot's frame and writes the filtered depth aligned to colour
-//! into `slot.aligned_depth`, and the camera's perpendicular distance to the fitted wall plane
-//! (`|d|` of the plane, millimetres; 0 when no plane was found) into `slot.wall_distance_mm`.
-//! The feature planes stay in the stage's [`Preprocessor`] output for now: the slot has no
-//! fields for them yet (adding them is the lead's call).
+//! into `slot.aligned_depth`, the height above the fitted wall plane into `slot.height_mm`
+//! (when `[features] plane_height` is on; the plane-relative depth models read it), and the
+//! camera's perpendicular distance to that plane (`|d|` of the plane, millimetres; 0 when no
+//! plane was found) into `slot.wall_distance_mm`. The stage does not compute the HSV and
+//! texture planes, whatever `[features]` says: the slot has no place for them and the classify
+//! stage does not need them (its lookup tables are indexed by RGB, of which HSV is a function),
+//! so computing them would only cost time on every frame.
 
 use super::config::PreprocessConfig;
 use super::pipeline::Preprocessor;
@@ -29,10 +32,13 @@ impl PreprocessStage {
                 "the pipeline stage writes depth aligned to colour: enable [align]".to_string(),
             ));
         }
-        Ok(PreprocessStage { pre: Preprocessor::new(config, desc)? })
+        let mut config = config.clone();
+        config.features.hsv = false;
+        config.features.texture = false;
+        Ok(PreprocessStage { pre: Preprocessor::new(&config, desc)? })
     }
 
-    /// The per-frame pre-processor (its last output holds the feature planes).
+    /// The per-frame pre-processor (its last output holds the depth planes).
     pub fn preprocessor(&self) -> &Preprocessor {
         &self.pre
     }
@@ -50,6 +56,8 @@ impl Stage for PreprocessStage {
             .map_err(|e| StageError { stage: NAME, message: e.to_string() })?;
         slot.aligned_depth.clear();
         slot.aligned_depth.extend_from_slice(&out.depth);
+        slot.height_mm.clear();
+        slot.height_mm.extend_from_slice(&out.height_mm);
         slot.wall_distance_mm = out.plane.map_or(0.0, |p| p.d.abs() as f32);
         Ok(())
     }
@@ -71,6 +79,9 @@ mod tests {
         slot.frame.color = vec![100; 16 * 8 * 3];
         stage.process(&mut slot).unwrap();
         assert_eq!(slot.aligned_depth, vec![1800u16; 128]);
+        // A flat wall: every pixel on the plane.
+        assert_eq!(slot.height_mm.len(), 128);
+        assert!(slot.height_mm.iter().all(|h| h.abs() < 1e-3), "{:?}", slot.height_mm);
         assert!((slot.wall_distance_mm - 180.0).abs() < 0.01, "{}", slot.wall_distance_mm);
         slot.frame.depth.pop();
         let e = stage.process(&mut slot).unwrap_err();
