@@ -92,7 +92,7 @@ fn default_camera() -> RawCamera {
     }
 }
 
-/// `[pipeline]`: queue sizes.
+/// `[pipeline]`: queue sizes and threads.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawPipeline {
@@ -100,6 +100,9 @@ pub struct RawPipeline {
     pub queue_capacity: usize,
     #[serde(default)]
     pub lossless: bool,
+    /// Threads for the stages, 0 = one per stage (`pipeline::group_sizes`).
+    #[serde(default)]
+    pub workers: usize,
 }
 
 fn two() -> usize {
@@ -203,7 +206,7 @@ pub struct RawConfig {
 }
 
 fn default_pipeline() -> RawPipeline {
-    RawPipeline { queue_capacity: two(), lossless: false }
+    RawPipeline { queue_capacity: two(), lossless: false, workers: 0 }
 }
 
 fn default_fusion() -> RawFusion {
@@ -338,6 +341,12 @@ impl Config {
             pair_tolerance_us: 500_000 / raw.camera.fps,
             ..crate::camera::CameraOptions::default()
         };
+        if raw.pipeline.workers > 16 {
+            return Err(invalid(
+                "pipeline.workers",
+                format!("{} is not in 0..=16 (0: one thread per stage)", raw.pipeline.workers),
+            ));
+        }
         if !(1..=16).contains(&raw.pipeline.queue_capacity) {
             return Err(invalid(
                 "pipeline.queue_capacity",
@@ -400,6 +409,7 @@ impl Config {
             pipeline: PipelineConfig {
                 queue_capacity: raw.pipeline.queue_capacity,
                 lossless: raw.pipeline.lossless,
+                workers: raw.pipeline.workers,
             },
             preprocess,
             models,

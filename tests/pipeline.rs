@@ -104,7 +104,7 @@ fn run(
 fn the_same_capture_gives_identical_masks_on_every_run() {
     let dir = tempfile::tempdir().unwrap();
     let path = write_capture(&dir, 12);
-    let config = PipelineConfig { queue_capacity: 1, lossless: true };
+    let config = PipelineConfig { queue_capacity: 1, lossless: true, workers: 0 };
     let (a, n_a, d_a) = run(&path, vec![Box::new(DepthSplit)], config, Pacing::AsFastAsPossible);
     let (b, _, _) = run(
         &path,
@@ -123,7 +123,7 @@ fn the_same_capture_gives_identical_masks_on_every_run() {
 fn a_slow_stage_drops_the_oldest_frames_and_latency_stays_bounded() {
     let dir = tempfile::tempdir().unwrap();
     let path = write_capture(&dir, 60);
-    let config = PipelineConfig { queue_capacity: 1, lossless: false };
+    let config = PipelineConfig { queue_capacity: 1, lossless: false, workers: 0 };
     // Source at 30 fps x 4 = one frame per 8.3 ms; the slow stage takes 25 ms.
     let (out, frames_in, dropped) = run(
         &path,
@@ -144,10 +144,48 @@ fn a_slow_stage_drops_the_oldest_frames_and_latency_stays_bounded() {
 fn a_failing_stage_loses_only_its_frames() {
     let dir = tempfile::tempdir().unwrap();
     let path = write_capture(&dir, 20);
-    let config = PipelineConfig { queue_capacity: 2, lossless: true };
+    let config = PipelineConfig { queue_capacity: 2, lossless: true, workers: 0 };
     let (out, frames_in, dropped) =
         run(&path, vec![Box::new(FailsSometimes), Box::new(DepthSplit)], config, Pacing::AsFastAsPossible);
     assert_eq!((frames_in, dropped), (20, 4));
     let seqs: Vec<u64> = out.iter().map(|(s, _)| *s).collect();
     assert_eq!(seqs, (0..20).filter(|s| s % 5 != 0).collect::<Vec<_>>());
+}
+
+#[test]
+fn grouped_stages_give_the_same_masks_and_keep_per_stage_statistics() {
+    use brickseg::pipeline::group_sizes;
+    assert_eq!(group_sizes(3, 2), vec![1, 2]);
+    assert_eq!(group_sizes(4, 2), vec![2, 2]);
+    assert_eq!(group_sizes(4, 3), vec![1, 1, 2]);
+    assert_eq!(group_sizes(3, 0), vec![1, 1, 1]);
+    assert_eq!(group_sizes(2, 5), vec![1, 1]);
+    assert_eq!(group_sizes(0, 1), Vec::<usize>::new());
+
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_capture(&dir, 20);
+    let stages = || -> Vec<Box<dyn Stage>> {
+        vec![Box::new(FailsSometimes), Box::new(DepthSplit), Box::new(Slow(Duration::from_millis(1)))]
+    };
+    let mut results = Vec::new();
+    for workers in [0, 1, 2, 3] {
+        let config = PipelineConfig { queue_capacity: 2, lossless: true, workers };
+        let source =
+            CaptureSource::open(&path, ReplayOptions { pacing: Pacing::AsFastAsPossible, looping: false })
+                .unwrap();
+        let sink = Collect::default();
+        let p = Pipeline::start(Box::new(source), stages(), Box::new(sink.clone()), config).unwrap();
+        let stats = p.stats().clone();
+        assert_eq!(p.queue_depths().count(), group_sizes(3, workers).len() + 1, "workers {workers}");
+        p.finish().unwrap();
+        // Every stage is timed and counted on its own, grouped or not.
+        let counts: Vec<u64> =
+            stats.stages.iter().map(|s| s.processed.load(std::sync::atomic::Ordering::SeqCst)).collect();
+        assert_eq!(counts, vec![20, 16, 16], "workers {workers}");
+        assert_eq!(stats.stages[0].errors.load(std::sync::atomic::Ordering::SeqCst), 4);
+        assert_eq!(stats.stages[2].busy.take_summary().count, 16, "workers {workers}");
+        results.push(sink.0.lock().unwrap().clone());
+    }
+    assert_eq!(results[0].len(), 16);
+    assert!(results.iter().all(|r| *r == results[0]), "grouping must not change the output");
 }

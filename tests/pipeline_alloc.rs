@@ -83,7 +83,7 @@ fn steady_state_frames_allocate_nothing() {
     // robot: a thread's first wait sets up its channel context once, which is not per-frame work.
     let pacing = Pacing::Recorded { speed: 20.0 };
     let source = CaptureSource::open(&path, ReplayOptions { pacing, looping: false }).unwrap();
-    let config = PipelineConfig { queue_capacity: 2, lossless: true };
+    let config = PipelineConfig { queue_capacity: 2, lossless: true, workers: 0 };
     let p = Pipeline::start(
         Box::new(source),
         vec![Box::new(Threshold), Box::new(Threshold)],

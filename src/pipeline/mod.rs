@@ -113,12 +113,29 @@ pub struct PipelineConfig {
     /// Never drop: a full queue makes its producer wait (offline replay, tests). The daemon
     /// on the robot runs with `false`.
     pub lossless: bool,
+    /// Threads the stages run on (besides the source and the sink threads); 0 = one per stage.
+    /// Fewer threads than stages group neighbouring stages ([`group_sizes`]): a frame then
+    /// crosses fewer queues, and on a computer with fewer cores than stages the threads do
+    /// not compete for them.
+    pub workers: usize,
 }
 
 impl Default for PipelineConfig {
     fn default() -> Self {
-        PipelineConfig { queue_capacity: 2, lossless: false }
+        PipelineConfig { queue_capacity: 2, lossless: false, workers: 0 }
     }
+}
+
+/// How many neighbouring stages each of `workers` threads runs (0 or more than `stages`: one
+/// each). The first threads get the fewer stages: the first stage (preprocessing) is the
+/// heaviest. E.g. 3 stages on 2 threads: [1, 2]; 4 on 2: [2, 2]; 4 on 3: [1, 1, 2].
+pub fn group_sizes(stages: usize, workers: usize) -> Vec<usize> {
+    let t = if workers == 0 || workers > stages { stages } else { workers };
+    if t == 0 {
+        return Vec::new();
+    }
+    let (base, extra) = (stages / t, stages % t);
+    (0..t).map(|g| base + usize::from(g >= t - extra)).collect()
 }
 
 /// How often blocked threads look at the stop flag.
@@ -144,9 +161,10 @@ impl Pipeline {
     ) -> Result<Pipeline, SourceError> {
         let desc = source.description().clone();
         let cap = config.queue_capacity.max(1);
-        // Enough slots that the source always finds one: every queue full, every stage and the
-        // sink holding one, and one being filled.
-        let pool_size = cap * (stages.len() + 1) + stages.len() + 2;
+        let sizes = group_sizes(stages.len(), config.workers);
+        // Enough slots that the source always finds one: every queue full, every stage thread
+        // and the sink holding one, and one being filled.
+        let pool_size = cap * (sizes.len() + 1) + sizes.len() + 2;
         let (free_tx, free_rx) = bounded::<Box<Slot>>(pool_size);
         for _ in 0..pool_size {
             free_tx.send(Box::new(Slot::for_stream(&desc))).expect("pool has room");
@@ -155,40 +173,49 @@ impl Pipeline {
         let stats = Arc::new(PipelineStats::new(&names, pool_size));
         let stop = Arc::new(AtomicBool::new(false));
         let mut links = Vec::new();
-        for _ in 0..=stages.len() {
+        for _ in 0..=sizes.len() {
             links.push(bounded::<Box<Slot>>(cap));
         }
         let mut threads = Vec::new();
         source.start()?;
-        for (i, mut stage) in stages.into_iter().enumerate() {
-            let input = links[i].1.clone();
-            let (out_tx, out_rx) = (links[i + 1].0.clone(), links[i + 1].1.clone());
+        let mut stages = stages.into_iter();
+        let mut first = 0;
+        for (g, &size) in sizes.iter().enumerate() {
+            let mut group: Vec<Box<dyn Stage>> = stages.by_ref().take(size).collect();
+            let input = links[g].1.clone();
+            let (out_tx, out_rx) = (links[g + 1].0.clone(), links[g + 1].1.clone());
             let (free_tx, stats, stop) = (free_tx.clone(), stats.clone(), stop.clone());
+            let thread_name = group.iter().map(|s| s.name()).collect::<Vec<_>>().join("+");
             let handle = std::thread::Builder::new()
-                .name(format!("stage-{}", stage.name()))
+                .name(format!("stage-{thread_name}"))
                 .spawn(move || {
-                    let st = &stats.stages[i];
-                    let mut busy = LatencyRecorder::new(&st.busy);
+                    let st = &stats.stages[first..first + size];
+                    let mut busy: Vec<LatencyRecorder> = st.iter().map(|s| LatencyRecorder::new(&s.busy)).collect();
                     while let Some(mut slot) = recv(&input, &stop) {
-                        let t0 = Instant::now();
-                        let result = stage.process(&mut slot);
-                        busy.record(t0.elapsed());
-                        st.processed.fetch_add(1, Ordering::Relaxed);
-                        match result {
-                            Ok(()) => {
-                                let link = Link { tx: &out_tx, rx: &out_rx, free: &free_tx, stop: &stop };
-                                link.forward(slot, &st.dropped_after, config.lossless);
-                            }
-                            Err(err) => {
-                                st.errors.fetch_add(1, Ordering::Relaxed);
+                        let mut ok = true;
+                        for (k, stage) in group.iter_mut().enumerate() {
+                            let t0 = Instant::now();
+                            let result = stage.process(&mut slot);
+                            busy[k].record(t0.elapsed());
+                            st[k].processed.fetch_add(1, Ordering::Relaxed);
+                            if let Err(err) = result {
+                                st[k].errors.fetch_add(1, Ordering::Relaxed);
                                 tracing::warn!(stage = stage.name(), sequence = slot.sequence, %err, "frame dropped");
-                                let _ = free_tx.send(slot);
+                                ok = false;
+                                break;
                             }
+                        }
+                        if ok {
+                            let link = Link { tx: &out_tx, rx: &out_rx, free: &free_tx, stop: &stop };
+                            link.forward(slot, &st[size - 1].dropped_after, config.lossless);
+                        } else {
+                            let _ = free_tx.send(slot);
                         }
                     }
                 })
                 .map_err(|e| SourceError::Camera(format!("spawning a stage thread: {e}")))?;
             threads.push(handle);
+            first += size;
         }
         {
             let input = links[links.len() - 1].1.clone();
