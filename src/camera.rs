@@ -8,20 +8,21 @@
 //! and dropped transfers are `uvc`'s; they reach the logs through its health events.
 
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use uvc::advanced::DepthConfig;
 use uvc::calib::{Distortion, Intrinsics as UvcIntrinsics};
 use uvc::descriptors::Link;
 use uvc::device::{Camera, HwmPipe};
-use uvc::stream::{Pairer, StreamKind, StreamOptions, StreamRequest, Streamer, VideoFrame};
+use uvc::stream::{HealthEvent, Pairer, StreamKind, StreamOptions, StreamRequest, Streamer, VideoFrame};
 use uvc::{Connector, Transport};
 
 use crate::frame::{
     CameraSettings, DepthTable, DeviceInfo, DistortionModel, Extrinsics, Frame, Intrinsics, PixelFormat,
     StreamDescription, StreamInfo, UsbSpeed,
 };
-use crate::source::{FrameSource, SourceError};
+use crate::source::{CameraState, CameraStatus, FrameSource, SourceError};
 
 /// What to stream.
 #[derive(Debug, Clone)]
@@ -78,6 +79,7 @@ pub struct CameraSource {
     desc: StreamDescription,
     streamer: Option<Streamer>,
     pairer: Pairer,
+    status: Arc<CameraStatus>,
 }
 
 impl CameraSource {
@@ -132,7 +134,43 @@ impl CameraSource {
         };
         desc.validate().map_err(|e| camera_err("the camera's stream description", e))?;
         let pairer = Pairer::new(options.pair_tolerance_us);
-        Ok(CameraSource { camera: Some(camera), connector, options, desc, streamer: None, pairer })
+        Ok(CameraSource {
+            camera: Some(camera),
+            connector,
+            options,
+            desc,
+            streamer: None,
+            pairer,
+            status: Arc::new(CameraStatus::default()),
+        })
+    }
+
+    /// Folds `uvc`'s health events into the shared status (they are logged where they
+    /// happen). Drained on every frame, so the event channel never grows.
+    fn drain_health(&self) {
+        let Some(streamer) = &self.streamer else { return };
+        for event in streamer.health.try_iter() {
+            let st = &self.status;
+            match event {
+                HealthEvent::Started(_) | HealthEvent::Reconnected { .. } => {
+                    st.set_state(CameraState::Streaming)
+                }
+                HealthEvent::Reconnecting { .. } => st.set_state(CameraState::Reconnecting),
+                HealthEvent::Disconnected { .. } => {
+                    st.set_state(CameraState::Disconnected);
+                    st.reconnects.fetch_add(1, Ordering::Relaxed);
+                }
+                HealthEvent::FrameDropped { .. } => {
+                    st.dropped_transfers.fetch_add(1, Ordering::Relaxed);
+                }
+                HealthEvent::Temperatures(t) => {
+                    st.set_temperatures_c(t.projector_c.map(i32::from), t.asic_c.map(i32::from))
+                }
+                HealthEvent::Stall { .. }
+                | HealthEvent::WatchdogClearHalt { .. }
+                | HealthEvent::WatchdogReopen { .. } => {}
+            }
+        }
     }
 
     fn fill(&self, depth: &VideoFrame, color: &VideoFrame, frame: &mut Frame) {
@@ -172,10 +210,16 @@ impl FrameSource for CameraSource {
         )
         .map_err(|e| camera_err("starting the streams", e))?;
         self.streamer = Some(streamer);
+        self.status.set_state(CameraState::Streaming);
         Ok(())
     }
 
+    fn camera_status(&self) -> Option<Arc<CameraStatus>> {
+        Some(self.status.clone())
+    }
+
     fn next_frame(&mut self, frame: &mut Frame) -> Result<bool, SourceError> {
+        self.drain_health();
         let deadline = std::time::Instant::now() + self.options.frame_timeout;
         loop {
             let streamer = self.streamer.as_ref().ok_or(SourceError::NotStarted)?;

@@ -2,6 +2,8 @@
 //! crate) and capture replay ([`crate::capture::CaptureSource`]) both implement it, so every
 //! test, benchmark and offline command runs the same stages the daemon runs on the robot.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicI32, AtomicU8, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use thiserror::Error;
@@ -42,6 +44,99 @@ pub trait FrameSource: Send {
     fn next_frame(&mut self, frame: &mut Frame) -> Result<bool, SourceError>;
     /// Stops streaming; `start` may be called again.
     fn stop(&mut self) -> Result<(), SourceError>;
+    /// The live camera's state for the health line; `None` for sources without one (replay).
+    /// Taken before the source moves into the pipeline; the source keeps it current.
+    fn camera_status(&self) -> Option<Arc<CameraStatus>> {
+        None
+    }
+}
+
+/// What a live camera reports, shared between its source and the health line.
+#[derive(Debug)]
+pub struct CameraStatus {
+    state: AtomicU8,
+    /// Projector and ASIC temperature in °C; `i32::MIN` while unknown or marked invalid.
+    projector_c: AtomicI32,
+    asic_c: AtomicI32,
+    /// Reconnects since the start.
+    pub reconnects: AtomicU64,
+    /// Transfers that were not usable frames (`uvc`'s FrameDropped events).
+    pub dropped_transfers: AtomicU64,
+}
+
+/// The camera's stream state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CameraState {
+    Starting,
+    Streaming,
+    Reconnecting,
+    Disconnected,
+}
+
+impl CameraState {
+    pub fn name(self) -> &'static str {
+        match self {
+            CameraState::Starting => "starting",
+            CameraState::Streaming => "streaming",
+            CameraState::Reconnecting => "reconnecting",
+            CameraState::Disconnected => "disconnected",
+        }
+    }
+}
+
+const UNKNOWN_C: i32 = i32::MIN;
+
+impl Default for CameraStatus {
+    fn default() -> Self {
+        CameraStatus {
+            state: AtomicU8::new(CameraState::Starting as u8),
+            projector_c: AtomicI32::new(UNKNOWN_C),
+            asic_c: AtomicI32::new(UNKNOWN_C),
+            reconnects: AtomicU64::new(0),
+            dropped_transfers: AtomicU64::new(0),
+        }
+    }
+}
+
+impl CameraStatus {
+    pub fn state(&self) -> CameraState {
+        match self.state.load(Ordering::Relaxed) {
+            0 => CameraState::Starting,
+            1 => CameraState::Streaming,
+            2 => CameraState::Reconnecting,
+            _ => CameraState::Disconnected,
+        }
+    }
+
+    pub fn set_state(&self, s: CameraState) {
+        self.state.store(s as u8, Ordering::Relaxed);
+    }
+
+    /// (projector, ASIC) in °C, each `None` until the camera reported a valid reading.
+    pub fn temperatures_c(&self) -> (Option<i32>, Option<i32>) {
+        let get = |a: &AtomicI32| Some(a.load(Ordering::Relaxed)).filter(|&v| v != UNKNOWN_C);
+        (get(&self.projector_c), get(&self.asic_c))
+    }
+
+    pub fn set_temperatures_c(&self, projector: Option<i32>, asic: Option<i32>) {
+        self.projector_c.store(projector.unwrap_or(UNKNOWN_C), Ordering::Relaxed);
+        self.asic_c.store(asic.unwrap_or(UNKNOWN_C), Ordering::Relaxed);
+    }
+
+    /// One phrase for the health line, e.g. `camera streaming, projector 38 C, ASIC 41 C,
+    /// reconnects 0, dropped transfers 2`.
+    pub fn summary(&self) -> String {
+        let c = |v: Option<i32>| v.map_or("?".to_string(), |v| format!("{v} C"));
+        let (p, a) = self.temperatures_c();
+        format!(
+            "camera {}, projector {}, ASIC {}, reconnects {}, dropped transfers {}",
+            self.state().name(),
+            c(p),
+            c(a),
+            self.reconnects.load(Ordering::Relaxed),
+            self.dropped_transfers.load(Ordering::Relaxed)
+        )
+    }
 }
 
 /// Time as a source sees it, injectable so that paced replay is testable and deterministic.

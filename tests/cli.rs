@@ -236,3 +236,31 @@ fn train_then_eval_on_the_sample_capture() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn bench_measures_the_daemons_pipeline_on_the_sample_capture() {
+    let out = brickseg()
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["bench", "--frames", "3", "--workers", "1,0", "--no-camera-rate"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("machine: ") && text.contains("logical CPUs"), "{text}");
+    for threads in ["stage threads 1:", "stage threads one per stage:"] {
+        let block = text.split(&format!("throughput, {threads}")).nth(1).unwrap_or_else(|| panic!("{text}"));
+        // "<fps> fps over 3 frames, 0 dropped": lossless, so nothing is dropped.
+        let fps: f64 = block.split_whitespace().next().unwrap().parse().unwrap();
+        assert!(fps > 0.0, "{block}");
+        assert!(block.contains("over 3 frames, 0 dropped"), "{block}");
+        // One row per stage, each having timed every frame it saw.
+        for stage in ["preprocess", "classify", "fuse"] {
+            let row = block
+                .lines()
+                .find(|l| l.trim_start().starts_with(stage))
+                .unwrap_or_else(|| panic!("{block}"));
+            let cols: Vec<f64> = row.split_whitespace().skip(1).map(|v| v.parse().unwrap()).collect();
+            assert!(cols[0] > 0.0 && cols[0] <= cols[2] && cols[3] >= 3.0, "{row}");
+        }
+    }
+}

@@ -221,6 +221,9 @@ fn the_simulated_camera_streams_through_the_daemon() {
     std::fs::write(&config, text).unwrap();
     let (results, log) = run_and_receive(&config, &socket, 3);
     assert!(log.contains("Started(StreamProfile"), "{log}");
+    // The health line carries the camera's state and the temperatures the simulated firmware
+    // reports while streaming (XU control 0x09).
+    assert!(log.contains("camera streaming, projector 38 C, ASIC 41 C, reconnects 0"), "{log}");
     for r in &results {
         // The simulated wall stands at 180 mm.
         assert!((170.0..190.0).contains(&r.header.wall_distance_mm), "{}", r.header.wall_distance_mm);

@@ -1,6 +1,7 @@
 //! Command-line interface: `brickseg <command>`. Each command group lives in its own file with
 //! its clap `Args` and a `run` function; this file only lists them.
 
+mod bench;
 mod camera;
 mod capture;
 mod classify;
@@ -51,6 +52,8 @@ pub enum Command {
     Client(client::ClientArgs),
     /// Run the real-time service: source, pipeline, result server, health logs, systemd.
     Run(run::RunArgs),
+    /// Measure the daemon's pipeline on a capture: throughput, latency, time per stage, memory.
+    Bench(bench::BenchArgs),
     /// Generate a synthetic D435 brick-wall session (colour, depth, ground truth) as a capture.
     Synth(synth::SynthArgs),
     /// Train the seven classic pixel classifiers into a model bundle (paper settings).
@@ -74,6 +77,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Capture(cmd) => capture::run(&cmd),
         Command::Client(args) => client::run(&args),
         Command::Run(args) => run::run(&args),
+        Command::Bench(args) => bench::run(&args),
         Command::Synth(args) => synth::run(&args),
         Command::Train(args) => classify::run_train(&args),
         Command::Eval(args) => classify::run_eval(&args),

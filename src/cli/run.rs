@@ -75,6 +75,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let dropped = Arc::new(move || cell.get().map_or(0, |s| s.dropped()));
     let (sink, out_stats) =
         OutputSink::new(server.publisher(), &desc, config.threshold, config.low_confidence_band, dropped);
+    let camera_status = source.camera_status();
     let mut pipeline = Pipeline::start(source, stages, Box::new(sink), config.pipeline)?;
     let stats = pipeline.stats().clone();
     let _ = stats_cell.set(stats.clone());
@@ -84,7 +85,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let mut ready = false;
     let mut last_out = 0;
     let mut last_ping = Instant::now();
-    let mut health = HealthClock::new(config.health_interval, &stats);
+    let mut health = HealthClock::new(config.health_interval, &stats, camera_status);
     loop {
         std::thread::sleep(TICK);
         let out = stats.frames_out.load(Ordering::SeqCst);
@@ -204,11 +205,18 @@ struct HealthClock {
     last: Instant,
     frames_in: u64,
     frames_out: u64,
+    /// The live camera's state and temperatures; `None` for replay.
+    camera: Option<Arc<brickseg::source::CameraStatus>>,
 }
 
 impl HealthClock {
-    fn new(interval: Duration, stats: &PipelineStats) -> Self {
+    fn new(
+        interval: Duration,
+        stats: &PipelineStats,
+        camera: Option<Arc<brickseg::source::CameraStatus>>,
+    ) -> Self {
         HealthClock {
+            camera,
             interval,
             last: Instant::now(),
             frames_in: stats.frames_in.load(Ordering::Relaxed),
@@ -247,8 +255,9 @@ impl HealthClock {
         let wall = out.wall_distance_mm();
         let in_flight = frames_in.saturating_sub(frames_out + stats.dropped());
         let s = server.stats();
+        let camera = self.camera.as_ref().map_or(String::new(), |c| format!("; {}", c.summary()));
         tracing::info!(
-            "health: fps in {fps_in:.1} out {fps_out:.1}; in flight {in_flight}/{}; queues [{}]; input drops {}; source errors {};{stages}; end-to-end p50 {:.1} p99 {:.1} max {:.1} ms; wall {wall:.1} mm; low-confidence {:.1} %; clients {} (drops {})",
+            "health: fps in {fps_in:.1} out {fps_out:.1}{camera}; in flight {in_flight}/{}; queues [{}]; input drops {}; source errors {};{stages}; end-to-end p50 {:.1} p99 {:.1} max {:.1} ms; wall {wall:.1} mm; low-confidence {:.1} %; clients {} (drops {})",
             stats.pool_size,
             queues.join(" "),
             stats.dropped_at_input.load(Ordering::Relaxed),

@@ -195,6 +195,8 @@ pub enum HealthEvent {
         /// Attempts it took.
         attempts: u32,
     },
+    /// Projector and ASIC temperatures, read every [`StreamOptions::temperature_period`].
+    Temperatures(crate::hwm::Temperatures),
 }
 
 /// Knobs of the streamer.
@@ -212,6 +214,9 @@ pub struct StreamOptions {
     pub max_reconnects: Option<u32>,
     /// HWM pipe for re-configuration after a reconnect.
     pub pipe: HwmPipe,
+    /// How often the supervisor reads the temperatures (XU control 0x09, valid only while
+    /// streaming); `None`: never.
+    pub temperature_period: Option<Duration>,
 }
 
 impl Default for StreamOptions {
@@ -223,6 +228,7 @@ impl Default for StreamOptions {
             backoff_max: Duration::from_secs(2),
             max_reconnects: None,
             pipe: HwmPipe::Xu,
+            temperature_period: Some(Duration::from_secs(2)),
         }
     }
 }
@@ -248,6 +254,9 @@ impl Shared {
         match &e {
             HealthEvent::FrameDropped { kind, reason } => tracing::warn!(?kind, reason, "frame dropped"),
             HealthEvent::Disconnected { error } => tracing::error!(error, "camera disconnected"),
+            HealthEvent::Temperatures(t) => {
+                tracing::debug!(projector_c = ?t.projector_c, asic_c = ?t.asic_c, "camera temperatures")
+            }
             other => tracing::info!(event = ?other, "stream health"),
         }
         let _ = self.health.send(e);
@@ -466,12 +475,24 @@ fn supervise(
     let mut camera = Some(camera);
     let mut running = requests.len();
     let stop_all = |shared: &Shared| shared.stop.load(Ordering::Relaxed);
+    let mut last_temperature: Option<Instant> = None;
     loop {
         let (p, exit) = match erx.recv_timeout(Duration::from_millis(50)) {
             Ok(x) => x,
             Err(mpsc::RecvTimeoutError::Timeout) => {
                 if stop_all(&shared) && running == 0 {
                     return Ok(());
+                }
+                if let (Some(period), Some(cam)) = (shared.options.temperature_period, &camera)
+                    && running > 0
+                    && last_temperature.is_none_or(|t| t.elapsed() >= period)
+                {
+                    last_temperature = Some(Instant::now());
+                    // A failed read is not a stream fault: the readers see a disconnect first.
+                    match cam.xu().temperatures() {
+                        Ok(t) => shared.report(HealthEvent::Temperatures(t)),
+                        Err(e) => tracing::debug!(error = %e, "reading the camera temperatures failed"),
+                    }
                 }
                 continue;
             }
