@@ -104,7 +104,7 @@ fn one_run(
     let built = brickseg::daemon::build(config, &desc)?;
     let mut output = config.output.clone();
     output.endpoint = Endpoint::Tcp(std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
-    let server = Server::start(&output, desc.color.width as u32, desc.color.height as u32)
+    let server = Server::start(&output, desc.color.width, desc.color.height)
         .context("starting a result server on an ephemeral loopback port")?;
     let (sink, _) = OutputSink::new(
         server.publisher(),
