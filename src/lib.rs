@@ -13,5 +13,6 @@ pub mod output;
 pub mod pipeline;
 pub mod postprocess;
 pub mod preprocess;
+pub mod segment;
 pub mod source;
 pub mod synth;

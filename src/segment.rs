@@ -1,0 +1,344 @@
+//! Offline segmentation exactly as the daemon does it: the daemon's stages, built from the
+//! daemon's config the daemon's way, run in sequence on one [`Slot`] per frame, with no threads
+//! or queues in between (issue 4, `brickseg segment`).
+//!
+//! Why it shares the daemon's code instead of calling the classifiers directly: the fused mask
+//! a client receives is the output of `PreprocessStage -> ClassifyStage -> FuseStage` (the LUT,
+//! not the exact models; closing and component cleaning per mask; softmax-weighted fusion;
+//! rectangle completion). [`DaemonStages::build`] is the one place those stages are made from a
+//! [`Config`] and a bundle, so `segment`'s fused mask is byte-identical to the daemon's for the
+//! same capture frame. The pipeline adds nothing to a slot beyond what [`Segmenter::process`]
+//! resets (sequence, flags, model bits), and its stages see frames in source order, as here.
+//! Stages may keep state from frame to frame (the preprocess chain's temporal filter), so a
+//! [`Segmenter`] must see a capture's frames in order from the first, as the daemon's
+//! lossless replay does.
+//!
+//! Photos (PNG/JPG, no depth) skip the preprocess stage, which needs a depth frame; the bundle
+//! must then be colour-only ([`Segmenter::for_photo`] names the model that is not).
+//!
+//! Per frame the output ([`Segmented`]) holds each model's mask as the classify stage wrote it
+//! (before the fuse stage's per-mask cleaning, i.e. the model's own decision through the LUT),
+//! the same masks after cleaning (what was fused), the fused mask and its confidence.
+
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+
+use crate::classify::ClassifyError;
+use crate::classify::bundle::Bundle;
+use crate::classify::stage::ClassifyStage;
+use crate::config::Config;
+use crate::frame::{Extrinsics, Frame, Intrinsics, PixelFormat, StreamDescription};
+use crate::pipeline::{Slot, Stage, StageError};
+use crate::postprocess::PostprocessError;
+use crate::postprocess::fusion::Fuser;
+use crate::postprocess::regularise::RectangleFill;
+use crate::postprocess::stage::FuseStage;
+use crate::postprocess::step::PostprocessConfig;
+use crate::preprocess::PreprocessError;
+use crate::preprocess::config::PreprocessConfig;
+use crate::preprocess::stage::PreprocessStage;
+
+/// Errors of building or running the stages.
+#[derive(Debug, Error)]
+pub enum SegmentError {
+    #[error("[preprocess]: {0}")]
+    Preprocess(#[from] PreprocessError),
+    #[error("classifiers: {0}")]
+    Classify(#[from] ClassifyError),
+    #[error("fusion weights: {0}")]
+    Fusion(PostprocessError),
+    #[error("[postprocess]: {0}")]
+    Postprocess(PostprocessError),
+    #[error("bundle {bundle}: model {model} uses the {domain} domain, which needs depth; {input} has none")]
+    NeedsDepth { bundle: PathBuf, model: String, domain: String, input: String },
+    #[error("frame {index}: {source}")]
+    Stage {
+        index: u64,
+        #[source]
+        source: StageError,
+    },
+    #[error("frame {index}: {what} has {got} bytes, the stream needs {expected}")]
+    FrameSize { index: u64, what: &'static str, got: usize, expected: usize },
+}
+
+pub type Result<T> = std::result::Result<T, SegmentError>;
+
+/// What of the daemon's config the stages are built from.
+#[derive(Debug, Clone)]
+pub struct StageSettings {
+    pub preprocess: PreprocessConfig,
+    pub postprocess: PostprocessConfig,
+    /// `[fusion] threshold`.
+    pub threshold: f64,
+    /// `[fusion] rectangle_fill`.
+    pub rectangles: RectangleFill,
+}
+
+impl StageSettings {
+    /// The settings of a loaded daemon config.
+    pub fn from_config(config: &Config) -> StageSettings {
+        StageSettings {
+            preprocess: config.preprocess.clone(),
+            postprocess: config.postprocess.clone(),
+            threshold: config.threshold,
+            rectangles: config.rectangles,
+        }
+    }
+}
+
+/// The daemon's processing stages, in their order.
+pub struct DaemonStages {
+    /// Depth filters and alignment; `None` for photos (no depth).
+    pub preprocess: Option<PreprocessStage>,
+    /// `None` without a bundle: the fuse stage then emits its all-brick fail-safe.
+    pub classify: Option<ClassifyStage>,
+    pub fuse: FuseStage,
+    /// The bundle's model names, in mask order.
+    pub model_names: Vec<String>,
+    /// The fusion weight of each model (softmax of the bundle's test scores, paper eq. 5).
+    pub weights: Vec<f64>,
+}
+
+impl DaemonStages {
+    /// Builds the stages for frames of `desc`: the preprocess stage when `with_depth`, the
+    /// classify stage from `bundle` (read from `bundle_path`, which names it in errors), and
+    /// the fuse stage with the bundle's fusion weights.
+    pub fn build(
+        settings: &StageSettings,
+        bundle: Option<(&Bundle, &Path)>,
+        desc: &StreamDescription,
+        with_depth: bool,
+    ) -> Result<DaemonStages> {
+        let preprocess =
+            if with_depth { Some(PreprocessStage::new(&settings.preprocess, desc)?) } else { None };
+        let (classify, fuser, model_names) = match bundle {
+            Some((bundle, path)) => {
+                let (stage, names, scores) = ClassifyStage::new(bundle, path, desc)?;
+                let fuser = Fuser::from_scores(&scores, settings.threshold).map_err(SegmentError::Fusion)?;
+                (Some(stage), Some(fuser), names)
+            }
+            None => (None, None, Vec::new()),
+        };
+        let weights = fuser.as_ref().map_or_else(Vec::new, |f| f.weights().to_vec());
+        let (width, height) = (desc.color.width as usize, desc.color.height as usize);
+        let fuse = FuseStage::new(width, height, fuser, settings.postprocess.clone(), settings.rectangles)
+            .map_err(SegmentError::Postprocess)?;
+        Ok(DaemonStages { preprocess, classify, fuse, model_names, weights })
+    }
+
+    /// The stages as the pipeline takes them.
+    pub fn into_stages(self) -> Vec<Box<dyn Stage>> {
+        let mut stages: Vec<Box<dyn Stage>> = Vec::new();
+        if let Some(p) = self.preprocess {
+            stages.push(Box::new(p));
+        }
+        if let Some(c) = self.classify {
+            stages.push(Box::new(c));
+        }
+        stages.push(Box::new(self.fuse));
+        stages
+    }
+}
+
+/// One frame's result; borrowed from the [`Segmenter`] until its next frame.
+#[derive(Debug, Clone, Copy)]
+pub struct Segmented<'a> {
+    /// Each model's mask from the classify stage (1 brick, 0 mortar), in
+    /// [`Segmenter::model_names`] order.
+    pub model_masks: &'a [Vec<u8>],
+    /// The same masks after the fuse stage's closing and component cleaning.
+    pub cleaned_masks: &'a [Vec<u8>],
+    /// The fused mask the daemon sends (1 brick, 0 mortar).
+    pub fused: &'a [u8],
+    /// Fused brick confidence 0..=255.
+    pub confidence: &'a [u8],
+    /// Output flags (`output::protocol`), e.g. degraded.
+    pub flags: u32,
+    /// Bit i: model i failed on this frame.
+    pub failed_models: u32,
+    /// Camera to wall-plane distance, mm (0 without depth or plane).
+    pub wall_distance_mm: f32,
+}
+
+/// Runs the daemon's stages on one frame at a time.
+pub struct Segmenter {
+    stages: DaemonStages,
+    desc: StreamDescription,
+    slot: Slot,
+    raw: Vec<Vec<u8>>,
+    sequence: u64,
+}
+
+/// Focal length given to a photo's nominal intrinsics, in pixels. Nothing reads it (photos
+/// skip the depth stages and colour models see only pixel colours); it only has to be valid.
+const PHOTO_FOCAL_PX: f32 = 600.0;
+
+/// A bare RGB8 description of a `width` x `height` photo (no camera behind it).
+pub fn photo_description(width: u32, height: u32) -> StreamDescription {
+    let i = Intrinsics::pinhole(
+        width,
+        height,
+        PHOTO_FOCAL_PX,
+        PHOTO_FOCAL_PX,
+        (width as f32 - 1.0) / 2.0,
+        (height as f32 - 1.0) / 2.0,
+    );
+    StreamDescription::bare(i, i, PixelFormat::Rgb8, Extrinsics::IDENTITY, 100.0)
+}
+
+impl Segmenter {
+    /// The daemon's stages for frames of `desc` (a capture or camera stream, with depth).
+    pub fn new(
+        settings: &StageSettings,
+        bundle: Option<(&Bundle, &Path)>,
+        desc: &StreamDescription,
+    ) -> Result<Segmenter> {
+        let stages = DaemonStages::build(settings, bundle, desc, true)?;
+        Ok(Segmenter::from_stages(stages, desc))
+    }
+
+    /// The stages for RGB8 photos of `width` x `height` (no preprocess stage). Every model of
+    /// the bundle must be colour-only; `photo` names the input in that error.
+    pub fn for_photo(
+        settings: &StageSettings,
+        bundle: (&Bundle, &Path),
+        width: u32,
+        height: u32,
+        photo: &str,
+    ) -> Result<Segmenter> {
+        check_colour_only(bundle.0, bundle.1, photo)?;
+        let desc = photo_description(width, height);
+        let stages = DaemonStages::build(settings, Some(bundle), &desc, false)?;
+        Ok(Segmenter::from_stages(stages, &desc))
+    }
+
+    fn from_stages(stages: DaemonStages, desc: &StreamDescription) -> Segmenter {
+        Segmenter { stages, desc: desc.clone(), slot: Slot::for_stream(desc), raw: Vec::new(), sequence: 0 }
+    }
+
+    /// The bundle's model names, in mask order.
+    pub fn model_names(&self) -> &[String] {
+        &self.stages.model_names
+    }
+
+    /// Fusion weight of each model.
+    pub fn weights(&self) -> &[f64] {
+        &self.stages.weights
+    }
+
+    /// Width and height of the frames it takes.
+    pub fn size(&self) -> (usize, usize) {
+        (self.desc.color.width as usize, self.desc.color.height as usize)
+    }
+
+    /// Runs the stages on `frame` (the next frame of the stream, in order). The preprocess
+    /// stage runs when the frame has depth.
+    pub fn process(&mut self, frame: &Frame) -> Result<Segmented<'_>> {
+        let index = self.sequence;
+        let want = self.desc.color.frame_bytes();
+        if frame.color.len() != want {
+            return Err(SegmentError::FrameSize {
+                index,
+                what: "colour",
+                got: frame.color.len(),
+                expected: want,
+            });
+        }
+        let slot = &mut self.slot;
+        slot.frame.clone_from(frame);
+        // What the pipeline's source thread resets on every frame it hands on.
+        slot.sequence = index;
+        slot.failed_models = 0;
+        slot.models_ok = 0;
+        slot.flags = 0;
+        self.sequence += 1;
+        let stage_err = |source| SegmentError::Stage { index, source };
+        match (&mut self.stages.preprocess, frame.depth.is_empty()) {
+            (Some(p), false) => p.process(slot).map_err(stage_err)?,
+            _ => {
+                slot.aligned_depth.clear();
+                slot.wall_distance_mm = 0.0;
+            }
+        }
+        if let Some(c) = &mut self.stages.classify {
+            c.process(slot).map_err(stage_err)?;
+        }
+        self.raw.resize_with(slot.model_masks.len(), Vec::new);
+        for (r, m) in self.raw.iter_mut().zip(&slot.model_masks) {
+            r.clone_from(m);
+        }
+        self.stages.fuse.process(slot).map_err(stage_err)?;
+        let n = self.stages.model_names.len();
+        Ok(Segmented {
+            model_masks: &self.raw[..n.min(self.raw.len())],
+            cleaned_masks: &slot.model_masks[..n.min(slot.model_masks.len())],
+            fused: &slot.mask,
+            confidence: &slot.confidence,
+            flags: slot.flags,
+            failed_models: slot.failed_models,
+            wall_distance_mm: slot.wall_distance_mm,
+        })
+    }
+}
+
+/// Refuses a bundle with a model that needs depth, for an input without it (`input` names it).
+pub fn check_colour_only(bundle: &Bundle, path: &Path, input: &str) -> Result<()> {
+    match bundle.entries.iter().find(|e| e.classifier.domain.needs_depth()) {
+        Some(e) => Err(SegmentError::NeedsDepth {
+            bundle: path.to_path_buf(),
+            model: e.name.clone(),
+            domain: e.classifier.domain.name().into(),
+            input: input.into(),
+        }),
+        None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::classify::features::{DepthFeature, FeatureDomain};
+    use crate::frame::{MASK_BRICK, MASK_MORTAR};
+
+    const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/models-color.json");
+
+    fn settings() -> StageSettings {
+        StageSettings {
+            preprocess: PreprocessConfig::author_default(),
+            postprocess: PostprocessConfig::default(),
+            threshold: 140.0,
+            rectangles: RectangleFill::default(),
+        }
+    }
+
+    #[test]
+    fn a_photo_of_two_halves_is_brick_then_mortar() {
+        let path = Path::new(SHIPPED);
+        let bundle = Bundle::load(path).unwrap();
+        let mut s = Segmenter::for_photo(&settings(), (&bundle, path), 64, 32, "two-halves").unwrap();
+        assert_eq!(s.model_names().len(), 7);
+        assert!((s.weights().iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        let mut frame = Frame::default();
+        frame.color =
+            (0..64 * 32).flat_map(|p| if p % 64 < 32 { [180u8, 80, 60] } else { [185, 180, 170] }).collect();
+        let out = s.process(&frame).unwrap();
+        assert_eq!(out.model_masks.len(), 7);
+        assert_eq!((out.fused[0], out.fused[63]), (MASK_BRICK, MASK_MORTAR));
+        assert!(out.confidence[0] > out.confidence[63]);
+        assert_eq!(out.flags, 0);
+        frame.color.pop();
+        assert!(matches!(s.process(&frame), Err(SegmentError::FrameSize { index: 1, .. })));
+    }
+
+    #[test]
+    fn a_depth_model_is_refused_for_photos_naming_it() {
+        let path = Path::new(SHIPPED);
+        let mut bundle = Bundle::load(path).unwrap();
+        bundle.entries[5].classifier.domain = FeatureDomain::HsvD(DepthFeature::PlaneRelative);
+        let e =
+            Segmenter::for_photo(&settings(), (&bundle, path), 8, 8, "wall.jpg").err().unwrap().to_string();
+        let name = &bundle.entries[5].name;
+        assert!(e.contains(name.as_str()) && e.contains("wall.jpg") && e.contains("hsv-d-plane"), "{e}");
+    }
+}
