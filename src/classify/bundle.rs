@@ -11,6 +11,15 @@
 //!   `standardiser` {mean, scale}, `model` {kind, model}), `train_rows` (mortar, brick),
 //!   `train_seconds`, `test_scores`
 //!   (pixel counts tp/fp/tn/fn and the six metrics, or null).
+//! - `luts` (version 2; absent when empty): the lookup tables compiled at training time
+//!   ([`CachedLut`]), so the daemon starts without compiling them: each holds its
+//!   [`LutSpec`], the classifier names of its bits, a CRC-32 of those classifiers' canonical
+//!   JSON (a retrained or edited model no longer matches: the cache is stale, and
+//!   [`Bundle::lut`] compiles afresh with a warning), a CRC-32 of the table, and the table
+//!   itself, LZ4-compressed (lz4_flex's size-prepended block) and base64-encoded (standard
+//!   alphabet, padded). A cache is only a cache: one that is stale or damaged is never used.
+//!
+//! Version 1 bundles (no `luts`) are read as version 2 without a cache.
 //!
 //! linfa's models are stored through their own serde derives (linfa 0.8.1 with feature
 //! `serde`), so a linfa upgrade that changes their fields must bump [`BUNDLE_VERSION`]. Any
@@ -20,15 +29,22 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD as BASE64;
+
 use super::features::FeatureDomain;
+use super::lut::{Lut, LutSpec};
 use super::model::{Classifier, ModelKind, PixelModel, TrainParams};
 use super::{ClassifyError, Result};
 use crate::postprocess::metrics::{Confusion, Metrics};
 
 /// The `format` field of every bundle.
 pub const BUNDLE_FORMAT: &str = "brickseg-classifier-bundle";
-/// The format version this build writes and reads.
-pub const BUNDLE_VERSION: u32 = 1;
+/// The format version this build writes (it reads versions [`OLDEST_BUNDLE_VERSION`] to this).
+/// 2: the lookup-table cache `luts`.
+pub const BUNDLE_VERSION: u32 = 2;
+/// The oldest version this build reads: version 1 is version 2 without `luts`.
+pub const OLDEST_BUNDLE_VERSION: u32 = 1;
 
 /// Test-set scores of one classifier.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -86,6 +102,46 @@ pub struct BundleEntry {
     pub test_scores: Option<Scores>,
 }
 
+/// A lookup table compiled at training time and stored in the bundle (module docs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CachedLut {
+    pub spec: LutSpec,
+    /// The classifier of each bit, by name.
+    pub models: Vec<String>,
+    /// [`Bundle::models_crc32`] of `models` when the table was compiled.
+    pub models_crc32: u32,
+    /// CRC-32 of the uncompressed table.
+    pub table_crc32: u32,
+    /// The table: lz4_flex `compress_prepend_size`, then base64.
+    pub table_lz4_base64: String,
+}
+
+impl CachedLut {
+    /// The uncompressed table, checked against its CRC.
+    fn table(&self) -> std::result::Result<Vec<u8>, String> {
+        let lz4 = BASE64.decode(&self.table_lz4_base64).map_err(|e| format!("base64: {e}"))?;
+        let table = lz4_flex::decompress_size_prepended(&lz4).map_err(|e| format!("LZ4: {e}"))?;
+        let crc = crc32fast::hash(&table);
+        if crc != self.table_crc32 {
+            return Err(format!("table CRC-32 {crc:08x}, stored {:08x}", self.table_crc32));
+        }
+        Ok(table)
+    }
+}
+
+/// Where [`Bundle::lut_with_origin`] got its table.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum LutOrigin {
+    /// From the bundle's cache.
+    Cached,
+    /// Compiled: the bundle holds no table for this spec and these models.
+    NotCached,
+    /// Compiled: the cached table was compiled from other models (retrained or edited).
+    Stale,
+    /// Compiled: the cached table is damaged (the reason).
+    Damaged(String),
+}
+
 /// A set of trained classifiers.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Bundle {
@@ -93,6 +149,9 @@ pub struct Bundle {
     pub version: u32,
     pub training: TrainingMeta,
     pub entries: Vec<BundleEntry>,
+    /// Lookup tables compiled at training time (version 2).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub luts: Vec<CachedLut>,
 }
 
 #[derive(Deserialize)]
@@ -107,7 +166,7 @@ fn problem(path: &Path, p: impl Into<String>) -> ClassifyError {
 
 impl Bundle {
     pub fn new(training: TrainingMeta, entries: Vec<BundleEntry>) -> Bundle {
-        Bundle { format: BUNDLE_FORMAT.into(), version: BUNDLE_VERSION, training, entries }
+        Bundle { format: BUNDLE_FORMAT.into(), version: BUNDLE_VERSION, training, entries, luts: Vec::new() }
     }
 
     /// Checks the internal consistency `load` relies on: unique names, and for each entry the
@@ -169,15 +228,20 @@ impl Bundle {
             None => return Err(problem(path, format!("no \"format\" field: not a {BUNDLE_FORMAT}"))),
         }
         let version = header.version.ok_or_else(|| problem(path, "no \"version\" field"))?;
-        if version != BUNDLE_VERSION {
+        if !(OLDEST_BUNDLE_VERSION..=BUNDLE_VERSION).contains(&version) {
             return Err(ClassifyError::BundleVersion {
                 path: path.to_path_buf(),
                 found: version,
                 expected: BUNDLE_VERSION,
             });
         }
-        let bundle: Bundle = serde_json::from_slice(bytes)
+        let mut bundle: Bundle = serde_json::from_slice(bytes)
             .map_err(|e| problem(path, format!("malformed version-{version} bundle: {e}")))?;
+        if version == 1 && !bundle.luts.is_empty() {
+            return Err(problem(path, "a version-1 bundle holds no \"luts\""));
+        }
+        // Read as the current version: saving it again writes version 2.
+        bundle.version = BUNDLE_VERSION;
         bundle.validate(path)?;
         Ok(bundle)
     }
@@ -200,6 +264,75 @@ impl Bundle {
             ));
         }
         Ok(&e.classifier)
+    }
+
+    /// The classifiers named `names`, in that order.
+    fn named(&self, names: &[&str], path: &Path) -> Result<Vec<&Classifier>> {
+        names.iter().map(|n| self.classifier(n, None, path)).collect()
+    }
+
+    /// CRC-32 of the canonical JSON of the classifiers named `names`, in order: what a cached
+    /// table was compiled from. Canonical: serialised through `serde_json::Value`, whose
+    /// objects keep their keys sorted, because linfa's naive Bayes holds a `HashMap` whose
+    /// order changes from run to run.
+    pub fn models_crc32(&self, names: &[&str], path: &Path) -> Result<u32> {
+        let mut h = crc32fast::Hasher::new();
+        for c in self.named(names, path)? {
+            let v = serde_json::to_value(c).map_err(|e| problem(path, format!("cannot serialise: {e}")))?;
+            h.update(v.to_string().as_bytes());
+            h.update(b"\n");
+        }
+        Ok(h.finalize())
+    }
+
+    /// Compiles the table of `names` (bit i = `names[i]`) with `spec` and stores it in the
+    /// bundle's cache, replacing one of the same spec and names.
+    pub fn cache_lut(&mut self, spec: LutSpec, names: &[&str], path: &Path) -> Result<()> {
+        let lut = Lut::compile(&self.named(names, path)?, spec)?;
+        let cached = CachedLut {
+            spec,
+            models: names.iter().map(|n| n.to_string()).collect(),
+            models_crc32: self.models_crc32(names, path)?,
+            table_crc32: crc32fast::hash(&lut.table),
+            table_lz4_base64: BASE64.encode(lz4_flex::compress_prepend_size(&lut.table)),
+        };
+        self.luts.retain(|c| !(c.spec == spec && c.models == cached.models));
+        self.luts.push(cached);
+        Ok(())
+    }
+
+    /// The table of `names` with `spec`: the cached one when it was compiled from these very
+    /// models, compiled otherwise (with a warning when a cache was there but stale or damaged).
+    pub fn lut(&self, spec: LutSpec, names: &[&str], path: &Path) -> Result<Lut> {
+        self.lut_with_origin(spec, names, path).map(|(lut, _)| lut)
+    }
+
+    /// [`Bundle::lut`], also saying where the table came from.
+    pub fn lut_with_origin(&self, spec: LutSpec, names: &[&str], path: &Path) -> Result<(Lut, LutOrigin)> {
+        let classifiers = self.named(names, path)?;
+        let cached = self.luts.iter().find(|c| c.spec == spec && c.models.iter().eq(names.iter()));
+        let origin = match cached {
+            None => LutOrigin::NotCached,
+            Some(c) if c.models_crc32 != self.models_crc32(names, path)? => {
+                tracing::warn!(
+                    bundle = %path.display(),
+                    models = %names.join(", "),
+                    "the cached lookup table was compiled from other models (stale): compiling it afresh"
+                );
+                LutOrigin::Stale
+            }
+            Some(c) => match c
+                .table()
+                .and_then(|t| Lut::from_table(&classifiers, spec, t).map_err(|e| e.to_string()))
+            {
+                Ok(lut) => return Ok((lut, LutOrigin::Cached)),
+                Err(why) => {
+                    tracing::warn!(bundle = %path.display(), %why, "the cached lookup table is damaged: compiling it afresh");
+                    LutOrigin::Damaged(why)
+                }
+            },
+        };
+        Ok((Lut::compile(&classifiers, spec)?, origin))
     }
 
     /// Entries of one kind.
@@ -284,11 +417,14 @@ mod tests {
         let good = serde_json::to_string(&bundle()).unwrap();
         let e = Bundle::from_slice(&good.as_bytes()[..good.len() / 2], p).unwrap_err().to_string();
         assert!(e.contains("/x/models.json") && e.contains("corrupt or truncated"), "{e}");
-        let v2 = good.replacen("\"version\":1", "\"version\":2", 1);
-        assert!(matches!(
-            Bundle::from_slice(v2.as_bytes(), p),
-            Err(ClassifyError::BundleVersion { found: 2, expected: 1, .. })
-        ));
+        let v3 = good.replacen("\"version\":2", "\"version\":3", 1);
+        let e = Bundle::from_slice(v3.as_bytes(), p).unwrap_err();
+        assert!(matches!(e, ClassifyError::BundleVersion { found: 3, expected: 2, .. }), "{e}");
+        assert!(e.to_string().contains("versions 1 to 2"), "{e}");
+        // Version 1 is version 2 without a cache: read, and saved again as version 2.
+        let v1 = good.replacen("\"version\":2", "\"version\":1", 1);
+        let b1 = Bundle::from_slice(v1.as_bytes(), p).unwrap();
+        assert_eq!((b1.version, b1.luts.len()), (BUNDLE_VERSION, 0));
         let other = good.replacen(BUNDLE_FORMAT, "something-else", 1);
         assert!(Bundle::from_slice(other.as_bytes(), p).unwrap_err().to_string().contains("something-else"));
         let e = Bundle::from_slice(b"{\"version\": 1}", p).unwrap_err().to_string();
@@ -307,6 +443,58 @@ mod tests {
         b.entries[1].name = b.entries[0].name.clone();
         assert!(Bundle::from_slice(serde_json::to_string(&b).unwrap().as_bytes(), p).is_err());
         assert!(matches!(Bundle::load(Path::new("/nonexistent/b.json")), Err(ClassifyError::Io { .. })));
+    }
+
+    fn spec() -> LutSpec {
+        LutSpec { rgb_bits: 4, extra: None }
+    }
+
+    #[test]
+    fn cached_lut_is_used_equal_to_compiled_and_survives_a_round_trip() {
+        let p = Path::new("cache.json");
+        let mut b = bundle();
+        let names = ["naive_bayes", "qda", "decision_tree"];
+        let (fresh, origin) = b.lut_with_origin(spec(), &names, p).unwrap();
+        assert_eq!(origin, LutOrigin::NotCached);
+        b.cache_lut(spec(), &names, p).unwrap();
+        b.cache_lut(spec(), &names, p).unwrap();
+        assert_eq!(b.luts.len(), 1, "the same spec and names replace the old table");
+        let back = Bundle::from_slice(&serde_json::to_vec(&b).unwrap(), p).unwrap();
+        let (cached, origin) = back.lut_with_origin(spec(), &names, p).unwrap();
+        assert_eq!(origin, LutOrigin::Cached);
+        assert_eq!(cached, fresh);
+        // Another order of the same models is another table.
+        let (_, origin) = back.lut_with_origin(spec(), &["qda", "naive_bayes", "decision_tree"], p).unwrap();
+        assert_eq!(origin, LutOrigin::NotCached);
+        let (_, origin) = back.lut_with_origin(LutSpec { rgb_bits: 3, extra: None }, &names, p).unwrap();
+        assert_eq!(origin, LutOrigin::NotCached);
+        assert!(back.lut(spec(), &["unet"], p).unwrap_err().to_string().contains("no classifier named"));
+    }
+
+    #[test]
+    fn stale_and_damaged_caches_are_detected_and_compiled_afresh() {
+        let p = Path::new("cache.json");
+        let mut b = bundle();
+        let names = ["naive_bayes", "svm"];
+        b.cache_lut(spec(), &names, p).unwrap();
+        // A model retrained on other data: the cache no longer fits it.
+        let mut retrained = b.clone();
+        let set = blobs(100, 3, 77);
+        retrained.entries[3].classifier =
+            Classifier::train(ModelKind::Svm, FeatureDomain::Hsv, &set, &TrainParams::default(), 1).unwrap();
+        let (lut, origin) = retrained.lut_with_origin(spec(), &names, p).unwrap();
+        assert_eq!(origin, LutOrigin::Stale);
+        let refs: Vec<&Classifier> = [0, 3].iter().map(|&i| &retrained.entries[i].classifier).collect();
+        assert_eq!(lut, Lut::compile(&refs, spec()).unwrap());
+        // A damaged table (one base64 character changed) fails its CRC or its decoding.
+        let mut damaged = b.clone();
+        let t = &mut damaged.luts[0].table_lz4_base64;
+        let mid = t.len() / 2;
+        let c = if &t[mid..mid + 1] == "A" { "B" } else { "A" };
+        t.replace_range(mid..mid + 1, c);
+        let (lut, origin) = damaged.lut_with_origin(spec(), &names, p).unwrap();
+        assert!(matches!(origin, LutOrigin::Damaged(_)), "{origin:?}");
+        assert_eq!(lut, b.lut(spec(), &names, p).unwrap());
     }
 
     proptest! {

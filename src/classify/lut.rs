@@ -145,6 +145,45 @@ pub struct Lut {
 impl Lut {
     /// Compiles `classifiers` (bit i = `classifiers[i]`) through their exact `predict`.
     pub fn compile(classifiers: &[&Classifier], spec: LutSpec) -> Result<Lut> {
+        let extra_kind = Lut::check_compatible(classifiers, spec)?;
+        let cells = spec.cells();
+        let mut table = vec![0u8; cells];
+        let mut feats = Vec::new();
+        let mut out = Vec::new();
+        for start in (0..cells).step_by(COMPILE_BATCH) {
+            let end = (start + COMPILE_BATCH).min(cells);
+            for (bit, c) in classifiers.iter().enumerate() {
+                let d = c.domain.dim();
+                feats.resize((end - start) * d, 0.0);
+                for (k, idx) in (start..end).enumerate() {
+                    let (rgb, e) = spec.centre(idx);
+                    pixel_features(c.domain, rgb, e, &mut feats[k * d..(k + 1) * d]);
+                }
+                out.resize(end - start, 0u8);
+                c.predict(&feats, &mut out)?;
+                for (t, &o) in table[start..end].iter_mut().zip(&out) {
+                    *t |= (o & 1) << bit;
+                }
+            }
+        }
+        Ok(Lut { spec, extra_kind, domains: classifiers.iter().map(|c| c.domain).collect(), table })
+    }
+
+    /// A table compiled earlier for `classifiers` with `spec` (e.g. the bundle's cache),
+    /// checked for size and for fitting the classifiers as [`Lut::compile`] checks them. The
+    /// caller vouches that `table` came from these classifiers.
+    pub fn from_table(classifiers: &[&Classifier], spec: LutSpec, table: Vec<u8>) -> Result<Lut> {
+        let extra_kind = Lut::check_compatible(classifiers, spec)?;
+        if table.len() != spec.cells() {
+            return Err(ClassifyError::Lut {
+                message: format!("table of {} cells for a spec of {}", table.len(), spec.cells()),
+            });
+        }
+        Ok(Lut { spec, extra_kind, domains: classifiers.iter().map(|c| c.domain).collect(), table })
+    }
+
+    /// Checks the spec, the classifier count and the extra columns; returns the extra kind.
+    fn check_compatible(classifiers: &[&Classifier], spec: LutSpec) -> Result<ExtraKind> {
         spec.validate()?;
         if classifiers.is_empty() || classifiers.len() > MAX_CLASSIFIERS {
             return Err(ClassifyError::Lut {
@@ -172,27 +211,7 @@ impl Lut {
             }
             _ => {}
         }
-        let cells = spec.cells();
-        let mut table = vec![0u8; cells];
-        let mut feats = Vec::new();
-        let mut out = Vec::new();
-        for start in (0..cells).step_by(COMPILE_BATCH) {
-            let end = (start + COMPILE_BATCH).min(cells);
-            for (bit, c) in classifiers.iter().enumerate() {
-                let d = c.domain.dim();
-                feats.resize((end - start) * d, 0.0);
-                for (k, idx) in (start..end).enumerate() {
-                    let (rgb, e) = spec.centre(idx);
-                    pixel_features(c.domain, rgb, e, &mut feats[k * d..(k + 1) * d]);
-                }
-                out.resize(end - start, 0u8);
-                c.predict(&feats, &mut out)?;
-                for (t, &o) in table[start..end].iter_mut().zip(&out) {
-                    *t |= (o & 1) << bit;
-                }
-            }
-        }
-        Ok(Lut { spec, extra_kind, domains: classifiers.iter().map(|c| c.domain).collect(), table })
+        Ok(extra_kind)
     }
 
     /// The packed decisions of one pixel.

@@ -68,8 +68,18 @@ pub enum ClassifyError {
     Lut { message: String },
     #[error("bundle {path}: {problem}")]
     Bundle { path: PathBuf, problem: String },
-    #[error("bundle {path}: format version {found} is not supported (this build reads version {expected})")]
+    #[error(
+        "bundle {path}: format version {found} is not supported (this build reads versions 1 to {expected})"
+    )]
     BundleVersion { path: PathBuf, found: u32, expected: u32 },
+    #[error(
+        "{frame} has no depth, but model {model} uses the {domain} domain, which needs it (train colour-only models with --no-depth)"
+    )]
+    FrameWithoutDepth { frame: String, model: String, domain: String },
+    #[error("{path}: {problem}")]
+    Photo { path: PathBuf, problem: String },
+    #[error(transparent)]
+    Image(#[from] crate::capture::images::ImageIoError),
     #[error("bundle {path}: {source}")]
     Io {
         path: PathBuf,
