@@ -295,6 +295,47 @@ pub fn check_colour_only(bundle: &Bundle, path: &Path, input: &str) -> Result<()
     }
 }
 
+/// Overlay tint of a pixel predicted brick (and not an error): green, blended half and half
+/// with the photo.
+pub const OVERLAY_BRICK: [u8; 3] = [0, 200, 0];
+/// Overlay tint of a pixel predicted mortar (and not an error): blue, blended half and half.
+pub const OVERLAY_MORTAR: [u8; 3] = [0, 80, 255];
+/// A brick pixel predicted mortar, the dangerous error (the mill would cut the brick): solid
+/// red, the photo not shown.
+pub const OVERLAY_BRICK_AS_MORTAR: [u8; 3] = [255, 0, 0];
+/// A mortar pixel predicted brick (mortar left in the joint): solid yellow.
+pub const OVERLAY_MORTAR_AS_BRICK: [u8; 3] = [255, 255, 0];
+
+/// An error overlay in the manner of the paper's Fig. 8: the RGB8 `photo` with the
+/// `predicted` mask coloured over it, brick [`OVERLAY_BRICK`] and mortar [`OVERLAY_MORTAR`]
+/// (each `(photo + tint + 1) / 2` per channel), and, where `truth` says otherwise, the errors
+/// in solid colours: brick called mortar [`OVERLAY_BRICK_AS_MORTAR`] (red), mortar called brick
+/// [`OVERLAY_MORTAR_AS_BRICK`] (yellow). Pixels the prediction leaves undecided (255) show the
+/// photo as it is; pixels the truth ignores (255) show the prediction's tint only.
+pub fn error_overlay(photo: &[u8], predicted: &[u8], truth: Option<&[u8]>) -> Vec<u8> {
+    use crate::frame::{MASK_BRICK, MASK_MORTAR};
+    let blend = |p: &[u8], t: [u8; 3]| {
+        let mut o = [0u8; 3];
+        for c in 0..3 {
+            o[c] = ((u16::from(p[c]) + u16::from(t[c]) + 1) / 2) as u8;
+        }
+        o
+    };
+    let mut out = Vec::with_capacity(predicted.len() * 3);
+    for (i, (p, &m)) in photo.chunks_exact(3).zip(predicted).enumerate() {
+        let t = truth.map_or(crate::frame::MASK_IGNORE, |t| t[i]);
+        let rgb = match (m, t) {
+            (MASK_MORTAR, MASK_BRICK) => OVERLAY_BRICK_AS_MORTAR,
+            (MASK_BRICK, MASK_MORTAR) => OVERLAY_MORTAR_AS_BRICK,
+            (MASK_BRICK, _) => blend(p, OVERLAY_BRICK),
+            (MASK_MORTAR, _) => blend(p, OVERLAY_MORTAR),
+            _ => [p[0], p[1], p[2]],
+        };
+        out.extend_from_slice(&rgb);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -329,6 +370,23 @@ mod tests {
         assert_eq!(out.flags, 0);
         frame.color.pop();
         assert!(matches!(s.process(&frame), Err(SegmentError::FrameSize { index: 1, .. })));
+    }
+
+    #[test]
+    fn overlay_colours_at_known_pixels() {
+        // Four pixels: brick right, mortar right, brick called mortar, mortar called brick;
+        // then one the prediction leaves undecided and one the truth ignores.
+        let photo = [100u8, 50, 20].repeat(6);
+        let predicted = [1, 0, 0, 1, 255, 0];
+        let truth = [1, 0, 1, 0, 1, 255];
+        let o = error_overlay(&photo, &predicted, Some(&truth));
+        assert_eq!(&o[0..3], &[50, 125, 10]);
+        assert_eq!(&o[3..6], &[50, 65, 138]);
+        assert_eq!(&o[6..9], &OVERLAY_BRICK_AS_MORTAR);
+        assert_eq!(&o[9..12], &OVERLAY_MORTAR_AS_BRICK);
+        assert_eq!(&o[12..15], &[100, 50, 20]);
+        assert_eq!(&o[15..18], &[50, 65, 138]);
+        assert_eq!(error_overlay(&photo, &predicted, None)[6..9], [50, 65, 138]);
     }
 
     #[test]

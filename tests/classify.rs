@@ -326,6 +326,7 @@ fn crop(
     intrinsics.ppy -= y0 as f32;
     LabelledFrame {
         recording: recording.into(),
+        name: format!("crop-{x0}-{y0}"),
         width: cw,
         height: ch,
         color,

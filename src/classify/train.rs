@@ -9,6 +9,7 @@
 //! model and scored with postprocess's metrics (pixels without features, e.g. no depth, left
 //! out as ignore).
 
+use std::path::Path;
 use std::time::Instant;
 
 use rand::seq::SliceRandom;
@@ -18,6 +19,7 @@ use super::data::{self, SampleOptions};
 use super::features::{DepthInput, FeatureDomain, extract};
 use super::model::{Classifier, ModelKind, PixelModel, TrainParams, TrainingSet};
 use super::{ClassifyError, Result};
+use crate::capture::images;
 use crate::frame::{Frame, Intrinsics, MASK_BRICK, MASK_IGNORE, MASK_MORTAR, PixelFormat, StreamDescription};
 use crate::postprocess::metrics::{Confusion, MetricsOptions, confusion};
 use crate::preprocess::align::{AlignMode, Aligner};
@@ -28,6 +30,9 @@ use crate::preprocess::color::yuyv_to_rgb;
 pub struct LabelledFrame {
     /// Which recording it belongs to (the split is 4:1 within each).
     pub recording: String,
+    /// This frame in messages and output file names: a photo's stem, `frame-000003` for the
+    /// fourth frame of a capture or synthetic recording.
+    pub name: String,
     pub width: usize,
     pub height: usize,
     /// RGB8.
@@ -117,10 +122,38 @@ pub fn score(mask: &[u8], frame: &LabelledFrame) -> Result<Confusion> {
     })
 }
 
+/// Refuses a model that needs depth on a frame without it, naming both.
+pub fn require_depth(model: &str, domain: FeatureDomain, frame: &LabelledFrame) -> Result<()> {
+    if domain.needs_depth() && frame.depth.is_none() {
+        return Err(ClassifyError::FrameWithoutDepth {
+            frame: format!("{} ({})", frame.name, frame.recording),
+            model: model.to_string(),
+            domain: domain.name().to_string(),
+        });
+    }
+    Ok(())
+}
+
 /// Trains and scores every model of `cfg` on `frames`; `sources` names them in the metadata.
 pub fn train_bundle(frames: &[LabelledFrame], cfg: &TrainConfig, sources: Vec<String>) -> Result<Bundle> {
+    train_bundle_with_progress(frames, cfg, sources, &mut |_, _, _| {})
+}
+
+/// [`train_bundle`], calling `progress(done, total, model)` before each model is trained and
+/// `progress(total, total, "")` at the end (for a progress bar).
+pub fn train_bundle_with_progress(
+    frames: &[LabelledFrame],
+    cfg: &TrainConfig,
+    sources: Vec<String>,
+    progress: &mut dyn FnMut(usize, usize, &str),
+) -> Result<Bundle> {
     if frames.is_empty() {
         return Err(ClassifyError::EmptyTrainingSet);
+    }
+    for &(kind, domain) in &cfg.models {
+        for f in frames {
+            require_depth(kind.name(), domain, f)?;
+        }
     }
     let names: Vec<&str> = frames.iter().map(|f| f.recording.as_str()).collect();
     let (train_idx, test_idx) = data::split_per_recording(&names, cfg.seed);
@@ -138,6 +171,7 @@ pub fn train_bundle(frames: &[LabelledFrame], cfg: &TrainConfig, sources: Vec<St
     }
     let mut entries = Vec::new();
     for (m, &(kind, domain)) in cfg.models.iter().enumerate() {
+        progress(m, cfg.models.len(), kind.name());
         let mut set = TrainingSet::new(domain.dim());
         let mut rng = data::rng(cfg.seed.wrapping_add(m as u64));
         for f in &train_frames {
@@ -191,6 +225,7 @@ pub fn train_bundle(frames: &[LabelledFrame], cfg: &TrainConfig, sources: Vec<St
         };
         entries.push(BundleEntry { name, classifier, train_rows, train_seconds, test_scores });
     }
+    progress(cfg.models.len(), cfg.models.len(), "");
     Ok(Bundle::new(
         TrainingMeta {
             sources,
@@ -271,6 +306,7 @@ impl FrameAdapter {
         };
         Ok(Some(LabelledFrame {
             recording: recording.to_string(),
+            name: format!("frame-{:06}", frame.counter),
             width: w,
             height: h,
             color,
@@ -280,4 +316,87 @@ impl FrameAdapter {
             intrinsics: d.color_intrinsics,
         }))
     }
+}
+
+/// The labelled photos of a folder (`brickseg train/eval --images DIR`): each
+/// `<stem>.png|.jpg|.jpeg` with its `<stem>.mask.png` ([`images::read_photo_mask`]: 0/1 or
+/// 0/255, same size as the photo) and, optionally, `<stem>.depth.png` (16-bit Z16 aligned to
+/// the photo). Depth needs the camera it came from: a folder with depth files must hold the
+/// capture-folder TOML of `capture import` ([`images::FolderDescription`]), whose colour
+/// intrinsics (the photo size) and depth units are used. All photos of the folder are one
+/// recording (the 4:1 split runs over them). A photo without a mask is an error naming it.
+pub fn labelled_photos(dir: &Path) -> Result<Vec<LabelledFrame>> {
+    let files = images::list_photos(dir)?;
+    if files.is_empty() {
+        return Err(ClassifyError::Photo {
+            path: dir.to_path_buf(),
+            problem: "holds no photos (<name>.png/.jpg/.jpeg with <name>.mask.png)".into(),
+        });
+    }
+    let camera = if files.iter().any(|f| f.depth.is_some()) { Some(photo_camera(dir)?) } else { None };
+    let recording = dir.display().to_string();
+    let mut frames = Vec::with_capacity(files.len());
+    for f in files {
+        let mask_path = f.mask.as_ref().ok_or_else(|| ClassifyError::Photo {
+            path: f.photo.clone(),
+            problem: format!("has no mask: expected {}{}", f.stem, images::PHOTO_MASK_SUFFIX),
+        })?;
+        let (w, h, color) = images::read_photo(&f.photo)?;
+        let mask = images::read_photo_mask(mask_path, w, h)?;
+        let (depth, units, intrinsics) = match (&f.depth, &camera) {
+            (Some(p), Some(desc)) => {
+                let i = desc.color_intrinsics;
+                if (i.width, i.height) != (w, h) {
+                    return Err(ClassifyError::Photo {
+                        path: f.photo.clone(),
+                        problem: format!(
+                            "is {w}x{h} but the folder's camera description has {}x{} colour intrinsics",
+                            i.width, i.height
+                        ),
+                    });
+                }
+                (Some(images::read_photo_depth(p, w, h)?), desc.depth_units_um, i)
+            }
+            _ => {
+                let d = crate::segment::photo_description(w, h);
+                (None, d.depth_units_um, d.color_intrinsics)
+            }
+        };
+        frames.push(LabelledFrame {
+            recording: recording.clone(),
+            name: f.stem,
+            width: w as usize,
+            height: h as usize,
+            color,
+            mask,
+            depth,
+            depth_units_um: units,
+            intrinsics,
+        });
+    }
+    Ok(frames)
+}
+
+fn photo_camera(dir: &Path) -> Result<StreamDescription> {
+    let mut tomls = Vec::new();
+    let io = |source| ClassifyError::Io { path: dir.to_path_buf(), source };
+    for e in std::fs::read_dir(dir).map_err(io)? {
+        let p = e.map_err(io)?.path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            tomls.push(p);
+        }
+    }
+    tomls.sort();
+    let [path] = tomls.as_slice() else {
+        return Err(ClassifyError::Photo {
+            path: dir.to_path_buf(),
+            problem: format!(
+                "has depth files but {} .toml camera descriptions (one is needed: the capture-folder TOML of `capture import`, for the depth units and the intrinsics)",
+                tomls.len()
+            ),
+        });
+    };
+    let text =
+        std::fs::read_to_string(path).map_err(|source| ClassifyError::Io { path: path.clone(), source })?;
+    Ok(images::parse_folder_description(&text, path)?)
 }

@@ -1,24 +1,53 @@
 //! `brickseg train` and `brickseg eval`: the seven classic classifiers (src/classify/) on labelled
 //! frames from capture files (frames with a ground-truth mask) or from the synthetic generator.
 //!
-//! Sources: `--capture FILE` (one recording per file; frames without a mask are skipped) and
+//! Sources: `--capture FILE` (one recording per file; frames without a mask are skipped),
 //! `--synth SCENARIO[:SEED[:FRAMES]]` (default seed 1, 5 frames, taken 30 frames apart so the
-//! wall moves between them; each spec is one recording).
+//! wall moves between them; each spec is one recording) and `--images DIR`, a folder of plain
+//! photos (one recording): `<name>.png|.jpg|.jpeg` labelled by `<name>.mask.png` (8-bit grey,
+//! 0 mortar and 1 or 255 brick; with 1s, 255 is ignore, without, 128 is; same size as the
+//! photo), with an optional `<name>.depth.png` (16-bit Z16 aligned to the photo, which needs
+//! the folder's capture TOML for units and intrinsics). Photos without depth take colour-only
+//! models: `train` trains them when no frame has depth, and both commands refuse a depth model
+//! on a frame without depth, naming both.
 //!
 //! The default bundle with depth: `brickseg train --synth red-clean --synth shadow --synth
 //! multicolor --synth dirty-mortar --out models.json`; add `--no-depth` for a colour-only one.
+//! `train` also compiles the daemon's lookup table into a colour-only bundle (the bundle's
+//! `luts` cache), so the daemon starts without compiling it.
+//!
+//! `eval` adds the fusion to Table 1 for a colour-only bundle: the daemon's own stages
+//! (src/segment.rs) with the settings of `--config`. `eval --overlays DIR` writes, per frame,
+//! `<frame>.<model>.overlay.png` and `<frame>.fused.overlay.png`: the photo with the predicted
+//! brick tinted green and mortar blue, brick called mortar (the dangerous error) solid red and
+//! mortar called brick solid yellow (`brickseg::segment::error_overlay`).
+//!
+//! Progress bars go to stderr and only when it is a terminal.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
+use std::collections::HashMap;
+use std::io::IsTerminal;
+
 use anyhow::{Context, bail};
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
 
 use brickseg::capture::CaptureReader;
+use brickseg::capture::images::write_rgb_png;
 use brickseg::classify::bundle::{Bundle, Scores};
-use brickseg::classify::train::{FrameAdapter, LabelledFrame, TrainConfig, score, segment, train_bundle};
+use brickseg::classify::features::ExtraKind;
+use brickseg::classify::lut::LutSpec;
+use brickseg::classify::stage::DAEMON_RGB_BITS;
+use brickseg::classify::train::{
+    FrameAdapter, LabelledFrame, TrainConfig, labelled_photos, require_depth, score, segment,
+    train_bundle_with_progress,
+};
+use brickseg::config::Config;
 use brickseg::frame::Frame;
 use brickseg::postprocess::metrics::Confusion;
+use brickseg::segment::{Segmenter, StageSettings, error_overlay};
 use brickseg::synth::{Generator, SCENARIOS, Scenario};
 
 /// Frames between two synthetic training frames (one second of session: the rig has moved
@@ -34,6 +63,9 @@ pub struct Sources {
     /// A synthetic recording, SCENARIO[:SEED[:FRAMES]] (repeatable).
     #[arg(long = "synth", value_name = "SPEC")]
     pub synth: Vec<String>,
+    /// A folder of photos, each with its <name>.mask.png (repeatable; one recording each).
+    #[arg(long = "images", value_name = "DIR")]
+    pub images: Vec<PathBuf>,
 }
 
 /// `brickseg train`: train the seven classifiers and write a scored bundle.
@@ -75,6 +107,31 @@ pub struct EvalArgs {
     /// Also write the table as CSV.
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
+    /// Write error overlays (Fig. 8 of the paper) per frame, model and fusion into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub overlays: Option<PathBuf>,
+    /// The daemon's config, for the fusion's postprocess, threshold and rectangle settings.
+    #[arg(long, default_value = "config/brickseg.toml")]
+    pub config: PathBuf,
+}
+
+/// A progress bar on stderr, hidden when stderr is not a terminal (tests, CI, logs); a
+/// spinner when `len` is 0 (unknown).
+pub(crate) fn progress_bar(len: u64, what: &str) -> ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = if len == 0 { ProgressBar::new_spinner() } else { ProgressBar::new(len) };
+    let style = if len == 0 {
+        ProgressStyle::with_template("{prefix} {spinner} {pos} {msg} [{elapsed}]")
+    } else {
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg} [{elapsed} < {eta}]")
+    };
+    if let Ok(style) = style {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_prefix(what.to_string());
+    bar
 }
 
 fn synth_frames(spec: &str, out: &mut Vec<LabelledFrame>) -> anyhow::Result<()> {
@@ -102,7 +159,10 @@ fn synth_frames(spec: &str, out: &mut Vec<LabelledFrame>) -> anyhow::Result<()> 
     let mut frame = Frame::default();
     for k in 0..frames {
         g.render(k * SYNTH_FRAME_STEP, &mut frame);
-        out.extend(adapter.labelled(&frame, spec)?);
+        out.extend(adapter.labelled(&frame, spec)?.map(|mut f| {
+            f.name = format!("frame-{k:06}");
+            f
+        }));
     }
     Ok(())
 }
@@ -133,8 +193,14 @@ fn load(sources: &Sources) -> anyhow::Result<(Vec<LabelledFrame>, Vec<String>)> 
         println!("{recording}: {} of {seen} frames have ground truth", frames.len() - before);
         names.push(recording);
     }
+    for dir in &sources.images {
+        let before = frames.len();
+        frames.extend(labelled_photos(dir)?);
+        println!("{}: {} labelled photos", dir.display(), frames.len() - before);
+        names.push(format!("photos {}", dir.display()));
+    }
     if frames.is_empty() {
-        bail!("no labelled frames: give --capture files with masks or --synth recordings");
+        bail!("no labelled frames: give --capture files with masks, --synth recordings or --images folders");
     }
     Ok((frames, names))
 }
@@ -163,7 +229,11 @@ fn print_table(rows: &[(String, String, Scores)]) {
 
 pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
     let (frames, names) = load(&args.sources)?;
-    let mut cfg = TrainConfig::paper(!args.no_depth);
+    let no_depth = args.no_depth || frames.iter().all(|f| f.depth.is_none());
+    if no_depth && !args.no_depth {
+        println!("no frame has depth: training colour-only models (as --no-depth)");
+    }
+    let mut cfg = TrainConfig::paper(!no_depth);
     cfg.augment = !args.no_augment;
     cfg.sample.max_per_image = args.per_frame;
     cfg.max_rows = args.max_rows;
@@ -171,7 +241,12 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
         cfg.seed = s;
     }
     let t = Instant::now();
-    let bundle = train_bundle(&frames, &cfg, names)?;
+    let bar = progress_bar(cfg.models.len() as u64, "train");
+    let mut bundle = train_bundle_with_progress(&frames, &cfg, names, &mut |done, _, model| {
+        bar.set_position(done as u64);
+        bar.set_message(model.to_string());
+    })?;
+    bar.finish_and_clear();
     println!(
         "trained {} models on {} frames ({} test frames) in {:.1} s",
         bundle.entries.len(),
@@ -185,24 +260,89 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
         .filter_map(|e| e.test_scores.map(|s| (e.name.clone(), e.classifier.domain.name().to_string(), s)))
         .collect();
     print_table(&rows);
+    cache_daemon_lut(&mut bundle, &args.out)?;
     bundle.save(&args.out)?;
     println!("wrote {}", args.out.display());
     Ok(())
 }
 
+/// Compiles the daemon's table (every model, [`DAEMON_RGB_BITS`] per channel, as the classify
+/// stage builds it) into a colour-only bundle's cache. Bundles with depth or texture models are
+/// left without a cache: their tables are compiled when the daemon starts.
+fn cache_daemon_lut(bundle: &mut Bundle, path: &std::path::Path) -> anyhow::Result<()> {
+    if bundle.entries.iter().any(|e| e.classifier.domain.extra() != ExtraKind::None) {
+        println!("lookup table not cached: the bundle has models with a depth or texture column");
+        return Ok(());
+    }
+    let names: Vec<String> = bundle.entries.iter().map(|e| e.name.clone()).collect();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    let t = Instant::now();
+    bundle.cache_lut(LutSpec { rgb_bits: DAEMON_RGB_BITS, extra: None }, &names, path)?;
+    let c = bundle.luts.last().map_or(0, |c| c.table_lz4_base64.len());
+    println!(
+        "cached the daemon's lookup table ({DAEMON_RGB_BITS} bits per channel, {} models): compiled in {:.1} s, {c} bytes in the bundle",
+        names.len(),
+        t.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// A file-name-safe label of a frame: the photo's stem, or `<recording>.<frame>`.
+fn frame_label(f: &LabelledFrame, photo_recordings: &[String]) -> String {
+    if photo_recordings.contains(&f.recording) {
+        return f.name.clone();
+    }
+    let rec: String = f
+        .recording
+        .rsplit('/')
+        .next()
+        .unwrap_or_default()
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '.' { c } else { '-' })
+        .collect();
+    format!("{rec}.{}", f.name)
+}
+
 pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
     let bundle = Bundle::load(&args.models)?;
     let (frames, _) = load(&args.sources)?;
+    for e in &bundle.entries {
+        for f in &frames {
+            require_depth(&e.name, e.classifier.domain, f)
+                .with_context(|| format!("evaluating {}", args.models.display()))?;
+        }
+    }
+    let photo_recordings: Vec<String> = args.sources.images.iter().map(|d| d.display().to_string()).collect();
+    let labels: Vec<String> = frames.iter().map(|f| frame_label(f, &photo_recordings)).collect();
+    if let Some(dir) = &args.overlays {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let overlay = |f: &LabelledFrame, label: &str, model: &str, mask: &[u8]| -> anyhow::Result<()> {
+        if let Some(dir) = &args.overlays {
+            let rgb = error_overlay(&f.color, mask, Some(&f.mask));
+            let path = dir.join(format!("{label}.{model}.overlay.png"));
+            write_rgb_png(&path, &rgb, f.width as u32, f.height as u32)?;
+        }
+        Ok(())
+    };
     let mut rows = Vec::new();
+    let bar = progress_bar((bundle.entries.len() * frames.len()) as u64, "eval");
     for e in &bundle.entries {
         let t = Instant::now();
+        bar.set_message(e.name.clone());
         let mut total = Confusion::default();
-        for f in &frames {
+        for (f, label) in frames.iter().zip(&labels) {
             let mask = segment(&e.classifier, f).with_context(|| format!("{} on {}", e.name, f.recording))?;
             total.add(&score(&mask, f)?);
+            overlay(f, label, &e.name, &mask)?;
+            bar.inc(1);
         }
-        println!("{}: {} frames in {:.1} s", e.name, frames.len(), t.elapsed().as_secs_f64());
+        bar.println(format!("{}: {} frames in {:.1} s", e.name, frames.len(), t.elapsed().as_secs_f64()));
         rows.push((e.name.clone(), e.classifier.domain.name().to_string(), Scores::from_confusion(&total)));
+    }
+    bar.finish_and_clear();
+    if let Some(fused) = eval_fusion(args, &bundle, &frames, &labels, &overlay)? {
+        rows.push(("fused".into(), "fusion".into(), fused));
     }
     print_table(&rows);
     if let Some(p) = &args.json {
@@ -234,4 +374,46 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
         std::fs::write(p, csv).with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
+}
+
+/// The fusion's scores over `frames` (and its overlays): the daemon's stages on each frame's
+/// colour, for a colour-only bundle; `None` (with a note) for a bundle with depth models, whose
+/// fused mask needs the raw depth of a capture (`brickseg segment`).
+fn eval_fusion(
+    args: &EvalArgs,
+    bundle: &Bundle,
+    frames: &[LabelledFrame],
+    labels: &[String],
+    overlay: &dyn Fn(&LabelledFrame, &str, &str, &[u8]) -> anyhow::Result<()>,
+) -> anyhow::Result<Option<Scores>> {
+    if bundle.entries.iter().any(|e| e.classifier.domain.extra() != ExtraKind::None) {
+        println!(
+            "fusion not scored: the bundle has depth or texture models (`brickseg segment` runs them on a capture)"
+        );
+        return Ok(None);
+    }
+    let config = Config::load(&args.config)?;
+    let settings = StageSettings::from_config(&config);
+    let mut segmenters: HashMap<(usize, usize), Segmenter> = HashMap::new();
+    let mut total = Confusion::default();
+    let bar = progress_bar(frames.len() as u64, "fusion");
+    for (f, label) in frames.iter().zip(labels) {
+        let seg = match segmenters.entry((f.width, f.height)) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(v) => v.insert(Segmenter::for_photo(
+                &settings,
+                (bundle, &args.models),
+                f.width as u32,
+                f.height as u32,
+                &f.name,
+            )?),
+        };
+        let frame = Frame { color: f.color.clone(), ..Frame::default() };
+        let r = seg.process(&frame).with_context(|| format!("fusion on {} ({})", f.name, f.recording))?;
+        total.add(&score(r.fused, f)?);
+        overlay(f, label, "fused", r.fused)?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(Some(Scores::from_confusion(&total)))
 }

@@ -8,6 +8,7 @@ mod client;
 mod postprocess;
 mod preprocess;
 mod run;
+mod segment;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -63,6 +64,9 @@ pub enum Command {
     Fuse(postprocess::FuseArgs),
     /// Run the depth filters, alignment and feature planes on a capture (or one depth image).
     Preprocess(preprocess::PreprocessArgs),
+    /// Segment a capture, a photo or a folder of photos as the daemon does: each model's mask,
+    /// the fused mask and its confidence, as PNGs.
+    Segment(segment::SegmentArgs),
 }
 
 /// Runs one parsed command.
@@ -80,5 +84,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Postprocess(args) => postprocess::run_postprocess(args),
         Command::Fuse(args) => postprocess::run_fuse(args),
         Command::Preprocess(args) => preprocess::run(&args),
+        Command::Segment(args) => segment::run(&args),
     }
 }

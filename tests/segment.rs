@@ -1,0 +1,388 @@
+//! `brickseg::segment` and `brickseg segment`: the daemon's stages run offline.
+//!
+//! - The segmenter's fused mask equals the three daemon stages run by hand on the sample
+//!   capture, frame after frame.
+//! - `brickseg segment` on the capture writes exactly the segmenter's masks; on a folder of
+//!   photos exactly `Segmenter::for_photo`'s.
+//! - `train --images` / `eval --images --overlays` on a folder of photo + mask pairs made from
+//!   synthetic frames: a colour-only bundle with its lookup table cached, Table 1 with the
+//!   fusion, overlays whose error pixels carry the documented colours.
+//! - Errors: a photo without a mask, a mask of the wrong size, a depth model on photos.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use brickseg::capture::CaptureReader;
+use brickseg::capture::images::{read_photo, read_photo_mask, write_grey_png, write_mask_png, write_rgb_png};
+use brickseg::classify::bundle::{Bundle, BundleEntry, LutOrigin, Scores, TrainingMeta};
+use brickseg::classify::features::{DepthFeature, FeatureDomain};
+use brickseg::classify::lut::LutSpec;
+use brickseg::classify::model::{Classifier, ModelKind, TrainParams, TrainingSet};
+use brickseg::classify::stage::{ClassifyStage, DAEMON_RGB_BITS};
+use brickseg::config::Config;
+use brickseg::frame::{Frame, MASK_BRICK, MASK_MORTAR};
+use brickseg::pipeline::{Slot, Stage};
+use brickseg::postprocess::fusion::Fuser;
+use brickseg::postprocess::metrics::Confusion;
+use brickseg::postprocess::stage::FuseStage;
+use brickseg::preprocess::stage::PreprocessStage;
+use brickseg::segment::{
+    OVERLAY_BRICK_AS_MORTAR, OVERLAY_MORTAR_AS_BRICK, Segmenter, StageSettings, error_overlay,
+};
+use brickseg::synth::{Generator, Scenario, WIDTH};
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn brickseg() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_brickseg"));
+    c.current_dir(ROOT);
+    c
+}
+
+fn path(rel: &str) -> PathBuf {
+    Path::new(ROOT).join(rel)
+}
+
+fn run_ok(c: &mut Command) -> String {
+    let out = c.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn run_err(c: &mut Command) -> String {
+    let out = c.output().unwrap();
+    assert!(!out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn settings() -> StageSettings {
+    StageSettings::from_config(&Config::load(&path("config/brickseg.toml")).unwrap())
+}
+
+fn read_mask(p: &Path, w: u32, h: u32) -> Vec<u8> {
+    read_photo_mask(p, w, h).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn segmenter_equals_the_daemon_stages_by_hand_and_the_cli_writes_it() {
+    let capture = path("captures/red-clean.bsc");
+    let bundle_path = path("config/models-color.json");
+    let bundle = Bundle::load(&bundle_path).unwrap();
+    let s = settings();
+    let mut reader = CaptureReader::open(&capture).unwrap();
+    let desc = reader.description().clone();
+    let (w, h) = (desc.color.width as usize, desc.color.height as usize);
+
+    // The stages as src/cli/run.rs builds them.
+    let mut pre = PreprocessStage::new(&s.preprocess, &desc).unwrap();
+    let (mut classify, names, scores) = ClassifyStage::new(&bundle, &bundle_path, &desc).unwrap();
+    let fuser = Fuser::from_scores(&scores, s.threshold).unwrap();
+    let mut fuse = FuseStage::new(w, h, Some(fuser), s.postprocess.clone(), s.rectangles).unwrap();
+    let mut seg = Segmenter::new(&s, Some((&bundle, &bundle_path)), &desc).unwrap();
+    assert_eq!(seg.model_names(), &names[..]);
+
+    let mut frame = Frame::default();
+    let mut fused = Vec::new();
+    let mut confidences = Vec::new();
+    let mut models = Vec::new();
+    while reader.next_frame(&mut frame).unwrap() {
+        let mut slot = Slot::for_stream(&desc);
+        slot.frame = frame.clone();
+        pre.process(&mut slot).unwrap();
+        classify.process(&mut slot).unwrap();
+        let raw = slot.model_masks.clone();
+        fuse.process(&mut slot).unwrap();
+        let r = seg.process(&frame).unwrap();
+        assert_eq!(r.fused, &slot.mask[..], "fused mask of frame {}", fused.len());
+        assert_eq!(r.confidence, &slot.confidence[..]);
+        assert_eq!(r.model_masks, &raw[..]);
+        assert_eq!(r.cleaned_masks, &slot.model_masks[..]);
+        assert_eq!(r.flags, slot.flags);
+        assert!(r.wall_distance_mm > 100.0 && r.wall_distance_mm < 250.0, "{}", r.wall_distance_mm);
+        // Not a trivial mask: both classes, mostly right.
+        let truth = frame.mask.as_ref().unwrap();
+        let agree = r.fused.iter().zip(truth).filter(|(a, b)| a == b).count();
+        assert!(agree as f64 > 0.8 * (w * h) as f64, "{agree} of {} pixels agree", w * h);
+        fused.push(r.fused.to_vec());
+        confidences.push(r.confidence.to_vec());
+        models.push(r.model_masks.to_vec());
+    }
+    assert_eq!(fused.len(), 2);
+
+    let out = tempfile::tempdir().unwrap();
+    let text = run_ok(
+        brickseg().args(["segment", "--in"]).arg(&capture).arg("--out").arg(out.path()).arg("--cleaned"),
+    );
+    assert!(text.contains("2 frames"), "{text}");
+    for (i, f) in fused.iter().enumerate() {
+        let stem = format!("frame-{i:06}");
+        assert_eq!(&read_mask(&out.path().join(format!("{stem}.fused.png")), w as u32, h as u32), f);
+        for (k, name) in names.iter().enumerate() {
+            let m = read_mask(&out.path().join(format!("{stem}.{name}.png")), w as u32, h as u32);
+            assert_eq!(m, models[i][k], "{stem} {name}");
+            assert!(out.path().join(format!("{stem}.{name}.clean.png")).exists());
+        }
+        let conf = image::open(out.path().join(format!("{stem}.confidence.png"))).unwrap().into_luma8();
+        assert_eq!(conf.into_raw(), confidences[i]);
+    }
+}
+
+/// Crops of synthetic frames as photos: (colour, mask) at `cw x ch`.
+fn crops(cw: usize, ch: usize) -> Vec<(Vec<u8>, Vec<u8>)> {
+    let w = WIDTH as usize;
+    let mut out = Vec::new();
+    for (scenario, seed) in [("red-clean", 4u64), ("multicolor", 5)] {
+        let mut f = Frame::default();
+        Generator::new(&Scenario::by_name(scenario).unwrap(), seed).render(0, &mut f);
+        let m = f.mask.as_ref().unwrap();
+        for (x0, y0) in [(100usize, 80usize), (400, 200), (600, 300)] {
+            let mut color = Vec::new();
+            let mut mask = Vec::new();
+            for y in y0..y0 + ch {
+                color.extend_from_slice(&f.color[3 * (y * w + x0)..3 * (y * w + x0 + cw)]);
+                mask.extend_from_slice(&m[y * w + x0..y * w + x0 + cw]);
+            }
+            out.push((color, mask));
+        }
+    }
+    out
+}
+
+const CW: usize = 160;
+const CH: usize = 120;
+
+/// A folder of labelled photos: `wall-i.png` + `wall-i.mask.png`, the even ones in the
+/// viewable 0/255 convention, the odd ones in brickseg's 0/1 values.
+fn photo_folder(dir: &Path) -> Vec<(Vec<u8>, Vec<u8>)> {
+    let c = crops(CW, CH);
+    for (i, (color, mask)) in c.iter().enumerate() {
+        write_rgb_png(&dir.join(format!("wall-{i}.png")), color, CW as u32, CH as u32).unwrap();
+        let m = dir.join(format!("wall-{i}.mask.png"));
+        if i % 2 == 0 {
+            write_mask_png(&m, mask, CW as u32, CH as u32).unwrap();
+        } else {
+            write_grey_png(&m, mask, CW as u32, CH as u32).unwrap();
+        }
+    }
+    c
+}
+
+/// A valid bundle with one model in a depth domain (HSV-D, plane-relative).
+fn depth_bundle(dir: &Path) -> PathBuf {
+    let mut set = TrainingSet::new(4);
+    for i in 0..200 {
+        let brick = i % 2 == 1;
+        let v = (i % 50) as f32;
+        set.x.extend_from_slice(&[5.0 + v / 10.0, 150.0 + v, 170.0 - v, if brick { 0.2 } else { -4.0 }]);
+        set.y.push(u8::from(brick));
+    }
+    let domain = FeatureDomain::HsvD(DepthFeature::PlaneRelative);
+    let c = Classifier::train(ModelKind::NaiveBayes, domain, &set, &TrainParams::default(), 1).unwrap();
+    let scores = Scores::from_confusion(&Confusion { tp: 9, fp: 1, tn: 9, fn_: 1, ..Default::default() });
+    let entry = BundleEntry {
+        name: "naive_bayes".into(),
+        classifier: c,
+        train_rows: (100, 100),
+        train_seconds: 0.0,
+        test_scores: Some(scores),
+    };
+    let meta = TrainingMeta {
+        sources: vec!["hand-made rows".into()],
+        seed: 1,
+        params: TrainParams::default(),
+        sampling: "none".into(),
+        train_frames: 0,
+        test_frames: 0,
+        brickseg_version: "test".into(),
+    };
+    let p = dir.join("depth-models.json");
+    Bundle::new(meta, vec![entry]).save(&p).unwrap();
+    p
+}
+
+#[test]
+fn photos_train_eval_overlays_and_segment_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let photos = dir.path().join("photos");
+    std::fs::create_dir(&photos).unwrap();
+    let truth = photo_folder(&photos);
+    let bundle = dir.path().join("photo-models.json");
+    let text = run_ok(
+        brickseg()
+            .args(["train", "--images"])
+            .arg(&photos)
+            .args(["--per-frame", "300", "--max-rows", "600", "--seed", "2", "--out"])
+            .arg(&bundle),
+    );
+    assert!(text.contains("6 labelled photos") && text.contains("colour-only"), "{text}");
+    let b = Bundle::load(&bundle).unwrap();
+    assert_eq!(b.entries.len(), 7);
+    assert!(b.entries.iter().all(|e| !e.classifier.domain.needs_depth()));
+    assert_eq!((b.training.train_frames, b.training.test_frames), (5, 1));
+    // The daemon's table is cached and current.
+    let names: Vec<&str> = b.entries.iter().map(|e| e.name.as_str()).collect();
+    let spec = LutSpec { rgb_bits: DAEMON_RGB_BITS, extra: None };
+    assert_eq!(b.lut_with_origin(spec, &names, &bundle).unwrap().1, LutOrigin::Cached);
+
+    // eval with overlays: Table 1 with the fusion, an overlay per photo per model and fused.
+    let overlays = dir.path().join("overlays");
+    let json = dir.path().join("table.json");
+    let text = run_ok(
+        brickseg()
+            .args(["eval", "--images"])
+            .arg(&photos)
+            .arg("--models")
+            .arg(&bundle)
+            .arg("--overlays")
+            .arg(&overlays)
+            .arg("--json")
+            .arg(&json),
+    );
+    assert!(text.contains("fused"), "{text}");
+    let table: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(table.as_array().unwrap().len(), 8);
+    assert_eq!(table[7]["model"], "fused");
+
+    // Each model's overlay is the library's overlay of its exact mask; errors carry their colour.
+    let frames = brickseg::classify::train::labelled_photos(&photos).unwrap();
+    let mut seen = [false; 2];
+    for e in &b.entries {
+        for (f, (color, mask)) in frames.iter().zip(&truth) {
+            assert_eq!((&f.color, &f.mask), (color, mask), "{} read back", f.name);
+            let pred = brickseg::classify::train::segment(&e.classifier, f).unwrap();
+            let (ow, oh, o) =
+                read_photo(&overlays.join(format!("{}.{}.overlay.png", f.name, e.name))).unwrap();
+            assert_eq!((ow, oh), (CW as u32, CH as u32));
+            assert_eq!(o, error_overlay(color, &pred, Some(mask)), "{} {}", f.name, e.name);
+            for (i, (&p, &t)) in pred.iter().zip(mask).enumerate() {
+                if (p, t) == (MASK_MORTAR, MASK_BRICK) {
+                    assert_eq!(o[3 * i..3 * i + 3], OVERLAY_BRICK_AS_MORTAR);
+                    seen[0] = true;
+                } else if (p, t) == (MASK_BRICK, MASK_MORTAR) {
+                    assert_eq!(o[3 * i..3 * i + 3], OVERLAY_MORTAR_AS_BRICK);
+                    seen[1] = true;
+                }
+            }
+        }
+    }
+    assert_eq!(seen, [true, true], "both kinds of error occur somewhere");
+
+    // segment on the folder: the fused masks equal the segmenter's, and so do the overlays of
+    // eval's fusion.
+    let out = dir.path().join("segmented");
+    let text = run_ok(
+        brickseg().args(["segment", "--in"]).arg(&photos).arg("--out").arg(&out).arg("--models").arg(&bundle),
+    );
+    assert!(text.contains("6 photos"), "{text}");
+    let s = settings();
+    let mut seg = Segmenter::for_photo(&s, (&b, &bundle), CW as u32, CH as u32, "test").unwrap();
+    for (f, (color, mask)) in frames.iter().zip(&truth) {
+        let r = seg.process(&Frame { color: color.clone(), ..Frame::default() }).unwrap();
+        assert_eq!(read_mask(&out.join(format!("{}.fused.png", f.name)), CW as u32, CH as u32), r.fused);
+        let (_, _, o) = read_photo(&overlays.join(format!("{}.fused.overlay.png", f.name))).unwrap();
+        assert_eq!(o, error_overlay(color, r.fused, Some(mask)));
+        for name in &names {
+            assert!(out.join(format!("{}.{name}.png", f.name)).exists());
+        }
+    }
+    // One photo alone gives the same file.
+    let one = dir.path().join("one");
+    run_ok(
+        brickseg()
+            .args(["segment", "--in"])
+            .arg(photos.join("wall-3.png"))
+            .arg("--out")
+            .arg(&one)
+            .arg("--models")
+            .arg(&bundle),
+    );
+    assert_eq!(
+        std::fs::read(one.join("wall-3.fused.png")).unwrap(),
+        std::fs::read(out.join("wall-3.fused.png")).unwrap()
+    );
+}
+
+#[test]
+fn bad_photo_folders_and_depth_models_on_photos_are_named_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let photos = dir.path().join("photos");
+    std::fs::create_dir(&photos).unwrap();
+    let (color, mask) = crops(CW, CH).swap_remove(0);
+    write_rgb_png(&photos.join("a.png"), &color, CW as u32, CH as u32).unwrap();
+    write_mask_png(&photos.join("a.mask.png"), &mask, CW as u32, CH as u32).unwrap();
+    let depth = depth_bundle(dir.path());
+
+    // A depth model on photos: eval and segment name the model and the photo.
+    let e = run_err(brickseg().args(["eval", "--images"]).arg(&photos).arg("--models").arg(&depth));
+    assert!(
+        e.contains("naive_bayes") && e.contains("hsv-d-plane") && e.contains("a (") && e.contains("no depth"),
+        "{e}"
+    );
+    let e = run_err(
+        brickseg()
+            .args(["segment", "--in"])
+            .arg(photos.join("a.png"))
+            .arg("--out")
+            .arg(dir.path().join("o"))
+            .arg("--models")
+            .arg(&depth),
+    );
+    assert!(e.contains("naive_bayes") && e.contains("a.png") && e.contains("needs depth"), "{e}");
+
+    // A mask of the wrong size names the mask file.
+    write_mask_png(&photos.join("b.mask.png"), &mask[..(CW - 1) * CH], CW as u32 - 1, CH as u32).unwrap();
+    write_rgb_png(&photos.join("b.png"), &color, CW as u32, CH as u32).unwrap();
+    let e = run_err(
+        brickseg().args(["train", "--images"]).arg(&photos).arg("--out").arg(dir.path().join("x.json")),
+    );
+    assert!(e.contains("b.mask.png") && e.contains("159x120") && e.contains("160x120"), "{e}");
+
+    // A photo without a mask names the photo.
+    std::fs::remove_file(photos.join("b.mask.png")).unwrap();
+    let e = run_err(
+        brickseg().args(["train", "--images"]).arg(&photos).arg("--out").arg(dir.path().join("x.json")),
+    );
+    assert!(e.contains("b.png") && e.contains("no mask") && e.contains("b.mask.png"), "{e}");
+
+    // A mask without its photo, and a grey level that is no mask value.
+    std::fs::remove_file(photos.join("b.png")).unwrap();
+    write_mask_png(&photos.join("c.mask.png"), &mask, CW as u32, CH as u32).unwrap();
+    let e = run_err(
+        brickseg().args(["train", "--images"]).arg(&photos).arg("--out").arg(dir.path().join("x.json")),
+    );
+    assert!(e.contains("\"c\"") && e.contains("photo"), "{e}");
+    std::fs::remove_file(photos.join("c.mask.png")).unwrap();
+    let mut grey: Vec<u8> = mask.iter().map(|&m| if m == MASK_BRICK { 255 } else { 0 }).collect();
+    grey[CW + 2] = 77;
+    write_grey_png(&photos.join("a.mask.png"), &grey, CW as u32, CH as u32).unwrap();
+    let e = run_err(
+        brickseg().args(["train", "--images"]).arg(&photos).arg("--out").arg(dir.path().join("x.json")),
+    );
+    assert!(e.contains("a.mask.png") && e.contains("(2, 1)") && e.contains("77"), "{e}");
+}
+
+#[test]
+fn segment_reads_the_real_photos() {
+    // The unlabelled real photos (../shared/real-photos): every one gets a fused mask of its
+    // size; no claim about quality (the models are trained on synthetic walls).
+    let real = Path::new(ROOT).join("../shared/real-photos");
+    let dir = tempfile::tempdir().unwrap();
+    let photos = dir.path().join("in");
+    std::fs::create_dir(&photos).unwrap();
+    for name in ["dais_a_0_10.png", "dais_a_10_1.png"] {
+        std::fs::copy(real.join(name), photos.join(name)).unwrap();
+    }
+    let out = dir.path().join("out");
+    run_ok(brickseg().args(["segment", "--in"]).arg(&photos).arg("--out").arg(&out));
+    for stem in ["dais_a_0_10", "dais_a_10_1"] {
+        let (w, h, _) = read_photo(&photos.join(format!("{stem}.png"))).unwrap();
+        let m = read_mask(&out.join(format!("{stem}.fused.png")), w, h);
+        assert_eq!(m.len(), (w * h) as usize);
+        assert!(out.join(format!("{stem}.confidence.png")).exists());
+    }
+}
