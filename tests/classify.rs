@@ -426,3 +426,92 @@ fn frame_adapter_aligns_depth_and_skips_unlabelled_frames() {
     short.mask.as_mut().unwrap().truncate(10);
     assert!(matches!(a.labelled(&short, "r"), Err(ClassifyError::Length { .. })));
 }
+
+/// A small photo folder: `p.png` + `p.mask.png` (viewable 0/255 with 128 ignore), `q.jpg`-free
+/// `q.png` + `q.mask.png` in brickseg's 0/1/255 values, and `q.depth.png` with the folder's
+/// capture TOML.
+#[test]
+fn photo_folders_read_both_mask_conventions_and_depth_with_its_camera() {
+    use brickseg::capture::images::{
+        write_folder_description, write_grey_png, write_mask_png, write_rgb_png,
+    };
+    use brickseg::classify::train::labelled_photos;
+    use brickseg::frame::{Extrinsics, Intrinsics, PixelFormat, StreamDescription};
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h) = (6u32, 4u32);
+    let n = (w * h) as usize;
+    let color: Vec<u8> = (0..n * 3).map(|i| (i * 7 % 256) as u8).collect();
+    let mask: Vec<u8> = (0..n).map(|i| [0u8, 1, 255][i % 3]).collect();
+    write_rgb_png(&dir.path().join("p.png"), &color, w, h).unwrap();
+    write_mask_png(&dir.path().join("p.mask.png"), &mask, w, h).unwrap();
+    write_rgb_png(&dir.path().join("q.png"), &color, w, h).unwrap();
+    write_grey_png(&dir.path().join("q.mask.png"), &mask, w, h).unwrap();
+    std::fs::write(dir.path().join("notes.txt"), "ignored").unwrap();
+    // Without depth files no camera description is needed.
+    let frames = labelled_photos(dir.path()).unwrap();
+    assert_eq!(frames.len(), 2);
+    for f in &frames {
+        assert_eq!(
+            (f.width, f.height, &f.color, &f.mask, &f.depth),
+            (6, 4, &color, &mask, &None),
+            "{}",
+            f.name
+        );
+    }
+    assert_eq!((frames[0].name.as_str(), frames[1].name.as_str()), ("p", "q"));
+    assert_eq!(frames[0].recording, frames[1].recording);
+
+    // A depth file needs the camera: refused without a TOML, read with one.
+    let depth: Vec<u16> = (0..n as u16).map(|i| 1500 + i).collect();
+    let img = brickseg::capture::images::DepthImage { width: w, height: h, data: depth.clone() };
+    brickseg::capture::images::write_depth_image(&dir.path().join("q.depth.png"), &img).unwrap();
+    let e = labelled_photos(dir.path()).unwrap_err().to_string();
+    assert!(e.contains("depth files") && e.contains("0 .toml"), "{e}");
+    let i = Intrinsics::pinhole(w, h, 5.0, 5.0, 2.5, 1.5);
+    let desc = StreamDescription::bare(i, i, PixelFormat::Rgb8, Extrinsics::IDENTITY, 250.0);
+    write_folder_description(&desc, dir.path()).unwrap();
+    let frames = labelled_photos(dir.path()).unwrap();
+    assert_eq!(frames[0].depth, None);
+    assert_eq!(frames[1].depth.as_deref(), Some(&depth[..]));
+    assert_eq!((frames[1].depth_units_um, frames[1].intrinsics.width), (250.0, 6));
+
+    // A photo of another size than the camera's intrinsics is refused, naming it.
+    write_rgb_png(&dir.path().join("q.png"), &color[..5 * 4 * 3], 5, 4).unwrap();
+    write_mask_png(&dir.path().join("q.mask.png"), &mask[..20], 5, 4).unwrap();
+    let img = brickseg::capture::images::DepthImage { width: 5, height: 4, data: depth[..20].to_vec() };
+    brickseg::capture::images::write_depth_image(&dir.path().join("q.depth.png"), &img).unwrap();
+    let e = labelled_photos(dir.path()).unwrap_err().to_string();
+    assert!(e.contains("q.png") && e.contains("5x4") && e.contains("6x4"), "{e}");
+
+    // Two photos of one stem.
+    write_rgb_png(&dir.path().join("p.PNG"), &color, w, h).unwrap();
+    let e = labelled_photos(dir.path()).unwrap_err().to_string();
+    assert!(e.contains("\"p\"") && e.contains("more than one"), "{e}");
+}
+
+/// The shipped bundle carries the daemon's table, current for its models; a model changed
+/// after training makes the cache stale, and the table is compiled afresh from the new model.
+#[test]
+fn the_shipped_bundle_caches_the_daemons_lut_and_a_stale_cache_is_detected() {
+    use brickseg::classify::bundle::LutOrigin;
+    use brickseg::classify::stage::DAEMON_RGB_BITS;
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/config/models-color.json"));
+    let bundle = Bundle::load(path).unwrap();
+    assert_eq!(bundle.version, brickseg::classify::bundle::BUNDLE_VERSION);
+    let names: Vec<&str> = bundle.entries.iter().map(|e| e.name.as_str()).collect();
+    let spec = LutSpec { rgb_bits: DAEMON_RGB_BITS, extra: None };
+    let (cached, origin) = bundle.lut_with_origin(spec, &names, path).unwrap();
+    assert_eq!(origin, LutOrigin::Cached);
+    let refs: Vec<&Classifier> = bundle.entries.iter().map(|e| &e.classifier).collect();
+    let compiled = Lut::compile(&refs, spec).unwrap();
+    assert!(cached == compiled, "the cached table differs from a fresh compile");
+
+    let mut edited = bundle.clone();
+    let qda = edited.entries.iter_mut().find(|e| e.name == "qda").unwrap();
+    qda.classifier.standardiser.mean[1] += 40.0;
+    let (fresh, origin) = edited.lut_with_origin(spec, &names, path).unwrap();
+    assert_eq!(origin, LutOrigin::Stale);
+    let refs: Vec<&Classifier> = edited.entries.iter().map(|e| &e.classifier).collect();
+    assert!(fresh == Lut::compile(&refs, spec).unwrap());
+    assert!(fresh != cached, "moving QDA's mean changes some cells");
+}

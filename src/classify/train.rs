@@ -379,7 +379,7 @@ pub fn labelled_photos(dir: &Path) -> Result<Vec<LabelledFrame>> {
 
 fn photo_camera(dir: &Path) -> Result<StreamDescription> {
     let mut tomls = Vec::new();
-    let io = |source| ClassifyError::Io { path: dir.to_path_buf(), source };
+    let io = |e: std::io::Error| ClassifyError::Photo { path: dir.to_path_buf(), problem: e.to_string() };
     for e in std::fs::read_dir(dir).map_err(io)? {
         let p = e.map_err(io)?.path();
         if p.extension().is_some_and(|x| x == "toml") {
@@ -396,7 +396,7 @@ fn photo_camera(dir: &Path) -> Result<StreamDescription> {
             ),
         });
     };
-    let text =
-        std::fs::read_to_string(path).map_err(|source| ClassifyError::Io { path: path.clone(), source })?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| ClassifyError::Photo { path: path.clone(), problem: e.to_string() })?;
     Ok(images::parse_folder_description(&text, path)?)
 }
