@@ -308,7 +308,7 @@ pub const OVERLAY_MORTAR_AS_BRICK: [u8; 3] = [255, 255, 0];
 
 /// An error overlay in the manner of the paper's Fig. 8: the RGB8 `photo` with the
 /// `predicted` mask coloured over it, brick [`OVERLAY_BRICK`] and mortar [`OVERLAY_MORTAR`]
-/// (each `(photo + tint + 1) / 2` per channel), and, where `truth` says otherwise, the errors
+/// (each `(photo + tint)` halved, rounding up, per channel), and, where `truth` says otherwise, the errors
 /// in solid colours: brick called mortar [`OVERLAY_BRICK_AS_MORTAR`] (red), mortar called brick
 /// [`OVERLAY_MORTAR_AS_BRICK`] (yellow). Pixels the prediction leaves undecided (255) show the
 /// photo as it is; pixels the truth ignores (255) show the prediction's tint only.
@@ -317,7 +317,7 @@ pub fn error_overlay(photo: &[u8], predicted: &[u8], truth: Option<&[u8]>) -> Ve
     let blend = |p: &[u8], t: [u8; 3]| {
         let mut o = [0u8; 3];
         for c in 0..3 {
-            o[c] = ((u16::from(p[c]) + u16::from(t[c]) + 1) / 2) as u8;
+            o[c] = (u16::from(p[c]) + u16::from(t[c])).div_ceil(2) as u8;
         }
         o
     };
@@ -360,9 +360,9 @@ mod tests {
         let mut s = Segmenter::for_photo(&settings(), (&bundle, path), 64, 32, "two-halves").unwrap();
         assert_eq!(s.model_names().len(), 7);
         assert!((s.weights().iter().sum::<f64>() - 1.0).abs() < 1e-9);
-        let mut frame = Frame::default();
-        frame.color =
+        let color =
             (0..64 * 32).flat_map(|p| if p % 64 < 32 { [180u8, 80, 60] } else { [185, 180, 170] }).collect();
+        let mut frame = Frame { color, ..Frame::default() };
         let out = s.process(&frame).unwrap();
         assert_eq!(out.model_masks.len(), 7);
         assert_eq!((out.fused[0], out.fused[63]), (MASK_BRICK, MASK_MORTAR));

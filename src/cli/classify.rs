@@ -317,13 +317,8 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
     if let Some(dir) = &args.overlays {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let overlay = |f: &LabelledFrame, label: &str, model: &str, mask: &[u8]| -> anyhow::Result<()> {
-        if let Some(dir) = &args.overlays {
-            let rgb = error_overlay(&f.color, mask, Some(&f.mask));
-            let path = dir.join(format!("{label}.{model}.overlay.png"));
-            write_rgb_png(&path, &rgb, f.width as u32, f.height as u32)?;
-        }
-        Ok(())
+    let overlay = |f: &LabelledFrame, label: &str, model: &str, mask: &[u8]| {
+        write_overlay(args.overlays.as_deref(), f, label, model, mask)
     };
     let mut rows = Vec::new();
     let bar = progress_bar((bundle.entries.len() * frames.len()) as u64, "eval");
@@ -341,7 +336,7 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
         rows.push((e.name.clone(), e.classifier.domain.name().to_string(), Scores::from_confusion(&total)));
     }
     bar.finish_and_clear();
-    if let Some(fused) = eval_fusion(args, &bundle, &frames, &labels, &overlay)? {
+    if let Some(fused) = eval_fusion(args, &bundle, &frames, &labels)? {
         rows.push(("fused".into(), "fusion".into(), fused));
     }
     print_table(&rows);
@@ -376,6 +371,22 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Writes `<label>.<model>.overlay.png` into `dir`, when there is one.
+fn write_overlay(
+    dir: Option<&std::path::Path>,
+    f: &LabelledFrame,
+    label: &str,
+    model: &str,
+    mask: &[u8],
+) -> anyhow::Result<()> {
+    if let Some(dir) = dir {
+        let rgb = error_overlay(&f.color, mask, Some(&f.mask));
+        let path = dir.join(format!("{label}.{model}.overlay.png"));
+        write_rgb_png(&path, &rgb, f.width as u32, f.height as u32)?;
+    }
+    Ok(())
+}
+
 /// The fusion's scores over `frames` (and its overlays): the daemon's stages on each frame's
 /// colour, for a colour-only bundle; `None` (with a note) for a bundle with depth models, whose
 /// fused mask needs the raw depth of a capture (`brickseg segment`).
@@ -384,7 +395,6 @@ fn eval_fusion(
     bundle: &Bundle,
     frames: &[LabelledFrame],
     labels: &[String],
-    overlay: &dyn Fn(&LabelledFrame, &str, &str, &[u8]) -> anyhow::Result<()>,
 ) -> anyhow::Result<Option<Scores>> {
     if bundle.entries.iter().any(|e| e.classifier.domain.extra() != ExtraKind::None) {
         println!(
@@ -411,7 +421,7 @@ fn eval_fusion(
         let frame = Frame { color: f.color.clone(), ..Frame::default() };
         let r = seg.process(&frame).with_context(|| format!("fusion on {} ({})", f.name, f.recording))?;
         total.add(&score(r.fused, f)?);
-        overlay(f, label, "fused", r.fused)?;
+        write_overlay(args.overlays.as_deref(), f, label, "fused", r.fused)?;
         bar.inc(1);
     }
     bar.finish_and_clear();
