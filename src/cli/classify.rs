@@ -170,14 +170,22 @@ fn synth_frames(spec: &str, out: &mut Vec<LabelledFrame>) -> anyhow::Result<()> 
 fn load(sources: &Sources) -> anyhow::Result<(Vec<LabelledFrame>, Vec<String>)> {
     let mut frames = Vec::new();
     let mut names = Vec::new();
+    let n = sources.synth.len() + sources.captures.len() + sources.images.len();
+    let bar = progress_bar(n as u64, "load");
     for spec in &sources.synth {
+        bar.set_message(format!("synth {spec}"));
+        bar.inc(1);
         let t = Instant::now();
         let before = frames.len();
         synth_frames(spec, &mut frames)?;
-        println!("synth {spec}: {} frames in {:.1} s", frames.len() - before, t.elapsed().as_secs_f64());
+        bar.suspend(|| {
+            println!("synth {spec}: {} frames in {:.1} s", frames.len() - before, t.elapsed().as_secs_f64())
+        });
         names.push(format!("synth {spec}"));
     }
     for path in &sources.captures {
+        bar.set_message(path.display().to_string());
+        bar.inc(1);
         let mut reader = CaptureReader::open(path).with_context(|| format!("opening {}", path.display()))?;
         let mut adapter =
             FrameAdapter::new(reader.description()).with_context(|| format!("{}", path.display()))?;
@@ -190,15 +198,18 @@ fn load(sources: &Sources) -> anyhow::Result<(Vec<LabelledFrame>, Vec<String>)> 
                 adapter.labelled(&frame, &recording).with_context(|| format!("{recording} frame {seen}"))?,
             );
         }
-        println!("{recording}: {} of {seen} frames have ground truth", frames.len() - before);
+        bar.suspend(|| println!("{recording}: {} of {seen} frames have ground truth", frames.len() - before));
         names.push(recording);
     }
     for dir in &sources.images {
+        bar.set_message(dir.display().to_string());
+        bar.inc(1);
         let before = frames.len();
         frames.extend(labelled_photos(dir)?);
-        println!("{}: {} labelled photos", dir.display(), frames.len() - before);
+        bar.suspend(|| println!("{}: {} labelled photos", dir.display(), frames.len() - before));
         names.push(format!("photos {}", dir.display()));
     }
+    bar.finish_and_clear();
     if frames.is_empty() {
         bail!("no labelled frames: give --capture files with masks, --synth recordings or --images folders");
     }
@@ -332,7 +343,7 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
             overlay(f, label, &e.name, &mask)?;
             bar.inc(1);
         }
-        bar.println(format!("{}: {} frames in {:.1} s", e.name, frames.len(), t.elapsed().as_secs_f64()));
+        bar.suspend(|| println!("{}: {} frames in {:.1} s", e.name, frames.len(), t.elapsed().as_secs_f64()));
         rows.push((e.name.clone(), e.classifier.domain.name().to_string(), Scores::from_confusion(&total)));
     }
     bar.finish_and_clear();
