@@ -413,7 +413,8 @@ fn eval_fusion(
         );
         return Ok(None);
     }
-    let config = Config::load(&args.config)?;
+    let config = Config::load(&args.config)
+        .with_context(|| format!("the fusion's settings come from --config {}", args.config.display()))?;
     let settings = StageSettings::from_config(&config);
     let mut segmenters: HashMap<(usize, usize), Segmenter> = HashMap::new();
     let mut total = Confusion::default();
