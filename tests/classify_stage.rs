@@ -42,6 +42,7 @@ fn preprocessed(
     pre.process(&mut slot).unwrap();
     let labelled = LabelledFrame {
         recording: format!("{scenario}:{seed}"),
+        name: format!("{scenario}-{seed}-{index}"),
         width: desc.color.width as usize,
         height: desc.color.height as usize,
         color: slot.frame.color.clone(),

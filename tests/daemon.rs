@@ -293,3 +293,146 @@ fn sighup_reloads_what_it_can_and_rejects_a_bad_config() {
     assert!(log.contains("health_interval_s=0.2"), "{log}");
     assert!(log.contains("does not validate; nothing changed") && log.contains("bogus"), "{log}");
 }
+
+/// A capture of `frames` frames cycling through the sample capture's two, 100 ms apart, so a
+/// client has time to connect before the first result and a replay takes about a second.
+fn longer_capture(dir: &Path, frames: u64) -> PathBuf {
+    use brickseg::capture::{CaptureReader, CaptureWriter, WriterOptions};
+    let mut reader = CaptureReader::open(Path::new(&format!("{ROOT}/captures/red-clean.bsc"))).unwrap();
+    let desc = reader.description().clone();
+    let mut sample = Vec::new();
+    let mut f = brickseg::frame::Frame::default();
+    while reader.next_frame(&mut f).unwrap() {
+        sample.push(f.clone());
+    }
+    let path = dir.join("ten.bsc");
+    let mut w = CaptureWriter::create(&path, &desc, WriterOptions::default()).unwrap();
+    for i in 0..frames {
+        let mut f = sample[(i % 2) as usize].clone();
+        f.counter = i;
+        f.device_timestamp_us = 1_000_000 + i * 100_000;
+        f.host_timestamp_us = f.device_timestamp_us;
+        w.write_frame(&f).unwrap();
+    }
+    w.finish().unwrap();
+    path
+}
+
+/// The config for replaying `capture` once, at the recorded rate, never dropping.
+fn replay_config(dir: &Path, socket: &Path, capture: &Path) -> PathBuf {
+    let config = write_config(dir, &format!("unix://{}", socket.display()), "");
+    let text = std::fs::read_to_string(&config)
+        .unwrap()
+        .replace(
+            &format!("{:?}", format!("{ROOT}/captures/red-clean.bsc")),
+            &format!("{:?}", capture.display().to_string()),
+        )
+        .replacen("looping = true", "looping = false", 1)
+        .replacen("lossless = false", "lossless = true", 1);
+    std::fs::write(&config, text).unwrap();
+    config
+}
+
+fn wait_for_socket(child: &mut std::process::Child, socket: &Path) {
+    let start = Instant::now();
+    while !socket.exists() {
+        if start.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("the daemon never opened its socket");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Results until the one with sequence `last` (inclusive), or `n` of them.
+fn receive(client: &mut ResultClient, last: u64, n: usize) -> Vec<brickseg::output::protocol::ResultMessage> {
+    let mut out = Vec::new();
+    while out.len() < n {
+        match client.next_message().unwrap() {
+            Message::Result(r) => {
+                let done = r.header.sequence == last;
+                out.push(*r);
+                if done {
+                    break;
+                }
+            }
+            Message::Hello { .. } => {}
+            other => panic!("{other:?}"),
+        }
+    }
+    out
+}
+
+#[test]
+fn clients_receive_the_masks_offline_segment_gives_and_a_client_can_reconnect() {
+    let dir = tempfile::tempdir().unwrap();
+    let capture = longer_capture(dir.path(), 10);
+    let socket = dir.path().join("replay.sock");
+    let config = replay_config(dir.path(), &socket, &capture);
+    let mut child = brickseg().args(["run", "--config"]).arg(&config).stderr(Stdio::piped()).spawn().unwrap();
+    wait_for_socket(&mut child, &socket);
+    let endpoint = Endpoint::Unix(socket.clone());
+    // The first client takes three results and hangs up; a second one connects and stays.
+    let mut first = ResultClient::connect(&endpoint, 0).unwrap();
+    let early = receive(&mut first, 9, 3);
+    drop(first);
+    let mut second = ResultClient::connect(&endpoint, 0).unwrap();
+    let late = receive(&mut second, 9, 100);
+    let out = child.wait_with_output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "the replay ends cleanly: {log}");
+    assert_eq!(early.len(), 3, "{log}");
+    assert_eq!(late.last().unwrap().header.sequence, 9, "the reconnected client saw the last frame");
+    for run in [&early, &late] {
+        let seqs: Vec<u64> = run.iter().map(|r| r.header.sequence).collect();
+        assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "a connected client loses no frame: {seqs:?}");
+    }
+
+    // The same capture through `brickseg segment` with the same config.
+    let seg = dir.path().join("segment");
+    let status = brickseg()
+        .args(["segment", "--config"])
+        .arg(&config)
+        .arg("--in")
+        .arg(&capture)
+        .arg("--out")
+        .arg(&seg)
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    for r in early.iter().chain(&late) {
+        let png = seg.join(format!("frame-{:06}.fused.png", r.header.sequence));
+        let offline = image::open(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display())).to_luma8();
+        let offline: Vec<u8> = offline.into_raw().into_iter().map(|v| u8::from(v != 0)).collect();
+        assert_eq!(r.mask.len(), offline.len());
+        assert!(r.mask == offline, "frame {}: the client's mask differs from segment's", r.header.sequence);
+    }
+}
+
+#[test]
+fn a_capture_that_ends_mid_frame_delivers_every_whole_frame_then_says_where() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = longer_capture(dir.path(), 6);
+    // Cut the file inside the last frame's record (the footer index goes with it).
+    let offsets = {
+        let r = brickseg::capture::IndexedReader::open(&whole).unwrap();
+        (r.len(), r.entries()[5].offset)
+    };
+    assert_eq!(offsets.0, 6);
+    let bytes = std::fs::read(&whole).unwrap();
+    let cut = dir.path().join("cut.bsc");
+    std::fs::write(&cut, &bytes[..offsets.1 as usize + 100]).unwrap();
+    let socket = dir.path().join("cut.sock");
+    let config = replay_config(dir.path(), &socket, &cut);
+    let mut child = brickseg().args(["run", "--config"]).arg(&config).stderr(Stdio::piped()).spawn().unwrap();
+    wait_for_socket(&mut child, &socket);
+    let mut client = ResultClient::connect(&Endpoint::Unix(socket.clone()), 0).unwrap();
+    let results = receive(&mut client, 4, 100);
+    let out = child.wait_with_output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    let seqs: Vec<u64> = results.iter().map(|r| r.header.sequence).collect();
+    assert_eq!(*seqs.last().unwrap(), 4, "every whole frame went out: {seqs:?}\n{log}");
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "{seqs:?}");
+    assert!(!out.status.success(), "a truncated capture is an error: {log}");
+    assert!(log.contains("truncated") && log.contains("frame 5"), "the error says where: {log}");
+}

@@ -79,6 +79,20 @@ pub fn table_plan(bundle: &Bundle, path: &Path) -> Result<Vec<(ExtraKind, Vec<us
     Ok(plan)
 }
 
+/// Compiles the daemon's tables ([`table_plan`], [`daemon_spec`]) into the bundle's cache, so
+/// the daemon and `segment` start without compiling them; returns (models, cells) per table.
+pub fn cache_daemon_tables(bundle: &mut Bundle, path: &Path) -> Result<Vec<(Vec<String>, usize)>> {
+    let mut cached = Vec::new();
+    for (extra, models) in table_plan(bundle, path)? {
+        let spec = daemon_spec(extra).expect("table_plan refuses texture");
+        let names: Vec<String> = models.iter().map(|&i| bundle.entries[i].name.clone()).collect();
+        let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+        bundle.cache_lut(spec, &refs, path)?;
+        cached.push((names, spec.cells()));
+    }
+    Ok(cached)
+}
+
 /// One compiled table and where its bits go.
 struct Table {
     extra: ExtraKind,
@@ -124,8 +138,9 @@ impl ClassifyStage {
         let mut tables = Vec::new();
         for (extra, models) in table_plan(bundle, path)? {
             let spec = daemon_spec(extra).expect("table_plan refuses texture");
-            let classifiers: Vec<_> = models.iter().map(|&i| &bundle.entries[i].classifier).collect();
-            let lut = Lut::compile(&classifiers, spec)?;
+            let names: Vec<&str> = models.iter().map(|&i| bundle.entries[i].name.as_str()).collect();
+            // The bundle's cached table when it matches these models, else compiled now.
+            let lut = bundle.lut(spec, &names, path)?;
             tables.push(Table { extra, lut, models });
         }
         let pixels = desc.color.pixels();

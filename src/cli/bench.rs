@@ -9,7 +9,7 @@
 //!
 //! Per stage it prints the busy time (p50/p99/max), and for each run the peak resident memory
 //! of the process (VmHWM, reset before each run through /proc/self/clear_refs where the kernel
-//! allows it). The same config and builder as `brickseg run` (`brickseg::daemon::build`).
+//! allows it). The same config and builder as `brickseg run` (`brickseg::segment::DaemonStages::from_config`).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -101,7 +101,7 @@ fn one_run(
     let source = CaptureSource::open(capture, ReplayOptions { pacing, looping: true })
         .with_context(|| format!("opening {}", capture.display()))?;
     let desc = source.description().clone();
-    let built = brickseg::daemon::build(config, &desc)?;
+    let built = brickseg::segment::DaemonStages::from_config(config, &desc)?;
     let mut output = config.output.clone();
     output.endpoint = Endpoint::Tcp(std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
     let server = Server::start(&output, desc.color.width, desc.color.height)
@@ -116,7 +116,8 @@ fn one_run(
     let reset = reset_peak_rss();
     let pipeline_config =
         PipelineConfig { queue_capacity: config.pipeline.queue_capacity, lossless, workers };
-    let mut pipeline = Pipeline::start(Box::new(source), built.stages, Box::new(sink), pipeline_config)?;
+    let mut pipeline =
+        Pipeline::start(Box::new(source), built.into_stages(), Box::new(sink), pipeline_config)?;
     let stats = pipeline.stats().clone();
     // The first frames warm caches and the temporal filter: measure from the fifth one out.
     let warm_up = 5.min(frames);
@@ -140,6 +141,10 @@ fn one_run(
     let secs = t0.elapsed().as_secs_f64();
     let out = stats.frames_out.load(Ordering::SeqCst) - out0;
     let dropped = stats.dropped() - dropped0;
+    // The stage threads merge their latencies into the shared histograms now and then, and
+    // for good when they end: stop first, then read (the frames in flight at the stop are in).
+    pipeline.shutdown()?;
+    server.shutdown();
     let ms = |s: brickseg::pipeline::LatencySummary| {
         [s.p50_us as f64 / 1e3, s.p99_us as f64 / 1e3, s.max_us as f64 / 1e3]
     };
@@ -159,8 +164,6 @@ fn one_run(
             .collect(),
         peak_mb: if reset { peak_rss_mb() } else { None },
     };
-    pipeline.shutdown()?;
-    server.shutdown();
     Ok(figures)
 }
 

@@ -40,13 +40,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let (source, source_label) = open_source(&config.source, &config.camera)?;
     let desc = source.description().clone();
     let (width, height) = (desc.color.width as usize, desc.color.height as usize);
-    let built = brickseg::daemon::build(&config, &desc)?;
+    let built = brickseg::segment::DaemonStages::from_config(&config, &desc)?;
     if built.model_names.is_empty() {
         tracing::warn!("no model bundle configured: every frame goes out as the all-brick fail-safe");
     } else {
         tracing::info!(models = %built.model_names.join(", "), weights = ?built.weights, "classifiers loaded");
     }
-    let stages = built.stages;
+    let stages = built.into_stages();
     if args.check_config {
         println!(
             "{}: OK (source {} {}x{}, {} stages, output {})",
