@@ -186,6 +186,37 @@ fn camera_commands_on_the_simulated_d435() {
     assert_eq!(r.len(), 4);
     assert_eq!(r.description().settings.depth_table.disparity_shift, 86);
     assert_eq!(r.description().device.serial, "012345678901");
+
+    // The depth table of a daemon config's [camera] section is what the camera records with.
+    let shipped =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/brickseg.toml")).unwrap();
+    let config = dir.path().join("far.toml");
+    let text = shipped
+        .replace(
+            "\"preprocess.toml\"",
+            &format!("{:?}", concat!(env!("CARGO_MANIFEST_DIR"), "/config/preprocess.toml")),
+        )
+        .replace(
+            "\"models-depth.json\"",
+            &format!("{:?}", concat!(env!("CARGO_MANIFEST_DIR"), "/config/models-depth.json")),
+        )
+        .replace(
+            "\"../captures/red-clean.bsc\"",
+            &format!("{:?}", concat!(env!("CARGO_MANIFEST_DIR"), "/captures/red-clean.bsc")),
+        )
+        .replace("disparity_shift = 86", "disparity_shift = 40");
+    std::fs::write(&config, text).unwrap();
+    let capture = dir.path().join("shift40.bsc");
+    let out = brickseg()
+        .args(["record", "--simulated", "--frames", "2", "--out"])
+        .arg(&capture)
+        .arg("--config")
+        .arg(&config)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r = brickseg::capture::IndexedReader::open(&capture).unwrap();
+    assert_eq!(r.description().settings.depth_table.disparity_shift, 40);
 }
 
 #[test]

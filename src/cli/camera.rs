@@ -65,6 +65,10 @@ pub struct RecordArgs {
     /// The capture file to write.
     #[arg(long)]
     pub out: PathBuf,
+    /// Take the streams and the depth table from this daemon config's `[camera]` section
+    /// (default: 848x480 at 30 fps, 100 um units, 100..246 mm, disparity shift 86).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
 }
 
 /// One opened camera: its transport and how to reopen it after a disconnect.
@@ -179,7 +183,11 @@ pub fn configure(args: &ConfigureArgs) -> anyhow::Result<()> {
 }
 
 pub fn record(args: &RecordArgs) -> anyhow::Result<()> {
-    let (mut source, label) = open_source(&args.camera, CameraOptions::default())?;
+    let options = match &args.config {
+        Some(path) => brickseg::config::Config::load(path)?.camera,
+        None => CameraOptions::default(),
+    };
+    let (mut source, label) = open_source(&args.camera, options)?;
     let desc = source.description().clone();
     let mut writer = CaptureWriter::create(&args.out, &desc, WriterOptions::default())
         .with_context(|| format!("creating {}", args.out.display()))?;
