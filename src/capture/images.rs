@@ -782,11 +782,8 @@ fn find_description(dir: &Path, names: &[String]) -> Result<PathBuf> {
     }
 }
 
-/// Reads a folder of frames (naming rule and TOML schema in the module docs and
-/// [`FolderDescription`]) into a description and frames in stem order. Each image must have its
-/// stream's size from the TOML; depth must be a 16-bit grey PNG; colour 8-bit RGB/RGBA PNG or
-/// JPEG; masks 8-bit grey with only 0/128/255.
-pub fn import_folder(dir: &Path) -> Result<(StreamDescription, Vec<Frame>)> {
+/// The names of the plain files of `dir` (UTF-8 names only), sorted.
+fn file_names(dir: &Path) -> Result<Vec<String>> {
     let io = |source| ImageIoError::Io { path: dir.to_path_buf(), source };
     let mut names = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(io)? {
@@ -798,6 +795,15 @@ pub fn import_folder(dir: &Path) -> Result<(StreamDescription, Vec<Frame>)> {
         }
     }
     names.sort();
+    Ok(names)
+}
+
+/// Reads a folder of frames (naming rule and TOML schema in the module docs and
+/// [`FolderDescription`]) into a description and frames in stem order. Each image must have its
+/// stream's size from the TOML; depth must be a 16-bit grey PNG; colour 8-bit RGB/RGBA PNG or
+/// JPEG; masks 8-bit grey with only 0/128/255.
+pub fn import_folder(dir: &Path) -> Result<(StreamDescription, Vec<Frame>)> {
+    let names = file_names(dir)?;
     let toml_path = find_description(dir, &names)?;
     let text = std::fs::read_to_string(&toml_path)
         .map_err(|source| ImageIoError::Io { path: toml_path.clone(), source })?;
@@ -1059,17 +1065,7 @@ pub fn is_photo(path: &Path) -> bool {
 /// `<stem>.depth.png` when present. Two photos of one stem (`a.png` and `a.jpg`) and a mask or
 /// depth file without its photo are errors; other files are ignored.
 pub fn list_photos(dir: &Path) -> Result<Vec<PhotoFiles>> {
-    let io = |source| ImageIoError::Io { path: dir.to_path_buf(), source };
-    let mut names = Vec::new();
-    for entry in std::fs::read_dir(dir).map_err(io)? {
-        let entry = entry.map_err(io)?;
-        if entry.file_type().map_err(io)?.is_file()
-            && let Some(n) = entry.file_name().to_str()
-        {
-            names.push(n.to_string());
-        }
-    }
-    names.sort();
+    let names = file_names(dir)?;
     let mut photos: BTreeMap<String, PhotoFiles> = BTreeMap::new();
     for n in names.iter().filter(|n| is_photo_name(n)) {
         let stem = n.rsplit_once('.').map_or(n.as_str(), |(s, _)| s).to_string();
