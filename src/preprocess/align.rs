@@ -312,6 +312,12 @@ impl Aligner {
     /// Depth -> colour: `out` (colour width x height, Z16 in the input's units) gets the depth
     /// seen by every colour pixel, 0 where none lands.
     pub fn depth_to_color(&mut self, depth: &[u16], out: &mut [u16]) -> Result<()> {
+        self.depth_to_color_reference(depth, out)
+    }
+
+    /// The plain version of [`Self::depth_to_color`]: both corner maps of the whole frame
+    /// first, then every depth pixel's rectangle, one pixel at a time.
+    pub fn depth_to_color_reference(&mut self, depth: &[u16], out: &mut [u16]) -> Result<()> {
         self.check_depth(depth)?;
         let (cw, ch) = (self.color.width as usize, self.color.height as usize);
         check_len("aligned depth output", out.len(), cw, ch, 1)?;

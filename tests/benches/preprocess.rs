@@ -1,18 +1,30 @@
 //! Pre-processing timings on one 848x480 frame: each filter, the author's chain, alignment,
-//! colour conversion, features and the plane fit, next to baselines measured in the same run
-//! (a memcpy of the frame, and the plain reference version where there is a fast path).
+//! colour conversion, features and the plane fit, each next to its plain reference version
+//! measured in the same run (or, where there is no separate fast path, a memcpy of the frame for
+//! scale).
 //!
-//! Run: `cargo bench --bench preprocess` (prints medians of repeated runs, in ms per frame).
+//! Run: `cargo bench --bench preprocess` (`-- --quick` for 11 runs instead of 41; `-- --only
+//! WORD` to run just the rows whose name contains WORD, e.g. for `perf record`).
+//! Prints, per row, the median over the runs of the benchmark thread's CPU time
+//! (`CLOCK_THREAD_CPUTIME_ID`: the one-core figure) and in brackets the median wall time, which
+//! on a shared machine also counts time spent waiting for a core.
 //! Input: `shared/reference/librealsense_filters/u100um_full_frame0.npy` (100 um units) and a
 //! deterministic synthetic brick-coloured RGB frame of the same size.
+//!
+//! Goal (issue 3): the default chain + alignment + HSV + plane-relative depth in at most 10 ms
+//! per frame on one core, with no allocation per frame. The binary counts heap allocations (a
+//! counting global allocator) over steady-state `Preprocessor::process` calls and exits with an
+//! error if there is any.
 
+use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
-use std::time::Instant;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
 use brickseg::frame::{DistortionModel, Extrinsics, Intrinsics, PixelFormat, StreamDescription};
 use brickseg::preprocess::align::{AlignMode, Aligner};
 use brickseg::preprocess::chain::DepthChain;
-use brickseg::preprocess::color::{rgb_to_hsv, rgb_to_hsv_reference, yuyv_to_rgb};
+use brickseg::preprocess::color::{rgb_to_hsv, rgb_to_hsv_pixel, rgb_to_hsv_reference, yuyv_to_rgb};
 use brickseg::preprocess::config::{ChainConfig, PreprocessConfig};
 use brickseg::preprocess::depth_units_m_from_um;
 use brickseg::preprocess::features::{N_PLANES, TextureFeatures};
@@ -26,36 +38,168 @@ use brickseg::preprocess::plane::PlaneFitter;
 const W: usize = 848;
 const H: usize = 480;
 
-/// Median and minimum of repeated runs, in ms. The machine is shared, so the minimum is printed
-/// too: it is the better estimate of the uncontended cost.
-#[derive(Debug, Clone, Copy)]
+/// Counts every allocation and reallocation of the process (the benchmark is one thread).
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards every call to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: the caller upholds `alloc`'s contract, which we pass on as is.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `System.alloc` with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: as for `realloc`'s contract, passed on.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// CPU time of the calling thread.
+fn thread_cpu() -> Duration {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is always available
+    // on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+/// Medians of one measurement, in ms: thread CPU time and wall time.
+#[derive(Debug, Clone, Copy, Default)]
 struct Timing {
-    med: f64,
-    min: f64,
+    cpu: f64,
+    wall: f64,
 }
 
-fn measure(reps: usize, mut f: impl FnMut()) -> Timing {
-    f(); // warm-up
-    let mut t: Vec<f64> = (0..reps)
-        .map(|_| {
-            let s = Instant::now();
-            f();
-            s.elapsed().as_secs_f64() * 1e3
+impl std::ops::Add for Timing {
+    type Output = Timing;
+    fn add(self, o: Timing) -> Timing {
+        Timing { cpu: self.cpu + o.cpu, wall: self.wall + o.wall }
+    }
+}
+
+struct Bench {
+    runs: usize,
+    only: Option<String>,
+}
+
+impl Bench {
+    fn wanted(&self, name: &str) -> bool {
+        self.only.as_deref().is_none_or(|w| name.contains(w))
+    }
+
+    /// Median over `runs` calls after one warm-up call (buffers grow to size there).
+    fn measure(&self, mut f: impl FnMut()) -> Timing {
+        f();
+        let (mut cpu, mut wall): (Vec<Duration>, Vec<Duration>) = (0..self.runs)
+            .map(|_| {
+                let (c, s) = (thread_cpu(), Instant::now());
+                f();
+                (thread_cpu() - c, s.elapsed())
+            })
+            .unzip();
+        cpu.sort();
+        wall.sort();
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        Timing { cpu: ms(cpu[self.runs / 2]), wall: ms(wall[self.runs / 2]) }
+    }
+
+    /// Measures `fast` and `reference` (if any) and prints one row; returns both timings.
+    fn row(
+        &self,
+        name: &str,
+        fast: impl FnMut(),
+        reference: Option<(&str, &mut dyn FnMut())>,
+    ) -> (Timing, Timing) {
+        if !self.wanted(name) {
+            return (Timing::default(), Timing::default());
+        }
+        let f = self.measure(fast);
+        let main = format!("{name:<44} {:>7.3} ms (wall {:>7.3})", f.cpu, f.wall);
+        match reference {
+            Some((what, r)) => {
+                let r = self.measure(r);
+                println!("{main}   {what}: {:>7.3} ms (wall {:>7.3})  x{:.1}", r.cpu, r.wall, r.cpu / f.cpu);
+                (f, r)
+            }
+            None => {
+                println!("{main}");
+                (f, f)
+            }
+        }
+    }
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l[l.find(':').map_or(0, |i| i + 2)..].to_string())
         })
-        .collect();
-    t.sort_by(f64::total_cmp);
-    Timing { med: t[reps / 2], min: t[0] }
+        .unwrap_or_else(|| "unknown CPU".to_string());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let load = load.split_whitespace().take(3).collect::<Vec<_>>().join(" ");
+    let avx2 =
+        if cfg!(target_arch = "x86_64") && std::is_x86_feature_detected!("avx2") { ", AVX2" } else { "" };
+    format!("{cpu}{avx2}, {cores} cores, load average {load}")
 }
 
-fn row(name: &str, t: Timing, baseline: Option<(&str, Timing)>) {
-    let main = format!("{name:<46} {:>8.3} ms (min {:>7.3})", t.med, t.min);
-    match baseline {
-        Some((b, bt)) => println!("{main}   [{b}: {:.3} (min {:.3})]", bt.med, bt.min),
-        None => println!("{main}"),
+/// The author's chain built from the plain reference version of every filter (the fast chain
+/// must give the same frame; checked once below).
+struct ReferenceChain {
+    threshold: ThresholdFilter,
+    to_disparity: DisparityTransform,
+    spatial: SpatialFilter,
+    temporal: TemporalFilter<f32>,
+    holes: HoleFillingFilter,
+    z16: Vec<u16>,
+    disparity: Vec<f32>,
+}
+
+impl ReferenceChain {
+    fn new(units: f32) -> Self {
+        ReferenceChain {
+            threshold: ThresholdFilter::new(0.100, 0.246, units).unwrap(),
+            to_disparity: DisparityTransform::new(50.0, 424.2, units).unwrap(),
+            spatial: SpatialFilter::new(SpatialParams::AUTHOR).unwrap(),
+            temporal: TemporalFilter::new(TemporalParams::AUTHOR).unwrap(),
+            holes: HoleFillingFilter::new(HoleFillMode::FillFromLeft),
+            z16: vec![0; W * H],
+            disparity: vec![0.0; W * H],
+        }
+    }
+
+    fn process(&mut self, depth: &[u16]) -> &[u16] {
+        self.z16.copy_from_slice(depth);
+        self.threshold.apply_reference(&mut self.z16);
+        self.to_disparity.depth_to_disparity(&self.z16, &mut self.disparity).unwrap();
+        self.spatial.process_disparity_reference(&mut self.disparity, W, H).unwrap();
+        self.temporal.process(&mut self.disparity, W, H).unwrap();
+        self.to_disparity.disparity_to_depth(&self.disparity, &mut self.z16).unwrap();
+        self.holes.process(&mut self.z16, W, H).unwrap();
+        &self.z16
     }
 }
 
 fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let quick = args.iter().any(|a| a == "--quick");
+    let only = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).cloned();
+    let b = Bench { runs: if quick { 11 } else { 41 }, only };
+
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../shared/reference/librealsense_filters/u100um_full_frame0.npy"
@@ -84,140 +228,239 @@ fn main() {
             if (i / W) % 65 < 10 { [120 + n, 118 + n, 115 + n] } else { [150 + n, 60 + n, 45 + n] }
         })
         .collect();
-    let reps = 31;
-    println!("brickseg preprocess bench, 848x480, median (and min) of {reps} runs, ms per frame");
+    println!("brickseg preprocess bench, {W}x{H}, one thread, median of {} runs, ms per frame", b.runs);
+    println!("machine: {}", machine());
+    println!("each row: fast path CPU time (wall)   plain reference CPU time (wall)  speed-up");
 
     let mut buf = depth.clone();
-    let memcpy = measure(reps, || {
-        buf.copy_from_slice(black_box(&depth));
-        black_box(&buf);
-    });
-    row("baseline: memcpy depth frame", memcpy, None);
+    let (memcpy, _) = b.row(
+        "memcpy of the depth frame (for scale)",
+        || {
+            buf.copy_from_slice(black_box(&depth));
+            black_box(&buf);
+        },
+        None,
+    );
+    let _ = memcpy;
 
     let t = ThresholdFilter::new(0.1, 0.246, units).unwrap();
-    let fast = measure(reps, || {
-        buf.copy_from_slice(&depth);
-        t.apply(black_box(&mut buf));
-    });
-    let plain = measure(reps, || {
-        buf.copy_from_slice(&depth);
-        t.apply_reference(black_box(&mut buf));
-    });
-    row("threshold (integer range), incl. copy", fast, Some(("float test per pixel", plain)));
+    let mut buf2 = depth.clone();
+    b.row(
+        "threshold (integer range), incl. copy",
+        || {
+            buf.copy_from_slice(&depth);
+            t.apply(black_box(&mut buf));
+        },
+        Some(("float test", &mut || {
+            buf2.copy_from_slice(&depth);
+            t.apply_reference(black_box(&mut buf2));
+        })),
+    );
 
     let dt = DisparityTransform::new(50.0, 424.2, units).unwrap();
     let mut disp = vec![0f32; W * H];
-    let ms = measure(reps, || dt.depth_to_disparity(black_box(&depth), &mut disp).unwrap());
-    row("depth -> disparity", ms, Some(("memcpy", memcpy)));
+    b.row(
+        "depth -> disparity (plain only)",
+        || dt.depth_to_disparity(black_box(&depth), &mut disp).unwrap(),
+        None,
+    );
     dt.depth_to_disparity(&depth, &mut disp).unwrap();
     let disp0 = disp.clone();
-    let ms = measure(reps, || dt.disparity_to_depth(black_box(&disp0), &mut buf).unwrap());
-    row("disparity -> depth", ms, Some(("memcpy", memcpy)));
+    b.row(
+        "disparity -> depth (plain only)",
+        || dt.disparity_to_depth(black_box(&disp0), &mut buf).unwrap(),
+        None,
+    );
 
     let mut sp = SpatialFilter::new(SpatialParams::AUTHOR).unwrap();
-    let fast = measure(reps, || {
-        buf.copy_from_slice(&depth);
-        sp.process_z16(black_box(&mut buf), W, H).unwrap();
-    });
-    let plain = measure(reps, || {
-        buf.copy_from_slice(&depth);
-        sp.process_z16_reference(black_box(&mut buf), W, H).unwrap();
-    });
-    row("spatial Z16 (0.7, 10, 2), 8 rows interleaved", fast, Some(("row by row reference", plain)));
-    let fast = measure(reps, || {
-        disp.copy_from_slice(&disp0);
-        sp.process_disparity(black_box(&mut disp), W, H).unwrap();
-    });
-    let plain = measure(reps, || {
-        disp.copy_from_slice(&disp0);
-        sp.process_disparity_reference(black_box(&mut disp), W, H).unwrap();
-    });
-    row("spatial disparity (0.7, 10, 2), row-wise", fast, Some(("column-wise reference", plain)));
+    let sp_ref = sp.clone();
+    b.row(
+        "spatial Z16 (0.7, 10, 2), incl. copy",
+        || {
+            buf.copy_from_slice(&depth);
+            sp.process_z16(black_box(&mut buf), W, H).unwrap();
+        },
+        Some(("reference", &mut || {
+            buf2.copy_from_slice(&depth);
+            sp_ref.process_z16_reference(black_box(&mut buf2), W, H).unwrap();
+        })),
+    );
+    let mut disp2 = disp0.clone();
+    b.row(
+        "spatial disparity (0.7, 10, 2), incl. copy",
+        || {
+            disp.copy_from_slice(&disp0);
+            sp.process_disparity(black_box(&mut disp), W, H).unwrap();
+        },
+        Some(("reference", &mut || {
+            disp2.copy_from_slice(&disp0);
+            sp_ref.process_disparity_reference(black_box(&mut disp2), W, H).unwrap();
+        })),
+    );
 
     let mut tf = TemporalFilter::<f32>::new(TemporalParams::AUTHOR).unwrap();
-    let ms = measure(reps, || {
-        disp.copy_from_slice(&disp0);
-        tf.process(black_box(&mut disp), W, H).unwrap();
-    });
-    row("temporal disparity (0.7, 10, 2)", ms, Some(("memcpy", memcpy)));
+    b.row(
+        "temporal disparity (0.7, 10, 2) (plain only)",
+        || {
+            disp.copy_from_slice(&disp0);
+            tf.process(black_box(&mut disp), W, H).unwrap();
+        },
+        None,
+    );
 
     let hf = HoleFillingFilter::new(HoleFillMode::FillFromLeft);
-    let ms = measure(reps, || {
-        buf.copy_from_slice(&depth);
-        hf.process(black_box(&mut buf), W, H).unwrap();
-    });
-    row("hole filling fill_from_left, incl. copy", ms, Some(("memcpy", memcpy)));
+    b.row(
+        "hole filling from left, incl. copy (plain only)",
+        || {
+            buf.copy_from_slice(&depth);
+            hf.process(black_box(&mut buf), W, H).unwrap();
+        },
+        None,
+    );
 
     let dec = DecimationFilter::new(2).unwrap();
     let mut small = vec![0u16; 424 * 240];
-    let ms = measure(reps, || dec.process(black_box(&depth), W, H, &mut small).unwrap());
-    row("decimation 2", ms, Some(("memcpy", memcpy)));
+    b.row("decimation 2 (plain only)", || dec.process(black_box(&depth), W, H, &mut small).unwrap(), None);
 
     let mut chain = DepthChain::new(&ChainConfig::author_default(), &di, units, 50.0).unwrap();
-    let chain_ms = measure(reps, || {
-        black_box(chain.process(black_box(&depth)).unwrap());
-    });
-    row("author chain (thr, disp, spatial, temporal, ...)", chain_ms, Some(("memcpy", memcpy)));
+    let mut chain_ref = ReferenceChain::new(units);
+    assert_eq!(
+        chain.process(&depth).unwrap().depth,
+        chain_ref.process(&depth),
+        "fast chain = reference chain"
+    );
+    let (chain_t, chain_rt) = b.row(
+        "author chain (threshold .. hole filling)",
+        || {
+            black_box(chain.process(black_box(&depth)).unwrap());
+        },
+        Some(("reference filters", &mut || {
+            black_box(chain_ref.process(black_box(&depth)));
+        })),
+    );
 
     let mut aligned = vec![0u16; W * H];
+    let mut aligned2 = vec![0u16; W * H];
     let mut al = Aligner::new(&di, &ci, &e, units, AlignMode::Library).unwrap();
-    let align_ms = measure(reps, || al.depth_to_color(black_box(&depth), &mut aligned).unwrap());
+    let mut al_ref = al.clone();
+    al.depth_to_color(&depth, &mut aligned).unwrap();
+    al_ref.depth_to_color_reference(&depth, &mut aligned2).unwrap();
+    assert_eq!(aligned, aligned2, "fast alignment = reference alignment");
+    let (align_t, align_rt) = b.row(
+        "align depth->colour (library)",
+        || al.depth_to_color(black_box(&depth), &mut aligned).unwrap(),
+        Some(("reference", &mut || {
+            al_ref.depth_to_color_reference(black_box(&depth), &mut aligned2).unwrap()
+        })),
+    );
     let mut sc = Aligner::new(&di, &ci, &e, units, AlignMode::Scalar).unwrap();
-    let scalar_ms = measure(reps, || sc.depth_to_color(black_box(&depth), &mut aligned).unwrap());
-    row("align depth->colour (library, cached rays)", align_ms, Some(("scalar rsutil per pixel", scalar_ms)));
+    b.row(
+        "align depth->colour (scalar rsutil mode)",
+        || sc.depth_to_color(black_box(&depth), &mut aligned).unwrap(),
+        None,
+    );
     let mut back = vec![0u8; W * H * 3];
-    let ms = measure(reps, || al.color_to_depth(black_box(&depth), &rgb, 3, &mut back).unwrap());
-    row("align colour->depth (library)", ms, None);
+    b.row(
+        "align colour->depth (library)",
+        || al.color_to_depth(black_box(&depth), &rgb, 3, &mut back).unwrap(),
+        None,
+    );
 
     let yuyv: Vec<u8> = rgb[..W * H * 2].to_vec();
     let mut rgb2 = vec![0u8; W * H * 3];
-    let ms = measure(reps, || yuyv_to_rgb(black_box(&yuyv), W, H, &mut rgb2).unwrap());
-    row("YUYV -> RGB", ms, None);
+    b.row("YUYV -> RGB (plain only)", || yuyv_to_rgb(black_box(&yuyv), W, H, &mut rgb2).unwrap(), None);
     let mut hsv = vec![0u8; W * H * 3];
-    let hsv_ms = measure(reps, || rgb_to_hsv(black_box(&rgb), &mut hsv).unwrap());
-    let plain = measure(reps, || rgb_to_hsv_reference(black_box(&rgb), &mut hsv).unwrap());
-    row("RGB -> HSV (OpenCV fixed point)", hsv_ms, Some(("float formula", plain)));
+    let mut hsv2 = vec![0u8; W * H * 3];
+    let (hsv_t, hsv_rt) = b.row(
+        "RGB -> HSV (OpenCV fixed point)",
+        || rgb_to_hsv(black_box(&rgb), &mut hsv).unwrap(),
+        Some(("per pixel", &mut || {
+            for (s, d) in black_box(&rgb).chunks_exact(3).zip(hsv2.chunks_exact_mut(3)) {
+                d.copy_from_slice(&rgb_to_hsv_pixel(s[0], s[1], s[2]));
+            }
+        })),
+    );
+    b.row(
+        "RGB -> HSV float formula (within 1, for scale)",
+        || rgb_to_hsv_reference(black_box(&rgb), &mut hsv2).unwrap(),
+        None,
+    );
 
     rgb_to_hsv(&rgb, &mut hsv).unwrap();
     let mut tex = TextureFeatures::new(2).unwrap();
+    let tex_ref = tex.clone();
     let mut planes = vec![0f32; N_PLANES * W * H];
-    let fast = measure(reps, || tex.compute(black_box(&hsv), W, H, &mut planes).unwrap());
-    let plain = measure(5, || tex.compute_reference(black_box(&hsv), W, H, &mut planes).unwrap());
-    row("texture features 5x5 (integral images)", fast, Some(("direct window sums", plain)));
+    let mut planes2 = vec![0f32; N_PLANES * W * H];
+    b.row(
+        "texture features 5x5 (integral images)",
+        || tex.compute(black_box(&hsv), W, H, &mut planes).unwrap(),
+        Some(("direct window sums", &mut || {
+            tex_ref.compute_reference(black_box(&hsv), W, H, &mut planes2).unwrap()
+        })),
+    );
 
     al.depth_to_color(&depth, &mut aligned).unwrap();
     let pi = Intrinsics { model: DistortionModel::None, ..ci };
     let mut pf = PlaneFitter::new(&pi, units, 1.5, 7).unwrap();
     let mut heights = vec![0f32; W * H];
-    let plane_ms = measure(reps, || {
-        let p = pf.fit(black_box(&aligned)).unwrap();
-        pf.heights(&p, &aligned, &mut heights).unwrap();
-    });
-    row("wall plane fit + heights", plane_ms, None);
-
-    let total = chain_ms.med + align_ms.med + hsv_ms.med + plane_ms.med;
-    let total_min = chain_ms.min + align_ms.min + hsv_ms.min + plane_ms.min;
-    println!(
-        "{:<46} {total:>8.3} ms (min {total_min:>7.3})   [goal: <= 10 ms on one core]",
-        "sum: chain + align + HSV + plane height"
+    let (plane_t, plane_rt) = b.row(
+        "wall plane fit + heights",
+        || {
+            let p = pf.fit(black_box(&aligned)).unwrap();
+            pf.heights(&p, &aligned, &mut heights).unwrap();
+        },
+        None,
     );
 
-    let desc = description(di, ci, e);
+    if b.only.is_none() {
+        let fast = chain_t + align_t + hsv_t + plane_t;
+        let reference = chain_rt + align_rt + hsv_rt + plane_rt;
+        println!(
+            "{:<44} {:>7.3} ms (wall {:>7.3})   reference: {:>7.3} ms (wall {:>7.3})   [goal <= 10 ms, one core]",
+            "sum: chain + align + HSV + plane height", fast.cpu, fast.wall, reference.cpu, reference.wall
+        );
+    }
+
+    let desc = StreamDescription::bare(di, ci, PixelFormat::Rgb8, e, 100.0);
     let mut cfg = PreprocessConfig::author_default();
     cfg.features.texture = false;
     let mut pre = Preprocessor::new(&cfg, &desc).unwrap();
-    let t = measure(reps, || {
+    b.row(
+        "Preprocessor: chain+align+HSV+plane, one call",
+        || {
+            black_box(pre.process(black_box(&depth), &rgb).unwrap());
+        },
+        None,
+    );
+    // No allocation per frame in the steady state (the warm-up frames above grew the buffers).
+    for _ in 0..2 {
         black_box(pre.process(black_box(&depth), &rgb).unwrap());
-    });
-    row("Preprocessor: chain+align+HSV+plane, one call", t, None);
+    }
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for _ in 0..5 {
+        black_box(pre.process(black_box(&depth), &rgb).unwrap());
+    }
+    let allocs = ALLOCATIONS.load(Ordering::Relaxed) - before;
     cfg.features.texture = true;
     let mut pre = Preprocessor::new(&cfg, &desc).unwrap();
-    let t = measure(reps, || {
+    b.row(
+        "Preprocessor: the same + texture features",
+        || {
+            black_box(pre.process(black_box(&depth), &rgb).unwrap());
+        },
+        None,
+    );
+    for _ in 0..2 {
         black_box(pre.process(black_box(&depth), &rgb).unwrap());
-    });
-    row("Preprocessor: the same + texture features", t, None);
-}
-
-fn description(depth: Intrinsics, color: Intrinsics, depth_to_color: Extrinsics) -> StreamDescription {
-    StreamDescription::bare(depth, color, PixelFormat::Rgb8, depth_to_color, 100.0)
+    }
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for _ in 0..5 {
+        black_box(pre.process(black_box(&depth), &rgb).unwrap());
+    }
+    let allocs_tex = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    println!("allocations in 5 steady-state Preprocessor frames: {allocs} (with texture: {allocs_tex})");
+    if allocs + allocs_tex != 0 {
+        eprintln!("error: the steady state allocates");
+        std::process::exit(1);
+    }
 }
