@@ -191,6 +191,10 @@ pub struct Aligner {
     /// The top-left and bottom-right pixel corners: rays and target pixels.
     tl: Corner,
     br: Corner,
+    /// One depth row of target pixels, for the fast path.
+    rows: RowMaps,
+    /// Whether this CPU runs the AVX2 build of the fast path's map loop.
+    avx2: bool,
 }
 
 impl Aligner {
@@ -236,6 +240,8 @@ impl Aligner {
             both_corners,
             tl: Corner::new(n),
             br: Corner::new(n),
+            rows: RowMaps::new(depth.width as usize),
+            avx2: has_avx2(),
         };
         if mode == AlignMode::Library {
             a.tl.set_rays(depth, -0.5);
@@ -311,8 +317,34 @@ impl Aligner {
 
     /// Depth -> colour: `out` (colour width x height, Z16 in the input's units) gets the depth
     /// seen by every colour pixel, 0 where none lands.
+    ///
+    /// Library mode runs the fast path: one depth row at a time, the corner maps of the row
+    /// (vectorised, AVX2 where the CPU has it) and then the row's rectangles, most of which
+    /// are at most 2x2 inside the image and are written without a loop or a data branch. The
+    /// minimum is order-free, so the result is that of [`Self::depth_to_color_reference`]
+    /// (checked by a property test). Scalar mode runs the reference.
     pub fn depth_to_color(&mut self, depth: &[u16], out: &mut [u16]) -> Result<()> {
-        self.depth_to_color_reference(depth, out)
+        if self.mode == AlignMode::Scalar {
+            return self.depth_to_color_reference(depth, out);
+        }
+        self.check_depth(depth)?;
+        let (cw, ch) = (self.color.width as usize, self.color.height as usize);
+        check_len("aligned depth output", out.len(), cw, ch, 1)?;
+        out.fill(0);
+        let distort = self.color.model == DistortionModel::ModifiedBrownConrady;
+        let ctx = MapCtx { r: self.rot_cm, t: self.trans, to: self.color, scale: self.units, distort };
+        let w = self.depth.width as usize;
+        let rows = &mut self.rows;
+        for (y, zs) in depth.chunks_exact(w).enumerate() {
+            map_row(&ctx, &self.tl, y, zs, &mut rows.tl_x, &mut rows.tl_y, self.avx2);
+            if self.both_corners {
+                map_row(&ctx, &self.br, y, zs, &mut rows.br_x, &mut rows.br_y, self.avx2);
+                scatter_row_min(out, cw, ch, zs, &rows.tl_x, &rows.tl_y, &rows.br_x, &rows.br_y, self.avx2);
+            } else {
+                scatter_row_min(out, cw, ch, zs, &rows.tl_x, &rows.tl_y, &rows.tl_x, &rows.tl_y, self.avx2);
+            }
+        }
+        Ok(())
     }
 
     /// The plain version of [`Self::depth_to_color`]: both corner maps of the whole frame
@@ -411,6 +443,204 @@ impl Aligner {
     }
 }
 
+/// Whether the AVX2 build of the map loop can run here.
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The target pixels of one depth row, one corner per pair of vectors.
+#[derive(Debug, Clone, Default)]
+struct RowMaps {
+    tl_x: Vec<i32>,
+    tl_y: Vec<i32>,
+    br_x: Vec<i32>,
+    br_y: Vec<i32>,
+}
+
+impl RowMaps {
+    fn new(w: usize) -> Self {
+        RowMaps { tl_x: vec![0; w], tl_y: vec![0; w], br_x: vec![0; w], br_y: vec![0; w] }
+    }
+}
+
+/// The target pixels of corner `c` for depth row `y` (`zs`), into `ox`, `oy`: the same
+/// arithmetic as [`MapCtx::map`], in a loop the compiler vectorises.
+#[inline]
+fn map_row(ctx: &MapCtx, c: &Corner, y: usize, zs: &[u16], ox: &mut [i32], oy: &mut [i32], avx2: bool) {
+    let w = zs.len();
+    let (rx, ry): (&[f32], RowY) = if c.separable {
+        (&c.col_x, RowY::One(c.row_y[y]))
+    } else {
+        (&c.rx[y * w..(y + 1) * w], RowY::Each(&c.ry[y * w..(y + 1) * w]))
+    };
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: `avx2` is true only where `is_x86_feature_detected!("avx2")` said so.
+        unsafe { map_row_avx2(ctx, zs, rx, ry, ox, oy) };
+        return;
+    }
+    let _ = avx2;
+    map_row_body(ctx, zs, rx, ry, ox, oy);
+}
+
+/// The y part of a row's rays: one value (separable rays) or one per pixel.
+#[derive(Clone, Copy)]
+enum RowY<'a> {
+    One(f32),
+    Each(&'a [f32]),
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn map_row_avx2(ctx: &MapCtx, zs: &[u16], rx: &[f32], ry: RowY<'_>, ox: &mut [i32], oy: &mut [i32]) {
+    map_row_body(ctx, zs, rx, ry, ox, oy);
+}
+
+#[inline(always)]
+fn map_row_body(ctx: &MapCtx, zs: &[u16], rx: &[f32], ry: RowY<'_>, ox: &mut [i32], oy: &mut [i32]) {
+    let n = zs.len();
+    let (rx, ox, oy) = (&rx[..n], &mut ox[..n], &mut oy[..n]);
+    match (ry, ctx.distort) {
+        (RowY::One(ry), false) => {
+            for i in 0..n {
+                (ox[i], oy[i]) = ctx.map_fast::<false>(zs[i], rx[i], ry);
+            }
+        }
+        (RowY::One(ry), true) => {
+            for i in 0..n {
+                (ox[i], oy[i]) = ctx.map_fast::<true>(zs[i], rx[i], ry);
+            }
+        }
+        (RowY::Each(ry), false) => {
+            let ry = &ry[..n];
+            for i in 0..n {
+                (ox[i], oy[i]) = ctx.map_fast::<false>(zs[i], rx[i], ry[i]);
+            }
+        }
+        (RowY::Each(ry), true) => {
+            let ry = &ry[..n];
+            for i in 0..n {
+                (ox[i], oy[i]) = ctx.map_fast::<true>(zs[i], rx[i], ry[i]);
+            }
+        }
+    }
+}
+
+/// `out[i] = min(out[i], m + 1)` where 0 in `out` is "unset" and `m = u16::MAX` leaves it as it
+/// is: `(out - 1)` wraps 0 to 65535, above any `z - 1`.
+#[inline(always)]
+fn min_into(px: &mut u16, m: u16) {
+    *px = px.wrapping_sub(1).min(m).wrapping_add(1);
+}
+
+/// One depth row's rectangles `[x0, x1] x [y0, y1]` into `out`, keeping the minimum depth.
+///
+/// A colour pixel of the D435 is about 1.4 depth pixels wide, so a rectangle spans 2 or 3
+/// pixels each way. One of at most 3x3 pixels whose 4x3 block lies inside the image (nearly all
+/// of them) is written as three 4-lane minimums, one per row, with `u16::MAX` (which leaves a
+/// pixel as it is) in the lanes and rows outside the rectangle or for a depth of 0: no loop and
+/// no branch on the data. The others take the clipped loops of the reference.
+#[allow(clippy::too_many_arguments)]
+fn scatter_row_min(
+    out: &mut [u16],
+    cw: usize,
+    ch: usize,
+    zs: &[u16],
+    x0s: &[i32],
+    y0s: &[i32],
+    x1s: &[i32],
+    y1s: &[i32],
+    avx2: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: `avx2` is true only where `is_x86_feature_detected!("avx2")` said so.
+        unsafe { scatter_row_min_avx2(out, cw, ch, zs, x0s, y0s, x1s, y1s) };
+        return;
+    }
+    let _ = avx2;
+    scatter_row_min_body(out, cw, ch, zs, x0s, y0s, x1s, y1s);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn scatter_row_min_avx2(
+    out: &mut [u16],
+    cw: usize,
+    ch: usize,
+    zs: &[u16],
+    x0s: &[i32],
+    y0s: &[i32],
+    x1s: &[i32],
+    y1s: &[i32],
+) {
+    scatter_row_min_body(out, cw, ch, zs, x0s, y0s, x1s, y1s);
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn scatter_row_min_body(
+    out: &mut [u16],
+    cw: usize,
+    ch: usize,
+    zs: &[u16],
+    x0s: &[i32],
+    y0s: &[i32],
+    x1s: &[i32],
+    y1s: &[i32],
+) {
+    let n = zs.len();
+    let (x0s, y0s, x1s, y1s) = (&x0s[..n], &y0s[..n], &x1s[..n], &y1s[..n]);
+    // Largest top-left corner of a 4x3 block inside the image (none if the image is smaller).
+    let (bx, by) = (cw as i64 - 4, ch as i64 - 3);
+    // Every third pixel in turn: neighbouring pixels' blocks overlap, and a load of a block
+    // that a store still in flight partly covers waits for it; blocks three pixels apart
+    // (about 4.2 colour pixels) do not overlap. The minimum does not depend on the order.
+    let mut next = 0;
+    for _ in 0..n {
+        let i = next;
+        next = if i + 3 < n { i + 3 } else { (i % 3) + 1 };
+        let z = zs[i];
+        let (x0, y0, x1, y1) = (x0s[i], y0s[i], x1s[i], y1s[i]);
+        let (dx, dy) = (x1.wrapping_sub(x0) as u32, y1.wrapping_sub(y0) as u32);
+        if (0..=bx).contains(&i64::from(x0)) && (0..=by).contains(&i64::from(y0)) && dx <= 2 && dy <= 2 {
+            let zm = if z == 0 { u16::MAX } else { z - 1 };
+            let lanes: [u16; 4] = std::array::from_fn(|k| if k as u32 <= dx { zm } else { u16::MAX });
+            let base = y0 as usize * cw + x0 as usize;
+            for r in 0..3u32 {
+                let row: &mut [u16; 4] =
+                    (&mut out[base + r as usize * cw..base + r as usize * cw + 4]).try_into().unwrap();
+                let keep = r <= dy;
+                for k in 0..4 {
+                    min_into(&mut row[k], if keep { lanes[k] } else { u16::MAX });
+                }
+            }
+            continue;
+        }
+        if z == 0 {
+            continue;
+        }
+        let (xa, ya) = (x0.max(0), y0.max(0));
+        let (xb, yb) = (x1.min(cw as i32 - 1), y1.min(ch as i32 - 1));
+        if xb < xa || yb < ya {
+            continue;
+        }
+        for yy in ya as usize..=yb as usize {
+            for px in &mut out[yy * cw + xa as usize..=yy * cw + xb as usize] {
+                min_into(px, z - 1);
+            }
+        }
+    }
+}
+
 /// One pixel corner for every depth pixel: its normalised ray (library mode) and target pixel.
 ///
 /// `pre_compute_x_y_map`: the ray of corner `(x + offset, y + offset)` is
@@ -487,11 +717,96 @@ impl MapCtx {
         let v = y * to.fy + to.ppy;
         (cvtt(u + 0.5), cvtt(v + 0.5))
     }
+
+    /// [`Self::map`] with the distortion decided at compile time and a truncation the
+    /// compiler vectorises ([`cvtt_vec`]); the same arithmetic in the same order.
+    #[inline(always)]
+    fn map_fast<const DISTORT: bool>(&self, z: u16, rx: f32, ry: f32) -> (i32, i32) {
+        let (r, t, to) = (&self.r, &self.t, &self.to);
+        let d = f32::from(z) * self.scale;
+        let px = d * rx;
+        let py = d * ry;
+        let x = r[0] * px + (r[3] * py + (r[6] * d + t[0]));
+        let y = r[1] * px + (r[4] * py + (r[7] * d + t[1]));
+        let zc = r[2] * px + (r[5] * py + (r[8] * d + t[2]));
+        let (mut x, mut y) = (x / zc, y / zc);
+        if DISTORT {
+            (x, y) = sse_distort_modified(&to.coeffs, x, y);
+        }
+        let u = x * to.fx + to.ppx;
+        let v = y * to.fy + to.ppy;
+        (cvtt_vec(u + 0.5), cvtt_vec(v + 0.5))
+    }
+}
+
+/// [`cvtt`] written as a select around an unchecked conversion, which vectorises to
+/// `cvttps2dq` and a blend (the saturating `as` does not).
+#[inline(always)]
+fn cvtt_vec(f: f32) -> i32 {
+    let in_range = (f >= -2_147_483_648.0) & (f < 2_147_483_648.0);
+    // SAFETY: the clamp puts every input, NaN included (`max` ignores NaN), inside i32's range,
+    // where the unchecked conversion is defined; in range it leaves `f` as it is, so the
+    // result is the exact truncation there (and is replaced by i32::MIN elsewhere).
+    let t = unsafe { f.max(-2_147_483_648.0).min(2_147_483_520.0).to_int_unchecked::<i32>() };
+    if in_range { t } else { i32::MIN }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    fn model(k: u8) -> DistortionModel {
+        match k % 4 {
+            0 => DistortionModel::None,
+            1 => DistortionModel::BrownConrady,
+            2 => DistortionModel::ModifiedBrownConrady,
+            _ => DistortionModel::InverseBrownConrady,
+        }
+    }
+
+    /// Two streams of random sizes, focal lengths, models and a random rigid transform, and a
+    /// depth frame with holes, near points (large parallax, large rectangles) and far ones.
+    #[allow(clippy::type_complexity)]
+    fn streams() -> impl Strategy<Value = (Intrinsics, Intrinsics, Extrinsics, f32, Vec<u16>)> {
+        let size = (2u32..20, 2u32..14, 1u32..26, 1u32..18);
+        let optics = (3.0f32..30.0, 3.0f32..40.0, any::<u8>(), any::<u8>(), -0.2f32..0.2, -0.1f32..0.1);
+        let pose = (-0.2f32..0.2, -0.2f32..0.2, -0.05f32..0.05, -0.05f32..0.05, -0.01f32..0.01);
+        (size, optics, pose, prop_oneof![Just(0.0001f32), Just(0.001f32)]).prop_flat_map(
+            |((dw, dh, cw, ch), (dfx, cfx, dm, cm, k1, p1), (ay, ax, tx, ty, tz), units)| {
+                let mut d = Intrinsics::pinhole(dw, dh, dfx, dfx * 1.01, dw as f32 / 2.0, dh as f32 / 2.1);
+                d.model = model(dm);
+                d.coeffs = [k1, -k1 / 3.0, p1, -p1, k1 / 5.0];
+                let mut c = Intrinsics::pinhole(cw, ch, cfx, cfx * 0.99, cw as f32 / 1.9, ch as f32 / 2.0);
+                c.model = model(cm);
+                c.coeffs = [-k1, k1 / 2.0, -p1, p1 / 2.0, 0.0];
+                let (sy, cy, sx, cx) = (ay.sin(), ay.cos(), ax.sin(), ax.cos());
+                // R = Ry * Rx, column-major for rs2.
+                let r = [cy, 0.0, -sy, sy * sx, cx, cy * sx, sy * cx, -sx, cy * cx];
+                let e = Extrinsics::from_rs2_column_major(r, [tx, ty, tz]);
+                let px = prop_oneof![3 => Just(0u16), 6 => 1500u16..2500, 1 => 1u16..40, 2 => any::<u16>()];
+                let n = (dw * dh) as usize;
+                (Just(d), Just(c), Just(e), Just(units), proptest::collection::vec(px, n))
+            },
+        )
+    }
+
+    proptest! {
+        #[test]
+        fn fast_depth_to_color_equals_reference((d, c, e, units, depth) in streams()) {
+            let mut a = Aligner::new(&d, &c, &e, units, AlignMode::Library).unwrap();
+            let mut b = a.clone();
+            let n = (c.width * c.height) as usize;
+            let (mut fast, mut plain) = (vec![7u16; n], vec![9u16; n]);
+            a.depth_to_color(&depth, &mut fast).unwrap();
+            b.depth_to_color_reference(&depth, &mut plain).unwrap();
+            prop_assert_eq!(&fast, &plain);
+            // The portable loop (no AVX2) gives the same too.
+            a.avx2 = false;
+            a.depth_to_color(&depth, &mut fast).unwrap();
+            prop_assert_eq!(fast, plain);
+        }
+    }
 
     fn depth_i() -> Intrinsics {
         Intrinsics::pinhole(8, 6, 6.0, 6.0, 3.5, 2.5)
