@@ -30,7 +30,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{PreprocessError, Result, check_len};
+use super::{PreprocessError, Result, check_len, has_avx2};
 use crate::frame::{DistortionModel, Extrinsics, Intrinsics};
 
 /// Which librealsense behaviour to reproduce.
@@ -440,18 +440,6 @@ impl Aligner {
             out[i * bpp..(i + 1) * bpp].copy_from_slice(&color[src..src + bpp]);
         }
         Ok(())
-    }
-}
-
-/// Whether the AVX2 build of the map loop can run here.
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
     }
 }
 

@@ -73,10 +73,11 @@ pub fn rgb_to_hsv_pixel(r: u8, g: u8, b: u8) -> [u8; 3] {
 #[inline(always)]
 fn hsv_pixel_with(t: &([i32; 256], [i32; 256]), r: u8, g: u8, b: u8) -> [u8; 3] {
     let (ri, gi, bi) = (i32::from(r), i32::from(g), i32::from(b));
-    let v = ri.max(gi).max(bi);
-    let diff = v - ri.min(gi).min(bi);
+    // The table indices as bytes, so the lookups need no bounds check.
+    let (v8, d8) = (r.max(g).max(b), r.max(g).max(b) - r.min(g).min(b));
+    let (v, diff) = (i32::from(v8), i32::from(d8));
     let half = 1 << (HSV_SHIFT - 1);
-    let s = (diff * t.0[v as usize] + half) >> HSV_SHIFT;
+    let s = (diff * t.0[usize::from(v8)] + half) >> HSV_SHIFT;
     let h = if v == ri {
         gi - bi
     } else if v == gi {
@@ -84,7 +85,7 @@ fn hsv_pixel_with(t: &([i32; 256], [i32; 256]), r: u8, g: u8, b: u8) -> [u8; 3] 
     } else {
         ri - gi + 4 * diff
     };
-    let mut h = (h * t.1[diff as usize] + half) >> HSV_SHIFT;
+    let mut h = (h * t.1[usize::from(d8)] + half) >> HSV_SHIFT;
     if h < 0 {
         h += 180;
     }
@@ -128,10 +129,30 @@ pub fn rgb_to_hsv(rgb: &[u8], hsv: &mut [u8]) -> Result<()> {
         });
     }
     let t = hsv_tables();
-    for (s, d) in rgb.chunks_exact(3).zip(hsv.chunks_exact_mut(3)) {
-        d.copy_from_slice(&hsv_pixel_with(t, s[0], s[1], s[2]));
+    #[cfg(target_arch = "x86_64")]
+    if super::has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        unsafe { hsv_avx2(t, rgb, hsv) };
+        return Ok(());
     }
+    hsv_body(t, rgb, hsv);
     Ok(())
+}
+
+#[inline(always)]
+fn hsv_body(t: &([i32; 256], [i32; 256]), rgb: &[u8], hsv: &mut [u8]) {
+    let (src, _) = rgb.as_chunks::<3>();
+    let (dst, _) = hsv.as_chunks_mut::<3>();
+    for (s, d) in src.iter().zip(dst.iter_mut()) {
+        *d = hsv_pixel_with(t, s[0], s[1], s[2]);
+    }
+}
+
+/// The same loop built for AVX2 (identical integer arithmetic).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn hsv_avx2(t: &([i32; 256], [i32; 256]), rgb: &[u8], hsv: &mut [u8]) {
+    hsv_body(t, rgb, hsv);
 }
 
 /// The plain version of [`rgb_to_hsv`].
@@ -190,6 +211,17 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn hsv_frame_equals_per_pixel(px in proptest::collection::vec(any::<u8>(), 0..300)) {
+            let n = px.len() / 3 * 3;
+            let mut a = vec![0u8; n];
+            rgb_to_hsv(&px[..n], &mut a).unwrap();
+            let b: Vec<u8> = px[..n].chunks_exact(3).flat_map(|c| rgb_to_hsv_pixel(c[0], c[1], c[2])).collect();
+            prop_assert_eq!(&a, &b);
+            hsv_body(hsv_tables(), &px[..n], &mut a);
+            prop_assert_eq!(a, b);
+        }
+
         #[test]
         fn hsv_fast_within_one_of_reference(px in proptest::collection::vec(any::<u8>(), 0..300)) {
             let n = px.len() / 3 * 3;

@@ -94,3 +94,17 @@ pub(crate) fn check_range(what: &'static str, value: f64, min: f64, max: f64) ->
 pub fn depth_units_m_from_um(um: f32) -> f32 {
     (f64::from(um) * 1e-6) as f32
 }
+
+/// Whether this CPU runs the AVX2 builds of the fast paths (`#[target_feature(enable = "avx2")]`
+/// copies of the same loops: wider vectors, identical arithmetic; no FMA is enabled, so every
+/// result is the same as the portable build's).
+pub(crate) fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}

@@ -89,8 +89,12 @@ pub struct PlaneFitter {
     /// Grid step of the pixels used for the fit (4: about 25 000 points at 848x480).
     pub step: usize,
     seed: u64,
-    /// Per-pixel normalised rays (x, y at z = 1), so heights need no division per pixel.
+    /// Per-pixel normalised rays (x, y at z = 1), so heights need no division per pixel; empty
+    /// when the rays are separable (no distortion: x depends on the column alone, y on the row
+    /// alone, checked value by value when built), and then `col_x` and `row_y` hold them.
     rays: Vec<[f32; 2]>,
+    col_x: Vec<f32>,
+    row_y: Vec<f32>,
     points: Vec<[f64; 3]>,
     inliers: Vec<bool>,
 }
@@ -122,6 +126,15 @@ impl PlaneFitter {
                 rays.push([p[0], p[1]]);
             }
         }
+        let w = i.width as usize;
+        let col_x: Vec<f32> = rays[..w].iter().map(|r| r[0]).collect();
+        let row_y: Vec<f32> = rays.iter().step_by(w).map(|r| r[1]).collect();
+        let separable = rays.iter().enumerate().all(|(k, r)| {
+            r[0].to_bits() == col_x[k % w].to_bits() && r[1].to_bits() == row_y[k / w].to_bits()
+        });
+        if separable {
+            rays = Vec::new();
+        }
         Ok(PlaneFitter {
             intrinsics: *i,
             units_mm: f64::from(depth_units_m) * 1000.0,
@@ -130,14 +143,26 @@ impl PlaneFitter {
             step: 4,
             seed,
             rays,
+            col_x,
+            row_y,
             points: Vec::new(),
             inliers: Vec::new(),
         })
     }
 
-    fn point(&self, i: usize, z: u16) -> [f64; 3] {
+    /// The normalised ray of pixel `(x, y)`.
+    #[inline(always)]
+    fn ray(&self, x: usize, y: usize) -> [f32; 2] {
+        if self.rays.is_empty() {
+            [self.col_x[x], self.row_y[y]]
+        } else {
+            self.rays[y * self.col_x.len() + x]
+        }
+    }
+
+    fn point(&self, x: usize, y: usize, z: u16) -> [f64; 3] {
         let zm = f64::from(z) * self.units_mm;
-        let r = self.rays[i];
+        let r = self.ray(x, y);
         [f64::from(r[0]) * zm, f64::from(r[1]) * zm, zm]
     }
 
@@ -152,7 +177,7 @@ impl PlaneFitter {
             for x in (0..w).step_by(step) {
                 let i = y * w + x;
                 if depth[i] != 0 {
-                    points.push(self.point(i, depth[i]));
+                    points.push(self.point(x, y, depth[i]));
                 }
             }
         }
@@ -200,14 +225,74 @@ impl PlaneFitter {
         let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
         check_len("plane depth input", depth.len(), w, h, 1)?;
         check_len("plane height output", out.len(), w, h, 1)?;
+        let k = HeightKernel {
+            n: plane.normal.map(|v| v as f32),
+            d: plane.d as f32,
+            units: self.units_mm as f32,
+        };
+        #[cfg(target_arch = "x86_64")]
+        if crate::preprocess::has_avx2() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { heights_avx2(self, &k, depth, out) };
+            return Ok(());
+        }
+        heights_body(self, &k, depth, out);
+        Ok(())
+    }
+
+    /// The plain version of [`Self::heights`]: every pixel's ray deprojected afresh.
+    pub fn heights_reference(&self, plane: &Plane, depth: &[u16], out: &mut [f32]) -> Result<()> {
+        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
+        check_len("plane depth input", depth.len(), w, h, 1)?;
+        check_len("plane height output", out.len(), w, h, 1)?;
         let [n0, n1, n2] = plane.normal.map(|v| v as f32);
         let d = plane.d as f32;
         let units = self.units_mm as f32;
-        for ((o, &z), r) in out.iter_mut().zip(depth).zip(&self.rays) {
+        for (i, (o, &z)) in out.iter_mut().zip(depth).enumerate() {
+            let r = deproject_pixel_to_point(&self.intrinsics, [(i % w) as f32, (i / w) as f32], 1.0);
             *o = if z == 0 { f32::NAN } else { f32::from(z) * units * (n0 * r[0] + n1 * r[1] + n2) + d };
         }
         Ok(())
     }
+}
+
+/// The plane in `f32`, as the heights pass uses it.
+struct HeightKernel {
+    n: [f32; 3],
+    d: f32,
+    units: f32,
+}
+
+impl HeightKernel {
+    #[inline(always)]
+    fn height(&self, z: u16, r0: f32, r1: f32) -> f32 {
+        let [n0, n1, n2] = self.n;
+        let hgt = f32::from(z) * self.units * (n0 * r0 + n1 * r1 + n2) + self.d;
+        if z == 0 { f32::NAN } else { hgt }
+    }
+}
+
+/// The heights pass, one row at a time (separable rays) or pixel by pixel; vectorised.
+#[inline(always)]
+fn heights_body(f: &PlaneFitter, k: &HeightKernel, depth: &[u16], out: &mut [f32]) {
+    let w = f.intrinsics.width as usize;
+    if f.rays.is_empty() {
+        for ((o, zs), &r1) in out.chunks_exact_mut(w).zip(depth.chunks_exact(w)).zip(&f.row_y) {
+            for ((o, &z), &r0) in o.iter_mut().zip(zs).zip(&f.col_x) {
+                *o = k.height(z, r0, r1);
+            }
+        }
+    } else {
+        for ((o, &z), r) in out.iter_mut().zip(depth).zip(&f.rays) {
+            *o = k.height(z, r[0], r[1]);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn heights_avx2(f: &PlaneFitter, k: &HeightKernel, depth: &[u16], out: &mut [f32]) {
+    heights_body(f, k, depth, out);
 }
 
 /// Least squares `Z = a X + b Y + c` over the flagged points; `None` if singular.
@@ -299,6 +384,32 @@ mod tests {
         }
         // Deterministic: the same seed gives the same plane.
         assert_eq!(f.fit(&d).unwrap(), p);
+    }
+
+    proptest::proptest! {
+        /// The fast heights (separable or cached rays, AVX2 or not) equal the plain ones.
+        #[test]
+        fn fast_heights_equal_reference(w in 1u32..30, h in 1u32..20, fx in 2.0f32..500.0, k1 in -0.3f32..0.3,
+                                        model in 0u8..3, n0 in -0.3f64..0.3, n1 in -0.3f64..0.3, d in 100.0f64..300.0,
+                                        depth in proptest::collection::vec(proptest::prop_oneof![
+                                            1 => proptest::strategy::Just(0u16), 4 => 1000u16..3000], 600)) {
+            let mut i = Intrinsics::pinhole(w, h, fx, fx * 1.02, w as f32 / 2.2, h as f32 / 1.9);
+            i.model = [crate::frame::DistortionModel::None, crate::frame::DistortionModel::BrownConrady,
+                       crate::frame::DistortionModel::InverseBrownConrady][usize::from(model)];
+            i.coeffs = [k1, k1 / 4.0, 0.001, -0.002, k1 / 8.0];
+            let f = PlaneFitter::new(&i, 0.0001, 1.5, 3).unwrap();
+            let plane = Plane::from_normal([n0, n1, -1.0], [0.0, 0.0, d]).unwrap();
+            let n = (w * h) as usize;
+            let depth = &depth[..n];
+            let (mut a, mut b) = (vec![1.0f32; n], vec![2.0f32; n]);
+            f.heights(&plane, depth, &mut a).unwrap();
+            f.heights_reference(&plane, depth, &mut b).unwrap();
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+            proptest::prop_assert_eq!(bits(&a), bits(&b));
+            let k = HeightKernel { n: plane.normal.map(|v| v as f32), d: plane.d as f32, units: f.units_mm as f32 };
+            heights_body(&f, &k, depth, &mut a);
+            proptest::prop_assert_eq!(bits(&a), bits(&b));
+        }
     }
 
     #[test]

@@ -298,6 +298,15 @@ fn main() {
         })),
     );
 
+    b.row(
+        "spatial disparity, whole-frame transposes",
+        || {
+            disp.copy_from_slice(&disp0);
+            sp.process_disparity_transposed(black_box(&mut disp), W, H).unwrap();
+        },
+        None,
+    );
+
     let mut tf = TemporalFilter::<f32>::new(TemporalParams::AUTHOR).unwrap();
     b.row(
         "temporal disparity (0.7, 10, 2) (plain only)",

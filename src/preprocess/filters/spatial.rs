@@ -136,6 +136,7 @@ impl ColumnState {
         self.valid.resize(width, false);
     }
 
+    #[inline(always)]
     fn seed(&mut self, row: &[f32]) {
         self.state.copy_from_slice(row);
         self.prev.copy_from_slice(row);
@@ -144,7 +145,7 @@ impl ColumnState {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn step_row(&mut self, row: &mut [f32], k: &FastKernel) {
         let it =
             row.iter_mut().zip(self.state.iter_mut()).zip(self.prev.iter_mut()).zip(self.valid.iter_mut());
@@ -152,6 +153,90 @@ impl ColumnState {
             *px = k.step(*px, st, pv, vl);
         }
     }
+}
+
+/// Rows per strip of the fast horizontal pass: 16 lanes are two AVX2 vectors per step, two
+/// independent recursions to hide the multiply-add latency; the tile (16 x width floats, 54 KB
+/// at 848) stays in the L1/L2 cache.
+const STRIP: usize = 16;
+
+/// Per-lane state of the horizontal pass over a strip's tile.
+#[derive(Clone, Copy)]
+struct Lanes {
+    state: [f32; STRIP],
+    prev: [f32; STRIP],
+    valid: [bool; STRIP],
+}
+
+impl Lanes {
+    #[inline(always)]
+    fn seed(col: &[f32; STRIP]) -> Self {
+        Lanes { state: *col, prev: *col, valid: col.map(fp_valid) }
+    }
+
+    #[inline(always)]
+    fn step(&mut self, col: &mut [f32; STRIP], k: &FastKernel) {
+        for j in 0..STRIP {
+            col[j] = k.step(col[j], &mut self.state[j], &mut self.prev[j], &mut self.valid[j]);
+        }
+    }
+}
+
+/// Both passes of every iteration, strips for the horizontal one (see `process_disparity`).
+#[inline(always)]
+fn disparity_passes(f: &mut SpatialFilter, data: &mut [f32], width: usize, height: usize, k: &FastKernel) {
+    for _ in 0..f.params.magnitude {
+        let tile = &mut f.transposed[..STRIP * width];
+        for r0 in (0..height).step_by(STRIP) {
+            let n = STRIP.min(height - r0);
+            let strip = &mut data[r0 * width..(r0 + n) * width];
+            // Lanes past the frame's last row (n < STRIP) hold zeros and are not written back.
+            if n < STRIP {
+                tile.fill(0.0);
+            }
+            for (j, row) in strip.chunks_exact(width).enumerate() {
+                for (u, &v) in row.iter().enumerate() {
+                    tile[u * STRIP + j] = v;
+                }
+            }
+            let (cols, _) = tile.as_chunks_mut::<STRIP>();
+            let mut lanes = Lanes::seed(&cols[0]);
+            for col in cols[1..].iter_mut() {
+                lanes.step(col, k);
+            }
+            let mut lanes = Lanes::seed(&cols[width - 1]);
+            for col in cols[..width - 1].iter_mut().rev() {
+                lanes.step(col, k);
+            }
+            for (j, row) in strip.chunks_exact_mut(width).enumerate() {
+                for (u, v) in row.iter_mut().enumerate() {
+                    *v = tile[u * STRIP + j];
+                }
+            }
+        }
+        // Top to bottom, all columns at once.
+        f.cols.seed(&data[..width]);
+        for v in 1..height {
+            f.cols.step_row(&mut data[v * width..(v + 1) * width], k);
+        }
+        // Bottom to top.
+        f.cols.seed(&data[(height - 1) * width..]);
+        for v in (0..height - 1).rev() {
+            f.cols.step_row(&mut data[v * width..(v + 1) * width], k);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn disparity_passes_avx2(
+    f: &mut SpatialFilter,
+    data: &mut [f32],
+    width: usize,
+    height: usize,
+    k: &FastKernel,
+) {
+    disparity_passes(f, data, width, height, k);
 }
 
 /// Transposes `src` (`width x height`, row-major) into `dst` (`height x width`), in 16x16 blocks.
@@ -263,9 +348,34 @@ impl SpatialFilter {
         Ok(())
     }
 
-    /// Filters a DISPARITY32 frame in place (fast path: branch-free step over whole rows, the
-    /// horizontal pass on the transposed frame).
+    /// Filters a DISPARITY32 frame in place (fast path: branch-free step over whole rows; the
+    /// horizontal pass on strips of [`STRIP`] rows transposed into a small tile, so that the
+    /// rows of a strip are the lanes of one vector loop; AVX2 where the CPU has it).
     pub fn process_disparity(&mut self, data: &mut [f32], width: usize, height: usize) -> Result<()> {
+        check_frame("spatial disparity frame", data.len(), width, height)?;
+        let k = FastKernel::new(self.params.alpha, f32::from(self.params.delta));
+        self.transposed.resize(STRIP * width, 0.0);
+        self.cols.resize(width);
+        #[cfg(target_arch = "x86_64")]
+        if crate::preprocess::has_avx2() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { disparity_passes_avx2(self, data, width, height, &k) };
+            fp_holes_fill(data, width, self.params.holes_radius());
+            return Ok(());
+        }
+        disparity_passes(self, data, width, height, &k);
+        fp_holes_fill(data, width, self.params.holes_radius());
+        Ok(())
+    }
+
+    /// [`Self::process_disparity`] with the whole-frame transposes of the first fast path (kept
+    /// for the benchmark and the property test; the same results).
+    pub fn process_disparity_transposed(
+        &mut self,
+        data: &mut [f32],
+        width: usize,
+        height: usize,
+    ) -> Result<()> {
         check_frame("spatial disparity frame", data.len(), width, height)?;
         let k = FastKernel::new(self.params.alpha, f32::from(self.params.delta));
         self.transposed.resize(data.len(), 0.0);
@@ -600,7 +710,7 @@ mod tests {
     }
 
     fn frame() -> impl Strategy<Value = (usize, usize, Vec<f32>)> {
-        (2usize..21, 2usize..12).prop_flat_map(|(w, h)| {
+        (2usize..21, 2usize..40).prop_flat_map(|(w, h)| {
             let px = prop_oneof![
                 6 => 3000.0f32..3100.0,
                 2 => Just(0.0f32),
@@ -640,12 +750,22 @@ mod tests {
             let p = SpatialParams { alpha, delta, magnitude, holes_fill: holes };
             let mut f = SpatialFilter::new(p).unwrap();
             let mut a = data.clone();
-            let mut b = data;
+            let mut b = data.clone();
+            let mut c = data.clone();
             f.process_disparity(&mut a, w, h).unwrap();
             f.process_disparity_reference(&mut b, w, h).unwrap();
-            let ab: Vec<u32> = a.iter().map(|x| x.to_bits()).collect();
-            let bb: Vec<u32> = b.iter().map(|x| x.to_bits()).collect();
-            prop_assert_eq!(ab, bb);
+            f.process_disparity_transposed(&mut c, w, h).unwrap();
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+            prop_assert_eq!(bits(&a), bits(&b));
+            prop_assert_eq!(bits(&c), bits(&b));
+            // The portable build of the strips (no AVX2) too.
+            let mut d = data;
+            f.cols.resize(w);
+            f.transposed.resize(STRIP * w, 0.0);
+            let k = FastKernel::new(alpha, f32::from(delta));
+            disparity_passes(&mut f, &mut d, w, h, &k);
+            fp_holes_fill(&mut d, w, p.holes_radius());
+            prop_assert_eq!(bits(&d), bits(&b));
         }
     }
 }
