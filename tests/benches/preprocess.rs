@@ -187,8 +187,8 @@ impl ReferenceChain {
         self.threshold.apply_reference(&mut self.z16);
         self.to_disparity.depth_to_disparity(&self.z16, &mut self.disparity).unwrap();
         self.spatial.process_disparity_reference(&mut self.disparity, W, H).unwrap();
-        self.temporal.process(&mut self.disparity, W, H).unwrap();
-        self.to_disparity.disparity_to_depth(&self.disparity, &mut self.z16).unwrap();
+        self.temporal.process_reference(&mut self.disparity, W, H).unwrap();
+        self.to_disparity.disparity_to_depth_reference(&self.disparity, &mut self.z16).unwrap();
         self.holes.process(&mut self.z16, W, H).unwrap();
         &self.z16
     }
@@ -267,9 +267,9 @@ fn main() {
     dt.depth_to_disparity(&depth, &mut disp).unwrap();
     let disp0 = disp.clone();
     b.row(
-        "disparity -> depth (plain only)",
+        "disparity -> depth",
         || dt.disparity_to_depth(black_box(&disp0), &mut buf).unwrap(),
-        None,
+        Some(("reference", &mut || dt.disparity_to_depth_reference(black_box(&disp0), &mut buf2).unwrap())),
     );
 
     let mut sp = SpatialFilter::new(SpatialParams::AUTHOR).unwrap();
@@ -308,13 +308,17 @@ fn main() {
     );
 
     let mut tf = TemporalFilter::<f32>::new(TemporalParams::AUTHOR).unwrap();
+    let mut tf_ref = tf.clone();
     b.row(
-        "temporal disparity (0.7, 10, 2) (plain only)",
+        "temporal disparity (0.7, 10, 2), incl. copy",
         || {
             disp.copy_from_slice(&disp0);
             tf.process(black_box(&mut disp), W, H).unwrap();
         },
-        None,
+        Some(("reference", &mut || {
+            disp2.copy_from_slice(&disp0);
+            tf_ref.process_reference(black_box(&mut disp2), W, H).unwrap();
+        })),
     );
 
     let hf = HoleFillingFilter::new(HoleFillMode::FillFromLeft);
@@ -412,13 +416,18 @@ fn main() {
     let pi = Intrinsics { model: DistortionModel::None, ..ci };
     let mut pf = PlaneFitter::new(&pi, units, 1.5, 7).unwrap();
     let mut heights = vec![0f32; W * H];
+    let mut heights2 = vec![0f32; W * H];
+    let mut pf_ref = pf.clone();
     let (plane_t, plane_rt) = b.row(
         "wall plane fit + heights",
         || {
             let p = pf.fit(black_box(&aligned)).unwrap();
             pf.heights(&p, &aligned, &mut heights).unwrap();
         },
-        None,
+        Some(("reference heights", &mut || {
+            let p = pf_ref.fit(black_box(&aligned)).unwrap();
+            pf_ref.heights_reference(&p, &aligned, &mut heights2).unwrap();
+        })),
     );
 
     if b.only.is_none() {

@@ -58,8 +58,23 @@ impl DisparityTransform {
         Ok(())
     }
 
-    /// DISPARITY32 -> Z16 depth, into `out` (same length).
+    /// DISPARITY32 -> Z16 depth, into `out` (same length). Fast path: the saturating cast as a
+    /// clamp and a truncation (the same value for every input), so the loop vectorises; AVX2
+    /// where the CPU has it.
     pub fn disparity_to_depth(&self, disparity: &[f32], out: &mut [u16]) -> Result<()> {
+        check_len("depth output", out.len(), disparity.len(), 1, 1)?;
+        #[cfg(target_arch = "x86_64")]
+        if crate::preprocess::has_avx2() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { to_depth_avx2(self.factor, disparity, out) };
+            return Ok(());
+        }
+        to_depth_body(self.factor, disparity, out);
+        Ok(())
+    }
+
+    /// The plain version of [`Self::disparity_to_depth`].
+    pub fn disparity_to_depth_reference(&self, disparity: &[f32], out: &mut [u16]) -> Result<()> {
         check_len("depth output", out.len(), disparity.len(), 1, 1)?;
         for (o, &d) in out.iter_mut().zip(disparity) {
             *o = if d.is_normal() { (self.factor / d + 0.5f32) as u16 } else { 0 };
@@ -68,9 +83,45 @@ impl DisparityTransform {
     }
 }
 
+#[inline(always)]
+fn to_depth_body(factor: f32, disparity: &[f32], out: &mut [u16]) {
+    for (o, &d) in out.iter_mut().zip(disparity) {
+        let f = factor / d + 0.5f32;
+        // `f as u16` saturates (NaN and negatives to 0, 65536 and above to 65535); clamping
+        // first (`max` ignores NaN) and truncating gives the same, and vectorises.
+        // SAFETY: after the clamp the value is in i32's range.
+        let z = unsafe { f.max(0.0).min(65535.0).to_int_unchecked::<i32>() } as u16;
+        *o = if d.is_normal() { z } else { 0 };
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn to_depth_avx2(factor: f32, disparity: &[f32], out: &mut [u16]) {
+    to_depth_body(factor, disparity, out);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn fast_to_depth_equals_reference(factor in 1.0f32..1e8, bits in proptest::collection::vec(any::<u32>(), 0..64),
+                                          near in proptest::collection::vec(1.0f32..70000.0, 0..64)) {
+            let t = DisparityTransform { factor };
+            // Every kind of float (NaN, infinities, subnormals, negatives) and values near the
+            // ends of the Z16 range.
+            let d: Vec<f32> = bits.iter().map(|&b| f32::from_bits(b)).chain(near.iter().map(|&z| factor / z)).collect();
+            let (mut a, mut b) = (vec![1u16; d.len()], vec![2u16; d.len()]);
+            t.disparity_to_depth(&d, &mut a).unwrap();
+            t.disparity_to_depth_reference(&d, &mut b).unwrap();
+            prop_assert_eq!(&a, &b);
+            to_depth_body(factor, &d, &mut a);
+            prop_assert_eq!(a, b);
+        }
+    }
 
     #[test]
     fn factors_match_the_manifest() {

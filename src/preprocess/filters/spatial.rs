@@ -326,9 +326,18 @@ impl SpatialFilter {
     pub fn process_z16(&mut self, data: &mut [u16], width: usize, height: usize) -> Result<()> {
         check_frame("spatial z16 frame", data.len(), width, height)?;
         let k = Z16Kernel::new(self.params.alpha, self.params.delta, self.params.holes_radius());
+        #[cfg(target_arch = "x86_64")]
+        if crate::preprocess::has_avx2() {
+            for _ in 0..self.params.magnitude {
+                z16_horizontal_fast(data, width, &k);
+                // SAFETY: the CPU has AVX2 (checked just above).
+                unsafe { z16_vertical_avx2(data, width, height, &k) };
+            }
+            return Ok(());
+        }
         for _ in 0..self.params.magnitude {
             z16_horizontal_fast(data, width, &k);
-            z16_vertical(data, width, height, k.alpha, k.delta);
+            z16_vertical_fast(data, width, height, &k);
         }
         Ok(())
     }
@@ -655,6 +664,41 @@ fn z16_horizontal_fast(data: &mut [u16], width: usize, k: &Z16Kernel) {
     }
 }
 
+/// `f as u16` (Rust's saturating cast: NaN and negatives to 0, 65536 and above to 65535, else
+/// truncation) for every `f`, in a form that vectorises: clamping to 0..=65535 first and
+/// truncating gives the same value in each of those cases.
+#[inline(always)]
+fn round_u16(f: f32) -> u16 {
+    // SAFETY: the clamp puts `f` (NaN included: `max` ignores it) in i32's range.
+    unsafe { f.max(0.0).min(65535.0).to_int_unchecked::<i32>() as u16 }
+}
+
+/// [`z16_vertical`] with its branches as selects, so each row pass vectorises.
+#[inline(always)]
+fn z16_vertical_fast(data: &mut [u16], width: usize, height: usize, k: &Z16Kernel) {
+    for v in 1..height {
+        let (above, rest) = data[(v - 1) * width..].split_at_mut(width);
+        for (im0, imw) in above.iter().zip(rest[..width].iter_mut()) {
+            let f = round_u16(f32::from(*imw) * k.alpha + f32::from(*im0) * k.oma + 0.5f32);
+            *imw = if im0.abs_diff(*imw) < k.delta { f } else { *imw };
+        }
+    }
+    for v in (0..height - 1).rev() {
+        let (cur, below) = data[v * width..].split_at_mut(width);
+        for (im0, imw) in cur.iter_mut().zip(below[..width].iter()) {
+            let f = round_u16(f32::from(*im0) * k.alpha + f32::from(*imw) * k.oma + 0.5f32);
+            let take = (*im0 >= 1) & (*imw >= 1) & (im0.abs_diff(*imw) < k.delta);
+            *im0 = if take { f } else { *im0 };
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn z16_vertical_avx2(data: &mut [u16], width: usize, height: usize, k: &Z16Kernel) {
+    z16_vertical_fast(data, width, height, k);
+}
+
 /// `recursive_filter_vertical<uint16_t>`: row-major already in librealsense.
 fn z16_vertical(data: &mut [u16], width: usize, height: usize, alpha: f32, delta: u16) {
     let oma = 1.0f32 - alpha;
@@ -738,10 +782,18 @@ mod tests {
             let p = SpatialParams { alpha, delta, magnitude, holes_fill: holes };
             let mut f = SpatialFilter::new(p).unwrap();
             let mut a = data.clone();
-            let mut b = data;
+            let mut b = data.clone();
+            let mut c = data;
             f.process_z16(&mut a, w, h).unwrap();
             f.process_z16_reference(&mut b, w, h).unwrap();
-            prop_assert_eq!(a, b);
+            prop_assert_eq!(&a, &b);
+            // The portable build of the fast path too.
+            let k = Z16Kernel::new(alpha, delta, p.holes_radius());
+            for _ in 0..magnitude {
+                z16_horizontal_fast(&mut c, w, &k);
+                z16_vertical_fast(&mut c, w, h, &k);
+            }
+            prop_assert_eq!(c, b);
         }
 
         #[test]
