@@ -92,7 +92,11 @@ fn hsv_pixel_with(t: &([i32; 256], [i32; 256]), r: u8, g: u8, b: u8) -> [u8; 3] 
     [h as u8, s as u8, v as u8]
 }
 
-/// The plain float version of [`rgb_to_hsv_pixel`] (degrees, then halved), for the property test.
+/// The plain float version of [`rgb_to_hsv_pixel`] (degrees, then halved), for the property test:
+/// OpenCV's documented conversion (`cvtColor` docs, "RGB <-> HSV": `V = max`, `S = (V - min) / V`,
+/// hue by sector, `H += 360` if negative, then `255 V`, `255 S`, `H / 2` for 8-bit images),
+/// rounded half up. `tests/preprocess_props.rs` checks the fast version against it on all 2^24
+/// colours.
 pub fn rgb_to_hsv_pixel_reference(r: u8, g: u8, b: u8) -> [u8; 3] {
     let (rf, gf, bf) = (f64::from(r), f64::from(g), f64::from(b));
     let v = rf.max(gf).max(bf);
