@@ -731,7 +731,8 @@ impl MapCtx {
 /// `cvttps2dq` and a blend (the saturating `as` does not).
 #[inline(always)]
 fn cvtt_vec(f: f32) -> i32 {
-    let in_range = (f >= -2_147_483_648.0) & (f < 2_147_483_648.0);
+    let in_range = (-2_147_483_648.0..2_147_483_648.0).contains(&f);
+    #[allow(clippy::manual_clamp)] // `clamp` keeps NaN, which the conversion must not see
     // SAFETY: the clamp puts every input, NaN included (`max` ignores NaN), inside i32's range,
     // where the unchecked conversion is defined; in range it leaves `f` as it is, so the
     // result is the exact truncation there (and is replaced by i32::MIN elsewhere).

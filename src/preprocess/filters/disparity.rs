@@ -87,6 +87,7 @@ impl DisparityTransform {
 fn to_depth_body(factor: f32, disparity: &[f32], out: &mut [u16]) {
     for (o, &d) in out.iter_mut().zip(disparity) {
         let f = factor / d + 0.5f32;
+        #[allow(clippy::manual_clamp)] // `clamp` keeps NaN, which the conversion must not see
         // `f as u16` saturates (NaN and negatives to 0, 65536 and above to 65535); clamping
         // first (`max` ignores NaN) and truncating gives the same, and vectorises.
         // SAFETY: after the clamp the value is in i32's range.

@@ -175,6 +175,7 @@ impl Lanes {
     }
 
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // four arrays in step, by lane
     fn step(&mut self, col: &mut [f32; STRIP], k: &FastKernel) {
         for j in 0..STRIP {
             col[j] = k.step(col[j], &mut self.state[j], &mut self.prev[j], &mut self.valid[j]);
@@ -668,6 +669,7 @@ fn z16_horizontal_fast(data: &mut [u16], width: usize, k: &Z16Kernel) {
 /// truncation) for every `f`, in a form that vectorises: clamping to 0..=65535 first and
 /// truncating gives the same value in each of those cases.
 #[inline(always)]
+#[allow(clippy::manual_clamp)] // `clamp` keeps NaN, which the conversion must not see
 fn round_u16(f: f32) -> u16 {
     // SAFETY: the clamp puts `f` (NaN included: `max` ignores it) in i32's range.
     unsafe { f.max(0.0).min(65535.0).to_int_unchecked::<i32>() as u16 }
