@@ -187,7 +187,7 @@ impl ReferenceChain {
         self.threshold.apply_reference(&mut self.z16);
         self.to_disparity.depth_to_disparity(&self.z16, &mut self.disparity).unwrap();
         self.spatial.process_disparity_reference(&mut self.disparity, W, H).unwrap();
-        self.temporal.process_reference(&mut self.disparity, W, H).unwrap();
+        self.temporal.process(&mut self.disparity, W, H).unwrap();
         self.to_disparity.disparity_to_depth_reference(&self.disparity, &mut self.z16).unwrap();
         self.holes.process(&mut self.z16, W, H).unwrap();
         &self.z16
@@ -308,17 +308,13 @@ fn main() {
     );
 
     let mut tf = TemporalFilter::<f32>::new(TemporalParams::AUTHOR).unwrap();
-    let mut tf_ref = tf.clone();
     b.row(
-        "temporal disparity (0.7, 10, 2), incl. copy",
+        "temporal disparity (0.7, 10, 2), incl. copy (plain only)",
         || {
             disp.copy_from_slice(&disp0);
             tf.process(black_box(&mut disp), W, H).unwrap();
         },
-        Some(("reference", &mut || {
-            disp2.copy_from_slice(&disp0);
-            tf_ref.process_reference(black_box(&mut disp2), W, H).unwrap();
-        })),
+        None,
     );
 
     let hf = HoleFillingFilter::new(HoleFillMode::FillFromLeft);

@@ -118,29 +118,14 @@ impl<T: DepthSample> TemporalFilter<T> {
     /// Filters one frame in place, updating the history. A frame of a new size starts afresh
     /// (librealsense's `update_configuration` on a new profile).
     pub fn process(&mut self, frame: &mut [T], width: usize, height: usize) -> Result<()> {
-        self.prepare(frame.len(), width, height)?;
-        let k = TemporalKernel {
-            mask: 1u8 << self.phase,
-            alpha: self.params.alpha,
-            oma: 1.0f32 - self.params.alpha,
-            delta: self.params.delta,
-            table: &self.table,
-        };
-        #[cfg(target_arch = "x86_64")]
-        if crate::preprocess::has_avx2() {
-            // SAFETY: the CPU has AVX2 (checked just above).
-            unsafe { temporal_avx2(&k, frame, &mut self.last, &mut self.history) };
-            self.phase = (self.phase + 1) % 8;
-            return Ok(());
+        check_len("temporal frame", frame.len(), width, height, 1)?;
+        if self.size != (width, height) {
+            self.size = (width, height);
+            self.last.clear();
+            self.last.resize(frame.len(), T::default());
+            self.history.clear();
+            self.history.resize(frame.len(), 0);
         }
-        temporal_body(&k, frame, &mut self.last, &mut self.history);
-        self.phase = (self.phase + 1) % 8;
-        Ok(())
-    }
-
-    /// The plain version of [`Self::process`]: librealsense's branches, pixel by pixel.
-    pub fn process_reference(&mut self, frame: &mut [T], width: usize, height: usize) -> Result<()> {
-        self.prepare(frame.len(), width, height)?;
         let mask = 1u8 << self.phase;
         let alpha = self.params.alpha;
         let oma = 1.0f32 - alpha;
@@ -171,116 +156,11 @@ impl<T: DepthSample> TemporalFilter<T> {
         self.phase = (self.phase + 1) % 8;
         Ok(())
     }
-
-    /// Checks the frame and (re)sizes the history for it.
-    fn prepare(&mut self, len: usize, width: usize, height: usize) -> Result<()> {
-        check_len("temporal frame", len, width, height, 1)?;
-        if self.size != (width, height) {
-            self.size = (width, height);
-            self.last.clear();
-            self.last.resize(len, T::default());
-            self.history.clear();
-            self.history.resize(len, 0);
-        }
-        Ok(())
-    }
-}
-
-/// The per-pixel rule of [`TemporalFilter::process_reference`] as selects, without branches:
-/// with `cn` = current valid, `close` = previous valid and within `delta`, and `fill` =
-/// previous valid and the persistence rule met, a valid pixel becomes the blend when `close`
-/// (history bit set) else itself (history restarts); an invalid one takes the previous value
-/// when `fill` and clears its history bit; `last` follows the output of valid pixels only.
-struct TemporalKernel<'a> {
-    mask: u8,
-    alpha: f32,
-    oma: f32,
-    delta: u8,
-    table: &'a [u8; 256],
-}
-
-#[inline(always)]
-fn temporal_body<T: DepthSample>(
-    k: &TemporalKernel<'_>,
-    frame: &mut [T],
-    last: &mut [T],
-    history: &mut [u8],
-) {
-    let n = frame.len();
-    let (last, history) = (&mut last[..n], &mut history[..n]);
-    for i in 0..n {
-        let (cur, prev, hist) = (frame[i], last[i], history[i]);
-        let cn = cur.is_nonzero();
-        let pn = prev.is_nonzero();
-        let close = pn & cur.diff_below(prev, k.delta);
-        let blend = cur.temporal_blend(prev, k.alpha, k.oma);
-        let fill = pn & (k.table[usize::from(hist)] & k.mask != 0);
-        let valid_out = if close { blend } else { cur };
-        frame[i] = if cn {
-            valid_out
-        } else if fill {
-            prev
-        } else {
-            cur
-        };
-        last[i] = if cn { valid_out } else { prev };
-        history[i] = if cn { if close { hist | k.mask } else { k.mask } } else { hist & !k.mask };
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn temporal_avx2<T: DepthSample>(
-    k: &TemporalKernel<'_>,
-    frame: &mut [T],
-    last: &mut [T],
-    history: &mut [u8],
-) {
-    temporal_body(k, frame, last, history);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use proptest::prelude::*;
-
-    fn sequence<T: std::fmt::Debug + Clone>(
-        px: impl Strategy<Value = T> + Clone,
-    ) -> impl Strategy<Value = (usize, Vec<Vec<T>>)> {
-        (1usize..40, 1usize..12).prop_flat_map(move |(n, frames)| {
-            (Just(n), proptest::collection::vec(proptest::collection::vec(px.clone(), n), frames))
-        })
-    }
-
-    proptest! {
-        #[test]
-        fn fast_equals_reference_z16((n, frames) in sequence(prop_oneof![3 => Just(0u16), 6 => 1000u16..1030, 1 => any::<u16>()]),
-                                     alpha in 0.0f32..=1.0, delta in 1u8..=100, persistence in 0u8..=8) {
-            let p = TemporalParams { alpha, delta, persistence };
-            let (mut a, mut b) = (TemporalFilter::<u16>::new(p).unwrap(), TemporalFilter::<u16>::new(p).unwrap());
-            for f in frames {
-                let (mut x, mut y) = (f.clone(), f);
-                a.process(&mut x, n, 1).unwrap();
-                b.process_reference(&mut y, n, 1).unwrap();
-                prop_assert_eq!(x, y);
-            }
-        }
-
-        #[test]
-        fn fast_equals_reference_disparity((n, frames) in sequence(prop_oneof![3 => Just(0.0f32), 1 => Just(-0.0f32),
-                                               1 => Just(f32::NAN), 6 => 3000.0f32..3030.0, 1 => -10.0f32..10.0]),
-                                           alpha in 0.0f32..=1.0, delta in 1u8..=100, persistence in 0u8..=8) {
-            let p = TemporalParams { alpha, delta, persistence };
-            let (mut a, mut b) = (TemporalFilter::<f32>::new(p).unwrap(), TemporalFilter::<f32>::new(p).unwrap());
-            for f in frames {
-                let (mut x, mut y) = (f.clone(), f);
-                a.process(&mut x, n, 1).unwrap();
-                b.process_reference(&mut y, n, 1).unwrap();
-                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
-                prop_assert_eq!(bits(&x), bits(&y));
-            }
-        }
-    }
 
     #[test]
     fn table_matches_direct_rule() {
