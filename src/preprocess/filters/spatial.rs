@@ -26,8 +26,13 @@
 //!
 //! Fast path ([`SpatialFilter::process_disparity`]): the float state machine rewritten as one
 //! compare and select per sample (derivation at `FastKernel`), run over whole rows at a time
-//! with per-column state vectors (so it vectorises); the horizontal pass runs that way on the
-//! transposed frame. The Z16 fast path interleaves eight rows in its horizontal pass.
+//! with per-column state vectors (so it vectorises); the horizontal pass runs that way on strips
+//! of 16 rows copied transposed into a small tile (rows become the lanes; the tile stays in
+//! cache, where [`SpatialFilter::process_disparity_transposed`], kept for comparison, transposes
+//! the whole frame). The Z16 fast path interleaves eight rows in its horizontal pass and runs
+//! its vertical pass with selects instead of branches. Both are also built for AVX2
+//! (`#[target_feature]`, chosen at run time; no FMA, so the arithmetic is the same) and the
+//! property tests run both builds.
 //! [`SpatialFilter::process_disparity_reference`] is the plain state machine, line by line and
 //! column by column as librealsense runs it, and [`SpatialFilter::process_z16_reference`] the
 //! plain Z16 loops; property tests (with zeros, ones, negatives, NaN and signed zeros in the

@@ -53,10 +53,9 @@ impl ThresholdFilter {
         match self.kept {
             None => depth.fill(0),
             Some((lo, hi)) => {
+                // A select rather than a conditional store, so the loop vectorises.
                 for v in depth.iter_mut() {
-                    if *v < lo || *v > hi {
-                        *v = 0;
-                    }
+                    *v = if (*v < lo) | (*v > hi) { 0 } else { *v };
                 }
             }
         }
