@@ -36,6 +36,15 @@ pub struct RunArgs {
 const TICK: Duration = Duration::from_millis(50);
 
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    // First of all: a SIGHUP or SIGTERM that arrives while the models load (seconds) must not
+    // kill the daemon by the default action.
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(signal, stop.clone()).context("installing signal handlers")?;
+    }
+    let hangup = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, hangup.clone())
+        .context("installing signal handlers")?;
     let config = Config::load(&args.config)?;
     let (source, source_label) = open_source(&config.source, &config.camera)?;
     let desc = source.description().clone();
@@ -61,13 +70,6 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     }
     let server = Server::start(&config.output, width as u32, height as u32)
         .with_context(|| format!("starting the result server on {}", config.output.endpoint))?;
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(signal, stop.clone()).context("installing signal handlers")?;
-    }
-    let hangup = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGHUP, hangup.clone())
-        .context("installing signal handlers")?;
     // The sink needs the drop count, which lives in the pipeline's stats, created at start:
     // hand it a cell that is filled once the pipeline exists.
     let stats_cell: Arc<std::sync::OnceLock<Arc<PipelineStats>>> = Arc::new(std::sync::OnceLock::new());
