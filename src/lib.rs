@@ -15,3 +15,4 @@ pub mod postprocess;
 pub mod preprocess;
 pub mod source;
 pub mod synth;
+pub mod unet;

@@ -1,0 +1,331 @@
+//! The UNet, the paper's eighth pixel classifier, run with tract-onnx.
+//!
+//! The paper (Kajatin & Nalpantidis 2020, Table 1 row "UNet"; `../shared/paper-method.md`) trains
+//! a UNet on RGB frames with PyTorch. Here the network is trained by `src/unet/train/train_unet.py`
+//! (its README gives the command, seed and data) and shipped as `config/unet.onnx`; this module
+//! loads it with tract-onnx 0.23 (`../shared/rust-crates.md` section 2), fixes its input shape,
+//! optimises it once at start-up and runs it per frame:
+//!
+//! 1. The RGB8 frame is shrunk to the network's working size (212x120 for 848x480, a quarter on
+//!    each side) with [`resize_bilinear`], the resize the training script reproduces in numpy.
+//! 2. The network takes `1x3xHxW` float32 `RGB / 255` and returns `1x1xHxW` sigmoid brick
+//!    probabilities.
+//! 3. The probability is quantised to u8 (`round(p * 255)`, [`quantise`]) and enlarged back to the
+//!    frame with the same bilinear resize; that 0..255 plane is what fusion consumes, and the
+//!    mask is `prob >= 128`, i.e. `p >= 0.5` ([`MASK_THRESHOLD`]).
+//!
+//! Why a reduced size: on this 2-core machine tract needed about 95 ms for a base-8 UNet at
+//! 424x240 (rust-crates.md 2.4), four times the 25 ms budget of issue 5; the network here is sized
+//! for the budget and its full- against reduced-resolution accuracy is in
+//! `config/unet-training.json`.
+//!
+//! Everything that can fail with the model file (missing, corrupt, an input that is not `1x3xHxW`
+//! with the frame's aspect ratio, an output that is not `1x1xHxW`, a plan that does not run) fails
+//! in [`Unet::load`], which also runs the network once on a blank frame, so a bad model stops the
+//! service at start-up rather than at its first frame. [`Unet::infer`] allocates nothing itself:
+//! the working-size buffers and the input tensor are made once (tract allocates its intermediate
+//! tensors inside the run).
+//!
+//! Threads: tract runs single-threaded by default; [`Unet::with_threads`] gives it a private rayon
+//! pool of `n` threads for its matrix products (tract-linalg's `multithread-mm` executor,
+//! rust-crates.md 2.3). The benchmark `tests/benches/unet.rs` measures both, and two frames run in
+//! two threads with one `Unet` each.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use tract_linalg::multithread::Executor;
+use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::infer::Factoid;
+use tract_onnx::tract_hir::internal::DimLike;
+
+use crate::preprocess::tiles::resize_bilinear;
+
+/// Probability (0..255) at or above which a pixel is brick: 128 is `p >= 0.5` after
+/// [`quantise`], the decision the training script's metrics use.
+pub const MASK_THRESHOLD: u8 = 128;
+
+/// Channels of the network's input (RGB, as the paper's UNet: Table 1 domain "RGB").
+pub const INPUT_CHANNELS: usize = 3;
+
+/// Errors of the UNet: every model problem names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum UnetError {
+    #[error("UNet model {path}: cannot read: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("UNet model {path}: not a usable ONNX model: {reason}")]
+    Model { path: PathBuf, reason: String },
+    #[error("UNet model {path}: input is {found}, expected {expected}")]
+    InputShape { path: PathBuf, found: String, expected: String },
+    #[error("UNet model {path}: output is {found}, expected {expected}")]
+    OutputShape { path: PathBuf, found: String, expected: String },
+    #[error("UNet: frame size {width}x{height} is empty")]
+    FrameSize { width: usize, height: usize },
+    #[error("UNet: {what} has {len} values, expected {expected}")]
+    Buffer { what: &'static str, len: usize, expected: usize },
+    #[error("UNet model {path}: inference failed: {reason}")]
+    Run { path: PathBuf, reason: String },
+}
+
+/// A loaded, optimised UNet for frames of one size, with its working buffers.
+pub struct Unet {
+    path: PathBuf,
+    /// The optimised plan's run state, kept across frames.
+    state: TypedSimpleState,
+    executor: Executor,
+    threads: usize,
+    frame: (usize, usize),
+    work: (usize, usize),
+    /// RGB8 at the working size.
+    small_rgb: Vec<u8>,
+    /// The input tensor `1x3xHxW`, refilled in place each frame (tract holds no reference to it
+    /// after a run, so `Arc::get_mut` succeeds).
+    input: Arc<Tensor>,
+    /// Network output at the working size.
+    out: Vec<f32>,
+    /// Quantised probability at the working size.
+    small_prob: Vec<u8>,
+}
+
+impl std::fmt::Debug for Unet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Unet")
+            .field("path", &self.path)
+            .field("frame", &self.frame)
+            .field("work", &self.work)
+            .field("threads", &self.threads)
+            .finish_non_exhaustive()
+    }
+}
+
+/// `round(p * 255)` clamped, the same rounding as the u8 bilinear resize
+/// (`(v + 0.5)` truncated); `NaN` becomes 0 (mortar would be unsafe, but a NaN never comes out of
+/// a sigmoid; `as u8` saturates it to 0).
+pub fn quantise(p: f32) -> u8 {
+    (p * 255.0 + 0.5).clamp(0.0, 255.0) as u8
+}
+
+fn model_err(path: &Path, e: impl std::fmt::Display) -> UnetError {
+    UnetError::Model { path: path.to_path_buf(), reason: format!("{e:#}") }
+}
+
+fn shape_text(dims: &[Option<usize>]) -> String {
+    let d: Vec<String> = dims.iter().map(|d| d.map_or("?".to_string(), |v| v.to_string())).collect();
+    d.join("x")
+}
+
+impl Unet {
+    /// Loads `path`, fixes its input to `1x3xHxW` (the model's own H and W; a model with free H
+    /// and W gets a quarter of the frame), optimises it and runs it once.
+    ///
+    /// Errors: [`UnetError::Read`] (missing or unreadable file), [`UnetError::Model`] (not ONNX, an
+    /// unsupported op, or the optimiser fails), [`UnetError::InputShape`] (not `1x3xHxW` f32, or H
+    /// and W not the frame's aspect ratio or larger than the frame), [`UnetError::OutputShape`]
+    /// (not `1x1xHxW`), [`UnetError::FrameSize`] (empty frame), [`UnetError::Run`].
+    pub fn load(path: &Path, frame_width: usize, frame_height: usize) -> Result<Unet, UnetError> {
+        if frame_width == 0 || frame_height == 0 {
+            return Err(UnetError::FrameSize { width: frame_width, height: frame_height });
+        }
+        let bytes =
+            std::fs::read(path).map_err(|source| UnetError::Read { path: path.to_path_buf(), source })?;
+        let model =
+            tract_onnx::onnx().model_for_read(&mut bytes.as_slice()).map_err(|e| model_err(path, e))?;
+        let (work_w, work_h) = working_size(path, &model, frame_width, frame_height)?;
+        let shape = [1, INPUT_CHANNELS, work_h, work_w];
+        let typed = model
+            .with_input_fact(0, f32::fact(shape).into())
+            .and_then(|m| m.into_typed())
+            .map_err(|e| model_err(path, e))?;
+        let optimised = typed.into_optimized().map_err(|e| model_err(path, e))?;
+        let outputs = optimised.output_outlets().map_err(|e| model_err(path, e))?.len();
+        let out_fact = optimised.output_fact(0).map_err(|e| model_err(path, e))?;
+        let out_dims: Vec<Option<usize>> = out_fact.shape.iter().map(|d| d.to_usize().ok()).collect();
+        let want = [Some(1), Some(1), Some(work_h), Some(work_w)];
+        if outputs != 1 || out_dims != want || out_fact.datum_type != f32::datum_type() {
+            return Err(UnetError::OutputShape {
+                path: path.to_path_buf(),
+                found: format!(
+                    "{} output(s), the first {:?} {}",
+                    outputs,
+                    out_fact.datum_type,
+                    shape_text(&out_dims)
+                ),
+                expected: format!("one F32 output 1x1x{work_h}x{work_w}"),
+            });
+        }
+        let plan = optimised.into_runnable().map_err(|e| model_err(path, e))?;
+        let state = plan.spawn().map_err(|e| model_err(path, e))?;
+        let input = Arc::new(Tensor::zero::<f32>(&shape).map_err(|e| model_err(path, e))?);
+        let mut unet = Unet {
+            path: path.to_path_buf(),
+            state,
+            executor: Executor::SingleThread,
+            threads: 1,
+            frame: (frame_width, frame_height),
+            work: (work_w, work_h),
+            small_rgb: vec![0; work_w * work_h * INPUT_CHANNELS],
+            input,
+            out: vec![0.0; work_w * work_h],
+            small_prob: vec![0; work_w * work_h],
+        };
+        // One run on a blank frame: whatever fails at run time fails here, at start-up.
+        unet.run_network_on_small()?;
+        Ok(unet)
+    }
+
+    /// Runs tract's matrix products on a private pool of `threads` threads (1: the calling
+    /// thread only, tract's default).
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        let threads = threads.max(1);
+        self.executor = if threads == 1 { Executor::SingleThread } else { Executor::multithread(threads) };
+        self.threads = threads;
+        self
+    }
+
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// The network's input size `(width, height)`.
+    pub fn working_size(&self) -> (usize, usize) {
+        self.work
+    }
+
+    /// The frame size `(width, height)` [`Unet::infer`] takes.
+    pub fn frame_size(&self) -> (usize, usize) {
+        self.frame
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Runs the network on an RGB8 image already at the working size; returns its brick
+    /// probabilities (0..1, row-major, working size). The parity test's entry point.
+    pub fn run_network(&mut self, small_rgb: &[u8]) -> Result<&[f32], UnetError> {
+        check("working-size RGB input", small_rgb.len(), self.small_rgb.len())?;
+        self.small_rgb.copy_from_slice(small_rgb);
+        self.run_network_on_small()?;
+        Ok(&self.out)
+    }
+
+    /// One frame: `rgb` (RGB8, frame size) to `prob` (0..255 brick probability, frame size) and
+    /// `mask` (1 brick, 0 mortar, frame size).
+    pub fn infer(&mut self, rgb: &[u8], prob: &mut [u8], mask: &mut [u8]) -> Result<(), UnetError> {
+        let (fw, fh) = self.frame;
+        let (ww, wh) = self.work;
+        check("RGB frame", rgb.len(), fw * fh * INPUT_CHANNELS)?;
+        check("probability output", prob.len(), fw * fh)?;
+        check("mask output", mask.len(), fw * fh)?;
+        resize_bilinear(rgb, (fw, fh), &mut self.small_rgb, (ww, wh), INPUT_CHANNELS)
+            .map_err(|e| self.run_err(e))?;
+        self.run_network_on_small()?;
+        for (q, &p) in self.small_prob.iter_mut().zip(&self.out) {
+            *q = quantise(p);
+        }
+        resize_bilinear(&self.small_prob, (ww, wh), prob, (fw, fh), 1).map_err(|e| self.run_err(e))?;
+        for (m, &p) in mask.iter_mut().zip(prob.iter()) {
+            *m = u8::from(p >= MASK_THRESHOLD);
+        }
+        Ok(())
+    }
+
+    fn run_err(&self, e: impl std::fmt::Display) -> UnetError {
+        UnetError::Run { path: self.path.clone(), reason: format!("{e:#}") }
+    }
+
+    /// Fills the input tensor from `small_rgb` (HWC u8 to CHW f32 / 255), runs the plan, copies
+    /// the output into `out`.
+    fn run_network_on_small(&mut self) -> Result<(), UnetError> {
+        let (ww, wh) = self.work;
+        let plane = ww * wh;
+        if Arc::get_mut(&mut self.input).is_none() {
+            // tract kept a reference to the last input (it does not in 0.23.10): use a fresh one
+            // rather than write into a tensor someone else reads.
+            self.input =
+                Arc::new(Tensor::zero::<f32>(&[1, INPUT_CHANNELS, wh, ww]).map_err(|e| self.run_err(e))?);
+        }
+        {
+            let Some(tensor) = Arc::get_mut(&mut self.input) else {
+                unreachable!("the input tensor was just made exclusive")
+            };
+            let mut view = tensor
+                .try_as_plain_ram_mut()
+                .map_err(|e| UnetError::Run { path: self.path.clone(), reason: format!("{e:#}") })?;
+            let data = view
+                .as_slice_mut::<f32>()
+                .map_err(|e| UnetError::Run { path: self.path.clone(), reason: format!("{e:#}") })?;
+            for (i, px) in self.small_rgb.chunks_exact(INPUT_CHANNELS).enumerate() {
+                for (c, &v) in px.iter().enumerate() {
+                    data[c * plane + i] = f32::from(v) / 255.0;
+                }
+            }
+        }
+        let state = &mut self.state;
+        let value = self.input.clone().into_tvalue();
+        let result = tract_linalg::multithread::multithread_tract_scope(self.executor.clone(), || {
+            state.run(tvec!(value))
+        });
+        let outputs = result.map_err(|e| self.run_err(e))?;
+        let first = outputs.first().ok_or_else(|| self.run_err("no output"))?;
+        let plain = first.try_as_plain_ram().map_err(|e| self.run_err(e))?;
+        let values = plain.as_slice::<f32>().map_err(|e| self.run_err(e))?;
+        check("network output", values.len(), plane)?;
+        self.out.copy_from_slice(values);
+        Ok(())
+    }
+}
+
+fn check(what: &'static str, len: usize, expected: usize) -> Result<(), UnetError> {
+    if len != expected {
+        return Err(UnetError::Buffer { what, len, expected });
+    }
+    Ok(())
+}
+
+/// The working size from the model's input fact, checked against the frame.
+fn working_size(
+    path: &Path,
+    model: &InferenceModel,
+    frame_width: usize,
+    frame_height: usize,
+) -> Result<(usize, usize), UnetError> {
+    let inputs = model.input_outlets().map_err(|e| model_err(path, e))?.len();
+    let fact = model.input_fact(0).map_err(|e| model_err(path, e))?;
+    let expected =
+        format!("one F32 input 1x3xHxW with W:H = {frame_width}:{frame_height}, at most the frame");
+    let dims: Vec<Option<usize>> =
+        fact.shape.dims().map(|d| d.concretize().and_then(|d| d.to_usize().ok())).collect();
+    let dt = fact.datum_type.concretize();
+    let found = format!(
+        "{} input(s), the first {} {}",
+        inputs,
+        dt.map_or("?".to_string(), |t| format!("{t:?}")),
+        shape_text(&dims)
+    );
+    let bad = || UnetError::InputShape {
+        path: path.to_path_buf(),
+        found: found.clone(),
+        expected: expected.clone(),
+    };
+    if inputs != 1 || fact.shape.is_open() || dims.len() != 4 || dt.is_some_and(|t| t != f32::datum_type()) {
+        return Err(bad());
+    }
+    if dims[0].is_some_and(|n| n != 1) || dims[1] != Some(INPUT_CHANNELS) {
+        return Err(bad());
+    }
+    let (w, h) = match (dims[3], dims[2]) {
+        (Some(w), Some(h)) => (w, h),
+        // Free spatial dims: a quarter of the frame, the size the shipped model was trained at.
+        (None, None) if frame_width % 4 == 0 && frame_height % 4 == 0 => (frame_width / 4, frame_height / 4),
+        _ => return Err(bad()),
+    };
+    if w == 0 || h == 0 || w > frame_width || h > frame_height || w * frame_height != h * frame_width {
+        return Err(bad());
+    }
+    Ok((w, h))
+}

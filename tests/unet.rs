@@ -1,0 +1,163 @@
+//! The UNet through tract: parity with onnxruntime on the fixture saved at export, refused models
+//! (missing, corrupt, wrong input), and a mask on a held-out synthetic frame that beats the
+//! all-brick mask.
+
+use std::path::{Path, PathBuf};
+
+use brickseg::capture::IndexedReader;
+use brickseg::frame::{Frame, MASK_IGNORE, PixelFormat};
+use brickseg::preprocess::color::yuyv_to_rgb;
+use brickseg::unet::{MASK_THRESHOLD, Unet, UnetError};
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+const W: usize = 848;
+const H: usize = 480;
+
+fn model() -> PathBuf {
+    Path::new(ROOT).join("config/unet.onnx")
+}
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(ROOT).join("tests/fixtures").join(name)
+}
+
+fn read_npy<T: npyz::Deserialize>(path: &Path) -> (Vec<u64>, Vec<T>) {
+    let bytes = std::fs::read(path).unwrap();
+    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+    let shape = npy.shape().to_vec();
+    (shape, npy.into_vec().unwrap())
+}
+
+#[test]
+fn tract_matches_onnxruntime_on_the_export_fixture() {
+    let (in_shape, inputs) = read_npy::<u8>(&fixture("unet-parity-input.npy"));
+    let (out_shape, expected) = read_npy::<f32>(&fixture("unet-parity-output.npy"));
+    let mut unet = Unet::load(&model(), W, H).unwrap();
+    let (ww, wh) = unet.working_size();
+    assert_eq!(in_shape, [2, wh as u64, ww as u64, 3]);
+    assert_eq!(out_shape, [2, wh as u64, ww as u64]);
+    let (n_in, n_out) = (ww * wh * 3, ww * wh);
+    let mut worst = 0.0f32;
+    for k in 0..2 {
+        let got = unet.run_network(&inputs[k * n_in..(k + 1) * n_in]).unwrap();
+        let want = &expected[k * n_out..(k + 1) * n_out];
+        for (g, w) in got.iter().zip(want) {
+            worst = worst.max((g - w).abs());
+        }
+        // On the real frame (input 0) the output spans brick and mortar: a parity test on a flat
+        // plane would prove little.
+        let (lo, hi) = want.iter().fold((1.0f32, 0.0f32), |(l, h), &v| (l.min(v), h.max(v)));
+        assert!(k == 1 || hi - lo > 0.5, "fixture {k}: outputs span only {lo}..{hi}");
+    }
+    println!("tract vs onnxruntime: max |diff| = {worst:e}");
+    assert!(worst <= 1e-4, "max |diff| {worst} > 1e-4");
+}
+
+#[test]
+fn a_missing_model_is_a_read_error_naming_the_file() {
+    let path = Path::new(ROOT).join("config/no-such-unet.onnx");
+    let err = Unet::load(&path, W, H).unwrap_err();
+    assert!(matches!(err, UnetError::Read { .. }), "{err:?}");
+    assert!(err.to_string().contains("no-such-unet.onnx"), "{err}");
+}
+
+#[test]
+fn a_truncated_or_garbage_model_is_a_model_error_naming_the_file() {
+    let bytes = std::fs::read(model()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    for (name, content) in [
+        ("truncated.onnx", bytes[..bytes.len() / 2].to_vec()),
+        ("garbage.onnx", b"this is not a protobuf \x00\xff\xfe".repeat(40)),
+        ("empty.onnx", Vec::new()),
+    ] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, content).unwrap();
+        let err = Unet::load(&path, W, H).unwrap_err();
+        assert!(matches!(err, UnetError::Model { .. }), "{name}: {err:?}");
+        assert!(err.to_string().contains(name), "{err}");
+    }
+}
+
+#[test]
+fn a_model_with_the_wrong_input_is_refused_at_load() {
+    // Four input channels (RGB-D) where the UNet takes RGB.
+    let path = fixture("unet-wrong-input.onnx");
+    let err = Unet::load(&path, W, H).unwrap_err();
+    assert!(matches!(err, UnetError::InputShape { .. }), "{err:?}");
+    let text = err.to_string();
+    assert!(text.contains("unet-wrong-input.onnx") && text.contains("1x4x"), "{text}");
+    // The shipped model on frames of another aspect ratio (640x480 against its 212x120).
+    let err = Unet::load(&model(), 640, 480).unwrap_err();
+    assert!(matches!(err, UnetError::InputShape { .. }), "{err:?}");
+    // Smaller than the working size.
+    let err = Unet::load(&model(), 106, 60).unwrap_err();
+    assert!(matches!(err, UnetError::InputShape { .. }), "{err:?}");
+    let err = Unet::load(&model(), 0, 480).unwrap_err();
+    assert!(matches!(err, UnetError::FrameSize { .. }), "{err:?}");
+}
+
+#[test]
+fn wrong_buffer_sizes_are_errors_not_panics() {
+    let mut unet = Unet::load(&model(), W, H).unwrap();
+    let rgb = vec![0u8; W * H * 3];
+    let (mut prob, mut mask) = (vec![0u8; W * H], vec![0u8; W * H]);
+    let short = vec![0u8; W * H];
+    assert!(matches!(unet.infer(&rgb[1..], &mut prob, &mut mask), Err(UnetError::Buffer { .. })));
+    assert!(matches!(unet.infer(&rgb, &mut prob[1..], &mut mask), Err(UnetError::Buffer { .. })));
+    assert!(matches!(unet.infer(&rgb, &mut prob, &mut mask[1..]), Err(UnetError::Buffer { .. })));
+    assert!(matches!(unet.run_network(&short), Err(UnetError::Buffer { .. })));
+    unet.infer(&rgb, &mut prob, &mut mask).unwrap();
+}
+
+/// F1 of `pred` (0/1) against `truth` (0/1/255 ignored).
+fn f1(pred: &[u8], truth: &[u8]) -> f64 {
+    let (mut tp, mut fp, mut fneg) = (0u64, 0u64, 0u64);
+    for (&p, &t) in pred.iter().zip(truth) {
+        if t == MASK_IGNORE {
+            continue;
+        }
+        match (p == 1, t == 1) {
+            (true, true) => tp += 1,
+            (true, false) => fp += 1,
+            (false, true) => fneg += 1,
+            _ => {}
+        }
+    }
+    2.0 * tp as f64 / (2 * tp + fp + fneg) as f64
+}
+
+#[test]
+fn the_mask_on_a_held_out_synthetic_frame_beats_all_brick() {
+    // captures/red-clean.bsc is seed 1; the shipped model was trained on seeds 101..108.
+    let mut reader = IndexedReader::open(&Path::new(ROOT).join("captures/red-clean.bsc")).unwrap();
+    let desc = reader.description().clone();
+    assert_eq!((desc.color.width as usize, desc.color.height as usize), (W, H));
+    let mut frame = Frame::default();
+    reader.read_frame(0, &mut frame).unwrap();
+    let rgb = match desc.color.format {
+        PixelFormat::Rgb8 => frame.color.clone(),
+        PixelFormat::Yuyv => {
+            let mut rgb = vec![0u8; W * H * 3];
+            yuyv_to_rgb(&frame.color, W, H, &mut rgb).unwrap();
+            rgb
+        }
+        other => panic!("colour format {other:?}"),
+    };
+    let truth = frame.mask.expect("the sample capture has ground truth");
+    let mut unet = Unet::load(&model(), W, H).unwrap().with_threads(2);
+    let (mut prob, mut mask) = (vec![0u8; W * H], vec![0u8; W * H]);
+    unet.infer(&rgb, &mut prob, &mut mask).unwrap();
+    for (&m, &p) in mask.iter().zip(&prob) {
+        assert_eq!(m, u8::from(p >= MASK_THRESHOLD));
+    }
+    let ones = vec![1u8; W * H];
+    let (ours, baseline) = (f1(&mask, &truth), f1(&ones, &truth));
+    println!("UNet F1 {ours:.4}, all-brick F1 {baseline:.4}");
+    assert!(ours > baseline + 0.02, "UNet F1 {ours:.4} does not beat all-brick {baseline:.4}");
+    // Same result on one thread: the pool changes only who computes, not what.
+    let mut one = Unet::load(&model(), W, H).unwrap();
+    let (mut prob1, mut mask1) = (vec![0u8; W * H], vec![0u8; W * H]);
+    one.infer(&rgb, &mut prob1, &mut mask1).unwrap();
+    let differ = prob.iter().zip(&prob1).filter(|(a, b)| a.abs_diff(**b) > 1).count();
+    assert_eq!(differ, 0, "1 and 2 threads differ by more than 1 on {differ} pixels");
+}
