@@ -48,6 +48,10 @@ pub const MASK_THRESHOLD: u8 = 128;
 /// Channels of the network's input (RGB, as the paper's UNet: Table 1 domain "RGB").
 pub const INPUT_CHANNELS: usize = 3;
 
+/// Shrink factor per side for a model whose input H and W are free: the shipped model's
+/// (212x120 for 848x480, `src/unet/train/train_unet.py` NET_W, NET_H).
+pub const FREE_SCALE: usize = 4;
+
 /// Errors of the UNet: every model problem names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum UnetError {
@@ -321,7 +325,9 @@ fn working_size(
     let (w, h) = match (dims[3], dims[2]) {
         (Some(w), Some(h)) => (w, h),
         // Free spatial dims: a quarter of the frame, the size the shipped model was trained at.
-        (None, None) if frame_width % 4 == 0 && frame_height % 4 == 0 => (frame_width / 4, frame_height / 4),
+        (None, None) if frame_width.is_multiple_of(FREE_SCALE) && frame_height.is_multiple_of(FREE_SCALE) => {
+            (frame_width / FREE_SCALE, frame_height / FREE_SCALE)
+        }
         _ => return Err(bad()),
     };
     if w == 0 || h == 0 || w > frame_width || h > frame_height || w * frame_height != h * frame_width {

@@ -164,7 +164,9 @@ fn main() {
     });
     println!("  baseline: network at {W}x{H} (full), 1 thread:  {full_cpu:7.2} [{full_wall:7.2}]");
     println!(
-        "goal: <= 25 ms per frame on one core: infer takes {inf1_cpu:.2} ms CPU ({:.1}x the optimised network at full size)",
-        full_cpu / inf1_cpu
+        "goal: <= 25 ms per frame on one core: infer takes {inf1_cpu:.2} ms CPU; the network at full size \
+         takes {:.1}x that, before optimisation the working-size network {:.1}x the optimised one",
+        full_cpu / inf1_cpu,
+        plain_cpu / net1_cpu
     );
 }

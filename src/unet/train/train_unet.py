@@ -202,6 +202,23 @@ class UNet(nn.Module):
         return torch.sigmoid(self.head(d0))
 
 
+class UNetLite(UNet):
+    """The same UNet with the working-resolution and half-resolution work cut down: one 3x3
+    convolution at the working size on the way down, a 1x1 convolution after the last skip
+    connection, one 3x3 convolution after the first. At the working size the convolutions cost
+    most (every pixel, and tract pads 8 output channels to its 16-row matrix kernel), so that is
+    where the time goes; the receptive field through the bottleneck is nearly unchanged."""
+
+    def __init__(self, c=8):
+        super().__init__(c)
+        self.enc0 = block(3, c)
+        self.dec1 = block(4 * c, 2 * c)
+        self.dec0 = nn.Sequential(nn.Conv2d(2 * c, c, 1, bias=False), nn.BatchNorm2d(c), nn.ReLU(inplace=True))
+
+
+ARCHS = {"unet": UNet, "lite": UNetLite}
+
+
 # ---------------------------------------------------------------------------------------------
 # Metrics
 
@@ -279,6 +296,7 @@ def main():
     ap.add_argument("--epochs", type=int, default=40)
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--base", type=int, default=8, help="base channel count")
+    ap.add_argument("--arch", choices=sorted(ARCHS), default="unet", help="network variant")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
@@ -292,7 +310,7 @@ def main():
     test = load_frames(args.test)
     print(f"{len(train)} training frames, {len(test)} test frames", flush=True)
 
-    model = UNet(args.base)
+    model = ARCHS[args.arch](args.base)
     params = sum(p.numel() for p in model.parameters())
     opt = torch.optim.Adam(model.parameters(), lr=LR)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=LR_STEP_EPOCHS, gamma=LR_GAMMA)
@@ -394,6 +412,7 @@ def main():
         "epochs": args.epochs,
         "batch": args.batch,
         "base_channels": args.base,
+        "arch": args.arch,
         "parameters": params,
         "optimizer": "Adam",
         "lr": LR, "lr_step_epochs": LR_STEP_EPOCHS, "lr_gamma": LR_GAMMA,
