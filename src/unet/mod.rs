@@ -29,7 +29,11 @@
 //! Threads: tract runs single-threaded by default; [`Unet::with_threads`] gives it a private rayon
 //! pool of `n` threads for its matrix products (tract-linalg's `multithread-mm` executor,
 //! rust-crates.md 2.3). The benchmark `tests/benches/unet.rs` measures both, and two frames run in
-//! two threads with one `Unet` each.
+//! two threads with one `Unet` each. On this shared 2-core machine (`cargo bench --bench unet
+//! --profile test`, three runs) the network took 18-26 ms of one core at 212x120 and a whole frame
+//! about 25 ms; a 2-thread pool gave the network 17.7-18.8 ms wall, little better, because this
+//! network's matrix products are small; two frames in two threads reached 14.8-28 ms per frame
+//! depending on what else held the second core. Prefer one single-threaded `Unet` per thread.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

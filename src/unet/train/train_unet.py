@@ -298,7 +298,7 @@ def main():
     ap.add_argument("--base", type=int, default=8, help="base channel count")
     ap.add_argument("--arch", choices=sorted(ARCHS), default="unet", help="network variant")
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (1: see README)")
     args = ap.parse_args()
 
     started = time.time()
