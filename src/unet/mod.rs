@@ -339,3 +339,24 @@ fn working_size(
     }
     Ok((w, h))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::preprocess::tiles::Interpolate;
+
+    #[test]
+    fn quantise_rounds_like_the_u8_resize_and_128_means_one_half() {
+        for i in 0..=1000 {
+            let p = i as f32 / 1000.0;
+            assert_eq!(quantise(p), u8::from_f32(p * 255.0), "p = {p}");
+        }
+        assert_eq!(quantise(0.0), 0);
+        assert_eq!(quantise(1.0), 255);
+        assert_eq!(quantise(0.5), MASK_THRESHOLD);
+        assert!(quantise(0.498) < MASK_THRESHOLD);
+        assert_eq!(quantise(-1.0), 0);
+        assert_eq!(quantise(2.0), 255);
+        assert_eq!(quantise(f32::NAN), 0);
+    }
+}
