@@ -16,3 +16,4 @@ pub mod preprocess;
 pub mod segment;
 pub mod source;
 pub mod synth;
+pub mod unet;
