@@ -195,6 +195,8 @@ pub struct RawConfig {
     /// The model bundle (`brickseg train`), relative to this file. Without one the fuse stage
     /// sends its fail-safe (all brick, flagged degraded).
     pub models: Option<PathBuf>,
+    /// The UNet, the eighth classifier; none: the seven of the bundle only.
+    pub unet: Option<RawUnet>,
     #[serde(default)]
     pub postprocess: PostprocessConfig,
     #[serde(default = "default_fusion")]
@@ -203,6 +205,31 @@ pub struct RawConfig {
     pub output: RawOutput,
     #[serde(default = "default_telemetry")]
     pub telemetry: RawTelemetry,
+}
+
+/// `[unet]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawUnet {
+    /// The ONNX model (`src/unet/train/train_unet.py`), relative to this file.
+    pub model: PathBuf,
+    /// The training log the script wrote with it, whose test scores weigh the UNet in fusion.
+    pub training_log: PathBuf,
+    /// Threads of tract's own pool for the UNet's matrix products (1: none).
+    #[serde(default = "one_thread")]
+    pub threads: usize,
+}
+
+fn one_thread() -> usize {
+    1
+}
+
+/// The UNet's files, checked to exist, and its threads.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnetConfig {
+    pub model: PathBuf,
+    pub training_log: PathBuf,
+    pub threads: usize,
 }
 
 fn default_pipeline() -> RawPipeline {
@@ -244,6 +271,7 @@ pub struct Config {
     pub pipeline: PipelineConfig,
     pub preprocess: PreprocessConfig,
     pub models: Option<PathBuf>,
+    pub unet: Option<UnetConfig>,
     pub postprocess: PostprocessConfig,
     pub threshold: f64,
     pub rectangles: RectangleFill,
@@ -368,6 +396,21 @@ impl Config {
             }
             None => None,
         };
+        let unet = match raw.unet {
+            Some(u) => {
+                let (model, training_log) = (base.join(&u.model), base.join(&u.training_log));
+                for (key, file) in [("unet.model", &model), ("unet.training_log", &training_log)] {
+                    if !file.is_file() {
+                        return Err(invalid(key, format!("{} is not a file", file.display())));
+                    }
+                }
+                if !(1..=16).contains(&u.threads) {
+                    return Err(invalid("unet.threads", format!("{} is not in 1..=16", u.threads)));
+                }
+                Some(UnetConfig { model, training_log, threads: u.threads })
+            }
+            None => None,
+        };
         raw.postprocess.validate().map_err(|e| invalid("postprocess", e.to_string()))?;
         if !(0.0..255.0).contains(&raw.fusion.threshold) {
             return Err(invalid("fusion.threshold", format!("{} is not in 0..255", raw.fusion.threshold)));
@@ -413,6 +456,7 @@ impl Config {
             },
             preprocess,
             models,
+            unet,
             postprocess: raw.postprocess,
             threshold: raw.fusion.threshold,
             rectangles,

@@ -28,6 +28,7 @@ use crate::classify::ClassifyError;
 use crate::classify::bundle::Bundle;
 use crate::classify::stage::ClassifyStage;
 use crate::config::Config;
+use crate::config::UnetConfig;
 use crate::frame::{Extrinsics, Frame, Intrinsics, PixelFormat, StreamDescription};
 use crate::pipeline::{Slot, Stage, StageError};
 use crate::postprocess::PostprocessError;
@@ -38,6 +39,8 @@ use crate::postprocess::step::PostprocessConfig;
 use crate::preprocess::PreprocessError;
 use crate::preprocess::config::PreprocessConfig;
 use crate::preprocess::stage::PreprocessStage;
+use crate::unet::UnetError;
+use crate::unet::stage::{ScoreError, UnetStage, training_score};
 
 /// Errors of building or running the stages.
 #[derive(Debug, Error)]
@@ -46,6 +49,10 @@ pub enum SegmentError {
     Preprocess(#[from] PreprocessError),
     #[error("classifiers: {0}")]
     Classify(#[from] ClassifyError),
+    #[error("{0}")]
+    Unet(#[from] UnetError),
+    #[error("{0}")]
+    UnetScore(#[from] ScoreError),
     #[error("fusion weights: {0}")]
     Fusion(PostprocessError),
     #[error("[postprocess]: {0}")]
@@ -73,6 +80,8 @@ pub struct StageSettings {
     pub threshold: f64,
     /// `[fusion] rectangle_fill`.
     pub rectangles: RectangleFill,
+    /// `[unet]`: the eighth classifier, after the bundle's models.
+    pub unet: Option<UnetConfig>,
 }
 
 impl StageSettings {
@@ -83,6 +92,7 @@ impl StageSettings {
             postprocess: config.postprocess.clone(),
             threshold: config.threshold,
             rectangles: config.rectangles,
+            unet: config.unet.clone(),
         }
     }
 }
@@ -91,10 +101,13 @@ impl StageSettings {
 pub struct DaemonStages {
     /// Depth filters and alignment; `None` for photos (no depth).
     pub preprocess: Option<PreprocessStage>,
-    /// `None` without a bundle: the fuse stage then emits its all-brick fail-safe.
+    /// `None` without a bundle.
     pub classify: Option<ClassifyStage>,
+    /// `None` without `[unet]`. With neither classifier, the fuse stage emits its all-brick
+    /// fail-safe.
+    pub unet: Option<UnetStage>,
     pub fuse: FuseStage,
-    /// The bundle's model names, in mask order.
+    /// The bundle's model names, then `unet`, in mask order.
     pub model_names: Vec<String>,
     /// The fusion weight of each model (softmax of the bundle's test scores, paper eq. 5).
     pub weights: Vec<f64>,
@@ -112,7 +125,7 @@ impl DaemonStages {
     ) -> Result<DaemonStages> {
         let preprocess =
             if with_depth { Some(PreprocessStage::new(&settings.preprocess, desc)?) } else { None };
-        let (classify, fuser, model_names) = match bundle {
+        let (classify, mut scores, mut model_names) = match bundle {
             Some((bundle, path)) => {
                 let (stage, names, scores) = ClassifyStage::new(bundle, path, desc)?;
                 if with_depth && stage.needs_plane_height() && !settings.preprocess.features.plane_height {
@@ -121,16 +134,30 @@ impl DaemonStages {
                         path.display()
                     ))));
                 }
-                let fuser = Fuser::from_scores(&scores, settings.threshold).map_err(SegmentError::Fusion)?;
-                (Some(stage), Some(fuser), names)
+                (Some(stage), scores, names)
             }
-            None => (None, None, Vec::new()),
+            None => (None, Vec::new(), Vec::new()),
+        };
+        let unet = match &settings.unet {
+            Some(u) => {
+                let score = training_score(&u.training_log)?;
+                let stage = UnetStage::new(&u.model, u.threads, desc, model_names.len())?;
+                scores.push(score);
+                model_names.push("unet".to_string());
+                Some(stage)
+            }
+            None => None,
+        };
+        let fuser = if scores.is_empty() {
+            None
+        } else {
+            Some(Fuser::from_scores(&scores, settings.threshold).map_err(SegmentError::Fusion)?)
         };
         let weights = fuser.as_ref().map_or_else(Vec::new, |f| f.weights().to_vec());
         let (width, height) = (desc.color.width as usize, desc.color.height as usize);
         let fuse = FuseStage::new(width, height, fuser, settings.postprocess.clone(), settings.rectangles)
             .map_err(SegmentError::Postprocess)?;
-        Ok(DaemonStages { preprocess, classify, fuse, model_names, weights })
+        Ok(DaemonStages { preprocess, classify, unet, fuse, model_names, weights })
     }
 
     /// The daemon's stages for frames with depth, as `config` says, its bundle loaded from
@@ -152,6 +179,9 @@ impl DaemonStages {
         }
         if let Some(c) = self.classify {
             stages.push(Box::new(c));
+        }
+        if let Some(u) = self.unet {
+            stages.push(Box::new(u));
         }
         stages.push(Box::new(self.fuse));
         stages
@@ -215,8 +245,8 @@ impl Segmenter {
         Ok(Segmenter::from_stages(stages, desc))
     }
 
-    /// The stages for RGB8 photos of `width` x `height` (no preprocess stage). Every model of
-    /// the bundle must be colour-only; `photo` names the input in that error.
+    /// The stages for RGB8 photos of `width` x `height` (no preprocess stage, no UNet). Every
+    /// model of the bundle must be colour-only; `photo` names the input in that error.
     pub fn for_photo(
         settings: &StageSettings,
         bundle: (&Bundle, &Path),
@@ -226,7 +256,10 @@ impl Segmenter {
     ) -> Result<Segmenter> {
         check_colour_only(bundle.0, bundle.1, photo)?;
         let desc = photo_description(width, height);
-        let stages = DaemonStages::build(settings, Some(bundle), &desc, false)?;
+        // The UNet works on camera frames (its input is a quarter of 848x480): photos of other
+        // sizes and aspect ratios run the bundle's models only.
+        let settings = StageSettings { unet: None, ..settings.clone() };
+        let stages = DaemonStages::build(&settings, Some(bundle), &desc, false)?;
         Ok(Segmenter::from_stages(stages, &desc))
     }
 
@@ -280,6 +313,9 @@ impl Segmenter {
         }
         if let Some(c) = &mut self.stages.classify {
             c.process(slot).map_err(stage_err)?;
+        }
+        if let Some(u) = &mut self.stages.unet {
+            u.process(slot).map_err(stage_err)?;
         }
         self.raw.resize_with(slot.model_masks.len(), Vec::new);
         for (r, m) in self.raw.iter_mut().zip(&slot.model_masks) {
@@ -367,6 +403,7 @@ mod tests {
             postprocess: PostprocessConfig::default(),
             threshold: 140.0,
             rectangles: RectangleFill::default(),
+            unet: None,
         }
     }
 

@@ -200,6 +200,11 @@ fn camera_commands_on_the_simulated_d435() {
             "\"models-depth.json\"",
             &format!("{:?}", concat!(env!("CARGO_MANIFEST_DIR"), "/config/models-depth.json")),
         )
+        .replace("\"unet.onnx\"", &format!("{:?}", concat!(env!("CARGO_MANIFEST_DIR"), "/config/unet.onnx")))
+        .replace(
+            "\"unet-training.json\"",
+            &format!("{:?}", concat!(env!("CARGO_MANIFEST_DIR"), "/config/unet-training.json")),
+        )
         .replace(
             "\"../captures/red-clean.bsc\"",
             &format!("{:?}", concat!(env!("CARGO_MANIFEST_DIR"), "/captures/red-clean.bsc")),
@@ -247,15 +252,20 @@ fn train_then_eval_on_the_sample_capture() {
         .arg(&bundle)
         .arg("--json")
         .arg(&json)
+        .arg("--unet")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/config/unet.onnx"))
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    for model in ["knn", "naive_bayes", "qda", "svm", "decision_tree", "random_forest", "ada_boost"] {
+    for model in ["knn", "naive_bayes", "qda", "svm", "decision_tree", "random_forest", "ada_boost", "unet"] {
         assert!(text.contains(model), "{model} missing from\n{text}");
     }
-    let table = std::fs::read_to_string(&json).unwrap();
-    assert!(table.contains("\"f1\""), "{table}");
+    let table: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // The eighth row: the shipped UNet on the sample capture (frames it never saw in training).
+    let unet = table.as_array().unwrap().iter().find(|r| r["model"] == "unet").expect("a unet row");
+    let f1 = unet["scores"]["f1"].as_f64().unwrap();
+    assert!(f1 > 0.95, "UNet F1 {f1}");
 
     // A damaged bundle is refused with its name.
     std::fs::write(&bundle, b"{ not a bundle").unwrap();
@@ -285,13 +295,14 @@ fn bench_measures_the_daemons_pipeline_on_the_sample_capture() {
         assert!(fps > 0.0, "{block}");
         assert!(block.contains("over 3 frames, 0 dropped"), "{block}");
         // One row per stage, each having timed every frame it saw.
-        for stage in ["preprocess", "classify", "fuse"] {
+        for stage in ["preprocess", "classify", "unet", "fuse"] {
             let row = block
                 .lines()
                 .find(|l| l.trim_start().starts_with(stage))
                 .unwrap_or_else(|| panic!("{block}"));
             let cols: Vec<f64> = row.split_whitespace().skip(1).map(|v| v.parse().unwrap()).collect();
-            assert!(cols[0] > 0.0 && cols[0] <= cols[2] && cols[3] >= 3.0, "{row}");
+            // The histogram rounds to its buckets: p50 may read a hair above the max.
+            assert!(cols[2] > 0.0 && cols[0] <= cols[2] * 1.01 + 0.01 && cols[3] >= 3.0, "{row}");
         }
     }
 }

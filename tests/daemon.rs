@@ -23,6 +23,8 @@ fn write_config(dir: &Path, endpoint: &str, extra: &str) -> PathBuf {
         .replace("\"../captures/red-clean.bsc\"", &format!("{:?}", format!("{ROOT}/captures/red-clean.bsc")))
         .replace("\"preprocess.toml\"", &format!("{:?}", format!("{ROOT}/config/preprocess.toml")))
         .replace("\"models-depth.json\"", &format!("{:?}", format!("{ROOT}/config/models-depth.json")))
+        .replace("\"unet.onnx\"", &format!("{:?}", format!("{ROOT}/config/unet.onnx")))
+        .replace("\"unet-training.json\"", &format!("{:?}", format!("{ROOT}/config/unet-training.json")))
         .replace("\"127.0.0.1:7878\"", &format!("{endpoint:?}"))
         .replace("health_interval_s = 5.0", "health_interval_s = 0.5")
         + extra;
@@ -69,6 +71,8 @@ fn bad_configs_name_the_key() {
         ("kernel_size = 5", "kernel_size = 4", "postprocess"),
         ("\"127.0.0.1:0\"", "\"nowhere\"", "output.endpoint"),
         ("red-clean.bsc", "missing.bsc", "source.path"),
+        ("unet.onnx", "missing.onnx", "unet.model"),
+        ("threads = 1 ", "threads = 0 ", "unet.threads"),
     ];
     for (from, to, key) in edits {
         let path = write_config(dir.path(), "127.0.0.1:0", "");
@@ -86,6 +90,38 @@ fn bad_configs_name_the_key() {
             "{to}: {}",
             String::from_utf8_lossy(&out.stderr)
         );
+    }
+}
+
+#[test]
+fn a_corrupt_or_mismatched_unet_stops_the_daemon_at_start_up() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        (
+            "truncated",
+            std::fs::read(format!("{ROOT}/config/unet.onnx")).unwrap()[..5000].to_vec(),
+            "not a usable ONNX model",
+        ),
+        (
+            "4-channel",
+            std::fs::read(format!("{ROOT}/tests/fixtures/unet-wrong-input.onnx")).unwrap(),
+            "input is",
+        ),
+    ];
+    for (what, bytes, want) in cases {
+        let model = dir.path().join(format!("{what}.onnx"));
+        std::fs::write(&model, bytes).unwrap();
+        let path = write_config(dir.path(), "127.0.0.1:0", "");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let text = text.replace(
+            &format!("{:?}", format!("{ROOT}/config/unet.onnx")),
+            &format!("{:?}", model.display().to_string()),
+        );
+        std::fs::write(&path, text).unwrap();
+        let out = brickseg().args(["run", "--check-config", "--config"]).arg(&path).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{what} was accepted");
+        assert!(err.contains(want) && err.contains(&model.display().to_string()), "{what}: {err}");
     }
 }
 
@@ -153,7 +189,7 @@ fn results_reach_a_client_and_sigterm_stops_promptly() {
     let socket = dir.path().join("results.sock");
     let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
     let (results, log) = run_and_receive(&config, &socket, 3);
-    assert!(log.contains("classifiers loaded"), "{log}");
+    assert!(log.contains("classifiers loaded") && log.contains("ada_boost, unet"), "{log}");
     // The sample capture loops over its two frames: sequence k is frame k % 2.
     let mut reader =
         brickseg::capture::IndexedReader::open(Path::new(&format!("{ROOT}/captures/red-clean.bsc"))).unwrap();
@@ -200,8 +236,11 @@ fn without_models_the_output_is_the_all_brick_fail_safe() {
     let socket = dir.path().join("failsafe.sock");
     let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
     let text = std::fs::read_to_string(&config).unwrap();
-    let without: String =
-        text.lines().filter(|l| !l.starts_with("models =")).map(|l| format!("{l}\n")).collect();
+    // Neither the bundle nor the UNet.
+    let classifier_line = |l: &str| {
+        ["models =", "[unet]", "model =", "training_log =", "threads ="].iter().any(|k| l.starts_with(k))
+    };
+    let without: String = text.lines().filter(|l| !classifier_line(l)).map(|l| format!("{l}\n")).collect();
     std::fs::write(&config, without).unwrap();
     let (results, log) = run_and_receive(&config, &socket, 2);
     assert!(log.contains("no model bundle configured"), "{log}");

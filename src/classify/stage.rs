@@ -240,7 +240,7 @@ impl Stage for ClassifyStage {
                 }
             }
         }
-        slot.models_ok = (1u32 << self.models) - 1;
+        slot.models_ok |= (1u32 << self.models) - 1;
         Ok(())
     }
 }

@@ -112,6 +112,10 @@ pub struct EvalArgs {
     /// The daemon's config, for the fusion's postprocess, threshold and rectangle settings.
     #[arg(long, default_value = "config/brickseg.toml")]
     pub config: PathBuf,
+    /// Also score this UNet (ONNX, `src/unet/train/`) as the eighth row, on frames of the size
+    /// it was made for (848x480).
+    #[arg(long, value_name = "FILE")]
+    pub unet: Option<PathBuf>,
 }
 
 /// A progress bar on stderr, hidden when stderr is not a terminal (tests, CI, logs); a
@@ -343,6 +347,13 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
         rows.push((e.name.clone(), e.classifier.domain.name().to_string(), Scores::from_confusion(&total)));
     }
     bar.finish_and_clear();
+    if let Some(path) = &args.unet {
+        rows.push((
+            "unet".into(),
+            "rgb".into(),
+            eval_unet(path, &frames, &labels, args.overlays.as_deref())?,
+        ));
+    }
     if let Some(fused) = eval_fusion(args, &bundle, &frames, &labels)? {
         rows.push(("fused".into(), "fusion".into(), fused));
     }
@@ -392,6 +403,34 @@ fn write_overlay(
         write_rgb_png(&path, &rgb, f.width as u32, f.height as u32)?;
     }
     Ok(())
+}
+
+/// The UNet's scores over `frames`: one loaded network per frame size (its checks refuse sizes
+/// it was not made for, naming the frame).
+fn eval_unet(
+    path: &std::path::Path,
+    frames: &[LabelledFrame],
+    labels: &[String],
+    overlays: Option<&std::path::Path>,
+) -> anyhow::Result<Scores> {
+    let t = Instant::now();
+    let mut nets: HashMap<(usize, usize), brickseg::unet::Unet> = HashMap::new();
+    let mut total = Confusion::default();
+    for (f, label) in frames.iter().zip(labels) {
+        let net = match nets.entry((f.width, f.height)) {
+            std::collections::hash_map::Entry::Occupied(o) => o.into_mut(),
+            std::collections::hash_map::Entry::Vacant(v) => v.insert(
+                brickseg::unet::Unet::load(path, f.width, f.height)
+                    .with_context(|| format!("the UNet on {} ({}x{})", f.name, f.width, f.height))?,
+            ),
+        };
+        let (mut prob, mut mask) = (vec![0u8; f.width * f.height], vec![0u8; f.width * f.height]);
+        net.infer(&f.color, &mut prob, &mut mask).with_context(|| format!("the UNet on {}", f.name))?;
+        total.add(&score(&mask, f)?);
+        write_overlay(overlays, f, label, "unet", &mask)?;
+    }
+    println!("unet: {} frames in {:.1} s", frames.len(), t.elapsed().as_secs_f64());
+    Ok(Scores::from_confusion(&total))
 }
 
 /// The fusion's scores over `frames` (and its overlays): the daemon's stages on each frame's

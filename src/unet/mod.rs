@@ -35,6 +35,8 @@
 //! network's matrix products are small; two frames in two threads reached 14.8-28 ms per frame
 //! depending on what else held the second core. Prefer one single-threaded `Unet` per thread.
 
+pub mod stage;
+
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 

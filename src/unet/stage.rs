@@ -1,0 +1,113 @@
+//! The UNet as a pipeline stage, the eighth classifier beside the seven of the classify stage:
+//! it writes its mask into `slot.model_masks[index]` (after the seven) and sets its bit of
+//! `slot.models_ok`, so the fuse stage weighs it like the others. Its fusion score (paper eq. 5:
+//! the mean of test F1 and accuracy) comes from the training log the script wrote next to the
+//! model (`final_test.full_848x480`), measured on held-out synthetic frames as the bundle's
+//! scores are.
+
+use std::path::{Path, PathBuf};
+
+use super::{Unet, UnetError};
+use crate::frame::{PixelFormat, StreamDescription};
+use crate::pipeline::{Slot, Stage, StageError};
+use crate::postprocess::fusion::ModelScore;
+use crate::preprocess::color::yuyv_to_rgb;
+
+const NAME: &str = "unet";
+
+/// Why the UNet's fusion score could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ScoreError {
+    #[error("UNet training log {path}: cannot read: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("UNet training log {path}: {problem}")]
+    Content { path: PathBuf, problem: String },
+}
+
+/// The test scores of the training log at `path` (`final_test.full_848x480.f1` and `.accuracy`,
+/// each in 0..=1).
+pub fn training_score(path: &Path) -> Result<ModelScore, ScoreError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| ScoreError::Read { path: path.to_path_buf(), source })?;
+    let bad = |problem: String| ScoreError::Content { path: path.to_path_buf(), problem };
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
+    let get = |key: &str| {
+        v.pointer(&format!("/final_test/full_848x480/{key}"))
+            .and_then(serde_json::Value::as_f64)
+            .filter(|x| (0.0..=1.0).contains(x))
+            .ok_or_else(|| bad(format!("final_test.full_848x480.{key} is missing or not in 0..=1")))
+    };
+    Ok(ModelScore { f1: get("f1")?, accuracy: get("accuracy")? })
+}
+
+/// Runs the UNet on every frame.
+pub struct UnetStage {
+    unet: Unet,
+    /// The slot's model-mask index of the UNet's mask.
+    index: usize,
+    yuyv: Option<(usize, usize)>,
+    rgb: Vec<u8>,
+    prob: Vec<u8>,
+}
+
+impl UnetStage {
+    /// Loads, checks and optimises the model for frames of `desc` (errors at start-up, not at
+    /// the first frame); its mask goes to model index `index`.
+    pub fn new(
+        model: &Path,
+        threads: usize,
+        desc: &StreamDescription,
+        index: usize,
+    ) -> Result<Self, UnetError> {
+        let (w, h) = (desc.color.width as usize, desc.color.height as usize);
+        let mut unet = Unet::load(model, w, h)?;
+        if threads > 1 {
+            unet = unet.with_threads(threads);
+        }
+        Ok(UnetStage {
+            unet,
+            index,
+            yuyv: (desc.color.format == PixelFormat::Yuyv).then_some((w, h)),
+            rgb: vec![0; w * h * 3],
+            prob: vec![0; w * h],
+        })
+    }
+
+    /// The fused 0..255 brick probability of the last frame, at frame size.
+    pub fn probability(&self) -> &[u8] {
+        &self.prob
+    }
+}
+
+impl Stage for UnetStage {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
+        let err = |message: String| StageError { stage: NAME, message };
+        let rgb: &[u8] = match self.yuyv {
+            Some((w, h)) => {
+                yuyv_to_rgb(&slot.frame.color, w, h, &mut self.rgb).map_err(|e| err(e.to_string()))?;
+                &self.rgb
+            }
+            None => &slot.frame.color,
+        };
+        if slot.model_masks.len() <= self.index {
+            slot.model_masks.resize_with(self.index + 1, Vec::new);
+        }
+        let mask = &mut slot.model_masks[self.index];
+        mask.resize(self.prob.len(), 0);
+        // A failed run loses the UNet for this frame only: its bit stays clear, the fuse stage
+        // fuses the others and flags the frame degraded.
+        match self.unet.infer(rgb, &mut self.prob, mask) {
+            Ok(()) => slot.models_ok |= 1 << self.index,
+            Err(e) => tracing::warn!(sequence = slot.sequence, error = %e, "UNet failed on this frame"),
+        }
+        Ok(())
+    }
+}
