@@ -240,12 +240,19 @@ fn train_then_eval_on_the_sample_capture() {
             "400",
             "--seed",
             "3",
+            "--unet",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/config/unet.onnx"),
             "--out",
         ])
         .arg(&bundle)
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The UNet is scored on the same held-out frame as the seven, in the same table.
+    let text = String::from_utf8_lossy(&out.stdout);
+    let row = text.lines().find(|l| l.trim_start().starts_with("unet ")).unwrap_or_else(|| panic!("{text}"));
+    let f1: f64 = row.split_whitespace().nth(6).unwrap().parse().unwrap_or_else(|_| panic!("{row}"));
+    assert!(f1 > 0.95, "{row}");
     let json = dir.path().join("table.json");
     let out = brickseg()
         .args(["eval", "--capture", sample, "--models"])

@@ -90,6 +90,10 @@ pub struct TrainArgs {
     /// Seed of the split, the sampling and the forest.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Also score this UNet (ONNX, trained by `src/unet/train/train_unet.py`) on the same
+    /// held-out frames, so the table compares all eight (it is not stored in the bundle).
+    #[arg(long, value_name = "FILE")]
+    pub unet: Option<PathBuf>,
 }
 
 /// `brickseg eval`: score a bundle's classifiers on labelled frames (the paper's Table 1).
@@ -268,11 +272,19 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
         bundle.training.test_frames,
         t.elapsed().as_secs_f64()
     );
-    let rows: Vec<_> = bundle
+    let mut rows: Vec<_> = bundle
         .entries
         .iter()
         .filter_map(|e| e.test_scores.map(|s| (e.name.clone(), e.classifier.domain.name().to_string(), s)))
         .collect();
+    if let Some(path) = &args.unet {
+        // The very split train_bundle made (per recording, same seed).
+        let recordings: Vec<&str> = frames.iter().map(|f| f.recording.as_str()).collect();
+        let (_, test) = brickseg::classify::data::split_per_recording(&recordings, cfg.seed);
+        let held_out: Vec<LabelledFrame> = test.iter().map(|&i| frames[i].clone()).collect();
+        let labels: Vec<String> = held_out.iter().map(|f| f.name.clone()).collect();
+        rows.push(("unet".into(), "rgb".into(), eval_unet(path, &held_out, &labels, None)?));
+    }
     print_table(&rows);
     cache_daemon_lut(&mut bundle, &args.out)?;
     bundle.save(&args.out)?;
