@@ -30,6 +30,7 @@ use brickseg::segment::{
     OVERLAY_BRICK_AS_MORTAR, OVERLAY_MORTAR_AS_BRICK, Segmenter, StageSettings, error_overlay,
 };
 use brickseg::synth::{Generator, Scenario, WIDTH};
+use brickseg::unet::stage::{UnetStage, training_score};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
@@ -80,7 +81,12 @@ fn segmenter_equals_the_daemon_stages_by_hand_and_the_cli_writes_it() {
 
     // The stages as src/cli/run.rs builds them.
     let mut pre = PreprocessStage::new(&s.preprocess, &desc).unwrap();
-    let (mut classify, names, scores) = ClassifyStage::new(&bundle, &bundle_path, &desc).unwrap();
+    let (mut classify, mut names, mut scores) = ClassifyStage::new(&bundle, &bundle_path, &desc).unwrap();
+    // The shipped config's UNet, the eighth model, after the bundle's seven.
+    let u = s.unet.as_ref().expect("the shipped config has a [unet] section");
+    let mut unet = UnetStage::new(&u.model, u.threads, &desc, names.len()).unwrap();
+    scores.push(training_score(&u.training_log).unwrap());
+    names.push("unet".into());
     let fuser = Fuser::from_scores(&scores, s.threshold).unwrap();
     let mut fuse = FuseStage::new(w, h, Some(fuser), s.postprocess.clone(), s.rectangles).unwrap();
     let mut seg = Segmenter::new(&s, Some((&bundle, &bundle_path)), &desc).unwrap();
@@ -95,6 +101,8 @@ fn segmenter_equals_the_daemon_stages_by_hand_and_the_cli_writes_it() {
         slot.frame = frame.clone();
         pre.process(&mut slot).unwrap();
         classify.process(&mut slot).unwrap();
+        unet.process(&mut slot).unwrap();
+        assert_eq!(slot.models_ok, 0xff, "all eight ran");
         let raw = slot.model_masks.clone();
         fuse.process(&mut slot).unwrap();
         let r = seg.process(&frame).unwrap();
