@@ -297,11 +297,8 @@ impl Segmenter {
         }
         let slot = &mut self.slot;
         slot.frame.clone_from(frame);
-        // What the pipeline's source thread resets on every frame it hands on.
-        slot.sequence = index;
-        slot.failed_models = 0;
-        slot.models_ok = 0;
-        slot.flags = 0;
+        // As the pipeline's source thread does for every frame it hands on.
+        slot.begin_frame(index);
         self.sequence += 1;
         let stage_err = |source| SegmentError::Stage { index, source };
         match (&mut self.stages.preprocess, frame.depth.is_empty()) {

@@ -133,15 +133,7 @@ fn run_and_receive(
     n: usize,
 ) -> (Vec<brickseg::output::protocol::ResultMessage>, String) {
     let mut child = brickseg().args(["run", "--config"]).arg(config).stderr(Stdio::piped()).spawn().unwrap();
-    let start = Instant::now();
-    while !socket.exists() {
-        if start.elapsed() > Duration::from_secs(30) {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("the daemon never opened its socket");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_socket(&mut child, socket);
     let mut client = ResultClient::connect(&Endpoint::Unix(socket.to_path_buf()), 0).unwrap();
     assert_eq!(client.next_message().unwrap(), Message::Hello { width: 848, height: 480 });
     let mut results = Vec::new();
@@ -300,15 +292,7 @@ fn sighup_reloads_what_it_can_and_rejects_a_bad_config() {
     let socket = dir.path().join("hup.sock");
     let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
     let mut child = brickseg().args(["run", "--config"]).arg(&config).stderr(Stdio::piped()).spawn().unwrap();
-    let start = Instant::now();
-    while !socket.exists() {
-        if start.elapsed() > Duration::from_secs(30) {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("the daemon never opened its socket");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_socket(&mut child, &socket);
     let signal = |sig: &str| {
         assert!(Command::new("kill").args([sig, &child.id().to_string()]).status().unwrap().success());
         // The supervising loop looks at signals every 50 ms.
@@ -377,6 +361,7 @@ fn wait_for_socket(child: &mut std::process::Child, socket: &Path) {
     while !socket.exists() {
         if start.elapsed() > Duration::from_secs(60) {
             let _ = child.kill();
+            let _ = child.wait();
             panic!("the daemon never opened its socket");
         }
         std::thread::sleep(Duration::from_millis(5));

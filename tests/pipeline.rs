@@ -189,3 +189,32 @@ fn grouped_stages_give_the_same_masks_and_keep_per_stage_statistics() {
     assert_eq!(results[0].len(), 16);
     assert!(results.iter().all(|r| *r == results[0]), "grouping must not change the output");
 }
+
+#[test]
+fn a_yuyv_frame_is_converted_once_per_frame_and_again_after_begin_frame() {
+    use brickseg::frame::PixelFormat;
+    use brickseg::preprocess::color::yuyv_to_rgb;
+    let mut desc = small_description(4, 2);
+    desc.color.format = PixelFormat::Yuyv;
+    let mut slot = Slot::for_stream(&desc);
+    let first: Vec<u8> = (0..16).map(|i| (i * 13) as u8).collect();
+    let mut expected = vec![0u8; 24];
+    yuyv_to_rgb(&first, 4, 2, &mut expected).unwrap();
+    slot.frame.color = first;
+    slot.begin_frame(0);
+    assert_eq!(slot.rgb(Some((4, 2))).unwrap(), &expected[..]);
+    // Within the frame the conversion is reused: a later stage reads the same RGB.
+    slot.frame.color.iter_mut().for_each(|v| *v = 200);
+    assert_eq!(slot.rgb(Some((4, 2))).unwrap(), &expected[..]);
+    // The next frame is converted afresh; an RGB8 stream is the frame itself.
+    slot.begin_frame(1);
+    let mut second = vec![0u8; 24];
+    yuyv_to_rgb(&slot.frame.color, 4, 2, &mut second).unwrap();
+    assert_eq!(slot.rgb(Some((4, 2))).unwrap(), &second[..]);
+    let raw = slot.frame.color.clone();
+    assert_eq!(slot.rgb(None).unwrap(), &raw[..]);
+    // A short YUYV frame is an error, not a panic.
+    slot.begin_frame(2);
+    slot.frame.color.truncate(10);
+    assert!(slot.rgb(Some((4, 2))).is_err());
+}

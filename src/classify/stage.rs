@@ -27,7 +27,6 @@ use super::{ClassifyError, Result};
 use crate::frame::{MASK_BRICK, PixelFormat, StreamDescription};
 use crate::pipeline::{Slot, Stage, StageError};
 use crate::postprocess::fusion::ModelScore;
-use crate::preprocess::color::yuyv_to_rgb;
 
 const NAME: &str = "classify";
 
@@ -109,7 +108,6 @@ pub struct ClassifyStage {
     yuyv: Option<(usize, usize)>,
     /// Millimetres per Z16 step.
     depth_mm: f32,
-    rgb: Vec<u8>,
     packed: Vec<u8>,
     /// The extra plane of the table being run; NaN where the pixel has no depth.
     extra: Vec<f32>,
@@ -150,7 +148,6 @@ impl ClassifyStage {
             yuyv: (desc.color.format == PixelFormat::Yuyv)
                 .then_some((desc.color.width as usize, desc.color.height as usize)),
             depth_mm: desc.depth_units_um * 1e-3,
-            rgb: vec![0; pixels * 3],
             packed: vec![0; pixels],
             extra: vec![0.0; pixels],
         };
@@ -209,13 +206,6 @@ impl Stage for ClassifyStage {
 
     fn process(&mut self, slot: &mut Slot) -> std::result::Result<(), StageError> {
         let err = |message: String| StageError { stage: NAME, message };
-        let color: &[u8] = match self.yuyv {
-            Some((w, h)) => {
-                yuyv_to_rgb(&slot.frame.color, w, h, &mut self.rgb).map_err(|e| err(e.to_string()))?;
-                &self.rgb
-            }
-            None => &slot.frame.color,
-        };
         slot.model_masks.resize_with(self.models, Vec::new);
         for t in &self.tables {
             let extra = match t.extra {
@@ -225,6 +215,7 @@ impl Stage for ClassifyStage {
                     Some(&self.extra[..])
                 }
             };
+            let color = slot.rgb(self.yuyv).map_err(|e| err(e.to_string()))?;
             t.lut.classify(color, extra, &mut self.packed).map_err(|e| err(e.to_string()))?;
             for (bit, &m) in t.models.iter().enumerate() {
                 let mask = &mut slot.model_masks[m];

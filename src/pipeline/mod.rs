@@ -59,9 +59,37 @@ pub struct Slot {
     pub flags: u32,
     /// The wall distance measured on this frame, millimetres (0 when unknown).
     pub wall_distance_mm: f32,
+    /// The colour frame as RGB8 when the stream is YUYV, converted once per frame by the first
+    /// stage that asks ([`Slot::rgb`]); unused for RGB8 streams.
+    rgb: Vec<u8>,
+    /// Whether `rgb` holds this frame's conversion.
+    rgb_ready: bool,
 }
 
 impl Slot {
+    /// Resets what belongs to the previous frame once a new one is in `frame`: the pipeline's
+    /// source thread and `segment::Segmenter` both call it, so the stages see the same slot.
+    pub fn begin_frame(&mut self, sequence: u64) {
+        self.sequence = sequence;
+        self.failed_models = 0;
+        self.models_ok = 0;
+        self.flags = 0;
+        self.rgb_ready = false;
+    }
+
+    /// The frame's colour as RGB8: the frame itself for an RGB8 stream; for a YUYV stream
+    /// (`yuyv` = its width and height) converted with librealsense's formula on the first call
+    /// of the frame and reused by the later stages (classify and UNet both read it).
+    pub fn rgb(&mut self, yuyv: Option<(usize, usize)>) -> Result<&[u8], crate::preprocess::PreprocessError> {
+        let Some((w, h)) = yuyv else { return Ok(&self.frame.color) };
+        if !self.rgb_ready {
+            self.rgb.resize(w * h * 3, 0);
+            crate::preprocess::color::yuyv_to_rgb(&self.frame.color, w, h, &mut self.rgb)?;
+            self.rgb_ready = true;
+        }
+        Ok(&self.rgb)
+    }
+
     /// A slot with every buffer sized for `desc`, so the first frames do not allocate either.
     pub fn for_stream(desc: &StreamDescription) -> Slot {
         let color_pixels = desc.color.pixels();
@@ -77,6 +105,11 @@ impl Slot {
             height_mm: Vec::with_capacity(color_pixels),
             mask: Vec::with_capacity(color_pixels),
             confidence: Vec::with_capacity(color_pixels),
+            rgb: if desc.color.format == crate::frame::PixelFormat::Yuyv {
+                Vec::with_capacity(color_pixels * 3)
+            } else {
+                Vec::new()
+            },
             ..Slot::default()
         }
     }
@@ -251,11 +284,8 @@ impl Pipeline {
                     let Some(mut slot) = recv(&free_rx, &stop_s) else { break Ok(()) };
                     match source.next_frame(&mut slot.frame) {
                         Ok(true) => {
-                            slot.sequence = sequence;
+                            slot.begin_frame(sequence);
                             slot.arrived = Some(Instant::now());
-                            slot.failed_models = 0;
-                            slot.models_ok = 0;
-                            slot.flags = 0;
                             sequence += 1;
                             stats_s.frames_in.fetch_add(1, Ordering::SeqCst);
                             let link = Link { tx: &first_tx, rx: &first_rx, free: &free_tx, stop: &stop_s };

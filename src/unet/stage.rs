@@ -11,7 +11,6 @@ use super::{Unet, UnetError};
 use crate::frame::{PixelFormat, StreamDescription};
 use crate::pipeline::{Slot, Stage, StageError};
 use crate::postprocess::fusion::ModelScore;
-use crate::preprocess::color::yuyv_to_rgb;
 
 const NAME: &str = "unet";
 
@@ -50,7 +49,6 @@ pub struct UnetStage {
     /// The slot's model-mask index of the UNet's mask.
     index: usize,
     yuyv: Option<(usize, usize)>,
-    rgb: Vec<u8>,
     prob: Vec<u8>,
 }
 
@@ -72,7 +70,6 @@ impl UnetStage {
             unet,
             index,
             yuyv: (desc.color.format == PixelFormat::Yuyv).then_some((w, h)),
-            rgb: vec![0; w * h * 3],
             prob: vec![0; w * h],
         })
     }
@@ -90,21 +87,24 @@ impl Stage for UnetStage {
 
     fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
         let err = |message: String| StageError { stage: NAME, message };
-        let rgb: &[u8] = match self.yuyv {
-            Some((w, h)) => {
-                yuyv_to_rgb(&slot.frame.color, w, h, &mut self.rgb).map_err(|e| err(e.to_string()))?;
-                &self.rgb
-            }
-            None => &slot.frame.color,
-        };
         if slot.model_masks.len() <= self.index {
             slot.model_masks.resize_with(self.index + 1, Vec::new);
         }
-        let mask = &mut slot.model_masks[self.index];
+        // The mask is taken out while the colour is borrowed from the same slot.
+        let mut mask = std::mem::take(&mut slot.model_masks[self.index]);
         mask.resize(self.prob.len(), 0);
+        let rgb = match slot.rgb(self.yuyv) {
+            Ok(rgb) => rgb,
+            Err(e) => {
+                slot.model_masks[self.index] = mask;
+                return Err(err(e.to_string()));
+            }
+        };
         // A failed run loses the UNet for this frame only: its bit stays clear, the fuse stage
         // fuses the others and flags the frame degraded.
-        match self.unet.infer(rgb, &mut self.prob, mask) {
+        let result = self.unet.infer(rgb, &mut self.prob, &mut mask);
+        slot.model_masks[self.index] = mask;
+        match result {
             Ok(()) => slot.models_ok |= 1 << self.index,
             Err(e) => tracing::warn!(sequence = slot.sequence, error = %e, "UNet failed on this frame"),
         }
