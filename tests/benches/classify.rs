@@ -30,6 +30,9 @@ use brickseg::classify::model::{Classifier, ModelKind, PixelModel, TrainParams, 
 use brickseg::frame::Frame;
 use brickseg::synth::{Generator, HEIGHT, Scenario, WIDTH};
 
+mod common;
+use common::thread_cpu;
+
 const W: usize = WIDTH as usize;
 const H: usize = HEIGHT as usize;
 
@@ -114,15 +117,6 @@ fn mib(bytes: usize) -> String {
 
 fn rss(kib: Option<u64>) -> String {
     kib.map_or("-".into(), |k| format!("{:.0}", k as f64 / 1024.0))
-}
-
-fn thread_cpu() -> Duration {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is always available
-    // on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
-    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
 }
 
 /// Medians over `runs` calls (after one warm-up call when `warm`): (CPU, wall) in ms.

@@ -16,6 +16,8 @@ use std::time::{Duration, Instant};
 
 use brickseg::frame::Intrinsics;
 use brickseg::postprocess::components::remove_small_components_reference;
+
+mod common;
 use brickseg::postprocess::{
     Components, ComponentsWorkspace, Confusion, Fuser, KernelShape, MarginDepth, MarginWorkspace,
     MetricsOptions, ModelScore, MorphWorkspace, PostprocessConfig, Postprocessor, RectangleFill,
@@ -23,6 +25,7 @@ use brickseg::postprocess::{
     fill_rectangles_reference, fuse_reference, grow_bricks, grow_bricks_reference,
     label_components_reference,
 };
+use common::thread_cpu;
 
 const W: usize = 848;
 const H: usize = 480;
@@ -206,16 +209,6 @@ fn regularisation_eval() {
     );
     println!("  without: {}", describe(&score_walls(&held, None)));
     println!("  with:    {}", describe(&score_walls(&held, Some(&cfg))));
-}
-
-/// CPU time of the calling thread.
-fn thread_cpu() -> Duration {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is always available
-    // on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
-    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
 }
 
 /// Medians over `runs` calls (after one warm-up call): (thread CPU time, wall time), in ms.

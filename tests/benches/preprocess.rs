@@ -35,6 +35,9 @@ use brickseg::preprocess::filters::{
 use brickseg::preprocess::pipeline::Preprocessor;
 use brickseg::preprocess::plane::PlaneFitter;
 
+mod common;
+use common::thread_cpu;
+
 const W: usize = 848;
 const H: usize = 480;
 
@@ -63,16 +66,6 @@ unsafe impl GlobalAlloc for Counting {
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
-
-/// CPU time of the calling thread.
-fn thread_cpu() -> Duration {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is always available
-    // on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
-    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
-}
 
 /// Medians of one measurement, in ms: thread CPU time and wall time.
 #[derive(Debug, Clone, Copy, Default)]

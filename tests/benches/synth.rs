@@ -6,24 +6,17 @@
 //! (`CLOCK_THREAD_CPUTIME_ID`), the "one idle core" figure.
 //! Run: `cargo bench --bench synth [scenario]` (env SYNTH_BENCH_FRAMES, default 5).
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use brickseg::frame::Frame;
 use brickseg::synth::{Generator, SCENARIOS, Scenario};
 
+mod common;
+use common::thread_cpu;
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2]
-}
-
-/// CPU time of the calling thread.
-fn thread_cpu() -> Duration {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is always available
-    // on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
-    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
 }
 
 /// Medians (wall ms, thread CPU ms) of rendering frames 1..=frames after a warm-up frame.

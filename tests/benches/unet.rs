@@ -22,18 +22,12 @@ use brickseg::preprocess::tiles::resize_bilinear;
 use brickseg::unet::{MASK_THRESHOLD, Unet, quantise};
 use tract_onnx::prelude::*;
 
+mod common;
+use common::thread_cpu;
+
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 const W: usize = 848;
 const H: usize = 480;
-
-fn thread_cpu() -> Duration {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is always available
-    // on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
-    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
-}
 
 /// Medians over `runs` calls after one warm-up call: (CPU of this thread, wall) in ms.
 fn median_ms(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
