@@ -30,6 +30,8 @@ pub struct CameraOptions {
     pub width: u16,
     pub height: u16,
     pub fps: u32,
+    /// Bulk transfers in flight per stream (`uvc::stream::StreamOptions::transfers`).
+    pub usb_transfers: usize,
     pub depth: DepthConfig,
     /// How depth and colour timestamps may differ and still pair: half a frame period at 30 fps.
     pub pair_tolerance_us: u32,
@@ -44,6 +46,7 @@ impl Default for CameraOptions {
             width: 848,
             height: 480,
             fps: 30,
+            usb_transfers: StreamOptions::default().transfers,
             depth: DepthConfig::default(),
             pair_tolerance_us: 16_000,
             frame_timeout: Duration::from_secs(2),
@@ -163,6 +166,9 @@ impl CameraSource {
                 HealthEvent::FrameDropped { .. } => {
                     st.dropped_transfers.fetch_add(1, Ordering::Relaxed);
                 }
+                HealthEvent::FramesLost { count, .. } => {
+                    st.lost_frames.fetch_add(u64::from(count), Ordering::Relaxed);
+                }
                 HealthEvent::Temperatures(t) => {
                     st.set_temperatures_c(t.projector_c.map(i32::from), t.asic_c.map(i32::from))
                 }
@@ -206,7 +212,7 @@ impl FrameSource for CameraSource {
             self.connector.clone(),
             requests.to_vec(),
             Some(self.options.depth),
-            StreamOptions::default(),
+            StreamOptions { transfers: self.options.usb_transfers, ..StreamOptions::default() },
         )
         .map_err(|e| camera_err("starting the streams", e))?;
         self.streamer = Some(streamer);

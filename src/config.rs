@@ -66,6 +66,9 @@ pub struct RawCamera {
     pub height: u16,
     #[serde(default = "default_fps")]
     pub fps: u32,
+    /// Bulk transfers kept in flight per stream (librealsense: 2).
+    #[serde(default = "default_usb_transfers")]
+    pub usb_transfers: usize,
     /// The depth table written, and read back, at start-up.
     #[serde(default)]
     pub depth: uvc::advanced::DepthConfig,
@@ -83,11 +86,16 @@ fn default_fps() -> u32 {
     30
 }
 
+fn default_usb_transfers() -> usize {
+    2
+}
+
 fn default_camera() -> RawCamera {
     RawCamera {
         width: default_width(),
         height: default_height(),
         fps: default_fps(),
+        usb_transfers: default_usb_transfers(),
         depth: Default::default(),
     }
 }
@@ -360,8 +368,19 @@ impl Config {
                 format!("{}x{} is not a D435 depth size", raw.camera.width, raw.camera.height),
             ));
         }
+        if !(1..=uvc::transport::MAX_IN_FLIGHT).contains(&raw.camera.usb_transfers) {
+            return Err(invalid(
+                "camera.usb_transfers",
+                format!(
+                    "{} is not in 1..={} (bulk transfers in flight per stream)",
+                    raw.camera.usb_transfers,
+                    uvc::transport::MAX_IN_FLIGHT
+                ),
+            ));
+        }
         let camera = crate::camera::CameraOptions {
             width: raw.camera.width,
+            usb_transfers: raw.camera.usb_transfers,
             height: raw.camera.height,
             fps: raw.camera.fps,
             depth: raw.camera.depth,

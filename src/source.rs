@@ -62,6 +62,9 @@ pub struct CameraStatus {
     pub reconnects: AtomicU64,
     /// Transfers that were not usable frames (`uvc`'s FrameDropped events).
     pub dropped_transfers: AtomicU64,
+    /// Frames the camera never sent, from frame-counter gaps (`uvc`'s FramesLost events):
+    /// what says whether more USB transfers in flight are needed.
+    pub lost_frames: AtomicU64,
 }
 
 /// The camera's stream state.
@@ -94,6 +97,7 @@ impl Default for CameraStatus {
             asic_c: AtomicI32::new(UNKNOWN_C),
             reconnects: AtomicU64::new(0),
             dropped_transfers: AtomicU64::new(0),
+            lost_frames: AtomicU64::new(0),
         }
     }
 }
@@ -124,17 +128,18 @@ impl CameraStatus {
     }
 
     /// One phrase for the health line, e.g. `camera streaming, projector 38 C, ASIC 41 C,
-    /// reconnects 0, dropped transfers 2`.
+    /// reconnects 0, dropped transfers 2, lost frames 0`.
     pub fn summary(&self) -> String {
         let c = |v: Option<i32>| v.map_or("?".to_string(), |v| format!("{v} C"));
         let (p, a) = self.temperatures_c();
         format!(
-            "camera {}, projector {}, ASIC {}, reconnects {}, dropped transfers {}",
+            "camera {}, projector {}, ASIC {}, reconnects {}, dropped transfers {}, lost frames {}",
             self.state().name(),
             c(p),
             c(a),
             self.reconnects.load(Ordering::Relaxed),
-            self.dropped_transfers.load(Ordering::Relaxed)
+            self.dropped_transfers.load(Ordering::Relaxed),
+            self.lost_frames.load(Ordering::Relaxed)
         )
     }
 }

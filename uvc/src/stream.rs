@@ -2,9 +2,13 @@
 //! endpoint, frame validation, depth/colour pairing by timestamp, the watchdog and reconnect.
 //!
 //! Why this shape (`../shared/d435-protocol.md` sections 1.5 and 9):
-//! - the D435 sends one whole frame per bulk transfer, so a blocking read into a buffer of
-//!   1024 + dwMaxVideoFrameSize bytes returns one frame; rusb's transfers are blocking, hence one
-//!   thread per endpoint;
+//! - the D435 sends one whole frame per bulk transfer of 1024 + dwMaxVideoFrameSize bytes;
+//!   each endpoint's reader thread keeps [`StreamOptions::transfers`] of them in flight
+//!   ([`BulkInQueue`](crate::transport::BulkInQueue); librealsense keeps 2), so the device has
+//!   a transfer to fill while the reader hands the last frame on;
+//! - a frame the device could not send shows as a jump in the metadata frame counter: it is
+//!   reported as [`HealthEvent::FramesLost`], the measurement that says whether more transfers
+//!   in flight are needed;
 //! - a frame is accepted only when the transfer is exactly header + dwMaxVideoFrameSize bytes
 //!   and the ERR bit is clear; anything else is dropped and reported;
 //! - watchdog: librealsense clears the endpoint halt when no complete frame arrived for 10 frame
@@ -161,6 +165,14 @@ pub enum HealthEvent {
         /// Why.
         reason: String,
     },
+    /// The metadata frame counter jumped: frames the device could not send (no transfer in
+    /// flight in time, or the camera dropped them).
+    FramesLost {
+        /// Stream.
+        kind: StreamKind,
+        /// Frames missing between the last two received.
+        count: u32,
+    },
     /// The endpoint stalled and its halt was cleared.
     Stall {
         /// Stream.
@@ -204,6 +216,9 @@ pub enum HealthEvent {
 pub struct StreamOptions {
     /// Frames queued for the consumer before new ones are dropped.
     pub queue: usize,
+    /// Bulk transfers kept in flight per stream (1 to
+    /// [`MAX_IN_FLIGHT`](crate::transport::MAX_IN_FLIGHT); librealsense: 2).
+    pub transfers: usize,
     /// Frame periods without a frame before the watchdog acts (librealsense: 10).
     pub watchdog_periods: u32,
     /// First reconnect delay; doubles up to `backoff_max`.
@@ -223,6 +238,7 @@ impl Default for StreamOptions {
     fn default() -> Self {
         StreamOptions {
             queue: 8,
+            transfers: 2,
             watchdog_periods: 10,
             backoff_start: Duration::from_millis(50),
             backoff_max: Duration::from_secs(2),
@@ -253,6 +269,9 @@ impl Shared {
     fn report(&self, e: HealthEvent) {
         match &e {
             HealthEvent::FrameDropped { kind, reason } => tracing::warn!(?kind, reason, "frame dropped"),
+            HealthEvent::FramesLost { kind, count } => {
+                tracing::warn!(?kind, count, "frames lost before the host (frame counter jumped)")
+            }
             HealthEvent::Disconnected { error } => tracing::error!(error, "camera disconnected"),
             HealthEvent::Temperatures(t) => {
                 tracing::debug!(projector_c = ?t.projector_c, asic_c = ?t.asic_c, "camera temperatures")
@@ -279,21 +298,45 @@ pub fn start_stream(t: &dyn Transport, bcd_uvc: u16, p: &StreamProfile) -> Resul
     Ok(size)
 }
 
+/// Frames missing between two frame counters (0 when `now` follows `last`; a counter that went
+/// back, as after a reopen, is no loss).
+pub fn counter_gap(last: u32, now: u32) -> u32 {
+    let d = now.wrapping_sub(last);
+    if d == 0 || d > u32::MAX / 2 { 0 } else { d - 1 }
+}
+
 fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Arc<Shared>) -> ReaderExit {
-    let mut buf = vec![0u8; HEADER_MARGIN + frame_size];
+    let mut queue = match t.bulk_in_queue(p.endpoint, HEADER_MARGIN + frame_size, shared.options.transfers) {
+        Ok(q) => q,
+        Err(e) if e.kind() == ErrorKind::Disconnected => return ReaderExit::Disconnected(e),
+        Err(e) => {
+            shared.report(HealthEvent::FrameDropped { kind: p.kind, reason: format!("no bulk queue: {e}") });
+            // Not at full speed: the supervisor reopens the stream after this.
+            std::thread::sleep(p.period() * shared.options.watchdog_periods);
+            return ReaderExit::Reopen;
+        }
+    };
     // queue + 2: a full consumer queue, the frame the consumer is working on, and one being filled.
     let frames = FramePool::new((shared.options.queue + 2).max(pool::DEFAULT_BUFFERS), frame_size);
     let period = p.period();
     let read_timeout = (period * 2).max(Duration::from_millis(20));
     let watchdog = period * shared.options.watchdog_periods;
     let mut last_frame = Instant::now();
+    let mut last_counter: Option<u32> = None;
     let mut halt_cleared = false;
     while !shared.stop.load(Ordering::Relaxed) {
-        match t.bulk_in(p.endpoint, &mut buf, read_timeout) {
-            Ok(n) => match payload::validate(&buf[..n], frame_size) {
+        match queue.next(read_timeout) {
+            Ok(bytes) => match payload::validate(bytes, frame_size) {
                 Ok(pl) => {
                     last_frame = Instant::now();
                     halt_cleared = false;
+                    if let Some(c) = pl.metadata.frame_counter {
+                        let lost = last_counter.map_or(0, |l| counter_gap(l, c));
+                        if lost > 0 {
+                            shared.report(HealthEvent::FramesLost { kind: p.kind, count: lost });
+                        }
+                        last_counter = Some(c);
+                    }
                     let Some(data) = frames.fill(pl.pixels) else {
                         let reason = format!("all {} frame buffers held by the consumer", frames.in_use());
                         shared.report(HealthEvent::FrameDropped { kind: p.kind, reason });
@@ -322,6 +365,8 @@ fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Ar
             Err(e) => match e.kind() {
                 ErrorKind::Timeout => {}
                 ErrorKind::Stall => {
+                    // The queue cancelled its transfers; they are submitted again at the next
+                    // call, after the halt is cleared.
                     shared.report(HealthEvent::Stall { kind: p.kind });
                     if let Err(e) = t.clear_halt(p.endpoint)
                         && e.kind() == ErrorKind::Disconnected
@@ -348,8 +393,9 @@ fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Ar
             last_frame = Instant::now();
         }
     }
-    // Stop: librealsense clears the halt once more after cancelling its requests, which leaves
+    // Stop: librealsense cancels its requests and then clears the halt once more, which leaves
     // the endpoint clean for the next start.
+    drop(queue);
     if let Err(e) = t.clear_halt(p.endpoint) {
         tracing::debug!(error = %e, "clear halt at stop");
     }
@@ -424,6 +470,16 @@ impl Streamer {
         depth: Option<DepthConfig>,
         options: StreamOptions,
     ) -> Result<Streamer> {
+        if !(1..=crate::transport::MAX_IN_FLIGHT).contains(&options.transfers) {
+            return Err(Error::new(
+                ErrorKind::InvalidArgument,
+                format!(
+                    "{} bulk transfers in flight per stream: 1 to {} allowed",
+                    options.transfers,
+                    crate::transport::MAX_IN_FLIGHT
+                ),
+            ));
+        }
         let (ftx, frames) = mpsc::sync_channel(options.queue);
         let (htx, health) = mpsc::channel();
         let shared = Arc::new(Shared { frames: ftx, health: htx, stop: AtomicBool::new(false), options });

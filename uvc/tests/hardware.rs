@@ -102,3 +102,49 @@ fn hardware_stream_depth_for_two_seconds() {
         assert_ne!(e.kind(), ErrorKind::Protocol, "{e}");
     }
 }
+
+/// The measurement behind `[camera] usb_transfers`: frames the camera could not send (gaps in
+/// the metadata frame counter) in 5 s of depth at 90 fps plus colour, with 1 and then 2
+/// transfers in flight per stream. It prints the figures; it asserts only that frames came.
+#[test]
+#[ignore = "needs a RealSense camera on a USB 3 port; see the module docs"]
+fn hardware_frames_lost_by_transfers_in_flight() {
+    for transfers in [1, 2] {
+        let Some(cam) = first_camera() else { return };
+        if cam.link != uvc::descriptors::Link::Usb3 {
+            eprintln!("skipping: 848x480 at 90 fps needs USB 3 ({})", cam.link.describe());
+            return;
+        }
+        let usb = Usb::new().expect("usb");
+        let connector: Arc<dyn Connector> = Arc::new(usb.connector(None));
+        let requests = vec![
+            StreamRequest { kind: StreamKind::Depth, width: 848, height: 480, fps: 90 },
+            StreamRequest { kind: StreamKind::Color, width: 848, height: 480, fps: 60 },
+        ];
+        let opts = StreamOptions { transfers, ..StreamOptions::default() };
+        let s = Streamer::start(cam, connector, requests, None, opts).expect("start depth and colour");
+        let start = Instant::now();
+        let (mut depth, mut color, mut lost) = (0u32, 0u32, [0u32; 2]);
+        while start.elapsed() < Duration::from_secs(5) {
+            if let Ok(f) = s.frames.recv_timeout(Duration::from_millis(500)) {
+                match f.kind {
+                    StreamKind::Depth => depth += 1,
+                    StreamKind::Color => color += 1,
+                }
+            }
+            for e in s.health.try_iter() {
+                if let uvc::stream::HealthEvent::FramesLost { kind, count } = e {
+                    lost[usize::from(kind == StreamKind::Color)] += count;
+                }
+            }
+        }
+        eprintln!(
+            "{transfers} transfer(s) in flight: depth {depth} frames, {} lost; colour {color} frames, {} lost (5 s)",
+            lost[0], lost[1]
+        );
+        assert!(depth >= 90, "fewer than one second's worth of depth frames");
+        s.stop().expect("stop");
+        // Let the camera settle before the next run claims it again.
+        std::thread::sleep(Duration::from_millis(500));
+    }
+}

@@ -18,9 +18,12 @@
 //!   cycle); whether GET_ADV with advanced mode off answers COMMAND_IS_LOCKED is our choice;
 //! - bulk streaming: one transfer per frame, header + RealSense metadata + pixels, Z16 depth of
 //!   a plane at [`SimOptions::wall_mm`] honouring the depth table's units and clamps, YUYV
-//!   colour; optional real-time pacing at the committed frame rate;
+//!   colour; optional real-time pacing at the committed frame rate, with frames lost when the
+//!   host has no transfer submitted (the [`bulk`] model, which is what transfers in flight are
+//!   for);
 //! - injected [`Fault`]s.
 
+mod bulk;
 pub mod d435_descriptors;
 
 use std::collections::{HashMap, HashSet, VecDeque};
@@ -32,9 +35,8 @@ use crate::calib;
 use crate::descriptors::{Configuration, Link};
 use crate::error::{Error, ErrorKind, Result};
 use crate::hwm::{self, Command, HwmStatus, opcode};
-use crate::payload::{self, HeaderSpec};
 use crate::probe::{self, ProbeCommit};
-use crate::transport::{Connector, Setup, Speed, Transport};
+use crate::transport::{BulkInQueue, Connector, Setup, Speed, Transport};
 use crate::xu;
 
 /// Faults to inject.
@@ -56,6 +58,9 @@ pub enum Fault {
     Wedged(u8),
     /// The next frame on the endpoint is this late (its PTS and arrival both shifted).
     Late(u8, Duration),
+    /// The device skips this many frames (as when it cannot get them out in time): the frame
+    /// counter jumps, which is how a host sees frames lost before they reached it.
+    DropFrames(u8, u32),
     /// The next `n` extension-unit requests STALL (librealsense retries these).
     XuStall(u32),
     /// The next HWM command answers this status.
@@ -75,6 +80,10 @@ pub struct SimOptions {
     pub realtime: bool,
     /// Time off the bus after a reset or disconnect.
     pub reenumeration: Duration,
+    /// How long the device holds a due frame for a transfer to put it in (real-time mode);
+    /// after that the frame is lost. Not published for the D435: a guess, see
+    /// `firmware_notes/quirks.md`.
+    pub device_hold: Duration,
     /// Distance of the simulated wall, mm.
     pub wall_mm: f64,
     /// Serial number (GVD and string descriptor 3): 12 hex digits.
@@ -91,6 +100,7 @@ impl Default for SimOptions {
             advanced_mode: true,
             realtime: false,
             reenumeration: Duration::from_millis(100),
+            device_hold: Duration::from_millis(2),
             wall_mm: 180.0,
             serial: "012345678901".into(),
             product_id: crate::product::D435,
@@ -140,6 +150,11 @@ struct StreamState {
     depth: bool,
     frame: u32,
     started: Option<Instant>,
+    /// A late frame (non-real-time mode) is not sent before this.
+    not_before: Option<Instant>,
+    /// Frames the device could not send since the commit (no transfer submitted in time, or
+    /// injected).
+    lost: u32,
     halted: bool,
     stuck: bool,
     wedged: bool,
@@ -247,7 +262,8 @@ impl SimD435 {
             | Fault::Wedged(ep)
             | Fault::ErrBit(ep)
             | Fault::ShortTransfer(ep, _)
-            | Fault::Late(ep, _) => {
+            | Fault::Late(ep, _)
+            | Fault::DropFrames(ep, _) => {
                 let Some(st) = s.streams.get_mut(&ep) else { return };
                 match fault {
                     Fault::Stall(_) => st.halted = true,
@@ -279,9 +295,15 @@ impl SimD435 {
         self.lock().log.clone()
     }
 
-    /// Frames delivered so far on `endpoint`.
+    /// Frames delivered on `endpoint` since the last commit.
     pub fn frames_sent(&self, endpoint: u8) -> u32 {
-        self.lock().streams.get(&endpoint).map_or(0, |s| s.frame)
+        self.lock().streams.get(&endpoint).map_or(0, |s| s.frame - s.lost)
+    }
+
+    /// Frames the device could not send on `endpoint` since the last commit: no transfer was
+    /// submitted in time, or [`Fault::DropFrames`].
+    pub fn frames_lost(&self, endpoint: u8) -> u32 {
+        self.lock().streams.get(&endpoint).map_or(0, |s| s.lost)
     }
 
     /// A connector that opens this camera (failing with `NotFound` while it re-enumerates).
@@ -329,6 +351,8 @@ impl State {
                     depth,
                     frame: 0,
                     started: None,
+                    not_before: None,
+                    lost: 0,
                     halted: false,
                     stuck: false,
                     wedged: false,
@@ -637,7 +661,9 @@ impl State {
             st.height = frame.height;
             st.bpp = format.bits_per_pixel;
             st.frame = 0;
+            st.lost = 0;
             st.started = None;
+            st.not_before = None;
             st.base = Vec::new();
             self.log.push(format!(
                 "commit ep {ep:#04x}: {}x{} interval {}",
@@ -826,110 +852,13 @@ impl Transport for SimTransport {
                 }
             };
         }
-        let iface = s
-            .parsed
-            .video_streams()
-            .find(|(_, vs)| vs.header.endpoint_address == endpoint)
-            .map(|(i, _)| i.number())
-            .ok_or_else(|| {
-                Error::new(ErrorKind::NotFound, format!("endpoint {endpoint:#04x}")).with_raw(-5)
-            })?;
-        s.interface_usable(iface)?;
-        let realtime = s.options.realtime;
-        let clock_start = s.clock_start;
-        let st = s.streams.get_mut(&endpoint).expect("stream per endpoint");
-        if st.halted {
-            return Err(stall(format!("endpoint {endpoint:#04x} halted")));
-        }
-        let Some(p) = st.committed else {
-            drop(s);
-            std::thread::sleep(timeout);
-            return Err(Error::new(ErrorKind::Timeout, format!("bulk IN {endpoint:#04x}: not streaming"))
-                .with_raw(-7));
-        };
-        if st.stuck || st.wedged {
-            drop(s);
-            std::thread::sleep(timeout);
-            return Err(Error::new(ErrorKind::Timeout, format!("bulk IN {endpoint:#04x}")).with_raw(-7));
-        }
-        let period = Duration::from_nanos(u64::from(p.frame_interval) * 100);
-        let mut short = 0usize;
-        let mut err = false;
-        let mut late = false;
-        let popped = st.pending.pop_front();
-        if let Some(f) = &popped {
-            s.log.push(format!("ep {endpoint:#04x}: {f:?}"));
-        }
-        let st = s.streams.get_mut(&endpoint).expect("stream per endpoint");
-        if let Some(f) = popped {
-            match f {
-                // The device's schedule slips: this frame and the ones after it come `d` later.
-                Fault::Late(_, d) => {
-                    st.started = Some(st.started.unwrap_or_else(Instant::now) + d);
-                    late = true;
-                }
-                Fault::ShortTransfer(_, n) => short = n,
-                Fault::ErrBit(_) => err = true,
-                _ => {}
-            }
-        }
-        let started = *st.started.get_or_insert_with(Instant::now);
-        let due = started + period * st.frame;
-        if realtime || late {
-            let now = Instant::now();
-            if due > now {
-                let wait = due - now;
-                if wait > timeout {
-                    // The frame would arrive after the caller's timeout.
-                    drop(s);
-                    std::thread::sleep(timeout);
-                    return Err(
-                        Error::new(ErrorKind::Timeout, format!("bulk IN {endpoint:#04x}")).with_raw(-7)
-                    );
-                }
-                drop(s);
-                std::thread::sleep(wait);
-                s = self.state()?;
-            }
-        }
-        let st_snapshot = s.streams.get(&endpoint).cloned().expect("stream");
-        if st_snapshot.base.is_empty() {
-            let base = if st_snapshot.depth {
-                s.depth_pixels(&st_snapshot)
-            } else {
-                State::color_pixels(&st_snapshot)
-            };
-            s.streams.get_mut(&endpoint).expect("stream").base = base;
-        }
-        let st = s.streams.get_mut(&endpoint).expect("stream");
-        let n = st.frame;
-        st.frame += 1;
-        let pts = (due.saturating_duration_since(clock_start)).as_micros() as u32;
-        let spec = HeaderSpec {
-            fid: n % 2 == 1,
-            err,
-            pts,
-            stc: pts,
-            sof: ((pts / 1000) & 0x7FF) as u16,
-            frame_counter: n,
-            exposure_us: 8500,
-            frame_interval_us: p.frame_interval / 10,
-            size: (st.width, st.height, (10_000_000 / p.frame_interval) as u16),
-            depth: st.depth,
-        };
-        let mut out = Vec::with_capacity(256 + st.base.len());
-        payload::encode_header(&spec, &mut out);
-        out.extend(&st.base);
-        out.truncate(out.len().saturating_sub(short));
-        if out.len() > buf.len() {
-            return Err(Error::new(
-                ErrorKind::Overflow,
-                format!("bulk IN {endpoint:#04x}: frame of {} bytes, buffer {}", out.len(), buf.len()),
-            )
-            .with_raw(-8));
-        }
-        buf[..out.len()].copy_from_slice(&out);
-        Ok(out.len())
+        drop(s);
+        bulk::read_once(&self.sim, self.generation, endpoint, buf, timeout)
+    }
+
+    fn bulk_in_queue(&self, endpoint: u8, size: usize, depth: usize) -> Result<Box<dyn BulkInQueue>> {
+        drop(self.state()?);
+        Ok(Box::new(bulk::SimQueue::open(self.sim.clone(), self.generation, endpoint, size, depth)?))
     }
 
     fn bulk_out(&self, endpoint: u8, data: &[u8], _timeout: Duration) -> Result<usize> {

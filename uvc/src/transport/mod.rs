@@ -8,10 +8,18 @@
 //! requests, blocking bulk transfers (one whole frame per transfer), claim/release, detaching the
 //! kernel's `uvcvideo`, clear halt (start/stop/watchdog) and a port reset.
 //!
+//! Streaming uses [`BulkInQueue`]: several bulk IN transfers kept submitted on one endpoint, so
+//! the device always has a transfer to fill while the host is busy with the last frame
+//! (librealsense keeps 2 per stream, `../shared/d435-protocol.md` section 1.5). rusb has no
+//! asynchronous transfers, so `transport::rusb` builds the queue on libusb's asynchronous API
+//! (`rusb::ffi`, which is libusb1-sys).
+//!
 //! Every method takes `&self` so one transport can be shared (`Arc<dyn Transport>`) between the
 //! control path and one reader thread per streaming endpoint; implementations synchronise
 //! internally.
 
+#[cfg(feature = "rusb")]
+pub mod libusb_queue;
 #[cfg(feature = "rusb")]
 pub mod rusb;
 pub mod trace;
@@ -102,6 +110,10 @@ pub trait Transport: Send + Sync {
     /// received, which may be fewer than `buf.len()` (a short packet ends the transfer).
     fn bulk_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize>;
 
+    /// Submit `depth` bulk IN transfers of `size` bytes each on `endpoint` and keep them in
+    /// flight: see [`BulkInQueue`]. Dropping the queue cancels what is still submitted.
+    fn bulk_in_queue(&self, endpoint: u8, size: usize, depth: usize) -> Result<Box<dyn BulkInQueue>>;
+
     /// One bulk OUT transfer of `data` on `endpoint`; returns the bytes sent.
     fn bulk_out(&self, endpoint: u8, data: &[u8], timeout: Duration) -> Result<usize>;
 
@@ -130,3 +142,54 @@ pub trait Connector: Send + Sync {
     /// Open the camera, or fail with `NotFound` while it is not on the bus.
     fn open(&self) -> Result<Box<dyn Transport>>;
 }
+
+/// Bulk IN transfers kept in flight on one endpoint, completed in the order they were
+/// submitted (USB completes a bulk endpoint's transfers in order).
+///
+/// Contract, the same for every implementation:
+/// - `next` first gives back the buffer the previous call returned (it is submitted again),
+///   then waits up to `timeout` for the oldest submitted transfer;
+/// - a timeout leaves every transfer submitted: the device may still fill them;
+/// - any other error cancels every transfer; the next call submits them all again (after a
+///   STALL the caller clears the halt first).
+pub trait BulkInQueue: Send {
+    /// The bytes of the oldest completed transfer (at most `size`; a short packet ends a
+    /// transfer early). They stay valid until the next call.
+    fn next(&mut self, timeout: Duration) -> Result<&[u8]>;
+
+    /// Transfers submitted to the device now.
+    fn in_flight(&self) -> usize;
+
+    /// Transfers this queue keeps (its `depth`).
+    fn depth(&self) -> usize;
+}
+
+/// Checks shared by every queue's constructor: a depth of 1 to [`MAX_IN_FLIGHT`] and a size
+/// that is not zero.
+pub fn check_queue(endpoint: u8, size: usize, depth: usize) -> Result<()> {
+    use crate::error::{Error, ErrorKind};
+    if endpoint & DIR_IN == 0 {
+        return Err(Error::new(
+            ErrorKind::InvalidArgument,
+            format!("endpoint {endpoint:#04x} is not an IN endpoint"),
+        ));
+    }
+    if !(1..=MAX_IN_FLIGHT).contains(&depth) {
+        return Err(Error::new(
+            ErrorKind::InvalidArgument,
+            format!("{depth} transfers in flight on {endpoint:#04x}: 1 to {MAX_IN_FLIGHT} allowed"),
+        ));
+    }
+    if size == 0 {
+        return Err(Error::new(
+            ErrorKind::InvalidArgument,
+            format!("bulk IN queue on {endpoint:#04x} with 0-byte transfers"),
+        ));
+    }
+    Ok(())
+}
+
+/// Most transfers one queue may keep. Linux limits what usbfs may pin to
+/// `usbcore.usbfs_memory_mb` (16 MB by default): 8 transfers of an 848x480 frame (815 KB) on
+/// each of two streams is 13 MB.
+pub const MAX_IN_FLIGHT: usize = 8;

@@ -3,21 +3,23 @@
 //!
 //! Always through an explicit [`rusb::Context`]: rusb's global-context functions panic on a
 //! machine without usbfs, as CI is, while `Context::new()` returns an error
-//! (`../shared/rust-crates.md` section 3.1). Transfers are libusb's synchronous ones: one
-//! reader thread per streaming endpoint suits the D435, which sends a whole frame per bulk
-//! transfer (`../shared/d435-protocol.md` section 1.5).
+//! (`../shared/rust-crates.md` section 3.1). Control transfers and the HWM's bulk pipe are
+//! libusb's synchronous ones; streaming keeps several bulk transfers in flight through libusb's
+//! asynchronous API ([`libusb_queue`]), one reader thread per streaming endpoint: the D435 sends
+//! a whole frame per bulk transfer (`../shared/d435-protocol.md` section 1.5).
 //!
 //! Raw descriptors are read with standard GET_DESCRIPTOR requests (USB 3.2 section 9.4.3) so the
 //! pure parsers in [`crate::descriptors`] see exactly the device's bytes.
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use rusb::UsbContext;
 
 use crate::INTEL_VENDOR_ID;
 use crate::error::{Error, ErrorKind, Result};
-use crate::transport::{Connector, Setup, Speed, Transport};
+use crate::transport::libusb_queue::{self, LibusbQueue};
+use crate::transport::{BulkInQueue, Connector, Setup, Speed, Transport};
 
 /// Timeout for descriptor reads.
 const DESCRIPTOR_TIMEOUT: Duration = Duration::from_millis(1000);
@@ -27,23 +29,27 @@ const GET_DESCRIPTOR: u8 = 0x06;
 /// Map a rusb error onto our kinds, with libusb's error number as the raw code
 /// (`libusb.h` `enum libusb_error`).
 pub fn map_error(e: rusb::Error, context: &str) -> Error {
-    let (kind, raw) = match e {
-        rusb::Error::Io => (ErrorKind::Io, -1),
-        rusb::Error::InvalidParam => (ErrorKind::InvalidArgument, -2),
-        rusb::Error::Access => (ErrorKind::Access, -3),
-        rusb::Error::NoDevice => (ErrorKind::Disconnected, -4),
-        rusb::Error::NotFound => (ErrorKind::NotFound, -5),
-        rusb::Error::Busy => (ErrorKind::Busy, -6),
-        rusb::Error::Timeout => (ErrorKind::Timeout, -7),
-        rusb::Error::Overflow => (ErrorKind::Overflow, -8),
-        rusb::Error::Pipe => (ErrorKind::Stall, -9),
-        rusb::Error::Interrupted => (ErrorKind::Io, -10),
-        rusb::Error::NoMem => (ErrorKind::Io, -11),
-        rusb::Error::NotSupported => (ErrorKind::Unsupported, -12),
-        rusb::Error::BadDescriptor => (ErrorKind::Protocol, -99),
-        rusb::Error::Other => (ErrorKind::Io, -99),
+    let raw = match e {
+        rusb::Error::Io => -1,
+        rusb::Error::InvalidParam => -2,
+        rusb::Error::Access => -3,
+        rusb::Error::NoDevice => -4,
+        rusb::Error::NotFound => -5,
+        rusb::Error::Busy => -6,
+        rusb::Error::Timeout => -7,
+        rusb::Error::Overflow => -8,
+        rusb::Error::Pipe => -9,
+        rusb::Error::Interrupted => -10,
+        rusb::Error::NoMem => -11,
+        rusb::Error::NotSupported => -12,
+        rusb::Error::BadDescriptor | rusb::Error::Other => -99,
     };
-    Error::new(kind, format!("{context}: libusb {e}")).with_raw(raw)
+    let kind = match e {
+        // rusb's own: libusb has no error number for a descriptor it could not parse.
+        rusb::Error::BadDescriptor => ErrorKind::Protocol,
+        _ => libusb_queue::error_kind(raw),
+    };
+    Error::new(kind, format!("{context}: libusb {e}")).with_raw(raw.into())
 }
 
 /// A camera seen on the bus.
@@ -113,7 +119,7 @@ impl Usb {
             if dev.bus_number() == info.bus && dev.address() == info.address {
                 let handle = dev.open().map_err(|e| map_error(e, "open camera"))?;
                 return Ok(RusbTransport {
-                    handle,
+                    handle: Arc::new(handle),
                     speed: speed_of(dev.speed()),
                     claimed: Mutex::new(Vec::new()),
                 });
@@ -131,7 +137,8 @@ impl Usb {
 
 /// An open camera.
 pub struct RusbTransport {
-    handle: rusb::DeviceHandle<rusb::Context>,
+    /// Shared with the bulk queues, which must not outlive it.
+    handle: Arc<rusb::DeviceHandle<rusb::Context>>,
     speed: Speed,
     claimed: Mutex<Vec<u8>>,
 }
@@ -186,6 +193,10 @@ impl Transport for RusbTransport {
         self.handle
             .read_bulk(endpoint, buf, timeout)
             .map_err(|e| map_error(e, &format!("bulk IN {endpoint:#04x}")))
+    }
+
+    fn bulk_in_queue(&self, endpoint: u8, size: usize, depth: usize) -> Result<Box<dyn BulkInQueue>> {
+        Ok(Box::new(LibusbQueue::open(self.handle.clone(), endpoint, size, depth)?))
     }
 
     fn bulk_out(&self, endpoint: u8, data: &[u8], timeout: Duration) -> Result<usize> {

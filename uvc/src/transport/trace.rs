@@ -8,11 +8,11 @@
 //! Bulk IN payloads are cut after [`MAX_HEX`] bytes (a depth frame is 814 KB).
 
 use std::io::Write;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crate::error::Result;
-use crate::transport::{Setup, Speed, Transport};
+use crate::transport::{BulkInQueue, Setup, Speed, Transport};
 
 /// Bytes of data printed per transfer.
 pub const MAX_HEX: usize = 64;
@@ -20,7 +20,13 @@ pub const MAX_HEX: usize = 64;
 /// Logs every call to the inner transport.
 pub struct TraceTransport<T> {
     inner: T,
-    out: Mutex<Box<dyn Write + Send>>,
+    log: TraceLog,
+}
+
+/// The trace file and the clock its lines count from, shared with the bulk queues.
+#[derive(Clone)]
+struct TraceLog {
+    out: Arc<Mutex<Box<dyn Write + Send>>>,
     start: Instant,
 }
 
@@ -35,9 +41,15 @@ fn hex(data: &[u8]) -> String {
 impl<T: Transport> TraceTransport<T> {
     /// Wrap `inner`, writing to `out`.
     pub fn new(inner: T, out: Box<dyn Write + Send>) -> Self {
-        TraceTransport { inner, out: Mutex::new(out), start: Instant::now() }
+        TraceTransport { inner, log: TraceLog { out: Arc::new(Mutex::new(out)), start: Instant::now() } }
     }
 
+    fn line<R>(&self, what: String, result: &Result<R>, data: Option<&[u8]>) {
+        self.log.line(what, result, data)
+    }
+}
+
+impl TraceLog {
     fn line<R>(&self, what: String, result: &Result<R>, data: Option<&[u8]>) {
         let t = self.start.elapsed().as_secs_f64();
         let outcome = match (result, data) {
@@ -50,6 +62,31 @@ impl<T: Transport> TraceTransport<T> {
         if writeln!(out, "{t:.6} {what} -> {outcome}").is_err() {
             tracing::warn!("USB trace write failed");
         }
+    }
+}
+
+/// Logs every completion of the inner queue.
+struct TraceQueue {
+    inner: Box<dyn BulkInQueue>,
+    endpoint: u8,
+    log: TraceLog,
+}
+
+impl BulkInQueue for TraceQueue {
+    fn next(&mut self, timeout: Duration) -> Result<&[u8]> {
+        let what = format!("bulk IN {:#04x} queued ({} in flight)", self.endpoint, self.inner.in_flight());
+        let r = self.inner.next(timeout);
+        let data = r.as_ref().ok().map(|d| &d[..]);
+        self.log.line(what, &r, data);
+        r
+    }
+
+    fn in_flight(&self) -> usize {
+        self.inner.in_flight()
+    }
+
+    fn depth(&self) -> usize {
+        self.inner.depth()
     }
 }
 
@@ -94,6 +131,13 @@ impl<T: Transport> Transport for TraceTransport<T> {
         let n = *r.as_ref().unwrap_or(&0);
         self.line(format!("bulk IN {endpoint:#04x} len {}", buf.len()), &r, Some(&buf[..n.min(buf.len())]));
         r
+    }
+
+    fn bulk_in_queue(&self, endpoint: u8, size: usize, depth: usize) -> Result<Box<dyn BulkInQueue>> {
+        let r = self.inner.bulk_in_queue(endpoint, size, depth);
+        self.line(format!("bulk IN {endpoint:#04x} queue of {depth} x {size} bytes"), &r, None);
+        let inner = r?;
+        Ok(Box::new(TraceQueue { inner, endpoint, log: self.log.clone() }))
     }
 
     fn bulk_out(&self, endpoint: u8, data: &[u8], timeout: Duration) -> Result<usize> {
@@ -154,6 +198,9 @@ impl Transport for Box<dyn Transport> {
     }
     fn bulk_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize> {
         (**self).bulk_in(endpoint, buf, timeout)
+    }
+    fn bulk_in_queue(&self, endpoint: u8, size: usize, depth: usize) -> Result<Box<dyn BulkInQueue>> {
+        (**self).bulk_in_queue(endpoint, size, depth)
     }
     fn bulk_out(&self, endpoint: u8, data: &[u8], timeout: Duration) -> Result<usize> {
         (**self).bulk_out(endpoint, data, timeout)
