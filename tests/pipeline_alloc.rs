@@ -1,6 +1,13 @@
 //! No allocation per frame in steady state: a counting global allocator around the frames
 //! that pass through the pipeline after warm-up. Its own test binary, so no other test's
 //! allocations are counted.
+//!
+//! crossbeam-channel allocates a few times the first time a thread waits (its wait context,
+//! once per thread) and the first time a channel side gets a waiter (its waiter list, once per
+//! side). On an idle machine that all happens during warm-up; on a loaded one a thread may
+//! first wait at frame 200. Those one-offs are bounded by the pipeline's shape, so the test
+//! allows exactly that many over a window long enough that one allocation per frame could
+//! not hide in it.
 
 mod common;
 
@@ -68,7 +75,7 @@ fn steady_state_frames_allocate_nothing() {
     let desc = small_description(64, 48);
     let path = dir.path().join("a.bsc");
     let mut w = CaptureWriter::create(&path, &desc, WriterOptions::default()).unwrap();
-    let frames = 80u64;
+    let frames = 300u64;
     for i in 0..frames {
         let mut f = test_frame(&desc, i);
         // Constant optional parts, as from a camera: metadata on every frame, mask on none.
@@ -105,8 +112,14 @@ fn steady_state_frames_allocate_nothing() {
         .collect();
     let (warm, tail) = (30, frames as usize - 12);
     let steady = marks[tail] - marks[warm];
-    assert_eq!(
-        steady, 0,
-        "{steady} allocations over frames {warm}..{tail}; allocations between frames: {steps:?}"
+    // Threads that wait on channels: source, two stages, sink. Channels: the free-slot pool
+    // and three links (source -> stage -> stage -> sink), each with a sender and a receiver
+    // side.
+    let (threads, channel_sides) = (4, 2 * 4);
+    let one_offs = (threads + channel_sides) as u64;
+    assert!(
+        steady <= one_offs,
+        "{steady} allocations over frames {warm}..{tail} (crossbeam's one-offs: at most {one_offs}); \
+         allocations between frames: {steps:?}"
     );
 }
