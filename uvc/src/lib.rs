@@ -11,8 +11,9 @@
 //! | module | owns | depends on |
 //! |---|---|---|
 //! | `error` | `Error` (kind + context + raw code), `ParseError` (what, where, why) | - |
-//! | `transport` | the `Transport` and `Connector` traits | error |
+//! | `transport` | the `Transport`, `Connector` and `BulkInQueue` traits | error |
 //! | `transport::rusb` | real USB over rusb (explicit `Context`, vendored libusb), discovery | transport, descriptors |
+//! | `transport::libusb_queue` | bulk transfers in flight on libusb's asynchronous API | transport |
 //! | `transport::trace` | `--usb-trace`: every transfer logged with its setup packet and data | transport |
 //! | `descriptors` | pure parsers: device/config/IAD/interface/endpoint, UVC VC and VS | error |
 //! | `probe` | UVC probe/commit blocks (26/34/48 bytes) and the negotiation | transport |
@@ -23,8 +24,8 @@
 //! | `calib` | calibration tables 25/32 with CRC, intrinsics, extrinsics | error |
 //! | `advanced` | advanced mode, groups, presets, the depth table, `DepthConfig` | hwm |
 //! | `device` | `Camera`: descriptors parsed, interfaces claimed, info, configure | all of the above |
-//! | `stream` | profiles, reader threads, watchdog, reconnect, pairing | device, probe, payload |
-//! | `sim` | a simulated D435 implementing `Transport`, with injectable faults | everything it answers for |
+//! | `stream` | profiles, reader threads with transfers in flight, lost-frame counts, watchdog, reconnect, pairing | device, probe, payload |
+//! | `sim` | a simulated D435 implementing `Transport`, with injectable faults; its bulk schedule loses frames no transfer was submitted for | everything it answers for |
 //!
 //! Errors are typed ([`Error`] with an [`ErrorKind`], [`ParseError`] for the byte parsers): see
 //! `error`.

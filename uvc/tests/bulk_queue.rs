@@ -1,5 +1,8 @@
 //! Bulk transfers in flight (`Transport::bulk_in_queue`) against the simulated D435: order,
 //! the error contract, and what a second transfer buys a reader that is sometimes late.
+//!
+//! The tests take turns ([`serial`]): the late-reader test times real sleeps against the
+//! simulated frame clock, and the others build frames as fast as the CPU allows.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -13,6 +16,11 @@ use uvc::stream::{
 };
 use uvc::transport::{BulkInQueue, MAX_IN_FLIGHT};
 use uvc::{Connector, ErrorKind};
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    TURN.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 /// A camera streaming 848x480 depth at `fps`, and its profile and committed frame size.
 fn streaming(opts: SimOptions, fps: u32) -> (SimD435, Camera, StreamProfile, usize) {
@@ -34,6 +42,7 @@ fn counter(bytes: &[u8], size: usize) -> u32 {
 
 #[test]
 fn frames_come_in_order_with_the_transfers_kept_in_flight() {
+    let _turn = serial();
     let (_sim, cam, p, size) = streaming(SimOptions::default(), 90);
     let mut q = queue(&cam, &p, size, 3);
     assert_eq!((q.depth(), q.in_flight()), (3, 3));
@@ -50,6 +59,7 @@ fn frames_come_in_order_with_the_transfers_kept_in_flight() {
 
 #[test]
 fn queue_depth_and_endpoint_are_checked() {
+    let _turn = serial();
     let (_sim, cam, p, size) = streaming(SimOptions::default(), 90);
     let t = cam.transport();
     for depth in [0, MAX_IN_FLIGHT + 1] {
@@ -78,6 +88,7 @@ fn first_error(q: &mut dyn BulkInQueue, timeout: Duration) -> uvc::Error {
 
 #[test]
 fn a_timeout_keeps_the_transfers_and_a_stall_cancels_them() {
+    let _turn = serial();
     let (sim, cam, p, size) = streaming(SimOptions::default(), 90);
     let mut q = queue(&cam, &p, size, 2);
     q.next(Duration::from_secs(1)).unwrap();
@@ -101,6 +112,7 @@ fn a_timeout_keeps_the_transfers_and_a_stall_cancels_them() {
 
 #[test]
 fn a_disconnect_ends_the_queue() {
+    let _turn = serial();
     let (sim, cam, p, size) = streaming(SimOptions::default(), 90);
     let mut q = queue(&cam, &p, size, 2);
     q.next(Duration::from_secs(1)).unwrap();
@@ -130,6 +142,7 @@ fn late_reader(depth: usize) -> (u32, u32) {
 
 #[test]
 fn a_second_transfer_in_flight_saves_the_frames_a_late_reader_loses() {
+    let _turn = serial();
     // One transfer: the frame due while the reader is late finds none and is lost, every time
     // (late by 1.25 periods is past the due time plus the device's hold). Scheduling noise can
     // only add losses.
@@ -145,6 +158,7 @@ fn a_second_transfer_in_flight_saves_the_frames_a_late_reader_loses() {
 
 #[test]
 fn frame_counter_gaps() {
+    let _turn = serial();
     assert_eq!(counter_gap(7, 8), 0);
     assert_eq!(counter_gap(7, 11), 3);
     assert_eq!(counter_gap(u32::MAX, 0), 0, "the counter wraps");
@@ -157,6 +171,7 @@ const DEPTH_90: StreamRequest = StreamRequest { kind: StreamKind::Depth, width: 
 
 #[test]
 fn the_streamer_reports_frames_the_camera_did_not_send() {
+    let _turn = serial();
     let sim = SimD435::new(SimOptions { realtime: true, ..SimOptions::default() });
     let cam = Camera::open(Box::new(sim.open().unwrap()), HwmPipe::Xu).unwrap();
     let conn: Arc<dyn Connector> = Arc::new(sim.connector());
@@ -187,6 +202,7 @@ fn the_streamer_reports_frames_the_camera_did_not_send() {
 
 #[test]
 fn the_streamer_refuses_a_bad_transfer_count() {
+    let _turn = serial();
     for transfers in [0, MAX_IN_FLIGHT + 1] {
         let sim = SimD435::new(SimOptions::default());
         let cam = Camera::open(Box::new(sim.open().unwrap()), HwmPipe::Xu).unwrap();
@@ -212,6 +228,7 @@ impl std::io::Write for SharedBuf {
 
 #[test]
 fn usb_trace_shows_the_queue_and_each_completion() {
+    let _turn = serial();
     let sim = SimD435::new(SimOptions::default());
     let buf = SharedBuf::default();
     let t = uvc::transport::trace::TraceTransport::new(sim.open().unwrap(), Box::new(buf.clone()));

@@ -405,7 +405,10 @@ fn frame_buffers_are_pooled_and_a_greedy_consumer_gets_drops_not_growth() {
 
 #[test]
 fn late_frame_arrives_with_its_late_timestamp() {
-    let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
+    // A device that holds frames as long as it takes: this test is about a late frame, and a
+    // loaded machine must not turn a slow reader into lost frames here (bulk_queue.rs has those).
+    let opts = SimOptions { realtime: true, device_hold: Duration::from_secs(1), ..SimOptions::default() };
+    let (sim, cam) = sim(opts);
     let s = streamer(&sim, cam, vec![DEPTH_90], None);
     let mut f = frames(&s, StreamKind::Depth, 3);
     sim.inject(Fault::Late(0x82, Duration::from_millis(40)));
