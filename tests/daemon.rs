@@ -263,6 +263,36 @@ fn the_simulated_camera_streams_through_the_daemon() {
 }
 
 #[test]
+fn run_simulated_traces_every_usb_transfer_and_refuses_a_trace_without_a_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "127.0.0.1:0", "");
+    let trace = dir.path().join("usb.trace");
+    let out = brickseg()
+        .args(["run", "--simulated", "--frames", "3", "--usb-trace"])
+        .arg(&trace)
+        .arg("--config")
+        .arg(&config)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    let text = std::fs::read_to_string(&trace).unwrap();
+    // The depth table written (SET_CUR on the depth XU), then both streams' transfers in flight.
+    assert!(text.contains("control OUT bmRequestType 0x21 bRequest 0x01"), "{text}");
+    for ep in ["0x82", "0x84"] {
+        assert!(text.contains(&format!("bulk IN {ep} queue of 2 x")), "{ep}: {text}");
+        assert!(text.contains(&format!("bulk IN {ep} queued (")), "{ep}: {text}");
+    }
+
+    // The config replays a capture: a USB trace would stay empty, so it is refused.
+    let out =
+        brickseg().args(["run", "--usb-trace"]).arg(&trace).arg("--config").arg(&config).output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(log.contains("--usb-trace needs a camera") && log.contains("capture"), "{log}");
+}
+
+#[test]
 fn json_logs_are_one_object_a_line() {
     let dir = tempfile::tempdir().unwrap();
     let config = write_config(dir.path(), "127.0.0.1:0", "");

@@ -28,6 +28,13 @@ pub struct RunArgs {
     /// Stop after this many frames are out (for tests and trials).
     #[arg(long)]
     pub frames: Option<u64>,
+    /// Stream from the simulated D435 instead of the config's source.
+    #[arg(long)]
+    pub simulated: bool,
+    /// Write every USB transfer (setup packet, data in hex) to FILE; needs a camera source
+    /// (`source.kind = "camera"` or `"simulated"`, or `--simulated`).
+    #[arg(long, value_name = "FILE")]
+    pub usb_trace: Option<PathBuf>,
 }
 
 /// How often the supervising loop looks at signals, progress and the health clock. SIGTERM is
@@ -46,7 +53,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     signal_hook::flag::register(signal_hook::consts::SIGHUP, hangup.clone())
         .context("installing signal handlers")?;
     let config = Config::load(&args.config)?;
-    let (source, source_label) = open_source(&config.source, &config.camera)?;
+    let source_config = if args.simulated { SourceConfig::Simulated } else { config.source.clone() };
+    if args.usb_trace.is_some() && matches!(source_config, SourceConfig::Capture { .. }) {
+        anyhow::bail!(
+            "--usb-trace needs a camera, but {} replays a capture file (use --simulated, or source.kind = \"camera\")",
+            args.config.display()
+        );
+    }
+    let (source, source_label) = open_source(&source_config, &config.camera, args.usb_trace.as_deref())?;
     let desc = source.description().clone();
     let (width, height) = (desc.color.width as usize, desc.color.height as usize);
     let built = brickseg::segment::DaemonStages::from_config(&config, &desc)?;
@@ -130,6 +144,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
 fn open_source(
     source: &SourceConfig,
     camera: &brickseg::camera::CameraOptions,
+    usb_trace: Option<&std::path::Path>,
 ) -> anyhow::Result<(Box<dyn FrameSource>, String)> {
     Ok(match source {
         SourceConfig::Capture { path, replay } => {
@@ -144,7 +159,7 @@ fn open_source(
                     SourceConfig::Camera { serial } => serial.clone(),
                     _ => None,
                 },
-                usb_trace: None,
+                usb_trace: usb_trace.map(std::path::Path::to_path_buf),
             };
             let (s, label) = super::camera::open_source(&select, camera.clone())?;
             (Box::new(s), label)
