@@ -18,6 +18,26 @@ fn brickseg() -> Command {
 }
 
 #[test]
+fn a_report_into_a_closed_pipe_stops_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let root = env!("CARGO_MANIFEST_DIR");
+    // `brickseg capture info x | head` where head has already gone: the read end is closed
+    // before the command starts, so its first line meets EPIPE.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = brickseg()
+        .args(["capture", "info", "--frames"])
+        .arg(format!("{root}/captures/red-clean.bsc"))
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(out.status.signal(), Some(13), "ended by SIGPIPE, as Unix tools are: {err}");
+}
+
+#[test]
 fn capture_info_reports_the_header_and_the_frames() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("t.bsc");

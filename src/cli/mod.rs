@@ -72,6 +72,28 @@ pub enum Command {
     Segment(segment::SegmentArgs),
 }
 
+impl Command {
+    /// Commands that write a report to stdout and talk on no socket: when the reader of their
+    /// output goes away (`brickseg capture info x | head`), they should stop as other Unix tools
+    /// do, not panic in `println!`. `run`, `bench`, `client` and `record` are not among them: a
+    /// closed peer there is an error to handle, and must not kill the process.
+    pub fn only_prints(&self) -> bool {
+        match self {
+            Command::Run(_) | Command::Bench(_) | Command::Client(_) | Command::Record(_) => false,
+            Command::Devices(_)
+            | Command::Camera(_)
+            | Command::Capture(_)
+            | Command::Synth(_)
+            | Command::Train(_)
+            | Command::Eval(_)
+            | Command::Postprocess(_)
+            | Command::Fuse(_)
+            | Command::Preprocess(_)
+            | Command::Segment(_) => true,
+        }
+    }
+}
+
 /// Runs one parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
