@@ -172,9 +172,12 @@ impl CameraSource {
                 HealthEvent::Temperatures(t) => {
                     st.set_temperatures_c(t.projector_c.map(i32::from), t.asic_c.map(i32::from))
                 }
+                // Logged by uvc as they happen; nothing to count for the health line.
                 HealthEvent::Stall { .. }
                 | HealthEvent::WatchdogClearHalt { .. }
-                | HealthEvent::WatchdogReopen { .. } => {}
+                | HealthEvent::WatchdogReopen { .. }
+                | HealthEvent::Status(_)
+                | HealthEvent::StatusMalformed { .. } => {}
             }
         }
     }

@@ -18,6 +18,7 @@
 //! | `descriptors` | pure parsers: device/config/IAD/interface/endpoint, UVC VC and VS | error |
 //! | `probe` | UVC probe/commit blocks (26/34/48 bytes) and the negotiation | transport |
 //! | `payload` | payload header, RealSense metadata, frame validation | error |
+//! | `status` | UVC status packets from the VideoControl interrupt endpoint | error |
 //! | `pool` | fixed per-stream frame-buffer pool (no allocation per frame) | - |
 //! | `hwm` | hardware-monitor framing, status codes, GVD, both transports | transport, xu |
 //! | `xu` | UVC request codes, depth extension unit controls | hwm, descriptors |
@@ -40,6 +41,7 @@ pub mod payload;
 pub mod pool;
 pub mod probe;
 pub mod sim;
+pub mod status;
 pub mod stream;
 pub mod transport;
 pub mod xu;

@@ -27,12 +27,13 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crate::advanced::DepthConfig;
-use crate::descriptors::{Configuration, Guid, Link};
+use crate::descriptors::{Configuration, Guid, Link, TransferType};
 use crate::device::{Camera, HwmPipe};
 use crate::error::{Error, ErrorKind, Result};
 use crate::payload::{self, Metadata};
 use crate::pool::{self, FrameBuf, FramePool};
 use crate::probe;
+use crate::status::StatusPacket;
 use crate::transport::{Connector, Transport};
 
 /// Which stream.
@@ -209,6 +210,13 @@ pub enum HealthEvent {
     },
     /// Projector and ASIC temperatures, read every [`StreamOptions::temperature_period`].
     Temperatures(crate::hwm::Temperatures),
+    /// A status packet from the VideoControl interrupt endpoint.
+    Status(StatusPacket),
+    /// Something on the interrupt endpoint that is not a status packet.
+    StatusMalformed {
+        /// What the parser said.
+        error: String,
+    },
 }
 
 /// Knobs of the streamer.
@@ -252,6 +260,9 @@ impl Default for StreamOptions {
 /// Buffer margin over dwMaxVideoFrameSize for the payload header (librealsense: 1024).
 pub const HEADER_MARGIN: usize = 1024;
 
+/// What a reader thread sends the supervisor when it ends.
+type ReaderDone = (StreamProfile, ReaderExit);
+
 enum ReaderExit {
     Stopped,
     Reopen,
@@ -273,6 +284,8 @@ impl Shared {
                 tracing::warn!(?kind, count, "frames lost before the host (frame counter jumped)")
             }
             HealthEvent::Disconnected { error } => tracing::error!(error, "camera disconnected"),
+            HealthEvent::Status(p) => tracing::info!(status = %p, "camera status packet"),
+            HealthEvent::StatusMalformed { error } => tracing::warn!(error, "malformed camera status packet"),
             HealthEvent::Temperatures(t) => {
                 tracing::debug!(projector_c = ?t.projector_c, asic_c = ?t.asic_c, "camera temperatures")
             }
@@ -402,6 +415,66 @@ fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Ar
     ReaderExit::Stopped
 }
 
+/// The VideoControl interrupt (status) endpoint, if the descriptors have one.
+pub fn status_endpoint(config: &Configuration) -> Option<u8> {
+    config.video_controls().find_map(|(i, _)| i.endpoint(TransferType::Interrupt, true)).map(|e| e.address)
+}
+
+/// Keeps one interrupt IN transfer pending on the status endpoint, as librealsense does to
+/// keep the UVC function powered, and reports each packet. Ends at stop, or when the camera
+/// is gone (the stream readers report that).
+fn status_reader(t: Arc<dyn Transport>, endpoint: u8, shared: Arc<Shared>) {
+    // librealsense's request size; the endpoint's packets are at most 64 bytes.
+    let mut buf = vec![0u8; 1024];
+    while !shared.stop.load(Ordering::Relaxed) {
+        match t.interrupt_in(endpoint, &mut buf, Duration::from_millis(100)) {
+            Ok(n) => match StatusPacket::parse(&buf[..n]) {
+                Ok(p) => shared.report(HealthEvent::Status(p)),
+                Err(e) => shared.report(HealthEvent::StatusMalformed { error: e.to_string() }),
+            },
+            Err(e) => match e.kind() {
+                ErrorKind::Timeout => {}
+                ErrorKind::Disconnected => return,
+                ErrorKind::Stall => {
+                    if t.clear_halt(endpoint).is_err_and(|e| e.kind() == ErrorKind::Disconnected) {
+                        return;
+                    }
+                }
+                _ => {
+                    tracing::warn!(error = %e, "reading the camera's status endpoint");
+                    std::thread::sleep(Duration::from_millis(100));
+                }
+            },
+        }
+    }
+}
+
+fn spawn_status_reader(camera: &Camera, shared: &Arc<Shared>) -> Result<Option<JoinHandle<()>>> {
+    let Some(endpoint) = status_endpoint(&camera.config) else { return Ok(None) };
+    let (t, sh) = (camera.transport(), shared.clone());
+    std::thread::Builder::new()
+        .name("uvc-status".into())
+        .spawn(move || status_reader(t, endpoint, sh))
+        .map(Some)
+        .map_err(|e| Error::new(ErrorKind::Io, format!("spawn status reader: {e}")))
+}
+
+/// The status readers of one streamer's cameras (one per reconnect). Dropped when the
+/// supervisor ends: streaming is over then, so it stops everything and waits.
+struct StatusThreads {
+    shared: Arc<Shared>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+impl Drop for StatusThreads {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
 /// Requested stream: kind, size, rate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct StreamRequest {
@@ -489,10 +562,18 @@ impl Streamer {
             shared.stop.store(true, Ordering::Relaxed);
             return Err(e);
         }
+        let mut status = StatusThreads { shared: shared.clone(), threads: Vec::new() };
+        match spawn_status_reader(&camera, &shared) {
+            Ok(t) => status.threads.extend(t),
+            Err(e) => {
+                shared.stop.store(true, Ordering::Relaxed);
+                return Err(e);
+            }
+        }
         let sh = shared.clone();
         let supervisor = std::thread::Builder::new()
             .name("uvc-supervisor".into())
-            .spawn(move || supervise(camera, connector, requests, depth, sh, etx, erx))
+            .spawn(move || supervise(camera, connector, requests, depth, sh, (etx, erx), status))
             .map_err(|e| Error::new(ErrorKind::Io, format!("spawn supervisor: {e}")))?;
         Ok(Streamer { frames, health, shared, supervisor: Some(supervisor) })
     }
@@ -525,8 +606,8 @@ fn supervise(
     requests: Vec<StreamRequest>,
     depth: Option<DepthConfig>,
     shared: Arc<Shared>,
-    etx: mpsc::Sender<(StreamProfile, ReaderExit)>,
-    erx: Receiver<(StreamProfile, ReaderExit)>,
+    (etx, erx): (mpsc::Sender<ReaderDone>, Receiver<ReaderDone>),
+    mut status: StatusThreads,
 ) -> Result<()> {
     let mut camera = Some(camera);
     let mut running = requests.len();
@@ -586,6 +667,7 @@ fn supervise(
             }
             let cam = reconnect(&*connector, &depth, &shared)?;
             running = launch(&cam, &requests, &shared, &etx)?.len();
+            status.threads.extend(spawn_status_reader(&cam, &shared)?);
             camera = Some(cam);
         }
     }

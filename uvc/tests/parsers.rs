@@ -343,3 +343,52 @@ fn pairing_by_timestamp() {
     assert_eq!(d.pts_us, u32::MAX - 1000);
     assert_eq!(ts_diff(2000, u32::MAX - 1000), 3001);
 }
+
+#[test]
+fn status_packets_and_their_one_field_mutations() {
+    use uvc::status::{ControlAttribute, StatusPacket};
+    // A value change of control 2 (laser power) on unit 3 (the depth XU), value 150 as u16.
+    let control = [0x01, 0x03, 0x00, 0x02, 0x00, 0x96, 0x00];
+    let p = StatusPacket::parse(&control).unwrap();
+    assert_eq!(
+        p,
+        StatusPacket::Control {
+            originator: 3,
+            selector: 2,
+            attribute: ControlAttribute::Value,
+            value: vec![0x96, 0]
+        }
+    );
+    assert_eq!(p.encode(), control);
+    assert_eq!(p.to_string(), "control 2 of unit 3: Value changed to [96, 00]");
+    // Stream error 1 on interface 1; a button press on interface 4.
+    assert_eq!(
+        StatusPacket::parse(&[0x02, 0x01, 0x01]).unwrap(),
+        StatusPacket::StreamError { interface: 1, code: 1, value: vec![] }
+    );
+    assert_eq!(
+        StatusPacket::parse(&[0x02, 0x04, 0x00, 0x01]).unwrap(),
+        StatusPacket::Button { interface: 4, pressed: Some(true) }
+    );
+    // Reserved high nibble of bStatusType is ignored.
+    assert!(StatusPacket::parse(&[0x11, 0x03, 0x00, 0x02, 0x00]).is_ok());
+
+    let problem = |b: &[u8]| StatusPacket::parse(b).unwrap_err().problem;
+    let mut bad = control;
+    bad[0] = 0x03;
+    assert!(matches!(problem(&bad), ParseProblem::BadType { field: "bStatusType", .. }));
+    let mut bad = control;
+    bad[1] = 0;
+    assert!(matches!(problem(&bad), ParseProblem::BadValue { field: "bOriginator", .. }));
+    let mut bad = control;
+    bad[2] = 1;
+    assert!(matches!(problem(&bad), ParseProblem::BadValue { field: "bEvent", .. }));
+    let mut bad = control;
+    bad[4] = 5;
+    let e = StatusPacket::parse(&bad).unwrap_err();
+    assert!(matches!(e.problem, ParseProblem::BadValue { field: "bAttribute", .. }));
+    assert_eq!(e.offset, 4, "the error says where");
+    assert!(matches!(problem(&control[..4]), ParseProblem::Truncated { .. }));
+    assert!(matches!(problem(&[0x02, 0x04]), ParseProblem::Truncated { .. }));
+    assert!(matches!(problem(&[0x02, 0x04, 0x00, 0x07]), ParseProblem::BadValue { field: "bValue", .. }));
+}

@@ -93,4 +93,13 @@ proptest! {
         let t = DepthTable { depth_units: u, depth_clamp_min: a, depth_clamp_max: b, disparity_mode: m, disparity_shift: s };
         prop_assert_eq!(DepthTable::decode(&t.encode()).unwrap(), t);
     }
+
+    #[test]
+    fn status_packets_survive_any_bytes_and_round_trip(bytes in proptest::collection::vec(any::<u8>(), 0..80)) {
+        if let Ok(p) = uvc::status::StatusPacket::parse(&bytes) {
+            // What parses re-encodes to a packet that parses the same (the reserved high
+            // nibble of bStatusType is not kept).
+            prop_assert_eq!(uvc::status::StatusPacket::parse(&p.encode()).unwrap(), p);
+        }
+    }
 }

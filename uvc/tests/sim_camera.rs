@@ -470,3 +470,25 @@ fn usb_trace_records_setup_packets_and_data() {
     assert!(text.contains("control OUT bmRequestType 0x21 bRequest 0x01 wValue 0x0100 wIndex 0x0300 len 1024 -> ok 1024: 14 00 ab cd 10 00 00 00"), "{text}");
     assert!(text.contains("control IN bmRequestType 0xa1 bRequest 0x81 wValue 0x0100 wIndex 0x0300 len 1024 -> ok 1024: 10 00 00 00"), "{text}");
 }
+
+#[test]
+fn status_packets_on_the_interrupt_endpoint_reach_the_health_events() {
+    use uvc::status::StatusPacket;
+    let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
+    assert_eq!(uvc::stream::status_endpoint(&cam.config), Some(0x87), "from the descriptors");
+    let s = streamer(&sim, cam, vec![DEPTH_90], None);
+    frames(&s, StreamKind::Depth, 2);
+    sim.inject(Fault::Status(vec![0x02, 0x01, 0x01]));
+    wait_for(&s, "status packet", |e| {
+        matches!(e, HealthEvent::Status(StatusPacket::StreamError { interface: 1, code: 1, .. }))
+    });
+    // Garbage on the endpoint is reported with what was wrong; streaming goes on.
+    sim.inject(Fault::Status(vec![0x07, 0x00, 0x00]));
+    wait_for(
+        &s,
+        "malformed status",
+        |e| matches!(e, HealthEvent::StatusMalformed { error } if error.contains("bStatusType")),
+    );
+    frames(&s, StreamKind::Depth, 2);
+    s.stop().unwrap();
+}

@@ -61,6 +61,9 @@ pub enum Fault {
     /// The device skips this many frames (as when it cannot get them out in time): the frame
     /// counter jumps, which is how a host sees frames lost before they reached it.
     DropFrames(u8, u32),
+    /// The camera sends this status packet on the VideoControl interrupt endpoint (raw bytes,
+    /// so malformed ones can be sent too).
+    Status(Vec<u8>),
     /// The next `n` extension-unit requests STALL (librealsense retries these).
     XuStall(u32),
     /// The next HWM command answers this status.
@@ -186,6 +189,8 @@ struct State {
     xu_stalls: u32,
     hwm_fault: Option<HwmStatus>,
     lose_set_adv: bool,
+    /// Status packets waiting for an interrupt IN transfer on the VideoControl endpoint.
+    status_packets: VecDeque<Vec<u8>>,
     clock_start: Instant,
     log: Vec<String>,
 }
@@ -237,6 +242,7 @@ impl SimD435 {
             xu_stalls: 0,
             hwm_fault: None,
             lose_set_adv: false,
+            status_packets: VecDeque::new(),
             clock_start: Instant::now(),
             log: Vec::new(),
         };
@@ -257,6 +263,7 @@ impl SimD435 {
             Fault::XuStall(n) => s.xu_stalls += n,
             Fault::HwmError(st) => s.hwm_fault = Some(st),
             Fault::LoseSetAdv => s.lose_set_adv = true,
+            Fault::Status(bytes) => s.status_packets.push_back(bytes),
             Fault::Stall(ep)
             | Fault::Stuck(ep)
             | Fault::Wedged(ep)
@@ -854,6 +861,45 @@ impl Transport for SimTransport {
         }
         drop(s);
         bulk::read_once(&self.sim, self.generation, endpoint, buf, timeout)
+    }
+
+    fn interrupt_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            {
+                let mut s = self.state()?;
+                let vc = s
+                    .parsed
+                    .video_controls()
+                    .find(|(i, _)| {
+                        i.endpoint(crate::descriptors::TransferType::Interrupt, true)
+                            .is_some_and(|e| e.address == endpoint)
+                    })
+                    .map(|(i, _)| i.number())
+                    .ok_or_else(|| {
+                        Error::new(ErrorKind::NotFound, format!("interrupt endpoint {endpoint:#04x}"))
+                            .with_raw(-5)
+                    })?;
+                if !s.claimed.contains(&vc) {
+                    return Err(
+                        Error::new(ErrorKind::NotFound, format!("interface {vc} not claimed")).with_raw(-5)
+                    );
+                }
+                if let Some(p) = s.status_packets.pop_front() {
+                    let n = p.len().min(buf.len());
+                    buf[..n].copy_from_slice(&p[..n]);
+                    s.log.push(format!("status packet on {endpoint:#04x}: {p:02x?}"));
+                    return Ok(n);
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(
+                    Error::new(ErrorKind::Timeout, format!("interrupt IN {endpoint:#04x}")).with_raw(-7)
+                );
+            }
+            std::thread::sleep((deadline - now).min(Duration::from_millis(5)));
+        }
     }
 
     fn bulk_in_queue(&self, endpoint: u8, size: usize, depth: usize) -> Result<Box<dyn BulkInQueue>> {

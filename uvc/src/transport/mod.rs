@@ -110,6 +110,10 @@ pub trait Transport: Send + Sync {
     /// received, which may be fewer than `buf.len()` (a short packet ends the transfer).
     fn bulk_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize>;
 
+    /// One interrupt IN transfer on `endpoint` (the VideoControl status endpoint) into `buf`;
+    /// returns the bytes received.
+    fn interrupt_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize>;
+
     /// Submit `depth` bulk IN transfers of `size` bytes each on `endpoint` and keep them in
     /// flight: see [`BulkInQueue`]. Dropping the queue cancels what is still submitted.
     fn bulk_in_queue(&self, endpoint: u8, size: usize, depth: usize) -> Result<Box<dyn BulkInQueue>>;

@@ -195,6 +195,12 @@ impl Transport for RusbTransport {
             .map_err(|e| map_error(e, &format!("bulk IN {endpoint:#04x}")))
     }
 
+    fn interrupt_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize> {
+        self.handle
+            .read_interrupt(endpoint, buf, timeout)
+            .map_err(|e| map_error(e, &format!("interrupt IN {endpoint:#04x}")))
+    }
+
     fn bulk_in_queue(&self, endpoint: u8, size: usize, depth: usize) -> Result<Box<dyn BulkInQueue>> {
         Ok(Box::new(LibusbQueue::open(self.handle.clone(), endpoint, size, depth)?))
     }

@@ -133,6 +133,20 @@ impl<T: Transport> Transport for TraceTransport<T> {
         r
     }
 
+    fn interrupt_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize> {
+        let r = self.inner.interrupt_in(endpoint, buf, timeout);
+        // A status endpoint mostly times out: those are not worth a line each.
+        if !matches!(&r, Err(e) if e.kind() == crate::ErrorKind::Timeout) {
+            let n = *r.as_ref().unwrap_or(&0);
+            self.line(
+                format!("interrupt IN {endpoint:#04x} len {}", buf.len()),
+                &r,
+                Some(&buf[..n.min(buf.len())]),
+            );
+        }
+        r
+    }
+
     fn bulk_in_queue(&self, endpoint: u8, size: usize, depth: usize) -> Result<Box<dyn BulkInQueue>> {
         let r = self.inner.bulk_in_queue(endpoint, size, depth);
         self.line(format!("bulk IN {endpoint:#04x} queue of {depth} x {size} bytes"), &r, None);
@@ -198,6 +212,9 @@ impl Transport for Box<dyn Transport> {
     }
     fn bulk_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize> {
         (**self).bulk_in(endpoint, buf, timeout)
+    }
+    fn interrupt_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize> {
+        (**self).interrupt_in(endpoint, buf, timeout)
     }
     fn bulk_in_queue(&self, endpoint: u8, size: usize, depth: usize) -> Result<Box<dyn BulkInQueue>> {
         (**self).bulk_in_queue(endpoint, size, depth)
