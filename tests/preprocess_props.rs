@@ -13,12 +13,15 @@
 //!   `120 + 60 (B - R) / (V - min)` if `V = G`, `240 + 60 (R - G) / (V - min)` if `V = B`,
 //!   `H += 360` if negative; for 8-bit images `V * 255`, `S * 255`, `H / 2`. brickseg's fast
 //!   conversion is OpenCV's fixed-point code, which approximates that formula; over every one of
-//!   the 2^24 colours it is within 1 of it in H (circularly) and S, and equal in V.
+//!   the 2^24 colours it is within 1 of it in H (circularly) and S, and equal in V;
+//! - the fixed-size bilinear resizer (the UNet's fast path) against `resize_bilinear`: equal to
+//!   the bit, for any sizes up or down, 1..=3 channels, u8 and f32, reused across images.
 
 use brickseg::frame::{Extrinsics, Intrinsics};
 use brickseg::preprocess::align::{AlignMode, Aligner};
 use brickseg::preprocess::color::{rgb_to_hsv_pixel, rgb_to_hsv_pixel_reference};
 use brickseg::preprocess::filters::DecimationFilter;
+use brickseg::preprocess::tiles::{BilinearResizer, resize_bilinear};
 use proptest::prelude::*;
 
 fn decimation_case() -> impl Strategy<Value = (u8, usize, usize, Vec<u16>)> {
@@ -187,4 +190,48 @@ fn hsv_within_one_of_opencv_documented_formula_on_every_colour() {
     }
     println!("HSV: {exact} of {total} colours equal to the documented formula rounded half up");
     assert_eq!(total, 1 << 24);
+}
+
+fn resize_case() -> impl Strategy<Value = ((usize, usize), (usize, usize), usize, Vec<u8>, Vec<u8>)> {
+    (1usize..40, 1usize..30, 1usize..90, 1usize..60, 1usize..=3).prop_flat_map(|(sw, sh, dw, dh, ch)| {
+        let n = sw * sh * ch;
+        (
+            Just((sw, sh)),
+            Just((dw, dh)),
+            Just(ch),
+            proptest::collection::vec(any::<u8>(), n),
+            proptest::collection::vec(any::<u8>(), n),
+        )
+    })
+}
+
+proptest! {
+    #[test]
+    fn fixed_size_resizer_equals_resize_bilinear((src, dst, ch, a, b) in resize_case()) {
+        let mut fast = BilinearResizer::new(src, dst, ch).unwrap();
+        let n = dst.0 * dst.1 * ch;
+        // Two images through one resizer: nothing cached from the first may leak into the second.
+        for img in [&a, &b] {
+            let (mut want, mut got) = (vec![0u8; n], vec![0u8; n]);
+            resize_bilinear(img, src, &mut want, dst, ch).unwrap();
+            fast.resize(img, &mut got).unwrap();
+            prop_assert_eq!(&got, &want);
+            let img_f: Vec<f32> = img.iter().map(|&v| f32::from(v) / 7.0).collect();
+            let (mut want_f, mut got_f) = (vec![0f32; n], vec![0f32; n]);
+            resize_bilinear(&img_f, src, &mut want_f, dst, ch).unwrap();
+            fast.resize(&img_f, &mut got_f).unwrap();
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+            prop_assert_eq!(bits(&got_f), bits(&want_f));
+        }
+    }
+}
+
+#[test]
+fn fixed_size_resizer_refuses_other_sizes() {
+    let mut r = BilinearResizer::new((212, 120), (848, 480), 1).unwrap();
+    let mut out = vec![0u8; 848 * 480];
+    assert!(r.resize(&vec![0u8; 212 * 121], &mut out).is_err());
+    assert!(r.resize(&vec![0u8; 212 * 120], &mut out[1..]).is_err());
+    assert!(BilinearResizer::new((0, 120), (848, 480), 1).is_err());
+    assert!(BilinearResizer::new((212, 120), (848, 480), 0).is_err());
 }

@@ -115,6 +115,90 @@ pub fn resize_bilinear<T: Interpolate>(
     Ok(())
 }
 
+/// [`resize_bilinear`] for one fixed pair of sizes, as the UNet shrinks and enlarges every
+/// frame: the taps are computed once, and each source row is interpolated along x once and
+/// kept while destination rows use it (an x4 enlarge uses each row pair four times). The
+/// arithmetic is `resize_bilinear`'s, operation for operation, so the output is the same to the
+/// bit (a property test holds them equal).
+#[derive(Debug, Clone)]
+pub struct BilinearResizer {
+    src: (usize, usize),
+    dst: (usize, usize),
+    ch: usize,
+    xs: Vec<(usize, usize, f32)>,
+    ys: Vec<(usize, usize, f32)>,
+    /// Source rows interpolated along x (`dw x ch` each), and which source row each holds.
+    rows: [Vec<f32>; 2],
+    held: [Option<usize>; 2],
+}
+
+impl BilinearResizer {
+    /// A resizer from `sw x sh` to `dw x dh`, `ch` interleaved channels.
+    pub fn new((sw, sh): (usize, usize), (dw, dh): (usize, usize), ch: usize) -> Result<Self> {
+        nonzero("resize source", sw, sh)?;
+        nonzero("resize destination", dw, dh)?;
+        if ch == 0 {
+            return Err(PreprocessError::Dimensions {
+                what: "resize channels",
+                width: 0,
+                height: 0,
+                reason: "must be at least 1",
+            });
+        }
+        Ok(BilinearResizer {
+            src: (sw, sh),
+            dst: (dw, dh),
+            ch,
+            xs: (0..dw).map(|d| taps(d, sw, dw)).collect(),
+            ys: (0..dh).map(|d| taps(d, sh, dh)).collect(),
+            rows: [vec![0.0; dw * ch], vec![0.0; dw * ch]],
+            held: [None, None],
+        })
+    }
+
+    /// Resize `src` into `dst`; both must have this resizer's sizes.
+    pub fn resize<T: Interpolate>(&mut self, src: &[T], dst: &mut [T]) -> Result<()> {
+        let ((sw, sh), (dw, dh), ch) = (self.src, self.dst, self.ch);
+        check_len("resize source", src.len(), sw, sh, ch)?;
+        check_len("resize destination", dst.len(), dw, dh, ch)?;
+        // The rows cached by a previous call came from another image.
+        self.held = [None, None];
+        let line = |y: usize| &src[y * sw * ch..(y + 1) * sw * ch];
+        for (dy, &(y0, y1, fy)) in self.ys.iter().enumerate() {
+            // Slot 0 holds row y0, slot 1 row y1. Moving down, the last y1 is the next y0.
+            if self.held[0] != Some(y0) {
+                if self.held[1] == Some(y0) {
+                    self.rows.swap(0, 1);
+                    self.held.swap(0, 1);
+                } else {
+                    interpolate_row(line(y0), &self.xs, ch, &mut self.rows[0]);
+                    self.held[0] = Some(y0);
+                }
+            }
+            if self.held[1] != Some(y1) {
+                interpolate_row(line(y1), &self.xs, ch, &mut self.rows[1]);
+                self.held[1] = Some(y1);
+            }
+            let out = &mut dst[dy * dw * ch..(dy + 1) * dw * ch];
+            for ((o, &top), &bot) in out.iter_mut().zip(&self.rows[0]).zip(&self.rows[1]) {
+                *o = T::from_f32(top + (bot - top) * fy);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One source row interpolated along x at the destination's columns.
+fn interpolate_row<T: Interpolate>(line: &[T], xs: &[(usize, usize, f32)], ch: usize, row: &mut [f32]) {
+    for (dx, &(x0, x1, fx)) in xs.iter().enumerate() {
+        for c in 0..ch {
+            let a = line[x0 * ch + c].to_f32();
+            let b = line[x1 * ch + c].to_f32();
+            row[dx * ch + c] = a + (b - a) * fx;
+        }
+    }
+}
+
 /// Copies `rect` of `src` (`width x height x ch`) into `dst` (`rect.width x rect.height x ch`).
 pub fn crop<T: Copy>(
     src: &[T],

@@ -7,7 +7,9 @@
 //! optimises it once at start-up and runs it per frame:
 //!
 //! 1. The RGB8 frame is shrunk to the network's working size (212x120 for 848x480, a quarter on
-//!    each side) with [`resize_bilinear`], the resize the training script reproduces in numpy.
+//!    each side) with [`resize_bilinear`](crate::preprocess::tiles::resize_bilinear) (through
+//!    its fixed-size form [`BilinearResizer`], same bits), the resize the training script
+//!    reproduces in numpy.
 //! 2. The network takes `1x3xHxW` float32 `RGB / 255` and returns `1x1xHxW` sigmoid brick
 //!    probabilities.
 //! 3. The probability is quantised to u8 (`round(p * 255)`, [`quantise`]) and enlarged back to the
@@ -45,7 +47,7 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::infer::Factoid;
 use tract_onnx::tract_hir::internal::DimLike;
 
-use crate::preprocess::tiles::resize_bilinear;
+use crate::preprocess::tiles::BilinearResizer;
 
 /// Probability (0..255) at or above which a pixel is brick: 128 is `p >= 0.5` after
 /// [`quantise`], the decision the training script's metrics use.
@@ -97,6 +99,10 @@ pub struct Unet {
     input: Arc<Tensor>,
     /// Network output at the working size.
     out: Vec<f32>,
+    /// Frame to working size (RGB) and back (probability): `resize_bilinear` with the taps
+    /// and row interpolations reused.
+    shrink: BilinearResizer,
+    enlarge: BilinearResizer,
     /// Quantised probability at the working size.
     small_prob: Vec<u8>,
 }
@@ -181,6 +187,10 @@ impl Unet {
             input,
             out: vec![0.0; work_w * work_h],
             small_prob: vec![0; work_w * work_h],
+            shrink: BilinearResizer::new((frame_width, frame_height), (work_w, work_h), INPUT_CHANNELS)
+                .map_err(|e| model_err(path, e))?,
+            enlarge: BilinearResizer::new((work_w, work_h), (frame_width, frame_height), 1)
+                .map_err(|e| model_err(path, e))?,
         };
         // One run on a blank frame: whatever fails at run time fails here, at start-up.
         unet.run_network_on_small()?;
@@ -227,17 +237,19 @@ impl Unet {
     /// `mask` (1 brick, 0 mortar, frame size).
     pub fn infer(&mut self, rgb: &[u8], prob: &mut [u8], mask: &mut [u8]) -> Result<(), UnetError> {
         let (fw, fh) = self.frame;
-        let (ww, wh) = self.work;
         check("RGB frame", rgb.len(), fw * fh * INPUT_CHANNELS)?;
         check("probability output", prob.len(), fw * fh)?;
         check("mask output", mask.len(), fw * fh)?;
-        resize_bilinear(rgb, (fw, fh), &mut self.small_rgb, (ww, wh), INPUT_CHANNELS)
-            .map_err(|e| self.run_err(e))?;
+        if let Err(e) = self.shrink.resize(rgb, &mut self.small_rgb) {
+            return Err(self.run_err(e));
+        }
         self.run_network_on_small()?;
         for (q, &p) in self.small_prob.iter_mut().zip(&self.out) {
             *q = quantise(p);
         }
-        resize_bilinear(&self.small_prob, (ww, wh), prob, (fw, fh), 1).map_err(|e| self.run_err(e))?;
+        if let Err(e) = self.enlarge.resize(&self.small_prob, prob) {
+            return Err(self.run_err(e));
+        }
         for (m, &p) in mask.iter_mut().zip(prob.iter()) {
             *m = u8::from(p >= MASK_THRESHOLD);
         }

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use brickseg::capture::IndexedReader;
 use brickseg::frame::{Frame, PixelFormat};
 use brickseg::preprocess::color::yuyv_to_rgb;
-use brickseg::preprocess::tiles::resize_bilinear;
+use brickseg::preprocess::tiles::{BilinearResizer, resize_bilinear};
 use brickseg::unet::{MASK_THRESHOLD, Unet, quantise};
 use tract_onnx::prelude::*;
 
@@ -92,10 +92,13 @@ fn main() {
     );
     println!("medians of {runs} runs, ms per frame: CPU of the benchmark thread [wall]");
 
-    // Resize costs alone.
+    // Resize costs alone: the reference `resize_bilinear`, and the fixed-size resizer `infer`
+    // uses (same bits, property-tested), in the same run.
     let mut small = vec![0u8; ww * wh * 3];
     let (down_cpu, down_wall) =
         median_ms(runs, || resize_bilinear(black_box(&rgb), (W, H), &mut small, (ww, wh), 3).unwrap());
+    let mut shrink = BilinearResizer::new((W, H), (ww, wh), 3).unwrap();
+    let (fdown_cpu, fdown_wall) = median_ms(runs, || shrink.resize(black_box(&rgb), &mut small).unwrap());
     let small_prob: Vec<u8> = unet1.run_network(&small).unwrap().iter().map(|&p| quantise(p)).collect();
     let (mut prob, mut mask) = (vec![0u8; W * H], vec![0u8; W * H]);
     let (up_cpu, up_wall) = median_ms(runs, || {
@@ -104,8 +107,17 @@ fn main() {
             *m = u8::from(p >= MASK_THRESHOLD);
         }
     });
-    println!("  resize {W}x{H}x3 -> {ww}x{wh}x3 (bilinear):       {down_cpu:7.2} [{down_wall:7.2}]");
-    println!("  enlarge {ww}x{wh} -> {W}x{H} + threshold:         {up_cpu:7.2} [{up_wall:7.2}]");
+    let mut enlarge = BilinearResizer::new((ww, wh), (W, H), 1).unwrap();
+    let (fup_cpu, fup_wall) = median_ms(runs, || {
+        enlarge.resize(black_box(&small_prob), &mut prob).unwrap();
+        for (m, &p) in mask.iter_mut().zip(prob.iter()) {
+            *m = u8::from(p >= MASK_THRESHOLD);
+        }
+    });
+    println!("  resize {W}x{H}x3 -> {ww}x{wh}x3, reference:       {down_cpu:7.2} [{down_wall:7.2}]");
+    println!("  resize {W}x{H}x3 -> {ww}x{wh}x3, fixed-size:      {fdown_cpu:7.2} [{fdown_wall:7.2}]");
+    println!("  enlarge {ww}x{wh} -> {W}x{H} + threshold, reference: {up_cpu:7.2} [{up_wall:7.2}]");
+    println!("  enlarge {ww}x{wh} -> {W}x{H} + threshold, fixed-size: {fup_cpu:7.2} [{fup_wall:7.2}]");
 
     // The network alone, then the whole frame.
     let (net1_cpu, net1_wall) = median_ms(runs, || {
