@@ -192,7 +192,10 @@ fn hsv_within_one_of_opencv_documented_formula_on_every_colour() {
     assert_eq!(total, 1 << 24);
 }
 
-fn resize_case() -> impl Strategy<Value = ((usize, usize), (usize, usize), usize, Vec<u8>, Vec<u8>)> {
+/// Source size, destination size, channels, and two images at the source size.
+type ResizeCase = ((usize, usize), (usize, usize), usize, Vec<u8>, Vec<u8>);
+
+fn resize_case() -> impl Strategy<Value = ResizeCase> {
     (1usize..40, 1usize..30, 1usize..90, 1usize..60, 1usize..=3).prop_flat_map(|(sw, sh, dw, dh, ch)| {
         let n = sw * sh * ch;
         (
