@@ -202,6 +202,10 @@ fn camera_commands_on_the_simulated_d435() {
     let out =
         brickseg().args(["record", "--simulated", "--frames", "4", "--out"]).arg(&capture).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("recorded 4 frames"), "{text}");
+    // The camera's own account: whether the USB transfers in flight kept up.
+    assert!(text.contains("camera streaming") && text.contains("lost frames "), "{text}");
     let r = brickseg::capture::IndexedReader::open(&capture).unwrap();
     assert_eq!(r.len(), 4);
     assert_eq!(r.description().settings.depth_table.disparity_shift, 86);

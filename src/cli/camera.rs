@@ -207,5 +207,9 @@ pub fn record(args: &RecordArgs) -> anyhow::Result<()> {
     result?;
     stopped?;
     println!("recorded {n} frames from {label} into {}", args.out.display());
+    if let Some(status) = source.camera_status() {
+        // Lost frames are the camera's (frame-counter gaps): what `[camera] usb_transfers` is for.
+        println!("{}", status.summary());
+    }
     Ok(())
 }
