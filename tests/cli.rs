@@ -297,6 +297,12 @@ fn train_then_eval_on_the_sample_capture() {
     let unet = table.as_array().unwrap().iter().find(|r| r["model"] == "unet").expect("a unet row");
     let f1 = unet["scores"]["f1"].as_f64().unwrap();
     assert!(f1 > 0.95, "UNet F1 {f1}");
+    // The fusion of a bundle with depth models: both frames through the daemon's own stages
+    // (raw depth, filters, alignment, plane, the eight models, cleaning, fusion).
+    assert!(text.contains("fused: 2 frames through the daemon's stages"), "{text}");
+    let fused = table.as_array().unwrap().iter().find(|r| r["model"] == "fused").expect("a fused row");
+    let f1 = fused["scores"]["f1"].as_f64().unwrap();
+    assert!(f1 > 0.95, "fused F1 {f1}");
 
     // A damaged bundle is refused with its name.
     std::fs::write(&bundle, b"{ not a bundle").unwrap();

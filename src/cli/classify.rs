@@ -141,7 +141,8 @@ pub(crate) fn progress_bar(len: u64, what: &str) -> ProgressBar {
     bar
 }
 
-fn synth_frames(spec: &str, out: &mut Vec<LabelledFrame>) -> anyhow::Result<()> {
+/// `SCENARIO[:SEED[:FRAMES]]`: the scenario, its seed (1) and how many frames (5).
+fn synth_spec(spec: &str) -> anyhow::Result<(Scenario, u64, u32)> {
     let mut parts = spec.split(':');
     let name = parts.next().unwrap_or_default();
     let scenario = Scenario::by_name(name)
@@ -161,6 +162,11 @@ fn synth_frames(spec: &str, out: &mut Vec<LabelledFrame>) -> anyhow::Result<()> 
     if parts.next().is_some() {
         bail!("--synth {spec}: expected SCENARIO[:SEED[:FRAMES]]");
     }
+    Ok((scenario, seed, frames))
+}
+
+fn synth_frames(spec: &str, out: &mut Vec<LabelledFrame>) -> anyhow::Result<()> {
+    let (scenario, seed, frames) = synth_spec(spec)?;
     let mut g = Generator::new(&scenario, seed);
     let mut adapter = FrameAdapter::new(&g.description())?;
     let mut frame = Frame::default();
@@ -401,6 +407,73 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The fusion's scores for a bundle with depth models: each synthetic scenario and capture goes
+/// through the daemon's stages frame by frame, raw depth included, as `brickseg segment` runs
+/// them (the temporal filter sees every frame in order); the labelled frames are scored. Photo
+/// folders are left out of this row: they have no raw depth stream.
+fn eval_fusion_with_depth(
+    args: &EvalArgs,
+    bundle: &Bundle,
+    settings: &StageSettings,
+) -> anyhow::Result<Scores> {
+    if !args.sources.images.is_empty() {
+        println!("fusion: photo folders are left out (a depth bundle's fusion needs a raw depth stream)");
+    }
+    let mut total = Confusion::default();
+    let mut scored = 0usize;
+    let t = Instant::now();
+    let mut run = |desc: &brickseg::frame::StreamDescription,
+                   recording: &str,
+                   next: &mut dyn FnMut(&mut Frame) -> anyhow::Result<Option<String>>|
+     -> anyhow::Result<()> {
+        let mut seg = Segmenter::new(settings, Some((bundle, &args.models)), desc)
+            .with_context(|| format!("the daemon's stages for {recording}"))?;
+        let mut adapter = FrameAdapter::new(desc).with_context(|| recording.to_string())?;
+        let mut frame = Frame::default();
+        while let Some(name) = next(&mut frame)? {
+            let labelled =
+                adapter.labelled(&frame, recording).with_context(|| format!("{recording} {name}"))?;
+            let r = seg.process(&frame).with_context(|| format!("fusion on {recording} {name}"))?;
+            if let Some(mut f) = labelled {
+                f.name = name;
+                total.add(&score(r.fused, &f)?);
+                let label = frame_label(&f, &[]);
+                write_overlay(args.overlays.as_deref(), &f, &label, "fused", r.fused)?;
+                scored += 1;
+            }
+        }
+        Ok(())
+    };
+    for spec in &args.sources.synth {
+        let (scenario, seed, frames) = synth_spec(spec)?;
+        let mut g = Generator::new(&scenario, seed);
+        let mut k = 0u32;
+        let desc = g.description();
+        run(&desc, spec, &mut |frame| {
+            if k == frames {
+                return Ok(None);
+            }
+            g.render(k * SYNTH_FRAME_STEP, frame);
+            k += 1;
+            Ok(Some(format!("frame-{:06}", k - 1)))
+        })?;
+    }
+    for path in &args.sources.captures {
+        let mut reader = CaptureReader::open(path).with_context(|| format!("opening {}", path.display()))?;
+        let desc = reader.description().clone();
+        let recording = path.display().to_string();
+        run(&desc, &recording, &mut |frame| {
+            if !reader.next_frame(frame).with_context(|| format!("reading {recording}"))? {
+                return Ok(None);
+            }
+            // The name `load` gives a capture's frame.
+            Ok(Some(format!("frame-{:06}", frame.counter)))
+        })?;
+    }
+    println!("fused: {scored} frames through the daemon's stages in {:.1} s", t.elapsed().as_secs_f64());
+    Ok(Scores::from_confusion(&total))
+}
+
 /// Writes `<label>.<model>.overlay.png` into `dir`, when there is one.
 fn write_overlay(
     dir: Option<&std::path::Path>,
@@ -454,15 +527,12 @@ fn eval_fusion(
     frames: &[LabelledFrame],
     labels: &[String],
 ) -> anyhow::Result<Option<Scores>> {
-    if bundle.entries.iter().any(|e| e.classifier.domain.extra() != ExtraKind::None) {
-        println!(
-            "fusion not scored: the bundle has depth or texture models (`brickseg segment` runs them on a capture)"
-        );
-        return Ok(None);
-    }
     let config = Config::load(&args.config)
         .with_context(|| format!("the fusion's settings come from --config {}", args.config.display()))?;
     let settings = StageSettings::from_config(&config);
+    if bundle.entries.iter().any(|e| e.classifier.domain.extra() != ExtraKind::None) {
+        return eval_fusion_with_depth(args, bundle, &settings).map(Some);
+    }
     let mut segmenters: HashMap<(usize, usize), Segmenter> = HashMap::new();
     let mut total = Confusion::default();
     let bar = progress_bar(frames.len() as u64, "fusion");
