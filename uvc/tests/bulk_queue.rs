@@ -4,9 +4,12 @@
 //! The tests take turns ([`serial`]): the late-reader test times real sleeps against the
 //! simulated frame clock, and the others build frames as fast as the CPU allows.
 
+mod common;
+
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use common::SharedBuf;
 use uvc::device::{Camera, HwmPipe};
 use uvc::payload;
 use uvc::sim::{Fault, SimD435, SimOptions};
@@ -213,19 +216,6 @@ fn the_streamer_refuses_a_bad_transfer_count() {
     }
 }
 
-#[derive(Clone, Default)]
-struct SharedBuf(Arc<std::sync::Mutex<Vec<u8>>>);
-
-impl std::io::Write for SharedBuf {
-    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-        self.0.lock().unwrap().extend_from_slice(b);
-        Ok(b.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-
 #[test]
 fn usb_trace_shows_the_queue_and_each_completion() {
     let _turn = serial();
@@ -238,7 +228,7 @@ fn usb_trace_shows_the_queue_and_each_completion() {
     let mut q = queue(&cam, &p, size, 2);
     q.next(Duration::from_secs(1)).unwrap();
     q.next(Duration::from_secs(1)).unwrap();
-    let text = String::from_utf8(buf.0.lock().unwrap().clone()).unwrap();
+    let text = buf.text();
     let total = HEADER_MARGIN + size;
     assert!(text.contains(&format!("bulk IN 0x82 queue of 2 x {total} bytes -> ok")), "{text}");
     // Each completion: how many were in flight when it was awaited, its length (header +

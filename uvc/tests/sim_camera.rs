@@ -1,9 +1,12 @@
 //! The configure-and-stream sequence against the simulated D435, through the same code paths
 //! the real camera uses (Camera, HwMonitor, advanced mode, probe/commit, stream readers).
 
+mod common;
+
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use common::SharedBuf;
 use uvc::advanced::{self, DepthConfig, DepthControl, DepthTable, Preset, Query};
 use uvc::descriptors::Link;
 use uvc::device::{Camera, HwmPipe};
@@ -444,19 +447,6 @@ fn disconnect_reconnects_with_backoff_and_reapplies_the_depth_table() {
     s.stop().unwrap();
 }
 
-#[derive(Clone, Default)]
-struct SharedBuf(Arc<std::sync::Mutex<Vec<u8>>>);
-
-impl std::io::Write for SharedBuf {
-    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-        self.0.lock().unwrap().extend_from_slice(b);
-        Ok(b.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-
 #[test]
 fn usb_trace_records_setup_packets_and_data() {
     let sim = SimD435::new(SimOptions::default());
@@ -464,7 +454,7 @@ fn usb_trace_records_setup_packets_and_data() {
     let t = uvc::transport::trace::TraceTransport::new(sim.open().unwrap(), Box::new(buf.clone()));
     let cam = Camera::open(Box::new(t), HwmPipe::Xu).unwrap();
     cam.info().unwrap();
-    let text = String::from_utf8(buf.0.lock().unwrap().clone()).unwrap();
+    let text = buf.text();
     assert!(text.contains("detach kernel driver 0 -> ok"), "{text}");
     // The GVD request through the XU: SET_CUR selector 1 on unit 3, interface 0.
     assert!(text.contains("control OUT bmRequestType 0x21 bRequest 0x01 wValue 0x0100 wIndex 0x0300 len 1024 -> ok 1024: 14 00 ab cd 10 00 00 00"), "{text}");
