@@ -241,8 +241,13 @@ impl BulkInQueue for LibusbQueue {
                 format!("bulk IN {:#04x}: queue unusable after a lost cancel", self.endpoint),
             ));
         }
-        if let Some(i) = self.lent.take() {
-            self.submit(i)?;
+        if let Some(i) = self.lent.take()
+            && let Err(e) = self.submit(i)
+        {
+            // Not left out of the rotation: everything is cancelled and submitted afresh at
+            // the next call.
+            self.cancel_all();
+            return Err(e);
         }
         if self.order.is_empty() {
             // Everything was cancelled by an error: start again.
