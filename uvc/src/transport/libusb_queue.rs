@@ -83,6 +83,18 @@ fn call_error(code: c_int, what: &str) -> Error {
     Error::new(error_kind(code), format!("{what}: libusb error {code}")).with_raw(code.into())
 }
 
+/// A failed `libusb_submit_transfer`, with what to do about the one a robot will meet.
+pub fn submit_error(code: c_int, endpoint: u8) -> Error {
+    let mut what = format!("submit bulk IN {endpoint:#04x}");
+    if code == LIBUSB_ERROR_NO_MEM {
+        // usbfs caps what all transfers together may pin (16 MB by default).
+        what.push_str(
+            " (out of usbfs memory: lower [camera] usb_transfers or raise usbcore.usbfs_memory_mb)",
+        );
+    }
+    call_error(code, &what)
+}
+
 extern "system" fn on_complete(transfer: *mut ffi::libusb_transfer) {
     // SAFETY: `user_data` is the address of the slot's `AtomicI32`, which outlives every
     // submission of this transfer (slots are freed only after their callback ran).
@@ -178,7 +190,7 @@ impl LibusbQueue {
         let rc = unsafe { ffi::libusb_submit_transfer(slot.transfer.as_ptr()) };
         if rc != 0 {
             slot.done.store(1, Ordering::Release);
-            return Err(call_error(rc, &format!("submit bulk IN {:#04x}", self.endpoint)));
+            return Err(submit_error(rc, self.endpoint));
         }
         slot.submitted = true;
         self.order.push_back(i);
@@ -329,6 +341,16 @@ mod tests {
         let e = status_error(LIBUSB_TRANSFER_STALL, 0x82);
         assert_eq!(e.raw(), Some(i64::from(LIBUSB_ERROR_PIPE)), "the code a synchronous read returns");
         assert!(e.to_string().contains("0x82") && e.to_string().contains("stalled"), "{e}");
+    }
+
+    #[test]
+    fn a_submit_out_of_usbfs_memory_says_what_to_change() {
+        let e = submit_error(LIBUSB_ERROR_NO_MEM, 0x82);
+        assert_eq!((e.kind(), e.raw()), (ErrorKind::Io, Some(-11)));
+        assert!(e.to_string().contains("usb_transfers") && e.to_string().contains("usbfs_memory_mb"), "{e}");
+        let e = submit_error(LIBUSB_ERROR_NO_DEVICE, 0x84);
+        assert_eq!(e.kind(), ErrorKind::Disconnected);
+        assert!(e.to_string().contains("0x84") && !e.to_string().contains("usbfs"), "{e}");
     }
 
     #[test]
