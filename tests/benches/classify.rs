@@ -20,7 +20,6 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, Instant};
 
 use brickseg::classify::bundle::{Bundle, BundleEntry, TrainingMeta};
 use brickseg::classify::data::{self, ClassBalance, SampleOptions};
@@ -31,7 +30,7 @@ use brickseg::frame::Frame;
 use brickseg::synth::{Generator, HEIGHT, Scenario, WIDTH};
 
 mod common;
-use common::thread_cpu;
+use common::median_ms;
 
 const W: usize = WIDTH as usize;
 const H: usize = HEIGHT as usize;
@@ -117,23 +116,6 @@ fn mib(bytes: usize) -> String {
 
 fn rss(kib: Option<u64>) -> String {
     kib.map_or("-".into(), |k| format!("{:.0}", k as f64 / 1024.0))
-}
-
-/// Medians over `runs` calls (after one warm-up call when `warm`): (CPU, wall) in ms.
-fn median_ms(runs: usize, warm: bool, mut f: impl FnMut()) -> (f64, f64) {
-    if warm {
-        f();
-    }
-    let (mut cpu, mut wall): (Vec<Duration>, Vec<Duration>) = (0..runs)
-        .map(|_| {
-            let (c, s) = (thread_cpu(), Instant::now());
-            f();
-            (thread_cpu() - c, s.elapsed())
-        })
-        .unzip();
-    cpu.sort();
-    wall.sort();
-    (cpu[runs / 2].as_secs_f64() * 1e3, wall[runs / 2].as_secs_f64() * 1e3)
 }
 
 fn render(scenario: &str, seed: u64, index: u32) -> Frame {

@@ -12,7 +12,6 @@
 //! connected components 1.5-4.5 ms, close + island removal + hole filling 9-16 ms.
 
 use std::hint::black_box;
-use std::time::{Duration, Instant};
 
 use brickseg::frame::Intrinsics;
 use brickseg::postprocess::components::remove_small_components_reference;
@@ -25,7 +24,7 @@ use brickseg::postprocess::{
     fill_rectangles_reference, fuse_reference, grow_bricks, grow_bricks_reference,
     label_components_reference,
 };
-use common::thread_cpu;
+use common::median_ms;
 
 const W: usize = 848;
 const H: usize = 480;
@@ -211,23 +210,6 @@ fn regularisation_eval() {
     println!("  with:    {}", describe(&score_walls(&held, Some(&cfg))));
 }
 
-/// Medians over `runs` calls (after one warm-up call): (thread CPU time, wall time), in ms.
-/// On a machine shared with other builds, the wall time of a multi-millisecond call includes
-/// time spent waiting for a core; the thread's CPU time does not, so it is the "one core" figure.
-fn median_ms(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
-    f(); // warm-up: buffers grow to size
-    let (mut cpu, mut wall): (Vec<Duration>, Vec<Duration>) = (0..runs)
-        .map(|_| {
-            let (c, s) = (thread_cpu(), Instant::now());
-            f();
-            (thread_cpu() - c, s.elapsed())
-        })
-        .unzip();
-    cpu.sort();
-    wall.sort();
-    (cpu[runs / 2].as_secs_f64() * 1e3, wall[runs / 2].as_secs_f64() * 1e3)
-}
-
 fn row(what: &str, fast: (f64, f64), reference: Option<(f64, f64)>) {
     let (fc, fw) = fast;
     match reference {
@@ -257,31 +239,32 @@ fn main() {
     let mut morph = MorphWorkspace::new();
     for (shape, k) in [(KernelShape::Rect, 5), (KernelShape::Ellipse, 7)] {
         let se = StructuringElement::new(shape, k).unwrap();
-        let fast = median_ms(runs, || morph.close(&se, W, H, black_box(m0), &mut out).unwrap());
-        let slow = median_ms(runs.min(10), || close_reference(&se, W, H, black_box(m0), &mut out).unwrap());
+        let fast = median_ms(runs, true, || morph.close(&se, W, H, black_box(m0), &mut out).unwrap());
+        let slow =
+            median_ms(runs.min(10), true, || close_reference(&se, W, H, black_box(m0), &mut out).unwrap());
         row(&format!("closing {shape} {k}x{k}"), fast, Some(slow));
     }
 
     // Labelling with stats: 2x2-block union-find vs BFS flood fill.
     let mut cc = ComponentsWorkspace::new();
     let mut comps = Components::default();
-    let fast = median_ms(runs, || cc.label(W, H, black_box(m0), Target::Brick, &mut comps).unwrap());
-    let slow = median_ms(runs.min(10), || {
+    let fast = median_ms(runs, true, || cc.label(W, H, black_box(m0), Target::Brick, &mut comps).unwrap());
+    let slow = median_ms(runs.min(10), true, || {
         black_box(label_components_reference(W, H, black_box(m0), Target::Brick).unwrap());
     });
     row(&format!("label + stats, bricks ({} components)", comps.count()), fast, Some(slow));
 
     // Area filter (island removal, A = 500): block areas only vs labelling + per-pixel rewrite.
-    let fast = median_ms(runs, || {
+    let fast = median_ms(runs, true, || {
         out.copy_from_slice(m0);
         cc.remove_small_islands(W, H, &mut out, 500).unwrap();
     });
-    let slow = median_ms(runs.min(10), || {
+    let slow = median_ms(runs.min(10), true, || {
         black_box(remove_small_components_reference(W, H, black_box(m0), 500, Target::Brick).unwrap());
     });
     row("island removal A=500, 2x2 blocks", fast, Some(slow));
     let mut runs_ws = RunWorkspace::new();
-    let fast = median_ms(runs, || {
+    let fast = median_ms(runs, true, || {
         out.copy_from_slice(m0);
         runs_ws.filter(W, H, &mut out, 500, Target::Brick).unwrap();
     });
@@ -299,10 +282,10 @@ fn main() {
     };
     step.process(W, H, m0, &mut out).unwrap();
     assert_eq!(out, reference_step(m0), "fast and reference post-processing disagree");
-    let fast = median_ms(runs, || {
+    let fast = median_ms(runs, true, || {
         step.process(W, H, black_box(m0), &mut out).unwrap();
     });
-    let slow = median_ms(runs.min(10), || {
+    let slow = median_ms(runs.min(10), true, || {
         black_box(reference_step(black_box(m0)));
     });
     row("post-process one mask (close+islands+holes)", fast, Some(slow));
@@ -311,7 +294,7 @@ fn main() {
         .map(|m| {
             format!(
                 "{:.2}",
-                median_ms(runs, || {
+                median_ms(runs, true, || {
                     step.process(W, H, black_box(m), &mut out).unwrap();
                 })
                 .0
@@ -336,24 +319,24 @@ fn main() {
     let weights = fuser.weights().to_vec();
     let mut cleaned = vec![vec![0u8; W * H]; 8];
     let (mut fused, mut conf) = (vec![0u8; W * H], vec![0u8; W * H]);
-    let fast = median_ms(runs, || {
+    let fast = median_ms(runs, true, || {
         for (src, dst) in masks.iter().zip(cleaned.iter_mut()) {
             step.process(W, H, black_box(src), dst).unwrap();
         }
         let views: [Option<&[u8]>; 8] = std::array::from_fn(|i| Some(cleaned[i].as_slice()));
         fuser.fuse(W, H, &views, &mut fused, Some(&mut conf)).unwrap();
     });
-    let slow = median_ms(runs.min(5), || {
+    let slow = median_ms(runs.min(5), true, || {
         let refs: Vec<Vec<u8>> = masks.iter().map(|m| reference_step(black_box(m))).collect();
         let views: Vec<Option<&[u8]>> = refs.iter().map(|m| Some(m.as_slice())).collect();
         fuse_reference(&weights, 140.0, W, H, &views, &mut fused, &mut conf).unwrap();
     });
     row("eight masks post-processed + fusion", fast, Some(slow));
     let views: [Option<&[u8]>; 8] = std::array::from_fn(|i| Some(cleaned[i].as_slice()));
-    let fast = median_ms(runs, || {
+    let fast = median_ms(runs, true, || {
         fuser.fuse(W, H, black_box(&views), &mut fused, Some(&mut conf)).unwrap();
     });
-    let slow = median_ms(runs, || {
+    let slow = median_ms(runs, true, || {
         fuse_reference(&weights, 140.0, W, H, black_box(&views), &mut fused, &mut conf).unwrap();
     });
     row("fusion alone (8 masks, mask + confidence)", fast, Some(slow));
@@ -361,11 +344,11 @@ fn main() {
     // Rectangle completion of the fused mask: block labeller vs flood fill.
     let fill = RectangleFill::default();
     let (mut rws, mut rcomps) = (ComponentsWorkspace::new(), Components::default());
-    let fast = median_ms(runs, || {
+    let fast = median_ms(runs, true, || {
         out.copy_from_slice(&fused);
         fill_rectangles(W, H, &mut out, &fill, &mut rws, &mut rcomps).unwrap();
     });
-    let slow = median_ms(runs.min(10), || {
+    let slow = median_ms(runs.min(10), true, || {
         black_box(fill_rectangles_reference(W, H, black_box(&fused), &fill).unwrap());
     });
     row("rectangle completion of the fused mask", fast, Some(slow));
@@ -375,7 +358,7 @@ fn main() {
     let full = Intrinsics::pinhole(W as u32, H as u32, 600.13, 599.74, 421.09, 244.27);
     let depth = MarginDepth::Constant { z_mm: 180.0 };
     let mut margin = MarginWorkspace::new();
-    let fast_full = median_ms(runs, || {
+    let fast_full = median_ms(runs, true, || {
         margin.grow_bricks(W, H, black_box(&fused), &mut out, 1.0, &full, depth).unwrap();
     });
     row("safety margin 1 mm, full frame", fast_full, None);
@@ -384,10 +367,10 @@ fn main() {
         (0..ch).flat_map(|y| fused[(200 + y) * W + 300..(200 + y) * W + 300 + cw].to_vec()).collect();
     let ci = Intrinsics::pinhole(cw as u32, ch as u32, 600.13, 599.74, 106.0, 60.0);
     let mut cout = vec![0u8; cw * ch];
-    let fast = median_ms(runs, || {
+    let fast = median_ms(runs, true, || {
         grow_bricks(cw, ch, black_box(&crop), &mut cout, 1.0, &ci, depth).unwrap();
     });
-    let slow = median_ms(runs.min(5), || {
+    let slow = median_ms(runs.min(5), true, || {
         black_box(grow_bricks_reference(cw, ch, black_box(&crop), 1.0, &ci, depth).unwrap());
     });
     assert_eq!(cout, grow_bricks_reference(cw, ch, &crop, 1.0, &ci, depth).unwrap());

@@ -19,7 +19,6 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{Duration, Instant};
 
 use brickseg::frame::{DistortionModel, Extrinsics, Intrinsics, PixelFormat, StreamDescription};
 use brickseg::preprocess::align::{AlignMode, Aligner};
@@ -36,7 +35,7 @@ use brickseg::preprocess::pipeline::Preprocessor;
 use brickseg::preprocess::plane::PlaneFitter;
 
 mod common;
-use common::thread_cpu;
+use common::median_ms;
 
 const W: usize = 848;
 const H: usize = 480;
@@ -92,19 +91,9 @@ impl Bench {
     }
 
     /// Median over `runs` calls after one warm-up call (buffers grow to size there).
-    fn measure(&self, mut f: impl FnMut()) -> Timing {
-        f();
-        let (mut cpu, mut wall): (Vec<Duration>, Vec<Duration>) = (0..self.runs)
-            .map(|_| {
-                let (c, s) = (thread_cpu(), Instant::now());
-                f();
-                (thread_cpu() - c, s.elapsed())
-            })
-            .unzip();
-        cpu.sort();
-        wall.sort();
-        let ms = |d: Duration| d.as_secs_f64() * 1e3;
-        Timing { cpu: ms(cpu[self.runs / 2]), wall: ms(wall[self.runs / 2]) }
+    fn measure(&self, f: impl FnMut()) -> Timing {
+        let (cpu, wall) = median_ms(self.runs, true, f);
+        Timing { cpu, wall }
     }
 
     /// Measures `fast` and `reference` (if any) and prints one row; returns both timings.

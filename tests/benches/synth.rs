@@ -6,32 +6,22 @@
 //! (`CLOCK_THREAD_CPUTIME_ID`), the "one idle core" figure.
 //! Run: `cargo bench --bench synth [scenario]` (env SYNTH_BENCH_FRAMES, default 5).
 
-use std::time::Instant;
-
 use brickseg::frame::Frame;
 use brickseg::synth::{Generator, SCENARIOS, Scenario};
 
 mod common;
-use common::thread_cpu;
+use common::median_ms;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
-
-/// Medians (wall ms, thread CPU ms) of rendering frames 1..=frames after a warm-up frame.
+/// Medians (wall ms, thread CPU ms) of rendering frames 1..=frames after a warm-up frame 0.
 fn time_frames(g: &mut Generator, frames: u32) -> (f64, f64) {
     let mut f = Frame::default();
-    g.render(0, &mut f); // warm-up: buffers grow to size
-    let (mut wall, mut cpu) = (Vec::new(), Vec::new());
-    for k in 1..=frames.max(1) {
-        let (s, c) = (Instant::now(), thread_cpu());
+    let mut k = 0;
+    let (cpu, wall) = median_ms(frames.max(1) as usize, true, || {
         g.render(k, &mut f);
-        cpu.push((thread_cpu() - c).as_secs_f64() * 1e3);
-        wall.push(s.elapsed().as_secs_f64() * 1e3);
-    }
+        k += 1;
+    });
     std::hint::black_box(&f);
-    (median(wall), median(cpu))
+    (wall, cpu)
 }
 
 fn main() {

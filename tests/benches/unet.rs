@@ -13,7 +13,7 @@
 use std::hint::black_box;
 use std::path::Path;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use brickseg::capture::IndexedReader;
 use brickseg::frame::{Frame, PixelFormat};
@@ -23,26 +23,11 @@ use brickseg::unet::{MASK_THRESHOLD, Unet, quantise};
 use tract_onnx::prelude::*;
 
 mod common;
-use common::thread_cpu;
+use common::median_ms;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 const W: usize = 848;
 const H: usize = 480;
-
-/// Medians over `runs` calls after one warm-up call: (CPU of this thread, wall) in ms.
-fn median_ms(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
-    f();
-    let (mut cpu, mut wall): (Vec<Duration>, Vec<Duration>) = (0..runs)
-        .map(|_| {
-            let (c, s) = (thread_cpu(), Instant::now());
-            f();
-            (thread_cpu() - c, s.elapsed())
-        })
-        .unzip();
-    cpu.sort();
-    wall.sort();
-    (cpu[runs / 2].as_secs_f64() * 1e3, wall[runs / 2].as_secs_f64() * 1e3)
-}
 
 fn frame_rgb() -> Vec<u8> {
     let mut reader = IndexedReader::open(&Path::new(ROOT).join("captures/red-clean.bsc")).unwrap();
@@ -96,19 +81,20 @@ fn main() {
     // uses (same bits, property-tested), in the same run.
     let mut small = vec![0u8; ww * wh * 3];
     let (down_cpu, down_wall) =
-        median_ms(runs, || resize_bilinear(black_box(&rgb), (W, H), &mut small, (ww, wh), 3).unwrap());
+        median_ms(runs, true, || resize_bilinear(black_box(&rgb), (W, H), &mut small, (ww, wh), 3).unwrap());
     let mut shrink = BilinearResizer::new((W, H), (ww, wh), 3).unwrap();
-    let (fdown_cpu, fdown_wall) = median_ms(runs, || shrink.resize(black_box(&rgb), &mut small).unwrap());
+    let (fdown_cpu, fdown_wall) =
+        median_ms(runs, true, || shrink.resize(black_box(&rgb), &mut small).unwrap());
     let small_prob: Vec<u8> = unet1.run_network(&small).unwrap().iter().map(|&p| quantise(p)).collect();
     let (mut prob, mut mask) = (vec![0u8; W * H], vec![0u8; W * H]);
-    let (up_cpu, up_wall) = median_ms(runs, || {
+    let (up_cpu, up_wall) = median_ms(runs, true, || {
         resize_bilinear(black_box(&small_prob), (ww, wh), &mut prob, (W, H), 1).unwrap();
         for (m, &p) in mask.iter_mut().zip(prob.iter()) {
             *m = u8::from(p >= MASK_THRESHOLD);
         }
     });
     let mut enlarge = BilinearResizer::new((ww, wh), (W, H), 1).unwrap();
-    let (fup_cpu, fup_wall) = median_ms(runs, || {
+    let (fup_cpu, fup_wall) = median_ms(runs, true, || {
         enlarge.resize(black_box(&small_prob), &mut prob).unwrap();
         for (m, &p) in mask.iter_mut().zip(prob.iter()) {
             *m = u8::from(p >= MASK_THRESHOLD);
@@ -120,17 +106,18 @@ fn main() {
     println!("  enlarge {ww}x{wh} -> {W}x{H} + threshold, fixed-size: {fup_cpu:7.2} [{fup_wall:7.2}]");
 
     // The network alone, then the whole frame.
-    let (net1_cpu, net1_wall) = median_ms(runs, || {
+    let (net1_cpu, net1_wall) = median_ms(runs, true, || {
         black_box(unet1.run_network(black_box(&small)).unwrap());
     });
-    let (_, net2_wall) = median_ms(runs, || {
+    let (_, net2_wall) = median_ms(runs, true, || {
         black_box(unet2.run_network(black_box(&small)).unwrap());
     });
     println!("  network at {ww}x{wh}, 1 thread:                 {net1_cpu:7.2} [{net1_wall:7.2}]");
     println!("  network at {ww}x{wh}, 2 threads (wall):          {:>7} [{net2_wall:7.2}]", "-");
     let (inf1_cpu, inf1_wall) =
-        median_ms(runs, || unet1.infer(black_box(&rgb), &mut prob, &mut mask).unwrap());
-    let (_, inf2_wall) = median_ms(runs, || unet2.infer(black_box(&rgb), &mut prob, &mut mask).unwrap());
+        median_ms(runs, true, || unet1.infer(black_box(&rgb), &mut prob, &mut mask).unwrap());
+    let (_, inf2_wall) =
+        median_ms(runs, true, || unet2.infer(black_box(&rgb), &mut prob, &mut mask).unwrap());
     println!("  infer (resize + network + enlarge), 1 thread:  {inf1_cpu:7.2} [{inf1_wall:7.2}]");
     println!("  infer, 2 threads (wall):                       {:>7} [{inf2_wall:7.2}]", "-");
 
@@ -159,13 +146,13 @@ fn main() {
     // Baselines in the same run.
     let input: Tensor = Tensor::zero::<f32>(&[1, 3, wh, ww]).unwrap();
     let plain = raw_plan(&path, wh, ww, false);
-    let (plain_cpu, plain_wall) = median_ms(runs.min(10), || {
+    let (plain_cpu, plain_wall) = median_ms(runs.min(10), true, || {
         black_box(plain.run(tvec!(input.clone().into_tvalue())).unwrap());
     });
     println!("  baseline: network at {ww}x{wh} not optimised:   {plain_cpu:7.2} [{plain_wall:7.2}]");
     let full = raw_plan(&path, H, W, true);
     let full_input: Tensor = Tensor::zero::<f32>(&[1, 3, H, W]).unwrap();
-    let (full_cpu, full_wall) = median_ms(runs.min(5), || {
+    let (full_cpu, full_wall) = median_ms(runs.min(5), true, || {
         black_box(full.run(tvec!(full_input.clone().into_tvalue())).unwrap());
     });
     println!("  baseline: network at {W}x{H} (full), 1 thread:  {full_cpu:7.2} [{full_wall:7.2}]");
