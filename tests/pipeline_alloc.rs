@@ -11,38 +11,14 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use brickseg::capture::{CaptureSource, CaptureWriter, Pacing, ReplayOptions, WriterOptions};
 use brickseg::pipeline::{Pipeline, PipelineConfig, Sink, Slot, Stage, StageError};
 use common::{small_description, test_frame};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: the caller upholds `alloc`'s contract, which we pass on as is.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `System.alloc` with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: as for `realloc`'s contract, passed on.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "common/counting_alloc.rs"]
+mod counting_alloc;
 
 /// Writes the mask from depth, in place.
 struct Threshold;
@@ -63,7 +39,7 @@ struct Probe(Arc<Mutex<Vec<u64>>>);
 
 impl Sink for Probe {
     fn consume(&mut self, _slot: &Slot) {
-        let now = ALLOCATIONS.load(Ordering::SeqCst);
+        let now = counting_alloc::allocations();
         // The Vec was sized up front; pushing does not allocate.
         self.0.lock().unwrap().push(now);
     }

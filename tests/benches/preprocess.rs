@@ -16,9 +16,7 @@
 //! counting global allocator) over steady-state `Preprocessor::process` calls and exits with an
 //! error if there is any.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use brickseg::frame::{DistortionModel, Extrinsics, Intrinsics, PixelFormat, StreamDescription};
 use brickseg::preprocess::align::{AlignMode, Aligner};
@@ -40,31 +38,8 @@ use common::median_ms;
 const W: usize = 848;
 const H: usize = 480;
 
-/// Counts every allocation and reallocation of the process (the benchmark is one thread).
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: the caller upholds `alloc`'s contract, which we pass on as is.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `System.alloc` with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: as for `realloc`'s contract, passed on.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "../common/counting_alloc.rs"]
+mod counting_alloc;
 
 /// Medians of one measurement, in ms: thread CPU time and wall time.
 #[derive(Debug, Clone, Copy, Default)]
@@ -432,11 +407,11 @@ fn main() {
     for _ in 0..2 {
         black_box(pre.process(black_box(&depth), &rgb).unwrap());
     }
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = counting_alloc::allocations();
     for _ in 0..5 {
         black_box(pre.process(black_box(&depth), &rgb).unwrap());
     }
-    let allocs = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let allocs = counting_alloc::allocations() - before;
     cfg.features.texture = true;
     let mut pre = Preprocessor::new(&cfg, &desc).unwrap();
     b.row(
@@ -449,11 +424,11 @@ fn main() {
     for _ in 0..2 {
         black_box(pre.process(black_box(&depth), &rgb).unwrap());
     }
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = counting_alloc::allocations();
     for _ in 0..5 {
         black_box(pre.process(black_box(&depth), &rgb).unwrap());
     }
-    let allocs_tex = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let allocs_tex = counting_alloc::allocations() - before;
     println!("allocations in 5 steady-state Preprocessor frames: {allocs} (with texture: {allocs_tex})");
     if allocs + allocs_tex != 0 {
         eprintln!("error: the steady state allocates");
