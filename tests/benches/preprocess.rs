@@ -404,14 +404,17 @@ fn main() {
         None,
     );
     // No allocation per frame in the steady state (the warm-up frames above grew the buffers).
-    for _ in 0..2 {
-        black_box(pre.process(black_box(&depth), &rgb).unwrap());
-    }
-    let before = counting_alloc::allocations();
-    for _ in 0..5 {
-        black_box(pre.process(black_box(&depth), &rgb).unwrap());
-    }
-    let allocs = counting_alloc::allocations() - before;
+    let steady_allocations = |pre: &mut Preprocessor| {
+        for _ in 0..2 {
+            black_box(pre.process(black_box(&depth), &rgb).unwrap());
+        }
+        let before = counting_alloc::allocations();
+        for _ in 0..5 {
+            black_box(pre.process(black_box(&depth), &rgb).unwrap());
+        }
+        counting_alloc::allocations() - before
+    };
+    let allocs = steady_allocations(&mut pre);
     cfg.features.texture = true;
     let mut pre = Preprocessor::new(&cfg, &desc).unwrap();
     b.row(
@@ -421,14 +424,7 @@ fn main() {
         },
         None,
     );
-    for _ in 0..2 {
-        black_box(pre.process(black_box(&depth), &rgb).unwrap());
-    }
-    let before = counting_alloc::allocations();
-    for _ in 0..5 {
-        black_box(pre.process(black_box(&depth), &rgb).unwrap());
-    }
-    let allocs_tex = counting_alloc::allocations() - before;
+    let allocs_tex = steady_allocations(&mut pre);
     println!("allocations in 5 steady-state Preprocessor frames: {allocs} (with texture: {allocs_tex})");
     if allocs + allocs_tex != 0 {
         eprintln!("error: the steady state allocates");
