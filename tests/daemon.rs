@@ -67,6 +67,8 @@ fn bad_configs_name_the_key() {
         ("queue_capacity = 2", "queue_capacity = 0", "pipeline.queue_capacity"),
         ("speed = 1.0", "speed = -2.0", "source.speed"),
         ("fps = 30 ", "fps = 25 ", "camera.fps"),
+        ("usb_transfers = 2 ", "usb_transfers = 0 ", "camera.usb_transfers"),
+        ("usb_transfers = 2 ", "usb_transfers = 9 ", "camera.usb_transfers"),
         ("disparity_shift = 86", "disparity_shift = -5", "camera.depth"),
         ("kernel_size = 5", "kernel_size = 4", "postprocess"),
         ("\"127.0.0.1:0\"", "\"nowhere\"", "output.endpoint"),
