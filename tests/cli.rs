@@ -303,6 +303,21 @@ fn train_then_eval_on_the_sample_capture() {
     let fused = table.as_array().unwrap().iter().find(|r| r["model"] == "fused").expect("a fused row");
     let f1 = fused["scores"]["f1"].as_f64().unwrap();
     assert!(f1 > 0.95, "fused F1 {f1}");
+    // The same for a synthetic scenario: its rendered frames, kept from loading, go through
+    // the stages once more.
+    let out = brickseg()
+        .args(["eval", "--synth", "red-clean:4:2", "--models"])
+        .arg(&bundle)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("fused: 2 frames through the daemon's stages"), "{text}");
+    let table: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let fused = table.as_array().unwrap().iter().find(|r| r["model"] == "fused").expect("a fused row");
+    assert!(fused["scores"]["f1"].as_f64().unwrap() > 0.9, "{fused}");
 
     // A damaged bundle is refused with its name.
     std::fs::write(&bundle, b"{ not a bundle").unwrap();

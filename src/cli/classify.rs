@@ -44,7 +44,7 @@ use brickseg::classify::train::{
     train_bundle_with_progress,
 };
 use brickseg::config::Config;
-use brickseg::frame::Frame;
+use brickseg::frame::{Frame, StreamDescription};
 use brickseg::postprocess::metrics::Confusion;
 use brickseg::segment::{Segmenter, StageSettings, error_overlay};
 use brickseg::synth::{Generator, SCENARIOS, Scenario};
@@ -165,10 +165,24 @@ fn synth_spec(spec: &str) -> anyhow::Result<(Scenario, u64, u32)> {
     Ok((scenario, seed, frames))
 }
 
-fn synth_frames(spec: &str, out: &mut Vec<LabelledFrame>) -> anyhow::Result<()> {
+/// A synthetic recording as rendered: its description and raw frames (depth not aligned),
+/// kept for what needs the daemon's own stages on them (eval's fusion of a depth bundle).
+struct RawRecording {
+    spec: String,
+    description: StreamDescription,
+    frames: Vec<Frame>,
+}
+
+fn synth_frames(
+    spec: &str,
+    out: &mut Vec<LabelledFrame>,
+    raw: Option<&mut Vec<RawRecording>>,
+) -> anyhow::Result<()> {
     let (scenario, seed, frames) = synth_spec(spec)?;
     let mut g = Generator::new(&scenario, seed);
-    let mut adapter = FrameAdapter::new(&g.description())?;
+    let description = g.description();
+    let mut adapter = FrameAdapter::new(&description)?;
+    let mut kept = Vec::new();
     let mut frame = Frame::default();
     for k in 0..frames {
         g.render(k * SYNTH_FRAME_STEP, &mut frame);
@@ -176,11 +190,22 @@ fn synth_frames(spec: &str, out: &mut Vec<LabelledFrame>) -> anyhow::Result<()> 
             f.name = format!("frame-{k:06}");
             f
         }));
+        if raw.is_some() {
+            kept.push(frame.clone());
+        }
+    }
+    if let Some(raw) = raw {
+        raw.push(RawRecording { spec: spec.to_string(), description, frames: kept });
     }
     Ok(())
 }
 
-fn load(sources: &Sources) -> anyhow::Result<(Vec<LabelledFrame>, Vec<String>)> {
+/// The labelled frames of every source and a name per source; with `keep_raw`, also the
+/// synthetic recordings' raw frames (captures can be read again, photos have no raw stream).
+fn load(
+    sources: &Sources,
+    mut keep_raw: Option<&mut Vec<RawRecording>>,
+) -> anyhow::Result<(Vec<LabelledFrame>, Vec<String>)> {
     let mut frames = Vec::new();
     let mut names = Vec::new();
     let n = sources.synth.len() + sources.captures.len() + sources.images.len();
@@ -190,7 +215,7 @@ fn load(sources: &Sources) -> anyhow::Result<(Vec<LabelledFrame>, Vec<String>)> 
         bar.inc(1);
         let t = Instant::now();
         let before = frames.len();
-        synth_frames(spec, &mut frames)?;
+        synth_frames(spec, &mut frames, keep_raw.as_deref_mut())?;
         bar.suspend(|| {
             println!("synth {spec}: {} frames in {:.1} s", frames.len() - before, t.elapsed().as_secs_f64())
         });
@@ -252,7 +277,7 @@ fn print_table(rows: &[(String, String, Scores)]) {
 }
 
 pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
-    let (frames, names) = load(&args.sources)?;
+    let (frames, names) = load(&args.sources, None)?;
     let no_depth = args.no_depth || frames.iter().all(|f| f.depth.is_none());
     if no_depth && !args.no_depth {
         println!("no frame has depth: training colour-only models (as --no-depth)");
@@ -334,7 +359,11 @@ fn frame_label(f: &LabelledFrame, photo_recordings: &[String]) -> String {
 
 pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
     let bundle = Bundle::load(&args.models)?;
-    let (frames, _) = load(&args.sources)?;
+    // A depth bundle's fusion runs the daemon's stages on the raw synthetic frames: keep them
+    // rather than render them twice.
+    let mut raw = Vec::new();
+    let keep_raw = bundle.entries.iter().any(|e| e.classifier.domain.extra() != ExtraKind::None);
+    let (frames, _) = load(&args.sources, keep_raw.then_some(&mut raw))?;
     for e in &bundle.entries {
         for f in &frames {
             require_depth(&e.name, e.classifier.domain, f)
@@ -372,7 +401,7 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
             eval_unet(path, &frames, &labels, args.overlays.as_deref())?,
         ));
     }
-    if let Some(fused) = eval_fusion(args, &bundle, &frames, &labels)? {
+    if let Some(fused) = eval_fusion(args, &bundle, &frames, &labels, &raw)? {
         rows.push(("fused".into(), "fusion".into(), fused));
     }
     print_table(&rows);
@@ -415,6 +444,7 @@ fn eval_fusion_with_depth(
     args: &EvalArgs,
     bundle: &Bundle,
     settings: &StageSettings,
+    synth: &[RawRecording],
 ) -> anyhow::Result<Scores> {
     if !args.sources.images.is_empty() {
         println!("fusion: photo folders are left out (a depth bundle's fusion needs a raw depth stream)");
@@ -444,16 +474,11 @@ fn eval_fusion_with_depth(
         }
         Ok(())
     };
-    for spec in &args.sources.synth {
-        let (scenario, seed, frames) = synth_spec(spec)?;
-        let mut g = Generator::new(&scenario, seed);
-        let mut k = 0u32;
-        let desc = g.description();
-        run(&desc, spec, &mut |frame| {
-            if k == frames {
-                return Ok(None);
-            }
-            g.render(k * SYNTH_FRAME_STEP, frame);
+    for rec in synth {
+        let mut k = 0usize;
+        run(&rec.description, &rec.spec, &mut |frame| {
+            let Some(f) = rec.frames.get(k) else { return Ok(None) };
+            frame.clone_from(f);
             k += 1;
             Ok(Some(format!("frame-{:06}", k - 1)))
         })?;
@@ -526,12 +551,13 @@ fn eval_fusion(
     bundle: &Bundle,
     frames: &[LabelledFrame],
     labels: &[String],
+    synth: &[RawRecording],
 ) -> anyhow::Result<Option<Scores>> {
     let config = Config::load(&args.config)
         .with_context(|| format!("the fusion's settings come from --config {}", args.config.display()))?;
     let settings = StageSettings::from_config(&config);
     if bundle.entries.iter().any(|e| e.classifier.domain.extra() != ExtraKind::None) {
-        return eval_fusion_with_depth(args, bundle, &settings).map(Some);
+        return eval_fusion_with_depth(args, bundle, &settings, synth).map(Some);
     }
     let mut segmenters: HashMap<(usize, usize), Segmenter> = HashMap::new();
     let mut total = Confusion::default();
