@@ -127,6 +127,10 @@ pub struct RawFusion {
     /// Complete near-rectangular bricks after fusion.
     #[serde(default = "yes")]
     pub rectangle_fill: bool,
+    /// `[fusion.plausibility]`: what a brick wall looks like; other results go out as the
+    /// fail-safe.
+    #[serde(default)]
+    pub plausibility: crate::postprocess::PlausibilityConfig,
 }
 
 fn default_threshold() -> f64 {
@@ -245,7 +249,11 @@ fn default_pipeline() -> RawPipeline {
 }
 
 fn default_fusion() -> RawFusion {
-    RawFusion { threshold: default_threshold(), rectangle_fill: true }
+    RawFusion {
+        threshold: default_threshold(),
+        rectangle_fill: true,
+        plausibility: crate::postprocess::PlausibilityConfig::default(),
+    }
 }
 
 fn default_output() -> RawOutput {
@@ -283,6 +291,8 @@ pub struct Config {
     pub postprocess: PostprocessConfig,
     pub threshold: f64,
     pub rectangles: RectangleFill,
+    /// `[fusion.plausibility]`.
+    pub plausibility: crate::postprocess::PlausibilityConfig,
     pub output: ServerConfig,
     pub health_interval: Duration,
     pub low_confidence_band: u8,
@@ -435,6 +445,7 @@ impl Config {
             return Err(invalid("fusion.threshold", format!("{} is not in 0..255", raw.fusion.threshold)));
         }
         let rectangles = RectangleFill { enabled: raw.fusion.rectangle_fill, ..RectangleFill::default() };
+        raw.fusion.plausibility.validate().map_err(|e| invalid("fusion.plausibility", e.to_string()))?;
         let endpoint: Endpoint =
             raw.output.endpoint.parse().map_err(|e: String| invalid("output.endpoint", e))?;
         if let Endpoint::Tcp(addr) = &endpoint
@@ -479,6 +490,7 @@ impl Config {
             postprocess: raw.postprocess,
             threshold: raw.fusion.threshold,
             rectangles,
+            plausibility: raw.fusion.plausibility,
             output: ServerConfig {
                 endpoint,
                 client_queue: raw.output.client_queue,

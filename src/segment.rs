@@ -33,6 +33,7 @@ use crate::frame::{Extrinsics, Frame, Intrinsics, PixelFormat, StreamDescription
 use crate::pipeline::{Slot, Stage, StageError};
 use crate::postprocess::PostprocessError;
 use crate::postprocess::fusion::Fuser;
+use crate::postprocess::plausible::{Implausible, PlausibilityConfig};
 use crate::postprocess::regularise::RectangleFill;
 use crate::postprocess::stage::FuseStage;
 use crate::postprocess::step::PostprocessConfig;
@@ -80,6 +81,8 @@ pub struct StageSettings {
     pub threshold: f64,
     /// `[fusion] rectangle_fill`.
     pub rectangles: RectangleFill,
+    /// `[fusion.plausibility]`.
+    pub plausibility: PlausibilityConfig,
     /// `[unet]`: the eighth classifier, after the bundle's models.
     pub unet: Option<UnetConfig>,
 }
@@ -92,6 +95,7 @@ impl StageSettings {
             postprocess: config.postprocess.clone(),
             threshold: config.threshold,
             rectangles: config.rectangles,
+            plausibility: config.plausibility,
             unet: config.unet.clone(),
         }
     }
@@ -155,8 +159,15 @@ impl DaemonStages {
         };
         let weights = fuser.as_ref().map_or_else(Vec::new, |f| f.weights().to_vec());
         let (width, height) = (desc.color.width as usize, desc.color.height as usize);
-        let fuse = FuseStage::new(width, height, fuser, settings.postprocess.clone(), settings.rectangles)
-            .map_err(SegmentError::Postprocess)?;
+        let fuse = FuseStage::new(
+            width,
+            height,
+            fuser,
+            settings.postprocess.clone(),
+            settings.rectangles,
+            settings.plausibility,
+        )
+        .map_err(SegmentError::Postprocess)?;
         Ok(DaemonStages { preprocess, classify, unet, fuse, model_names, weights })
     }
 
@@ -206,6 +217,9 @@ pub struct Segmented<'a> {
     pub failed_models: u32,
     /// Camera to wall-plane distance, mm (0 without depth or plane).
     pub wall_distance_mm: f32,
+    /// Why the fused result was implausible for a brick wall and `fused` is the fail-safe (all
+    /// brick, flagged degraded) instead; `None` for a plausible result.
+    pub implausible: Option<Implausible>,
 }
 
 /// Runs the daemon's stages on one frame at a time.
@@ -328,6 +342,7 @@ impl Segmenter {
             flags: slot.flags,
             failed_models: slot.failed_models,
             wall_distance_mm: slot.wall_distance_mm,
+            implausible: self.stages.fuse.last_verdict(),
         })
     }
 }
@@ -400,6 +415,7 @@ mod tests {
             postprocess: PostprocessConfig::default(),
             threshold: 140.0,
             rectangles: RectangleFill::default(),
+            plausibility: PlausibilityConfig::default(),
             unet: None,
         }
     }

@@ -15,12 +15,16 @@
 //!   conversion is OpenCV's fixed-point code, which approximates that formula; over every one of
 //!   the 2^24 colours it is within 1 of it in H (circularly) and S, and equal in V;
 //! - the fixed-size bilinear resizer (the UNet's fast path) against `resize_bilinear`: equal to
-//!   the bit, for any sizes up or down, 1..=3 channels, u8 and f32, reused across images.
+//!   the bit, for any sizes up or down, 1..=3 channels, u8 and f32, reused across images;
+//! - the frame normaliser's histogram path (`FrameNormaliser`) against the sorting reference
+//!   (`normalise_reference`): the same medians, MADs and output bytes, for frames of any size and
+//!   spread (flat, narrow, full range), one normaliser reused across frames.
 
 use brickseg::frame::{Extrinsics, Intrinsics};
 use brickseg::preprocess::align::{AlignMode, Aligner};
 use brickseg::preprocess::color::{rgb_to_hsv_pixel, rgb_to_hsv_pixel_reference};
 use brickseg::preprocess::filters::DecimationFilter;
+use brickseg::preprocess::normalise::{FrameNormaliser, normalise_reference};
 use brickseg::preprocess::tiles::{BilinearResizer, resize_bilinear};
 use proptest::prelude::*;
 
@@ -237,4 +241,31 @@ fn fixed_size_resizer_refuses_other_sizes() {
     assert!(r.resize(&vec![0u8; 212 * 120], &mut out[1..]).is_err());
     assert!(BilinearResizer::new((0, 120), (848, 480), 1).is_err());
     assert!(BilinearResizer::new((212, 120), (848, 480), 0).is_err());
+}
+
+fn normalise_case() -> impl Strategy<Value = Vec<Vec<u8>>> {
+    // Pixel values from a full-range, a narrow (a real wall's few dozen levels) or a flat
+    // distribution, so MADs of 0 (MIN_SPREAD) and large ones both occur.
+    let frame = (1usize..400, 0u8..=255, prop_oneof![Just(0u8), 1u8..8, 8u8..=255]).prop_flat_map(
+        |(n, centre, spread)| {
+            let lo = centre.saturating_sub(spread / 2);
+            let hi = centre.saturating_add(spread / 2);
+            proptest::collection::vec(lo..=hi, n * 3)
+        },
+    );
+    proptest::collection::vec(frame, 1..4)
+}
+
+proptest! {
+    #[test]
+    fn frame_normaliser_equals_the_sorting_reference(frames in normalise_case()) {
+        let mut n = FrameNormaliser::new();
+        for rgb in frames {
+            let (mut fast, mut slow) = (vec![0u8; rgb.len()], vec![0u8; rgb.len()]);
+            let a = n.normalise(&rgb, &mut fast).unwrap();
+            let b = normalise_reference(&rgb, &mut slow).unwrap();
+            prop_assert_eq!(a, b);
+            prop_assert_eq!(fast, slow);
+        }
+    }
 }

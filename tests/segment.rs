@@ -8,9 +8,15 @@
 //!   synthetic frames: a colour-only bundle with its lookup table cached, Table 1 with the
 //!   fusion, overlays whose error pixels carry the documented colours.
 //! - Errors: a photo without a mask, a mask of the wrong size, a depth model on photos.
+//! - Fail-safe: a UNet whose output is not finite on a frame votes brick there, and the frame
+//!   goes out degraded.
+//! - `synth-photos` -> `train --colour frame-normalised` -> `eval --masks-from --boundary-band`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+
+#[path = "common/broken_onnx.rs"]
+mod broken_onnx;
 
 use brickseg::capture::CaptureReader;
 use brickseg::capture::images::{read_photo, read_photo_mask, write_grey_png, write_mask_png, write_rgb_png};
@@ -21,10 +27,12 @@ use brickseg::classify::model::{Classifier, ModelKind, TrainParams, TrainingSet}
 use brickseg::classify::stage::{ClassifyStage, DAEMON_RGB_BITS};
 use brickseg::config::Config;
 use brickseg::frame::{Frame, MASK_BRICK, MASK_MORTAR};
+use brickseg::output::protocol::FLAG_DEGRADED;
 use brickseg::pipeline::{Slot, Stage};
 use brickseg::postprocess::fusion::Fuser;
 use brickseg::postprocess::metrics::Confusion;
 use brickseg::postprocess::stage::FuseStage;
+use brickseg::preprocess::normalise::ColourInput;
 use brickseg::preprocess::stage::PreprocessStage;
 use brickseg::segment::{
     OVERLAY_BRICK_AS_MORTAR, OVERLAY_MORTAR_AS_BRICK, Segmenter, StageSettings, error_overlay,
@@ -88,7 +96,8 @@ fn segmenter_equals_the_daemon_stages_by_hand_and_the_cli_writes_it() {
     scores.push(training_score(&u.training_log).unwrap());
     names.push("unet".into());
     let fuser = Fuser::from_scores(&scores, s.threshold).unwrap();
-    let mut fuse = FuseStage::new(w, h, Some(fuser), s.postprocess.clone(), s.rectangles).unwrap();
+    let mut fuse =
+        FuseStage::new(w, h, Some(fuser), s.postprocess.clone(), s.rectangles, s.plausibility).unwrap();
     let mut seg = Segmenter::new(&s, Some((&bundle, &bundle_path)), &desc).unwrap();
     assert_eq!(seg.model_names(), &names[..]);
 
@@ -409,4 +418,188 @@ fn segment_reads_the_real_photos() {
         assert_eq!(m.len(), (w * h) as usize);
         assert!(out.join(format!("{stem}.confidence.png")).exists());
     }
+}
+
+/// A 320x200 scan folder `dir/NAME/` (color.png, mask.png): bricks of `brick` colour 60x24 px,
+/// 6 px joints of `joint` colour, a little per-pixel texture.
+fn write_scan(dir: &Path, name: &str, brick: [u8; 3], joint: [u8; 3]) {
+    let (w, h) = (320usize, 200usize);
+    let mut rgb = vec![0u8; w * h * 3];
+    let mut mask = vec![MASK_BRICK; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let is_joint = y % 30 >= 24 || (x + (y / 30) * 33) % 66 >= 60;
+            let base = if is_joint { joint } else { brick };
+            let t = ((x * 7 + y * 13) % 11) as u8;
+            for c in 0..3 {
+                rgb[(y * w + x) * 3 + c] = base[c].saturating_add(t);
+            }
+            if is_joint {
+                mask[y * w + x] = MASK_MORTAR;
+            }
+        }
+    }
+    let d = dir.join(name);
+    std::fs::create_dir_all(&d).unwrap();
+    write_rgb_png(&d.join("color.png"), &rgb, w as u32, h as u32).unwrap();
+    write_mask_png(&d.join("mask.png"), &mask, w as u32, h as u32).unwrap();
+}
+
+#[test]
+fn texture_views_train_a_frame_normalised_bundle_that_eval_scores_with_masks_elsewhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let scans = dir.path().join("scans");
+    write_scan(&scans, "red", [170, 60, 40], [180, 175, 165]);
+    write_scan(&scans, "grey", [110, 105, 110], [200, 195, 185]);
+    let views = dir.path().join("views");
+    let text = run_ok(
+        brickseg()
+            .args(["synth-photos", "--textures"])
+            .arg(&scans)
+            .args(["--per-texture", "4", "--width", "96", "--height", "64", "--seed", "5", "--out"])
+            .arg(&views),
+    );
+    assert!(text.contains("8 views of 2 scans"), "{text}");
+    // Deterministic: the same arguments give the same bytes.
+    let again = dir.path().join("again");
+    run_ok(
+        brickseg()
+            .args(["synth-photos", "--textures"])
+            .arg(&scans)
+            .args(["--per-texture", "4", "--width", "96", "--height", "64", "--seed", "5", "--out"])
+            .arg(&again),
+    );
+    for stem in ["red-000", "grey-003"] {
+        for ext in [".png", ".mask.png"] {
+            let name = format!("{stem}{ext}");
+            assert_eq!(
+                std::fs::read(views.join(&name)).unwrap(),
+                std::fs::read(again.join(&name)).unwrap(),
+                "{name}"
+            );
+        }
+    }
+    let m = read_photo_mask(&views.join("red-000.mask.png"), 96, 64).unwrap();
+    assert!(m.contains(&MASK_BRICK) && m.contains(&MASK_MORTAR));
+
+    let bundle = dir.path().join("norm.json");
+    let text = run_ok(
+        brickseg()
+            .args(["train", "--images"])
+            .arg(&views)
+            .args(["--colour", "frame-normalised", "--per-frame", "200", "--max-rows", "400", "--out"])
+            .arg(&bundle),
+    );
+    assert!(text.contains("8 labelled photos"), "{text}");
+    let b = Bundle::load(&bundle).unwrap();
+    assert_eq!(b.colour, ColourInput::FrameNormalised);
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&bundle).unwrap()).unwrap();
+    assert_eq!(json["colour"], "frame_normalised");
+
+    // The photos in one folder, their masks in another (a read-only photo set).
+    let photos = dir.path().join("photos");
+    let masks = dir.path().join("masks");
+    std::fs::create_dir_all(&photos).unwrap();
+    std::fs::create_dir_all(&masks).unwrap();
+    for i in 0..4 {
+        let stem = format!("red-{i:03}");
+        std::fs::copy(views.join(format!("{stem}.png")), photos.join(format!("{stem}.png"))).unwrap();
+        std::fs::copy(views.join(format!("{stem}.mask.png")), masks.join(format!("{stem}.mask.png")))
+            .unwrap();
+    }
+    let json = dir.path().join("table.json");
+    let text = run_ok(
+        brickseg()
+            .args(["eval", "--images"])
+            .arg(&photos)
+            .arg("--masks-from")
+            .arg(&masks)
+            .args(["--boundary-band", "1", "--per-frame", "--models"])
+            .arg(&bundle)
+            .arg("--json")
+            .arg(&json),
+    );
+    assert!(text.contains("colour: frame-normalised"), "{text}");
+    assert!(text.contains("brick->mortar"), "{text}");
+    for i in 0..4 {
+        assert!(text.contains(&format!("fused red-{i:03}: F1")), "{text}");
+    }
+    assert!(text.contains("frames implausible for a brick wall"), "{text}");
+    let table: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let fused = table.as_array().unwrap().iter().find(|r| r["model"] == "fused").unwrap();
+    let share = fused["brick_called_mortar_share"].as_f64().unwrap();
+    let s = &fused["scores"];
+    let scored = ["tp", "fp", "tn", "fn"].iter().map(|k| s[k].as_u64().unwrap()).sum::<u64>();
+    assert!((share - s["fn"].as_u64().unwrap() as f64 / scored as f64).abs() < 1e-12);
+    // The band leaves pixels out: fewer scored than without it.
+    let json0 = dir.path().join("table0.json");
+    run_ok(
+        brickseg()
+            .args(["eval", "--images"])
+            .arg(&photos)
+            .arg("--masks-from")
+            .arg(&masks)
+            .arg("--models")
+            .arg(&bundle)
+            .arg("--json")
+            .arg(&json0),
+    );
+    let t0: serde_json::Value = serde_json::from_slice(&std::fs::read(&json0).unwrap()).unwrap();
+    let s0 = &t0.as_array().unwrap().iter().find(|r| r["model"] == "fused").unwrap()["scores"];
+    let scored0 = ["tp", "fp", "tn", "fn"].iter().map(|k| s0[k].as_u64().unwrap()).sum::<u64>();
+    assert!(scored < scored0, "band 1: {scored} scored pixels, band 0: {scored0}");
+
+    // A photo whose mask is not in the masks folder is named.
+    std::fs::remove_file(masks.join("red-002.mask.png")).unwrap();
+    let err = run_err(
+        brickseg()
+            .args(["eval", "--images"])
+            .arg(&photos)
+            .arg("--masks-from")
+            .arg(&masks)
+            .arg("--models")
+            .arg(&bundle),
+    );
+    assert!(err.contains("red-002.mask.png"), "{err}");
+}
+
+#[test]
+fn a_unet_that_fails_on_a_frame_votes_brick_and_the_frame_goes_out_degraded() {
+    let dir = tempfile::tempdir().unwrap();
+    let broken = dir.path().join("nan-on-light.onnx");
+    broken_onnx::break_unet(&path("config/unet.onnx"), &broken, broken_onnx::Break::NanOnLight);
+    let good_settings = settings();
+    let mut bad_settings = settings();
+    bad_settings.unet.as_mut().expect("the shipped config has a [unet]").model = broken;
+    let bundle_path = path("config/models-depth.json");
+    let bundle = Bundle::load(&bundle_path).unwrap();
+    let mut reader = CaptureReader::open(&path("captures/red-clean.bsc")).unwrap();
+    let desc = reader.description().clone();
+    let mut good = Segmenter::new(&good_settings, Some((&bundle, &bundle_path)), &desc).unwrap();
+    // The broken UNet loads: it is finite on the black start-up frame.
+    let mut bad = Segmenter::new(&bad_settings, Some((&bundle, &bundle_path)), &desc).unwrap();
+    let unet = good.model_names().len() - 1;
+    assert_eq!(good.model_names()[unet], "unet");
+    let mut frame = Frame::default();
+    assert!(reader.next_frame(&mut frame).unwrap());
+    let g = good.process(&frame).unwrap();
+    let b = bad.process(&frame).unwrap();
+    assert_eq!((g.failed_models, g.flags & FLAG_DEGRADED), (0, 0));
+    assert_eq!(b.failed_models, 1 << unet);
+    assert_ne!(b.flags & FLAG_DEGRADED, 0);
+    assert!(b.implausible.is_none() && g.implausible.is_none());
+    assert!(b.cleaned_masks[unet].iter().all(|&m| m == MASK_BRICK), "the failed UNet votes brick");
+    for i in 0..unet {
+        assert_eq!(g.cleaned_masks[i], b.cleaned_masks[i], "model {i} is unchanged");
+    }
+    // Every pixel is at least as brick as with the working UNet, and more where it said mortar.
+    let mut raised = 0usize;
+    for (p, (&cb, &cg)) in b.confidence.iter().zip(g.confidence).enumerate() {
+        assert!(cb >= cg, "pixel {p}: confidence {cb} with the failed UNet, {cg} with the working one");
+        if g.cleaned_masks[unet][p] == MASK_MORTAR {
+            assert!(cb > cg, "pixel {p}");
+            raised += 1;
+        }
+    }
+    assert!(raised > 1000, "the working UNet calls some mortar ({raised} pixels)");
 }

@@ -1,6 +1,9 @@
 //! The UNet through tract: parity with onnxruntime on the fixture saved at export, refused models
-//! (missing, corrupt, wrong input), and a mask on a held-out synthetic frame that beats the
-//! all-brick mask.
+//! (missing, corrupt, wrong input, NaN weights), a frame whose output is not finite refused, and
+//! a mask on a held-out synthetic frame that beats the all-brick mask.
+
+#[path = "common/broken_onnx.rs"]
+mod broken_onnx;
 
 use std::path::{Path, PathBuf};
 
@@ -94,6 +97,35 @@ fn a_model_with_the_wrong_input_is_refused_at_load() {
     assert!(matches!(err, UnetError::InputShape { .. }), "{err:?}");
     let err = Unet::load(&model(), 0, 480).unwrap_err();
     assert!(matches!(err, UnetError::FrameSize { .. }), "{err:?}");
+}
+
+#[test]
+fn a_model_with_nan_weights_is_refused_at_load_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("nan-weights.onnx");
+    broken_onnx::break_unet(&model(), &path, broken_onnx::Break::NanWeights);
+    let err = Unet::load(&path, W, H).unwrap_err();
+    assert!(matches!(err, UnetError::NonFiniteWeights { .. }), "{err:?}");
+    let text = err.to_string();
+    assert!(text.contains("nan-weights.onnx") && text.contains("not finite"), "{text}");
+}
+
+#[test]
+fn a_frame_whose_output_is_not_finite_is_an_error_and_the_next_frame_still_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("nan-on-light.onnx");
+    broken_onnx::break_unet(&model(), &path, broken_onnx::Break::NanOnLight);
+    // Finite on the black start-up frame: it loads.
+    let mut unet = Unet::load(&path, W, H).unwrap();
+    let (mut prob, mut mask) = (vec![7u8; W * H], vec![7u8; W * H]);
+    let lit = vec![200u8; W * H * 3];
+    let err = unet.infer(&lit, &mut prob, &mut mask).unwrap_err();
+    assert!(matches!(err, UnetError::NonFinite { at_load: false, .. }), "{err:?}");
+    assert!(err.to_string().contains("nan-on-light.onnx"), "{err}");
+    // Nothing was written that a caller could take for a mask.
+    assert!(mask.iter().all(|&m| m == 7) && prob.iter().all(|&p| p == 7));
+    // A black frame afterwards runs again.
+    unet.infer(&vec![0u8; W * H * 3], &mut prob, &mut mask).unwrap();
 }
 
 #[test]

@@ -37,6 +37,7 @@ use super::lut::{Lut, LutSpec};
 use super::model::{Classifier, ModelKind, PixelModel, TrainParams};
 use super::{ClassifyError, Result};
 use crate::postprocess::metrics::{Confusion, Metrics};
+use crate::preprocess::normalise::ColourInput;
 
 /// The `format` field of every bundle.
 pub const BUNDLE_FORMAT: &str = "brickseg-classifier-bundle";
@@ -149,9 +150,18 @@ pub struct Bundle {
     pub version: u32,
     pub training: TrainingMeta,
     pub entries: Vec<BundleEntry>,
+    /// How the models see colour: as the camera gives it, or frame-normalised
+    /// (`preprocess::normalise`) - the stage and eval apply the same before every model. Bundles
+    /// written before this field see absolute colour.
+    #[serde(default, skip_serializing_if = "is_absolute")]
+    pub colour: ColourInput,
     /// Lookup tables compiled at training time (version 2).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub luts: Vec<CachedLut>,
+}
+
+fn is_absolute(c: &ColourInput) -> bool {
+    *c == ColourInput::Absolute
 }
 
 #[derive(Deserialize)]
@@ -166,7 +176,14 @@ fn problem(path: &Path, p: impl Into<String>) -> ClassifyError {
 
 impl Bundle {
     pub fn new(training: TrainingMeta, entries: Vec<BundleEntry>) -> Bundle {
-        Bundle { format: BUNDLE_FORMAT.into(), version: BUNDLE_VERSION, training, entries, luts: Vec::new() }
+        Bundle {
+            format: BUNDLE_FORMAT.into(),
+            version: BUNDLE_VERSION,
+            training,
+            entries,
+            colour: ColourInput::Absolute,
+            luts: Vec::new(),
+        }
     }
 
     /// Checks the internal consistency `load` relies on: unique names, and for each entry the

@@ -13,6 +13,10 @@
 //! plane-relative depth from `height_mm`, which the preprocess stage writes. Colour + texture
 //! models are refused: their texture plane is not in the slot (they remain for `eval`).
 //!
+//! **Frame-relative colour.** A bundle trained on frame-normalised colour
+//! (`preprocess::normalise`) has the frame's colour normalised once per frame before the tables
+//! read it; the tables themselves are the same (a normalised frame is again RGB8).
+//!
 //! **No depth.** Where a pixel has no depth (a hole the filters left, the invalid band), a depth
 //! model cannot decide and votes *brick*: brick is the safe side (the mill leaves it alone), and
 //! fusion with the other models decides the pixel. A single such pixel inside mortar is a
@@ -27,6 +31,7 @@ use super::{ClassifyError, Result};
 use crate::frame::{MASK_BRICK, PixelFormat, StreamDescription};
 use crate::pipeline::{Slot, Stage, StageError};
 use crate::postprocess::fusion::ModelScore;
+use crate::preprocess::normalise::{ColourInput, FrameNormaliser};
 
 const NAME: &str = "classify";
 
@@ -111,6 +116,10 @@ pub struct ClassifyStage {
     packed: Vec<u8>,
     /// The extra plane of the table being run; NaN where the pixel has no depth.
     extra: Vec<f32>,
+    /// Set for a frame-normalised bundle: the frame's colour is normalised into `normalised`
+    /// once per frame and every table reads that.
+    normaliser: Option<FrameNormaliser>,
+    normalised: Vec<u8>,
 }
 
 impl ClassifyStage {
@@ -150,6 +159,12 @@ impl ClassifyStage {
             depth_mm: desc.depth_units_um * 1e-3,
             packed: vec![0; pixels],
             extra: vec![0.0; pixels],
+            normaliser: (bundle.colour == ColourInput::FrameNormalised).then(FrameNormaliser::new),
+            normalised: if bundle.colour == ColourInput::FrameNormalised {
+                vec![0; pixels * 3]
+            } else {
+                Vec::new()
+            },
         };
         Ok((stage, bundle.entries.iter().map(|e| e.name.clone()).collect(), scores))
     }
@@ -207,6 +222,11 @@ impl Stage for ClassifyStage {
     fn process(&mut self, slot: &mut Slot) -> std::result::Result<(), StageError> {
         let err = |message: String| StageError { stage: NAME, message };
         slot.model_masks.resize_with(self.models, Vec::new);
+        if let Some(n) = &mut self.normaliser {
+            let color = slot.rgb(self.yuyv).map_err(|e| err(e.to_string()))?;
+            self.normalised.resize(color.len(), 0);
+            n.normalise(color, &mut self.normalised).map_err(|e| err(e.to_string()))?;
+        }
         for t in &self.tables {
             let extra = match t.extra {
                 ExtraKind::None => None,
@@ -215,7 +235,10 @@ impl Stage for ClassifyStage {
                     Some(&self.extra[..])
                 }
             };
-            let color = slot.rgb(self.yuyv).map_err(|e| err(e.to_string()))?;
+            let color = match self.normaliser {
+                Some(_) => &self.normalised[..],
+                None => slot.rgb(self.yuyv).map_err(|e| err(e.to_string()))?,
+            };
             t.lut.classify(color, extra, &mut self.packed).map_err(|e| err(e.to_string()))?;
             for (bit, &m) in t.models.iter().enumerate() {
                 let mask = &mut slot.model_masks[m];

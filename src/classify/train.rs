@@ -24,6 +24,7 @@ use crate::frame::{Frame, Intrinsics, MASK_BRICK, MASK_IGNORE, MASK_MORTAR, Pixe
 use crate::postprocess::metrics::{Confusion, MetricsOptions, confusion};
 use crate::preprocess::align::{AlignMode, Aligner};
 use crate::preprocess::color::yuyv_to_rgb;
+use crate::preprocess::normalise::{ColourInput, FrameNormaliser};
 
 /// One labelled frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -68,6 +69,9 @@ pub struct TrainConfig {
     /// Most training rows per model (a random subset above it); the SVM is the one that needs it.
     pub max_rows: usize,
     pub seed: u64,
+    /// How the models see colour: frames (training and test) are normalised after augmentation,
+    /// as the classify stage normalises each frame before its tables.
+    pub colour: ColourInput,
 }
 
 impl TrainConfig {
@@ -92,6 +96,7 @@ impl TrainConfig {
             augment: true,
             max_rows: 3000,
             seed: 0x6272_6963_6b73,
+            colour: ColourInput::Absolute,
         }
     }
 }
@@ -111,9 +116,16 @@ pub fn segment(c: &Classifier, frame: &LabelledFrame) -> Result<Vec<u8>> {
 
 /// Scores a mask of [`segment`] against the frame's ground truth (255s of either left out).
 pub fn score(mask: &[u8], frame: &LabelledFrame) -> Result<Confusion> {
+    score_with_band(mask, frame, 0)
+}
+
+/// [`score`], leaving out also the pixels within `band` px (Chebyshev) of a brick/mortar boundary
+/// of the ground truth (`MetricsOptions::boundary_tolerance_px`): hand-drawn masks of real photos
+/// are good to a pixel or two at edges.
+pub fn score_with_band(mask: &[u8], frame: &LabelledFrame, band: usize) -> Result<Confusion> {
     let ignore: Vec<u8> = mask.iter().map(|&m| if m == MASK_IGNORE { MASK_IGNORE } else { 0 }).collect();
     let pred: Vec<u8> = mask.iter().map(|&m| if m == MASK_IGNORE { 0 } else { m }).collect();
-    let opts = MetricsOptions { ignore: Some(&ignore), boundary_tolerance_px: 0 };
+    let opts = MetricsOptions { ignore: Some(&ignore), boundary_tolerance_px: band };
     confusion(frame.width, frame.height, &pred, &frame.mask, &opts).map_err(|e| {
         ClassifyError::InvalidParameter {
             what: format!("scoring a frame of recording {:?}", frame.recording),
@@ -157,6 +169,16 @@ pub fn train_bundle_with_progress(
     }
     let names: Vec<&str> = frames.iter().map(|f| f.recording.as_str()).collect();
     let (train_idx, test_idx) = data::split_per_recording(&names, cfg.seed);
+    let mut normaliser = FrameNormaliser::new();
+    let mut colour = |f: &mut LabelledFrame| -> Result<()> {
+        if cfg.colour == ColourInput::FrameNormalised {
+            normaliser.normalise_in_place(&mut f.color).map_err(|e| ClassifyError::InvalidParameter {
+                what: format!("normalising frame {} of {}", f.name, f.recording),
+                message: e.to_string(),
+            })?;
+        }
+        Ok(())
+    };
     // Augmented training frames.
     let mut train_frames = Vec::new();
     for &i in &train_idx {
@@ -166,8 +188,15 @@ pub fn train_bundle_with_progress(
             if let Some(a) = aug {
                 data::augment(a, f.width, f.height, &mut f.color, &mut f.mask, f.depth.as_deref_mut())?;
             }
+            colour(&mut f)?;
             train_frames.push(f);
         }
+    }
+    let mut test_frames = Vec::with_capacity(test_idx.len());
+    for &i in &test_idx {
+        let mut f = frames[i].clone();
+        colour(&mut f)?;
+        test_frames.push(f);
     }
     let mut entries = Vec::new();
     for (m, &(kind, domain)) in cfg.models.iter().enumerate() {
@@ -207,10 +236,10 @@ pub fn train_bundle_with_progress(
         let classifier = Classifier::train(kind, domain, &set, &cfg.params, cfg.seed)?;
         let train_seconds = t.elapsed().as_secs_f64();
         let mut total = Confusion::default();
-        for &i in &test_idx {
-            total.add(&score(&segment(&classifier, &frames[i])?, &frames[i])?);
+        for f in &test_frames {
+            total.add(&score(&segment(&classifier, f)?, f)?);
         }
-        let test_scores = (!test_idx.is_empty()).then(|| Scores::from_confusion(&total));
+        let test_scores = (!test_frames.is_empty()).then(|| Scores::from_confusion(&total));
         tracing::info!(
             model = kind.name(),
             domain = domain.name(),
@@ -226,7 +255,7 @@ pub fn train_bundle_with_progress(
         entries.push(BundleEntry { name, classifier, train_rows, train_seconds, test_scores });
     }
     progress(cfg.models.len(), cfg.models.len(), "");
-    Ok(Bundle::new(
+    let mut bundle = Bundle::new(
         TrainingMeta {
             sources,
             seed: cfg.seed,
@@ -243,7 +272,9 @@ pub fn train_bundle_with_progress(
             brickseg_version: env!("CARGO_PKG_VERSION").into(),
         },
         entries,
-    ))
+    );
+    bundle.colour = cfg.colour;
+    Ok(bundle)
 }
 
 /// The intrinsics of depth aligned in library mode: the colour grid without its distortion,
@@ -334,7 +365,26 @@ impl FrameAdapter {
 /// intrinsics (the photo size) and depth units are used. All photos of the folder are one
 /// recording (the 4:1 split runs over them). A photo without a mask is an error naming it.
 pub fn labelled_photos(dir: &Path) -> Result<Vec<LabelledFrame>> {
-    let files = images::list_photos(dir)?;
+    labelled_photos_with_masks(dir, None)
+}
+
+/// [`labelled_photos`], with each photo's `<stem>.mask.png` read from `masks` instead of beside
+/// it when given (a read-only photo set whose labels live elsewhere, as `../shared/real-photos`
+/// and its `labels/`). A photo without a mask there is an error naming the file looked for.
+pub fn labelled_photos_with_masks(dir: &Path, masks: Option<&Path>) -> Result<Vec<LabelledFrame>> {
+    let mut files = images::list_photos(dir)?;
+    if let Some(masks) = masks {
+        for f in &mut files {
+            let m = masks.join(format!("{}{}", f.stem, images::PHOTO_MASK_SUFFIX));
+            if !m.is_file() {
+                return Err(ClassifyError::Photo {
+                    path: f.photo.clone(),
+                    problem: format!("has no mask in the masks folder: expected {}", m.display()),
+                });
+            }
+            f.mask = Some(m);
+        }
+    }
     if files.is_empty() {
         return Err(ClassifyError::Photo {
             path: dir.to_path_buf(),

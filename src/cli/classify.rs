@@ -40,12 +40,14 @@ use brickseg::classify::bundle::{Bundle, Scores};
 use brickseg::classify::features::ExtraKind;
 use brickseg::classify::stage::cache_daemon_tables;
 use brickseg::classify::train::{
-    FrameAdapter, LabelledFrame, TrainConfig, labelled_photos, require_depth, score, segment,
-    train_bundle_with_progress,
+    FrameAdapter, LabelledFrame, TrainConfig, labelled_photos_with_masks, require_depth, score_with_band,
+    segment, train_bundle_with_progress,
 };
 use brickseg::config::Config;
 use brickseg::frame::{Frame, StreamDescription};
 use brickseg::postprocess::metrics::Confusion;
+use brickseg::postprocess::plausible::Implausible;
+use brickseg::preprocess::normalise::{ColourInput, FrameNormaliser};
 use brickseg::segment::{Segmenter, StageSettings, error_overlay};
 use brickseg::synth::{Generator, SCENARIOS, Scenario};
 
@@ -65,6 +67,10 @@ pub struct Sources {
     /// A folder of photos, each with its <name>.mask.png (repeatable; one recording each).
     #[arg(long = "images", value_name = "DIR")]
     pub images: Vec<PathBuf>,
+    /// Read every --images folder's <name>.mask.png from this folder instead of beside the
+    /// photos (a read-only photo set with its labels elsewhere, e.g. ../shared/real-photos/labels).
+    #[arg(long = "masks-from", value_name = "DIR")]
+    pub masks_from: Option<PathBuf>,
 }
 
 /// `brickseg train`: train the seven classifiers and write a scored bundle.
@@ -81,6 +87,10 @@ pub struct TrainArgs {
     /// Skip the paper's augmentation (flips, contrast, brightness).
     #[arg(long)]
     pub no_augment: bool,
+    /// How the models see colour: `absolute` (the camera's, the paper) or `frame-normalised`
+    /// (each channel by the frame's own median and spread: colour relative to the wall in view).
+    #[arg(long, value_name = "MODE", default_value = "absolute", value_parser = parse_colour)]
+    pub colour: ColourInput,
     /// Pixels drawn per training frame (half brick, half mortar).
     #[arg(long, default_value_t = 2000)]
     pub per_frame: usize,
@@ -120,6 +130,14 @@ pub struct EvalArgs {
     /// it was made for (848x480).
     #[arg(long, value_name = "FILE")]
     pub unet: Option<PathBuf>,
+    /// Leave out the pixels within N px of a brick/mortar boundary of the ground truth
+    /// (hand-drawn masks of real photos are good to 1-2 px at edges).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub boundary_band: usize,
+    /// Print the fused result's scores frame by frame (and why a frame went out as the
+    /// fail-safe), before the pooled table.
+    #[arg(long)]
+    pub per_frame: bool,
 }
 
 /// A progress bar on stderr, hidden when stderr is not a terminal (tests, CI, logs); a
@@ -243,7 +261,7 @@ fn load(
         bar.set_message(dir.display().to_string());
         bar.inc(1);
         let before = frames.len();
-        frames.extend(labelled_photos(dir)?);
+        frames.extend(labelled_photos_with_masks(dir, sources.masks_from.as_deref())?);
         bar.suspend(|| println!("{}: {} labelled photos", dir.display(), frames.len() - before));
         names.push(format!("photos {}", dir.display()));
     }
@@ -258,21 +276,37 @@ fn fmt(v: Option<f64>) -> String {
     v.map_or("-".to_string(), |v| format!("{v:.4}"))
 }
 
+/// Brick pixels called mortar as a share of the scored pixels (the paper's "false negative"
+/// figure, the error that sends the mill into a brick).
+fn brick_as_mortar(s: &Scores) -> Option<f64> {
+    let scored = s.tp + s.fp + s.tn + s.fn_;
+    (scored > 0).then(|| s.fn_ as f64 / scored as f64)
+}
+
 fn print_table(rows: &[(String, String, Scores)]) {
     println!(
-        "{:>14} {:>12} {:>8} {:>9} {:>11} {:>8} {:>8} {:>8}",
-        "model", "domain", "recall", "precision", "specificity", "NPV", "F1", "accuracy"
+        "{:>14} {:>12} {:>8} {:>9} {:>11} {:>8} {:>8} {:>8} {:>12}",
+        "model", "domain", "recall", "precision", "specificity", "NPV", "F1", "accuracy", "brick->mortar"
     );
     for (name, domain, s) in rows {
         println!(
-            "{name:>14} {domain:>12} {:>8} {:>9} {:>11} {:>8} {:>8} {:>8}",
+            "{name:>14} {domain:>12} {:>8} {:>9} {:>11} {:>8} {:>8} {:>8} {:>12}",
             fmt(s.recall),
             fmt(s.precision),
             fmt(s.specificity),
             fmt(s.npv),
             fmt(s.f1),
-            fmt(s.accuracy)
+            fmt(s.accuracy),
+            brick_as_mortar(s).map_or("-".to_string(), |v| format!("{:.2} %", v * 100.0))
         );
+    }
+}
+
+fn parse_colour(s: &str) -> Result<ColourInput, String> {
+    match s {
+        "absolute" => Ok(ColourInput::Absolute),
+        "frame-normalised" => Ok(ColourInput::FrameNormalised),
+        other => Err(format!("{other:?} is not a colour mode: absolute or frame-normalised")),
     }
 }
 
@@ -284,6 +318,7 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
     }
     let mut cfg = TrainConfig::paper(!no_depth);
     cfg.augment = !args.no_augment;
+    cfg.colour = args.colour;
     cfg.sample.max_per_image = args.per_frame;
     cfg.max_rows = args.max_rows;
     if let Some(s) = args.seed {
@@ -314,7 +349,7 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
         let (_, test) = brickseg::classify::data::split_per_recording(&recordings, cfg.seed);
         let held_out: Vec<LabelledFrame> = test.iter().map(|&i| frames[i].clone()).collect();
         let labels: Vec<String> = held_out.iter().map(|f| f.name.clone()).collect();
-        rows.push(("unet".into(), "rgb".into(), eval_unet(path, &held_out, &labels, None)?));
+        rows.push(("unet".into(), "rgb".into(), eval_unet(path, &held_out, &labels, None, 0)?));
     }
     print_table(&rows);
     cache_daemon_lut(&mut bundle, &args.out)?;
@@ -378,16 +413,32 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
     let overlay = |f: &LabelledFrame, label: &str, model: &str, mask: &[u8]| {
         write_overlay(args.overlays.as_deref(), f, label, model, mask)
     };
+    // The models see what the classify stage gives them: a frame-normalised bundle's rows score
+    // normalised copies (the fused row runs the stages, which normalise, on the frames as read).
+    let normalised: Vec<LabelledFrame>;
+    let model_frames: &[LabelledFrame] = match bundle.colour {
+        ColourInput::Absolute => &frames,
+        ColourInput::FrameNormalised => {
+            let mut n = FrameNormaliser::new();
+            let mut copies = frames.clone();
+            for f in &mut copies {
+                n.normalise_in_place(&mut f.color).with_context(|| format!("normalising {}", f.name))?;
+            }
+            normalised = copies;
+            &normalised
+        }
+    };
+    println!("colour: {}", bundle.colour.name());
     let mut rows = Vec::new();
     let bar = progress_bar((bundle.entries.len() * frames.len()) as u64, "eval");
     for e in &bundle.entries {
         let t = Instant::now();
         bar.set_message(e.name.clone());
         let mut total = Confusion::default();
-        for (f, label) in frames.iter().zip(&labels) {
+        for ((f, raw), label) in model_frames.iter().zip(&frames).zip(&labels) {
             let mask = segment(&e.classifier, f).with_context(|| format!("{} on {}", e.name, f.recording))?;
-            total.add(&score(&mask, f)?);
-            overlay(f, label, &e.name, &mask)?;
+            total.add(&score_with_band(&mask, f, args.boundary_band)?);
+            overlay(raw, label, &e.name, &mask)?;
             bar.inc(1);
         }
         bar.suspend(|| println!("{}: {} frames in {:.1} s", e.name, frames.len(), t.elapsed().as_secs_f64()));
@@ -398,7 +449,7 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
         rows.push((
             "unet".into(),
             "rgb".into(),
-            eval_unet(path, &frames, &labels, args.overlays.as_deref())?,
+            eval_unet(path, &frames, &labels, args.overlays.as_deref(), args.boundary_band)?,
         ));
     }
     if let Some(fused) = eval_fusion(args, &bundle, &frames, &labels, &raw)? {
@@ -408,7 +459,14 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
     if let Some(p) = &args.json {
         let json: Vec<_> = rows
             .iter()
-            .map(|(n, d, s)| serde_json::json!({ "model": n, "domain": d, "scores": s }))
+            .map(|(n, d, s)| {
+                serde_json::json!({
+                    "model": n,
+                    "domain": d,
+                    "scores": s,
+                    "brick_called_mortar_share": brick_as_mortar(s),
+                })
+            })
             .collect();
         std::fs::write(p, serde_json::to_vec_pretty(&json)?)
             .with_context(|| format!("writing {}", p.display()))?;
@@ -451,6 +509,7 @@ fn eval_fusion_with_depth(
     }
     let mut total = Confusion::default();
     let mut scored = 0usize;
+    let mut fail_safes = FailSafes::default();
     let t = Instant::now();
     let mut run = |desc: &brickseg::frame::StreamDescription,
                    recording: &str,
@@ -466,8 +525,10 @@ fn eval_fusion_with_depth(
             let r = seg.process(&frame).with_context(|| format!("fusion on {recording} {name}"))?;
             if let Some(mut f) = labelled {
                 f.name = name;
-                total.add(&score(r.fused, &f)?);
+                let c = score_with_band(r.fused, &f, args.boundary_band)?;
+                total.add(&c);
                 let label = frame_label(&f, &[]);
+                fail_safes.note(args.per_frame, &label, &c, r.implausible);
                 write_overlay(args.overlays.as_deref(), &f, &label, "fused", r.fused)?;
                 scored += 1;
             }
@@ -496,7 +557,42 @@ fn eval_fusion_with_depth(
         })?;
     }
     println!("fused: {scored} frames through the daemon's stages in {:.1} s", t.elapsed().as_secs_f64());
+    fail_safes.report(scored);
     Ok(Scores::from_confusion(&total))
+}
+
+/// The fused frames that went out as the fail-safe because their result was implausible, by
+/// reason; with `--per-frame` each frame's fused scores as it is scored.
+#[derive(Default)]
+struct FailSafes {
+    by_kind: std::collections::BTreeMap<&'static str, usize>,
+}
+
+impl FailSafes {
+    fn note(&mut self, print: bool, label: &str, c: &Confusion, implausible: Option<Implausible>) {
+        if let Some(v) = implausible {
+            *self.by_kind.entry(v.kind()).or_default() += 1;
+        }
+        if print {
+            let s = Scores::from_confusion(c);
+            println!(
+                "fused {label}: F1 {} specificity {} brick->mortar {}{}",
+                fmt(s.f1),
+                fmt(s.specificity),
+                brick_as_mortar(&s).map_or("-".to_string(), |v| format!("{:.2} %", v * 100.0)),
+                implausible.map_or(String::new(), |v| format!("; sent all brick: {v}"))
+            );
+        }
+    }
+
+    fn report(&self, frames: usize) {
+        let n: usize = self.by_kind.values().sum();
+        let kinds: Vec<String> = self.by_kind.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        println!(
+            "fused: {n} of {frames} frames implausible for a brick wall, sent as the fail-safe (all brick){}",
+            if kinds.is_empty() { String::new() } else { format!(": {}", kinds.join(", ")) }
+        );
+    }
 }
 
 /// Writes `<label>.<model>.overlay.png` into `dir`, when there is one.
@@ -522,6 +618,7 @@ fn eval_unet(
     frames: &[LabelledFrame],
     labels: &[String],
     overlays: Option<&std::path::Path>,
+    band: usize,
 ) -> anyhow::Result<Scores> {
     let t = Instant::now();
     let mut nets: HashMap<(usize, usize), brickseg::unet::Unet> = HashMap::new();
@@ -536,7 +633,7 @@ fn eval_unet(
         };
         let (mut prob, mut mask) = (vec![0u8; f.width * f.height], vec![0u8; f.width * f.height]);
         net.infer(&f.color, &mut prob, &mut mask).with_context(|| format!("the UNet on {}", f.name))?;
-        total.add(&score(&mask, f)?);
+        total.add(&score_with_band(&mask, f, band)?);
         write_overlay(overlays, f, label, "unet", &mask)?;
     }
     println!("unet: {} frames in {:.1} s", frames.len(), t.elapsed().as_secs_f64());
@@ -561,6 +658,7 @@ fn eval_fusion(
     }
     let mut segmenters: HashMap<(usize, usize), Segmenter> = HashMap::new();
     let mut total = Confusion::default();
+    let mut fail_safes = FailSafes::default();
     let bar = progress_bar(frames.len() as u64, "fusion");
     for (f, label) in frames.iter().zip(labels) {
         let seg = match segmenters.entry((f.width, f.height)) {
@@ -575,10 +673,14 @@ fn eval_fusion(
         };
         let frame = Frame { color: f.color.clone(), ..Frame::default() };
         let r = seg.process(&frame).with_context(|| format!("fusion on {} ({})", f.name, f.recording))?;
-        total.add(&score(r.fused, f)?);
+        let c = score_with_band(r.fused, f, args.boundary_band)?;
+        total.add(&c);
+        let implausible = r.implausible;
+        bar.suspend(|| fail_safes.note(args.per_frame, label, &c, implausible));
         write_overlay(args.overlays.as_deref(), f, label, "fused", r.fused)?;
         bar.inc(1);
     }
     bar.finish_and_clear();
+    fail_safes.report(frames.len());
     Ok(Some(Scores::from_confusion(&total)))
 }

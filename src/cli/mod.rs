@@ -57,6 +57,9 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Generate a synthetic D435 brick-wall session (colour, depth, ground truth) as a capture.
     Synth(synth::SynthArgs),
+    /// Render views of photo-scanned brick textures (colour + mask) as a photo folder: the
+    /// photographic training walls for colour bundles.
+    SynthPhotos(synth::SynthPhotosArgs),
     /// Train the seven classic pixel classifiers into a model bundle (paper settings).
     Train(classify::TrainArgs),
     /// Score a model bundle on labelled captures: the paper's Table 1, as text, JSON and CSV.
@@ -84,6 +87,7 @@ impl Command {
             | Command::Camera(_)
             | Command::Capture(_)
             | Command::Synth(_)
+            | Command::SynthPhotos(_)
             | Command::Train(_)
             | Command::Eval(_)
             | Command::Postprocess(_)
@@ -105,6 +109,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => run::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Synth(args) => synth::run(&args),
+        Command::SynthPhotos(args) => synth::run_photos(&args),
         Command::Train(args) => classify::run_train(&args),
         Command::Eval(args) => classify::run_eval(&args),
         Command::Postprocess(args) => postprocess::run_postprocess(args),

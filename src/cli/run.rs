@@ -274,7 +274,7 @@ impl HealthClock {
         let s = server.stats();
         let camera = self.camera.as_ref().map_or(String::new(), |c| format!("; {}", c.summary()));
         tracing::info!(
-            "health: fps in {fps_in:.1} out {fps_out:.1}{camera}; in flight {in_flight}/{}; queues [{}]; input drops {}; source errors {};{stages}; end-to-end p50 {:.1} p99 {:.1} max {:.1} ms; wall {wall:.1} mm; low-confidence {:.1} %; clients {} (drops {})",
+            "health: fps in {fps_in:.1} out {fps_out:.1}{camera}; in flight {in_flight}/{}; queues [{}]; input drops {}; source errors {};{stages}; end-to-end p50 {:.1} p99 {:.1} max {:.1} ms; wall {wall:.1} mm; low-confidence {:.1} %; degraded {} (implausible {}); clients {} (drops {})",
             stats.pool_size,
             queues.join(" "),
             stats.dropped_at_input.load(Ordering::Relaxed),
@@ -283,6 +283,8 @@ impl HealthClock {
             e2e.p99_us as f64 / 1e3,
             e2e.max_us as f64 / 1e3,
             out.low_confidence_bp.load(Ordering::Relaxed) as f64 / 100.0,
+            out.degraded.load(Ordering::Relaxed),
+            out.implausible.load(Ordering::Relaxed),
             s.clients.load(Ordering::Relaxed),
             s.client_drops.load(Ordering::Relaxed),
         );

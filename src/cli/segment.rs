@@ -114,6 +114,9 @@ fn segment_capture(
         let stem = format!("frame-{n:06}");
         let size = seg.size();
         let r = seg.process(&frame).with_context(|| format!("{}", path.display()))?;
+        if let Some(v) = r.implausible {
+            bar.suspend(|| println!("{stem}: sent as the fail-safe (all brick): {v}"));
+        }
         write_outputs(&args.out, &stem, &names, size, &r, args.cleaned)?;
         n += 1;
         bar.inc(1);
@@ -155,6 +158,9 @@ fn segment_photos(
         let stem = photo_stem(photo);
         let size = seg.size();
         let r = seg.process(&frame).with_context(|| format!("{}", photo.display()))?;
+        if let Some(v) = r.implausible {
+            bar.suspend(|| println!("{stem}: sent as the fail-safe (all brick): {v}"));
+        }
         write_outputs(&args.out, &stem, &names, size, &r, args.cleaned)?;
         bar.inc(1);
     }

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use super::protocol::{FLAG_OUT_OF_RANGE, ResultHeader};
+use super::protocol::{FLAG_DEGRADED, FLAG_OUT_OF_RANGE, ResultHeader};
 use super::server::Publisher;
 use crate::frame::{Intrinsics, StreamDescription};
 use crate::pipeline::{Sink, Slot};
@@ -22,6 +22,11 @@ pub struct OutputStats {
     pub low_confidence_bp: AtomicU32,
     /// Frames whose wall distance was outside the working range.
     pub out_of_range: AtomicU64,
+    /// Frames sent flagged degraded (a model disabled or failed, or the fail-safe).
+    pub degraded: AtomicU64,
+    /// Of those, frames whose fused result was implausible for a brick wall and went out as
+    /// the fail-safe (all brick).
+    pub implausible: AtomicU64,
 }
 
 impl OutputStats {
@@ -77,6 +82,12 @@ impl Sink for OutputSink {
         if wall > 0.0 && !(WORKING_RANGE_MM.0..=WORKING_RANGE_MM.1).contains(&wall) {
             flags |= FLAG_OUT_OF_RANGE;
             self.stats.out_of_range.fetch_add(1, Ordering::Relaxed);
+        }
+        if flags & FLAG_DEGRADED != 0 {
+            self.stats.degraded.fetch_add(1, Ordering::Relaxed);
+        }
+        if slot.implausible {
+            self.stats.implausible.fetch_add(1, Ordering::Relaxed);
         }
         let dropped_total = (self.dropped)();
         let dropped = dropped_total.saturating_sub(self.dropped_seen);

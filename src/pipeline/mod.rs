@@ -57,6 +57,9 @@ pub struct Slot {
     pub failed_models: u32,
     /// Output flags (see `output::protocol`).
     pub flags: u32,
+    /// The fuse stage found the fused result implausible for a brick wall and sent the
+    /// fail-safe (all brick, degraded) instead (`postprocess::plausible`).
+    pub implausible: bool,
     /// The wall distance measured on this frame, millimetres (0 when unknown).
     pub wall_distance_mm: f32,
     /// The colour frame as RGB8 when the stream is YUYV, converted once per frame by the first
@@ -74,6 +77,7 @@ impl Slot {
         self.failed_models = 0;
         self.models_ok = 0;
         self.flags = 0;
+        self.implausible = false;
         self.rgb_ready = false;
     }
 

@@ -10,7 +10,8 @@
 //! ground truth (Table 1's six metrics).
 //!
 //! Order in a frame: `Postprocessor` per model mask -> `Fuser::fuse` -> `fill_rectangles`
-//! (optional, on by default in [`RectangleFill`]) -> `MarginWorkspace::grow_bricks` (optional).
+//! (optional, on by default in [`RectangleFill`]) -> [`plausible`] (a result that is no brick wall
+//! goes out as the fail-safe) -> `MarginWorkspace::grow_bricks` (optional).
 //!
 //! Conventions (from `crate::frame`): masks are row-major `u8`, tightly packed, 1 = brick,
 //! 0 = mortar; 255 (ignore) is only accepted where a function says so. Every function takes the
@@ -33,6 +34,7 @@ pub mod fusion;
 pub mod margin;
 pub mod metrics;
 pub mod morphology;
+pub mod plausible;
 pub mod regularise;
 pub mod runs;
 pub mod stage;
@@ -48,6 +50,7 @@ pub use margin::{
 };
 pub use metrics::{Confusion, Metrics, MetricsOptions, confusion};
 pub use morphology::{KernelShape, MorphWorkspace, StructuringElement, close_reference};
+pub use plausible::{Implausible, PlausibilityCheck, PlausibilityConfig};
 pub use regularise::{RectangleFill, RectangleReport, fill_rectangles, fill_rectangles_reference};
 pub use runs::RunWorkspace;
 pub use step::{PostprocessConfig, PostprocessReport, Postprocessor};

@@ -14,6 +14,8 @@
 //! - [`config`] + [`chain`]: which filters, in which order, with which parameters (TOML).
 //! - [`align`]: depth -> colour and colour -> depth alignment, and the rsutil projection models.
 //! - [`color`]: YUYV -> RGB (librealsense's integer BT.601) and RGB -> HSV (OpenCV 8-bit scale).
+//! - [`normalise`]: frame-relative colour (each channel by the frame's median and spread), what
+//!   frame-normalised bundles see instead of the camera's colour.
 //! - [`features`]: local colour + texture statistics per pixel (integral images).
 //! - [`plane`]: robust wall-plane fit and per-pixel height relative to it.
 //! - [`tiles`]: resize, crop, overlapping tiles and stitching.
@@ -29,6 +31,7 @@ pub mod color;
 pub mod config;
 pub mod features;
 pub mod filters;
+pub mod normalise;
 pub mod pipeline;
 pub mod plane;
 pub mod stage;

@@ -38,6 +38,7 @@ pub mod camera;
 mod depth;
 mod detmath;
 mod noise;
+pub mod photo;
 mod render;
 mod texture;
 mod wall;

@@ -81,6 +81,18 @@ pub enum UnetError {
     Buffer { what: &'static str, len: usize, expected: usize },
     #[error("UNet model {path}: inference failed: {reason}")]
     Run { path: PathBuf, reason: String },
+    /// A weight (a constant of the network) is NaN or infinite: refused at load. tract's ReLU and
+    /// sigmoid turn NaN into finite numbers, so a network of NaN weights can give finite nonsense
+    /// rather than NaN: the weights themselves are checked.
+    #[error("UNet model {path}: {count} weights of {tensor} are not finite (NaN or infinite)")]
+    NonFiniteWeights { path: PathBuf, tensor: String, count: usize },
+    /// The network gave NaN or infinite probabilities (a broken export, an overflow): at load
+    /// the model is refused; on a frame the UNet counts as failed and votes brick.
+    #[error(
+        "UNet model {path}: {count} of {total} outputs are not finite (first at output index {first}){}",
+        if *.at_load { ", on the start-up run: the model's weights are broken" } else { "" }
+    )]
+    NonFinite { path: PathBuf, count: usize, total: usize, first: usize, at_load: bool },
 }
 
 /// A loaded, optimised UNet for frames of one size, with its working buffers.
@@ -119,10 +131,20 @@ impl std::fmt::Debug for Unet {
 }
 
 /// `round(p * 255)` clamped, the same rounding as the u8 bilinear resize
-/// (`(v + 0.5)` truncated); `NaN` becomes 0 (mortar would be unsafe, but a NaN never comes out of
-/// a sigmoid; `as u8` saturates it to 0).
+/// (`(v + 0.5)` truncated). `NaN` becomes 255, brick: [`Unet::infer`] refuses a non-finite
+/// output before it gets here, and should one slip through it must never read as mortar.
 pub fn quantise(p: f32) -> u8 {
+    if p.is_nan() {
+        return 255;
+    }
     (p * 255.0 + 0.5).clamp(0.0, 255.0) as u8
+}
+
+/// The number of non-finite values in `values` and the index of the first, when there is one.
+pub fn non_finite(values: &[f32]) -> Option<(usize, usize)> {
+    let first = values.iter().position(|v| !v.is_finite())?;
+    let count = values[first..].iter().filter(|v| !v.is_finite()).count();
+    Some((count, first))
 }
 
 fn model_err(path: &Path, e: impl std::fmt::Display) -> UnetError {
@@ -156,6 +178,7 @@ impl Unet {
             .with_input_fact(0, f32::fact(shape).into())
             .and_then(|m| m.into_typed())
             .map_err(|e| model_err(path, e))?;
+        check_weights(path, &typed)?;
         let optimised = typed.into_optimized().map_err(|e| model_err(path, e))?;
         let outputs = optimised.output_outlets().map_err(|e| model_err(path, e))?.len();
         let out_fact = optimised.output_fact(0).map_err(|e| model_err(path, e))?;
@@ -192,8 +215,10 @@ impl Unet {
             enlarge: BilinearResizer::new((work_w, work_h), (frame_width, frame_height), 1)
                 .map_err(|e| model_err(path, e))?,
         };
-        // One run on a blank frame: whatever fails at run time fails here, at start-up.
+        // One run on a blank frame: whatever fails at run time fails here, at start-up, and so
+        // does a network whose output is not finite (NaN weights).
         unet.run_network_on_small()?;
+        unet.check_finite(true)?;
         Ok(unet)
     }
 
@@ -244,6 +269,7 @@ impl Unet {
             return Err(self.run_err(e));
         }
         self.run_network_on_small()?;
+        self.check_finite(false)?;
         for (q, &p) in self.small_prob.iter_mut().zip(&self.out) {
             *q = quantise(p);
         }
@@ -254,6 +280,20 @@ impl Unet {
             *m = u8::from(p >= MASK_THRESHOLD);
         }
         Ok(())
+    }
+
+    /// [`UnetError::NonFinite`] when the last run's output holds a NaN or an infinity.
+    fn check_finite(&self, at_load: bool) -> Result<(), UnetError> {
+        match non_finite(&self.out) {
+            None => Ok(()),
+            Some((count, first)) => Err(UnetError::NonFinite {
+                path: self.path.clone(),
+                count,
+                total: self.out.len(),
+                first,
+                at_load,
+            }),
+        }
     }
 
     fn run_err(&self, e: impl std::fmt::Display) -> UnetError {
@@ -300,6 +340,28 @@ impl Unet {
         self.out.copy_from_slice(values);
         Ok(())
     }
+}
+
+/// Refuses a network with a non-finite f32 constant, naming the first such node.
+fn check_weights(path: &Path, model: &TypedModel) -> Result<(), UnetError> {
+    use tract_onnx::tract_core::ops::konst::Const;
+    for node in model.nodes() {
+        let Some(c) = node.op_as::<Const>() else { continue };
+        let t = c.val();
+        if t.datum_type() != f32::datum_type() {
+            continue;
+        }
+        let plain = t.try_as_plain_ram().map_err(|e| model_err(path, e))?;
+        let values = plain.as_slice::<f32>().map_err(|e| model_err(path, e))?;
+        if let Some((count, _)) = non_finite(values) {
+            return Err(UnetError::NonFiniteWeights {
+                path: path.to_path_buf(),
+                tensor: node.name.clone(),
+                count,
+            });
+        }
+    }
+    Ok(())
 }
 
 fn check(what: &'static str, len: usize, expected: usize) -> Result<(), UnetError> {
@@ -371,6 +433,16 @@ mod tests {
         assert!(quantise(0.498) < MASK_THRESHOLD);
         assert_eq!(quantise(-1.0), 0);
         assert_eq!(quantise(2.0), 255);
-        assert_eq!(quantise(f32::NAN), 0);
+        assert_eq!(quantise(f32::NAN), 255, "NaN must never read as mortar");
+        assert_eq!(quantise(f32::INFINITY), 255);
+        assert_eq!(quantise(f32::NEG_INFINITY), 0);
+    }
+
+    #[test]
+    fn non_finite_counts_and_finds_the_first() {
+        assert_eq!(non_finite(&[0.0, 1.0, 0.5]), None);
+        assert_eq!(non_finite(&[]), None);
+        assert_eq!(non_finite(&[0.0, f32::NAN, 1.0, f32::INFINITY, f32::NAN]), Some((3, 1)));
+        assert_eq!(non_finite(&[f32::NEG_INFINITY]), Some((1, 0)));
     }
 }
