@@ -8,8 +8,8 @@
 //!
 //! - **Mortar share.** A frame sees 1-3 bricks across and at least one bed joint (the colour
 //!   camera's 42° vertical field is 77 mm at 100 mm, a course is 75 mm): mortar is some percent
-//!   of the frame, never most of it. The labelled real photos have 9-35 % mortar, the textures
-//!   11-23 %, the synthetic scenarios 10-30 %.
+//!   of the frame, never most of it. The labelled real photos have 9-40 % mortar (one patch,
+//!   whose only gap is labelled ambiguous, none), the CC0 texture scans 11-23 %.
 //! - **A joint network.** Joints are thin and long and run across the view; misread brick is
 //!   blobs. The share of mortar pixels in 8-connected mortar components whose bounding box spans
 //!   at least [`PlausibilityConfig::joint_span`] of the frame's width or height must reach
