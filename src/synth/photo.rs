@@ -211,7 +211,7 @@ mod tests {
             let mean = |k: usize| redness[k].0 as f64 / redness[k].1.max(1) as f64;
             assert!(mean(1) > mean(0) + 40.0, "view {i}: brick redness {} mortar {}", mean(1), mean(0));
             assert!(agree as f64 / n as f64 > 0.8, "view {i}: {agree} of {n} pixels agree");
-            assert!(v.mask.iter().any(|&m| m == MASK_MORTAR) && v.mask.iter().any(|&m| m == MASK_BRICK));
+            assert!(v.mask.contains(&MASK_MORTAR) && v.mask.contains(&MASK_BRICK));
         }
     }
 

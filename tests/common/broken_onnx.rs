@@ -1,5 +1,7 @@
 //! Doctored copies of the shipped UNet for the fail-safe tests, made by rewriting the weights in
-//! the ONNX protobuf (tract's own `pb` types). Taken in with `#[path]` by the tests that need it.
+//! the ONNX protobuf (tract's own `pb` types). Taken in with `#[path]` by the tests that need it,
+//! each using some of the ways to break it.
+#![allow(dead_code)]
 
 use std::path::Path;
 
@@ -9,7 +11,8 @@ use tract_onnx::pb::{ModelProto, NodeProto, TensorProto};
 /// How to break the model.
 #[derive(Debug, Clone, Copy)]
 pub enum Break {
-    /// Every float weight NaN: the output is NaN on any input, the start-up run included.
+    /// Every float weight NaN. (tract's ReLU and sigmoid turn NaN into finite numbers, so such a
+    /// network gives finite nonsense: the UNet's load checks the weights themselves.)
     NanWeights,
     /// The network replaced by `sqrt(0.5 - red)`, same input and output: finite on the black
     /// start-up frame, NaN wherever a pixel's red is above half (tract's ReLU and sigmoid turn
