@@ -75,6 +75,10 @@ fn bad_configs_name_the_key() {
         ("red-clean.bsc", "missing.bsc", "source.path"),
         ("unet.onnx", "missing.onnx", "unet.model"),
         ("threads = 1 ", "threads = 0 ", "unet.threads"),
+        ("max_mortar_share = 0.5 ", "max_mortar_share = 1.5 ", "fusion.plausibility.max_mortar_share"),
+        ("min_mortar_share = 0.02 ", "min_mortar_share = 0.7 ", "fusion.plausibility.min_mortar_share"),
+        ("joint_span = 0.5 ", "joint_span = -1.0 ", "fusion.plausibility.joint_span"),
+        ("uncertain_band = 40", "uncertain_band = 400", "uncertain_band"),
     ];
     for (from, to, key) in edits {
         let path = write_config(dir.path(), "127.0.0.1:0", "");
