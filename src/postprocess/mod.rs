@@ -24,7 +24,8 @@
 //! - [`runs`]: run-based labelling on packed rows (the step's area filters) vs. the same;
 //! - [`fusion`]: a subset look-up table vs. the per-pixel weighted sum;
 //! - [`margin`]: painting from boundary pixels vs. a per-pixel search;
-//! - [`regularise`]: rectangle completion with the block labeller vs. the flood fill.
+//! - [`regularise`]: rectangle completion with the block labeller vs. the flood fill;
+//! - [`plausible`]: the joint-network share by run-based labelling vs. the block labeller.
 //!
 //! Bit-exactness with OpenCV 5.1.0 (`morphologyEx`, `connectedComponentsWithStats`) is checked on
 //! `shared/reference/opencv_mask` by `tests/postprocess_reference.rs`.

@@ -18,13 +18,17 @@
 //!   [`PlausibilityConfig::uncertain_band`] of the threshold (the models split) must stay below
 //!   [`PlausibilityConfig::max_uncertain_share`].
 //!
+//! The joint network is measured by run-based labelling ([`JointRuns`]); the 2x2-block
+//! labeller's components ([`joint_share_reference`]) are its plain reference, compared by a
+//! property test.
+//!
 //! The fuse stage sends an implausible frame as all brick with the degraded flag and says why
 //! ([`Implausible`]); the health line counts such frames. Brick is the safe answer: the mill
 //! leaves a brick pixel alone.
 
 use serde::{Deserialize, Serialize};
 
-use super::components::{Components, ComponentsWorkspace, Target};
+use super::components::{Components, ComponentsWorkspace, Target, flatten, union};
 use super::{PostprocessError, check_binary, check_len};
 use crate::frame::MASK_MORTAR;
 
@@ -176,15 +180,14 @@ impl Implausible {
 #[derive(Debug, Clone, Default)]
 pub struct PlausibilityCheck {
     config: PlausibilityConfig,
-    ws: ComponentsWorkspace,
-    comps: Components,
+    runs: JointRuns,
 }
 
 impl PlausibilityCheck {
     /// A check with `config` (validated here).
     pub fn new(config: PlausibilityConfig) -> Result<Self, PostprocessError> {
         config.validate()?;
-        Ok(PlausibilityCheck { config, ws: ComponentsWorkspace::new(), comps: Components::default() })
+        Ok(PlausibilityCheck { config, runs: JointRuns::default() })
     }
 
     pub fn config(&self) -> &PlausibilityConfig {
@@ -225,8 +228,7 @@ impl PlausibilityCheck {
                 return Ok(Some(Implausible::Disagreement { uncertain_share, max: c.max_uncertain_share }));
             }
         }
-        self.ws.label(width, height, mask, Target::Mortar, &mut self.comps)?;
-        let joint_share = joint_share(&self.comps, width, height, mortar, c.joint_span);
+        let joint_share = self.runs.joint_share(width, height, mask, c.joint_span);
         if joint_share < c.min_joint_share {
             return Ok(Some(Implausible::NoJointNetwork { joint_share, min: c.min_joint_share }));
         }
@@ -240,13 +242,31 @@ pub fn uncertain_share(confidence: &[u8], threshold: f64, band: u8) -> f64 {
         return 0.0;
     }
     let (lo, hi) = (threshold - f64::from(band), threshold + f64::from(band));
-    let n = confidence.iter().filter(|&&v| f64::from(v) > lo && f64::from(v) < hi).count();
+    let mut inside = [0u8; 256];
+    for (v, x) in inside.iter_mut().enumerate() {
+        *x = u8::from(v as f64 > lo && (v as f64) < hi);
+    }
+    let n: usize = confidence.iter().map(|&v| usize::from(inside[v as usize])).sum();
     n as f64 / confidence.len() as f64
 }
 
-/// Share of the `mortar` pixels in the labelled components of `comps` whose bounding box spans at
-/// least `span` of the width or of the height (1.0 when there is no mortar: nothing to judge).
-pub fn joint_share(comps: &Components, width: usize, height: usize, mortar: usize, span: f64) -> f64 {
+/// Share of the mortar pixels of the 0/1 `mask` in 8-connected mortar components whose bounding
+/// box spans at least `span` of the width or of the height (1.0 when there is no mortar: nothing
+/// to judge). The plain version: the 2x2-block labeller's components and their statistics.
+/// [`JointRuns::joint_share`] is the fast path; a property test holds them equal.
+pub fn joint_share_reference(
+    width: usize,
+    height: usize,
+    mask: &[u8],
+    span: f64,
+) -> Result<f64, PostprocessError> {
+    let mut comps = Components::default();
+    ComponentsWorkspace::new().label(width, height, mask, Target::Mortar, &mut comps)?;
+    let mortar = mask.iter().filter(|&&m| m == MASK_MORTAR).count();
+    Ok(joint_share_of(&comps, width, height, mortar, span))
+}
+
+fn joint_share_of(comps: &Components, width: usize, height: usize, mortar: usize, span: f64) -> f64 {
     if mortar == 0 {
         return 1.0;
     }
@@ -260,10 +280,90 @@ pub fn joint_share(comps: &Components, width: usize, height: usize, mortar: usiz
     in_joints as f64 / mortar as f64
 }
 
+/// Run-based labelling of the mortar for [`joint_share_reference`]'s figure: each row's mortar
+/// runs, joined to the touching runs of the row above (8-connected: `[s1, e1)` and `[s2, e2)`
+/// touch iff `s1 <= e2` and `s2 <= e1`) in a union-find whose roots are the smallest label, then
+/// area and bounding box per set. A joint network has a few runs per row, so this is some tens of
+/// thousands of runs for a 848x480 frame instead of a label per pixel.
+#[derive(Debug, Clone, Default)]
+pub struct JointRuns {
+    /// (start, end exclusive, row) of every run, row after row.
+    runs: Vec<(u32, u32, u32)>,
+    parent: Vec<u32>,
+    /// Per final set: area, min x, max x (exclusive), min y, max y.
+    sets: Vec<(u64, u32, u32, u32, u32)>,
+}
+
+impl JointRuns {
+    /// The share of `mask`'s mortar in components spanning `span` of the width or height. `mask`
+    /// must be 0/1 and `width * height` long (the caller checks).
+    pub fn joint_share(&mut self, width: usize, height: usize, mask: &[u8], span: f64) -> f64 {
+        self.runs.clear();
+        self.parent.clear();
+        self.parent.push(0); // label 0 unused
+        // The row above's runs are `above..prev_end` (`above` moves past those that are done).
+        let (mut above, mut prev_end) = (0usize, 0usize);
+        for y in 0..height {
+            let row = &mask[y * width..(y + 1) * width];
+            let start = self.runs.len();
+            let mut x = 0;
+            while x < width {
+                if row[x] != MASK_MORTAR {
+                    x += 1;
+                    continue;
+                }
+                let s = x;
+                while x < width && row[x] == MASK_MORTAR {
+                    x += 1;
+                }
+                let label = self.runs.len() as u32 + 1;
+                self.runs.push((s as u32, x as u32, y as u32));
+                self.parent.push(label);
+                // Runs above that end before this one starts touch neither it nor any later run
+                // of this row; the rest touch it while they start no later than it ends.
+                while above < prev_end && (self.runs[above].1 as usize) < s {
+                    above += 1;
+                }
+                let mut k = above;
+                while k < prev_end && self.runs[k].0 as usize <= x {
+                    union(&mut self.parent, k as u32 + 1, label);
+                    k += 1;
+                }
+            }
+            (above, prev_end) = (start, self.runs.len());
+        }
+        let n = flatten(&mut self.parent);
+        self.sets.clear();
+        self.sets.resize(n, (0, u32::MAX, 0, u32::MAX, 0));
+        let mut mortar = 0u64;
+        for (i, &(s, e, y)) in self.runs.iter().enumerate() {
+            let set = &mut self.sets[self.parent[i + 1] as usize - 1];
+            set.0 += u64::from(e - s);
+            set.1 = set.1.min(s);
+            set.2 = set.2.max(e);
+            set.3 = set.3.min(y);
+            set.4 = set.4.max(y);
+            mortar += u64::from(e - s);
+        }
+        if mortar == 0 {
+            return 1.0;
+        }
+        let (min_w, min_h) = (span * width as f64, span * height as f64);
+        let in_joints: u64 = self
+            .sets
+            .iter()
+            .filter(|&&(_, x0, x1, y0, y1)| f64::from(x1 - x0) >= min_w || f64::from(y1 - y0 + 1) >= min_h)
+            .map(|s| s.0)
+            .sum();
+        in_joints as f64 / mortar as f64
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::frame::MASK_BRICK;
+    use proptest::prelude::Strategy;
 
     /// A 100x60 wall: courses 20 px high with a 3 px bed joint, bricks 40 px long with 3 px head
     /// joints, offset every other course.
@@ -354,6 +454,34 @@ mod tests {
         assert!(e.contains("min_mortar_share") && e.contains("max_mortar_share"), "{e}");
         let nan = PlausibilityConfig { joint_span: f64::NAN, ..PlausibilityConfig::default() };
         assert!(PlausibilityCheck::new(nan).unwrap_err().to_string().contains("joint_span"));
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn joint_runs_equal_the_block_labeller(
+            (w, h, mask) in (1usize..40, 1usize..30).prop_flat_map(|(w, h)| {
+                let px = proptest::prop_oneof![3 => proptest::prelude::Just(MASK_BRICK), 1 => proptest::prelude::Just(MASK_MORTAR)];
+                (proptest::prelude::Just(w), proptest::prelude::Just(h), proptest::collection::vec(px, w * h))
+            }),
+            span in 0.0f64..1.0,
+        ) {
+            let mut runs = JointRuns::default();
+            let fast = runs.joint_share(w, h, &mask, span);
+            let slow = joint_share_reference(w, h, &mask, span).unwrap();
+            proptest::prop_assert_eq!(fast, slow);
+            // Reused on another mask of another size, the workspace still agrees.
+            let (w2, h2) = (h, w);
+            let other: Vec<u8> = mask.iter().rev().copied().collect();
+            proptest::prop_assert_eq!(runs.joint_share(w2, h2, &other, span), joint_share_reference(w2, h2, &other, span).unwrap());
+        }
+    }
+
+    #[test]
+    fn joint_runs_on_a_wall_and_without_mortar() {
+        let (w, h, m) = wall();
+        assert_eq!(JointRuns::default().joint_share(w, h, &m, 0.5), 1.0);
+        assert_eq!(joint_share_reference(w, h, &m, 0.5).unwrap(), 1.0);
+        assert_eq!(JointRuns::default().joint_share(w, h, &vec![MASK_BRICK; w * h], 0.5), 1.0);
     }
 
     #[test]
