@@ -262,21 +262,26 @@ pub fn joint_share_reference(
 ) -> Result<f64, PostprocessError> {
     let mut comps = Components::default();
     ComponentsWorkspace::new().label(width, height, mask, Target::Mortar, &mut comps)?;
-    let mortar = mask.iter().filter(|&&m| m == MASK_MORTAR).count();
-    Ok(joint_share_of(&comps, width, height, mortar, span))
+    let mortar = mask.iter().filter(|&&m| m == MASK_MORTAR).count() as u64;
+    let boxes = comps.stats.iter().map(|s| (u64::from(s.area), s.width, s.height));
+    Ok(spanning_share(boxes, width, height, mortar, span))
 }
 
-fn joint_share_of(comps: &Components, width: usize, height: usize, mortar: usize, span: f64) -> f64 {
+/// Share of `mortar` pixels in the components, given as (area, box width, box height), whose box
+/// reaches `span` of the width or height; 1.0 without mortar.
+fn spanning_share(
+    boxes: impl Iterator<Item = (u64, u32, u32)>,
+    width: usize,
+    height: usize,
+    mortar: u64,
+    span: f64,
+) -> f64 {
     if mortar == 0 {
         return 1.0;
     }
     let (min_w, min_h) = (span * width as f64, span * height as f64);
-    let in_joints: u64 = comps
-        .stats
-        .iter()
-        .filter(|s| f64::from(s.width) >= min_w || f64::from(s.height) >= min_h)
-        .map(|s| u64::from(s.area))
-        .sum();
+    let in_joints: u64 =
+        boxes.filter(|&(_, w, h)| f64::from(w) >= min_w || f64::from(h) >= min_h).map(|(a, _, _)| a).sum();
     in_joints as f64 / mortar as f64
 }
 
@@ -345,17 +350,8 @@ impl JointRuns {
             set.4 = set.4.max(y);
             mortar += u64::from(e - s);
         }
-        if mortar == 0 {
-            return 1.0;
-        }
-        let (min_w, min_h) = (span * width as f64, span * height as f64);
-        let in_joints: u64 = self
-            .sets
-            .iter()
-            .filter(|&&(_, x0, x1, y0, y1)| f64::from(x1 - x0) >= min_w || f64::from(y1 - y0 + 1) >= min_h)
-            .map(|s| s.0)
-            .sum();
-        in_joints as f64 / mortar as f64
+        let boxes = self.sets.iter().map(|&(a, x0, x1, y0, y1)| (a, x1 - x0, y1 - y0 + 1));
+        spanning_share(boxes, width, height, mortar, span)
     }
 }
 
