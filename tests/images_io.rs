@@ -1,12 +1,12 @@
 //! Image-file import and export: folder round trips, single depth images (PNG, .npy), the shared
-//! reference arrays, and bad inputs.
+//! reference arrays, photos linked into a folder, and bad inputs.
 
 use std::path::{Path, PathBuf};
 
 use brickseg::capture::images::{
     DESCRIPTION_FILE, DepthImage, ImageIoError, ViewRange, depth_view_rgb, export_frame, frame_stem,
-    import_folder, jet, read_depth_image, read_npy_f32, write_depth_image, write_folder_description,
-    yuyv_to_rgb,
+    import_folder, jet, list_photos, read_depth_image, read_npy_f32, read_photo, read_photo_mask,
+    write_depth_image, write_folder_description, write_mask_png, write_rgb_png, yuyv_to_rgb,
 };
 use brickseg::frame::{
     CameraSettings, DepthTable, DeviceInfo, DistortionModel, Extrinsics, Frame, Intrinsics, MASK_BRICK,
@@ -386,4 +386,28 @@ fn mismatched_frames_are_not_exported() {
     let e = export_frame(&desc, &f, dir.path(), "a").unwrap_err();
     assert!(matches!(e, ImageIoError::MaskValue { x: 3, y: 0, value: 2, .. }), "{e:?}");
     assert!(export_frame(&desc, &frames(&desc, 1, 9)[0], dir.path(), "a/b").is_err());
+}
+
+#[test]
+fn photos_linked_into_a_folder_are_read_and_a_dangling_link_is_named() {
+    let data = tempfile::tempdir().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h) = (8u32, 6u32);
+    let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 5 % 256) as u8).collect();
+    let mask: Vec<u8> = (0..w * h).map(|i| u8::from(i % 3 != 0)).collect();
+    write_rgb_png(&data.path().join("wall.png"), &rgb, w, h).unwrap();
+    write_mask_png(&data.path().join("wall.mask.png"), &mask, w, h).unwrap();
+    // The photo linked in, the mask a plain file beside it.
+    std::os::unix::fs::symlink(data.path().join("wall.png"), dir.path().join("wall.png")).unwrap();
+    std::fs::copy(data.path().join("wall.mask.png"), dir.path().join("wall.mask.png")).unwrap();
+    let photos = list_photos(dir.path()).unwrap();
+    assert_eq!(photos.len(), 1);
+    assert_eq!(photos[0].stem, "wall");
+    assert_eq!(photos[0].mask.as_deref(), Some(dir.path().join("wall.mask.png").as_path()));
+    assert_eq!(read_photo(&photos[0].photo).unwrap(), (w, h, rgb));
+    assert_eq!(read_photo_mask(photos[0].mask.as_ref().unwrap(), w, h).unwrap(), mask);
+    // A link to nothing is an error naming the link.
+    std::os::unix::fs::symlink(data.path().join("gone.png"), dir.path().join("gone.png")).unwrap();
+    let err = list_photos(dir.path()).unwrap_err().to_string();
+    assert!(err.contains("gone.png"), "{err}");
 }

@@ -788,9 +788,16 @@ fn file_names(dir: &Path) -> Result<Vec<String>> {
     let mut names = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(io)? {
         let entry = entry.map_err(io)?;
-        if entry.file_type().map_err(io)?.is_file()
-            && let Some(n) = entry.file_name().to_str()
-        {
+        let kind = entry.file_type().map_err(io)?;
+        // A symbolic link counts as what it points at (people link a dataset's photos into a
+        // folder); a link that points nowhere is an error naming it, not a file that vanished.
+        let is_file = if kind.is_symlink() {
+            let path = entry.path();
+            std::fs::metadata(&path).map_err(|source| ImageIoError::Io { path, source })?.is_file()
+        } else {
+            kind.is_file()
+        };
+        if is_file && let Some(n) = entry.file_name().to_str() {
             names.push(n.to_string());
         }
     }
