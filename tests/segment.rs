@@ -451,24 +451,18 @@ fn texture_views_train_a_frame_normalised_bundle_that_eval_scores_with_masks_els
     let scans = dir.path().join("scans");
     write_scan(&scans, "red", [170, 60, 40], [180, 175, 165]);
     write_scan(&scans, "grey", [110, 105, 110], [200, 195, 185]);
+    let synth_photos = |scans: &Path, out: &Path| {
+        let mut c = brickseg();
+        c.args(["synth-photos", "--textures"]).arg(scans);
+        c.args(["--per-texture", "4", "--width", "96", "--height", "64", "--seed", "5", "--out"]).arg(out);
+        c
+    };
     let views = dir.path().join("views");
-    let text = run_ok(
-        brickseg()
-            .args(["synth-photos", "--textures"])
-            .arg(&scans)
-            .args(["--per-texture", "4", "--width", "96", "--height", "64", "--seed", "5", "--out"])
-            .arg(&views),
-    );
+    let text = run_ok(&mut synth_photos(&scans, &views));
     assert!(text.contains("8 views of 2 scans"), "{text}");
     // Deterministic: the same arguments give the same bytes.
     let again = dir.path().join("again");
-    run_ok(
-        brickseg()
-            .args(["synth-photos", "--textures"])
-            .arg(&scans)
-            .args(["--per-texture", "4", "--width", "96", "--height", "64", "--seed", "5", "--out"])
-            .arg(&again),
-    );
+    run_ok(&mut synth_photos(&scans, &again));
     for stem in ["red-000", "grey-003"] {
         for ext in [".png", ".mask.png"] {
             let name = format!("{stem}{ext}");
@@ -481,6 +475,12 @@ fn texture_views_train_a_frame_normalised_bundle_that_eval_scores_with_masks_els
     }
     let m = read_photo_mask(&views.join("red-000.mask.png"), 96, 64).unwrap();
     assert!(m.contains(&MASK_BRICK) && m.contains(&MASK_MORTAR));
+    // A scan whose mask is not its colour's size is named.
+    let bad = dir.path().join("bad-scans");
+    write_scan(&bad, "odd", [170, 60, 40], [180, 175, 165]);
+    write_mask_png(&bad.join("odd/mask.png"), &[MASK_BRICK; 20 * 10], 20, 10).unwrap();
+    let err = run_err(&mut synth_photos(&bad, &dir.path().join("bad-views")));
+    assert!(err.contains("odd/mask.png"), "{err}");
 
     let bundle = dir.path().join("norm.json");
     let text = run_ok(
@@ -507,59 +507,39 @@ fn texture_views_train_a_frame_normalised_bundle_that_eval_scores_with_masks_els
         std::fs::copy(views.join(format!("{stem}.mask.png")), masks.join(format!("{stem}.mask.png")))
             .unwrap();
     }
+    let eval = |extra: &[&str]| {
+        let mut c = brickseg();
+        c.args(["eval", "--images"]).arg(&photos).arg("--masks-from").arg(&masks);
+        c.arg("--models").arg(&bundle).args(extra);
+        c
+    };
+    // The fused row's scored pixels and brick-called-mortar share from an eval's JSON.
+    let fused_row = |json: &Path| {
+        let table: serde_json::Value = serde_json::from_slice(&std::fs::read(json).unwrap()).unwrap();
+        let fused = table.as_array().unwrap().iter().find(|r| r["model"] == "fused").unwrap().clone();
+        let s = &fused["scores"];
+        let scored = ["tp", "fp", "tn", "fn"].iter().map(|k| s[k].as_u64().unwrap()).sum::<u64>();
+        (scored, s["fn"].as_u64().unwrap(), fused["brick_called_mortar_share"].as_f64().unwrap())
+    };
     let json = dir.path().join("table.json");
-    let text = run_ok(
-        brickseg()
-            .args(["eval", "--images"])
-            .arg(&photos)
-            .arg("--masks-from")
-            .arg(&masks)
-            .args(["--boundary-band", "1", "--per-frame", "--models"])
-            .arg(&bundle)
-            .arg("--json")
-            .arg(&json),
-    );
+    let text = run_ok(&mut eval(&["--boundary-band", "1", "--per-frame", "--json", json.to_str().unwrap()]));
     assert!(text.contains("colour: frame-normalised"), "{text}");
     assert!(text.contains("brick->mortar"), "{text}");
     for i in 0..4 {
         assert!(text.contains(&format!("fused red-{i:03}: F1")), "{text}");
     }
     assert!(text.contains("frames implausible for a brick wall"), "{text}");
-    let table: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-    let fused = table.as_array().unwrap().iter().find(|r| r["model"] == "fused").unwrap();
-    let share = fused["brick_called_mortar_share"].as_f64().unwrap();
-    let s = &fused["scores"];
-    let scored = ["tp", "fp", "tn", "fn"].iter().map(|k| s[k].as_u64().unwrap()).sum::<u64>();
-    assert!((share - s["fn"].as_u64().unwrap() as f64 / scored as f64).abs() < 1e-12);
+    let (scored, brick_as_mortar, share) = fused_row(&json);
+    assert!((share - brick_as_mortar as f64 / scored as f64).abs() < 1e-12);
     // The band leaves pixels out: fewer scored than without it.
     let json0 = dir.path().join("table0.json");
-    run_ok(
-        brickseg()
-            .args(["eval", "--images"])
-            .arg(&photos)
-            .arg("--masks-from")
-            .arg(&masks)
-            .arg("--models")
-            .arg(&bundle)
-            .arg("--json")
-            .arg(&json0),
-    );
-    let t0: serde_json::Value = serde_json::from_slice(&std::fs::read(&json0).unwrap()).unwrap();
-    let s0 = &t0.as_array().unwrap().iter().find(|r| r["model"] == "fused").unwrap()["scores"];
-    let scored0 = ["tp", "fp", "tn", "fn"].iter().map(|k| s0[k].as_u64().unwrap()).sum::<u64>();
+    run_ok(&mut eval(&["--json", json0.to_str().unwrap()]));
+    let (scored0, _, _) = fused_row(&json0);
     assert!(scored < scored0, "band 1: {scored} scored pixels, band 0: {scored0}");
 
     // A photo whose mask is not in the masks folder is named.
     std::fs::remove_file(masks.join("red-002.mask.png")).unwrap();
-    let err = run_err(
-        brickseg()
-            .args(["eval", "--images"])
-            .arg(&photos)
-            .arg("--masks-from")
-            .arg(&masks)
-            .arg("--models")
-            .arg(&bundle),
-    );
+    let err = run_err(&mut eval(&[]));
     assert!(err.contains("red-002.mask.png"), "{err}");
 }
 

@@ -303,11 +303,10 @@ fn print_table(rows: &[(String, String, Scores)]) {
 }
 
 fn parse_colour(s: &str) -> Result<ColourInput, String> {
-    match s {
-        "absolute" => Ok(ColourInput::Absolute),
-        "frame-normalised" => Ok(ColourInput::FrameNormalised),
-        other => Err(format!("{other:?} is not a colour mode: absolute or frame-normalised")),
-    }
+    ColourInput::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| {
+        let names: Vec<&str> = ColourInput::ALL.iter().map(|c| c.name()).collect();
+        format!("{s:?} is not a colour mode: {}", names.join(" or "))
+    })
 }
 
 pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {

@@ -67,6 +67,9 @@ pub enum ColourInput {
 }
 
 impl ColourInput {
+    pub const ALL: [ColourInput; 2] = [ColourInput::Absolute, ColourInput::FrameNormalised];
+
+    /// The mode's name on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
             ColourInput::Absolute => "absolute",
@@ -153,11 +156,7 @@ impl FrameNormaliser {
     pub fn normalise(&mut self, rgb: &[u8], out: &mut [u8]) -> Result<ChannelStats> {
         check(rgb, out)?;
         let stats = self.stats(rgb)?;
-        for c in 0..3 {
-            for v in 0..256 {
-                self.maps[c][v] = stats.map(c, v as u8);
-            }
-        }
+        self.fill_maps(&stats);
         let [r, g, b] = &self.maps;
         for (o, px) in out.chunks_exact_mut(3).zip(rgb.chunks_exact(3)) {
             o[0] = r[px[0] as usize];
@@ -167,10 +166,25 @@ impl FrameNormaliser {
         Ok(stats)
     }
 
-    /// Normalises `rgb` in place.
+    /// Normalises `rgb` in place (the statistics are taken before any pixel changes).
     pub fn normalise_in_place(&mut self, rgb: &mut [u8]) -> Result<ChannelStats> {
-        let copy = rgb.to_vec();
-        self.normalise(&copy, rgb)
+        let stats = self.stats(rgb)?;
+        self.fill_maps(&stats);
+        let [r, g, b] = &self.maps;
+        for px in rgb.chunks_exact_mut(3) {
+            px[0] = r[px[0] as usize];
+            px[1] = g[px[1] as usize];
+            px[2] = b[px[2] as usize];
+        }
+        Ok(stats)
+    }
+
+    fn fill_maps(&mut self, stats: &ChannelStats) {
+        for c in 0..3 {
+            for v in 0..256 {
+                self.maps[c][v] = stats.map(c, v as u8);
+            }
+        }
     }
 }
 
@@ -221,6 +235,9 @@ mod tests {
         let mut r = vec![0u8; rgb.len()];
         assert_eq!(normalise_reference(&rgb, &mut r).unwrap(), s);
         assert_eq!(r, out);
+        let mut in_place = rgb.clone();
+        assert_eq!(FrameNormaliser::new().normalise_in_place(&mut in_place).unwrap(), s);
+        assert_eq!(in_place, out);
     }
 
     #[test]
