@@ -230,18 +230,25 @@ pub struct RawUnet {
     /// Threads of tract's own pool for the UNet's matrix products (1: none).
     #[serde(default = "one_thread")]
     pub threads: usize,
+    /// The UNet's share of the fusion weight, in 0..1; the bundle's models share the rest in
+    /// the proportions of their softmax weights. Absent: the paper's softmax over all models.
+    #[serde(default)]
+    pub fusion_share: Option<f64>,
 }
 
 fn one_thread() -> usize {
     1
 }
 
-/// The UNet's files, checked to exist, and its threads.
+/// The UNet's files, checked to exist, its threads and its share of the fusion weight.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UnetConfig {
     pub model: PathBuf,
     pub training_log: PathBuf,
     pub threads: usize,
+    /// `fusion_share`: the UNet's weight in fusion, the bundle's models sharing `1 - share`;
+    /// `None`: softmax over all models' test scores (paper eq. 5).
+    pub fusion_share: Option<f64>,
 }
 
 fn default_pipeline() -> RawPipeline {
@@ -436,7 +443,17 @@ impl Config {
                 if !(1..=16).contains(&u.threads) {
                     return Err(invalid("unet.threads", format!("{} is not in 1..=16", u.threads)));
                 }
-                Some(UnetConfig { model, training_log, threads: u.threads })
+                if let Some(share) = u.fusion_share
+                    && !(share > 0.0 && share < 1.0)
+                {
+                    return Err(invalid(
+                        "unet.fusion_share",
+                        format!(
+                            "{share} is not in 0..1 (both ends excluded: leave [unet] out to fuse without it)"
+                        ),
+                    ));
+                }
+                Some(UnetConfig { model, training_log, threads: u.threads, fusion_share: u.fusion_share })
             }
             None => None,
         };

@@ -14,7 +14,8 @@
 //! lossless replay does.
 //!
 //! Photos (PNG/JPG, no depth) skip the preprocess stage, which needs a depth frame; the bundle
-//! must then be colour-only ([`Segmenter::for_photo`] names the model that is not).
+//! must then be colour-only ([`Segmenter::for_photo`] names the model that is not). The UNet
+//! runs on photos as on frames.
 //!
 //! Per frame the output ([`Segmented`]) holds each model's mask as the classify stage wrote it
 //! (before the fuse stage's per-mask cleaning, i.e. the model's own decision through the LUT),
@@ -32,7 +33,7 @@ use crate::config::UnetConfig;
 use crate::frame::{Extrinsics, Frame, Intrinsics, PixelFormat, StreamDescription};
 use crate::pipeline::{Slot, Stage, StageError};
 use crate::postprocess::PostprocessError;
-use crate::postprocess::fusion::Fuser;
+use crate::postprocess::fusion::{Fuser, ModelScore, softmax_weights};
 use crate::postprocess::plausible::{Implausible, PlausibilityConfig};
 use crate::postprocess::regularise::RectangleFill;
 use crate::postprocess::stage::FuseStage;
@@ -152,10 +153,12 @@ impl DaemonStages {
             }
             None => None,
         };
+        let share = settings.unet.as_ref().and_then(|u| u.fusion_share).filter(|_| unet.is_some());
         let fuser = if scores.is_empty() {
             None
         } else {
-            Some(Fuser::from_scores(&scores, settings.threshold).map_err(SegmentError::Fusion)?)
+            let weights = fusion_weights(&scores, share).map_err(SegmentError::Fusion)?;
+            Some(Fuser::from_weights(&weights, settings.threshold).map_err(SegmentError::Fusion)?)
         };
         let weights = fuser.as_ref().map_or_else(Vec::new, |f| f.weights().to_vec());
         let (width, height) = (desc.color.width as usize, desc.color.height as usize);
@@ -197,6 +200,25 @@ impl DaemonStages {
         stages.push(Box::new(self.fuse));
         stages
     }
+}
+
+/// The fusion weight of each model from its test score (`scores`, the UNet's last): the paper's
+/// softmax over all of them (eq. 5), or, with `unet_share`, the UNet's weight `unet_share` and the
+/// others' softmax weights scaled to share `1 - unet_share`.
+///
+/// Why a share: the seven models of a bundle all judge a pixel by its colour, and err together
+/// where a wall's colours are unlike their training walls; the UNet judges the joint network
+/// around the pixel. Softmax of test scores of 0.95-0.99 weighs all eight about equally, so the
+/// one vote that reads structure is outvoted seven to one (the README, "On real walls").
+pub fn fusion_weights(
+    scores: &[ModelScore],
+    unet_share: Option<f64>,
+) -> std::result::Result<Vec<f64>, PostprocessError> {
+    let Some(share) = unet_share.filter(|_| scores.len() > 1) else { return softmax_weights(scores) };
+    let (others, _) = scores.split_at(scores.len() - 1);
+    let mut weights: Vec<f64> = softmax_weights(others)?.iter().map(|w| w * (1.0 - share)).collect();
+    weights.push(share);
+    Ok(weights)
 }
 
 /// One frame's result; borrowed from the [`Segmenter`] until its next frame.
@@ -259,8 +281,11 @@ impl Segmenter {
         Ok(Segmenter::from_stages(stages, desc))
     }
 
-    /// The stages for RGB8 photos of `width` x `height` (no preprocess stage, no UNet). Every
-    /// model of the bundle must be colour-only; `photo` names the input in that error.
+    /// The stages for RGB8 photos of `width` x `height`: no preprocess stage, the bundle's
+    /// models and, with `[unet]`, the UNet at the working size [`crate::unet::Unet::load`]
+    /// picks for the photo's size (a model of free size; one of fixed size takes photos of its
+    /// aspect ratio only). Every model of the bundle must be colour-only; `photo` names the
+    /// input in that error.
     pub fn for_photo(
         settings: &StageSettings,
         bundle: (&Bundle, &Path),
@@ -270,10 +295,7 @@ impl Segmenter {
     ) -> Result<Segmenter> {
         check_colour_only(bundle.0, bundle.1, photo)?;
         let desc = photo_description(width, height);
-        // The UNet works on camera frames (its input is a quarter of 848x480): photos of other
-        // sizes and aspect ratios run the bundle's models only.
-        let settings = StageSettings { unet: None, ..settings.clone() };
-        let stages = DaemonStages::build(&settings, Some(bundle), &desc, false)?;
+        let stages = DaemonStages::build(settings, Some(bundle), &desc, false)?;
         Ok(Segmenter::from_stages(stages, &desc))
     }
 

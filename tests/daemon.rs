@@ -36,7 +36,8 @@ fn write_config(dir: &Path, endpoint: &str, extra: &str) -> PathBuf {
 #[test]
 fn the_shipped_config_is_valid() {
     let config = Config::load(Path::new(&format!("{ROOT}/config/brickseg.toml"))).unwrap();
-    assert_eq!(config.threshold, 140.0);
+    assert_eq!(config.threshold, 76.0);
+    assert_eq!(config.unet.as_ref().and_then(|u| u.fusion_share), Some(0.4));
     assert_eq!(config.pipeline.queue_capacity, 2);
     let out = brickseg()
         .args(["run", "--check-config", "--config"])
@@ -62,7 +63,7 @@ fn bad_configs_name_the_key() {
         }
     }
     let edits = [
-        ("threshold = 140.0", "threshold = 300.0", "fusion.threshold"),
+        ("threshold = 76.0", "threshold = 300.0", "fusion.threshold"),
         ("kind = \"capture\"", "kind = \"webcam\"", "source.kind"),
         ("queue_capacity = 2", "queue_capacity = 0", "pipeline.queue_capacity"),
         ("speed = 1.0", "speed = -2.0", "source.speed"),
@@ -75,6 +76,9 @@ fn bad_configs_name_the_key() {
         ("red-clean.bsc", "missing.bsc", "source.path"),
         ("unet.onnx", "missing.onnx", "unet.model"),
         ("threads = 1 ", "threads = 0 ", "unet.threads"),
+        ("fusion_share = 0.4 ", "fusion_share = 1.0 ", "unet.fusion_share"),
+        ("fusion_share = 0.4 ", "fusion_share = -0.2 ", "unet.fusion_share"),
+        ("fusion_share = 0.4 ", "fusion_share = nan ", "unet.fusion_share"),
         ("max_mortar_share = 0.5 ", "max_mortar_share = 1.5 ", "fusion.plausibility.max_mortar_share"),
         ("min_mortar_share = 0.02 ", "min_mortar_share = 0.7 ", "fusion.plausibility.min_mortar_share"),
         ("joint_span = 0.5 ", "joint_span = -1.0 ", "fusion.plausibility.joint_span"),
@@ -236,7 +240,9 @@ fn without_models_the_output_is_the_all_brick_fail_safe() {
     let text = std::fs::read_to_string(&config).unwrap();
     // Neither the bundle nor the UNet.
     let classifier_line = |l: &str| {
-        ["models =", "[unet]", "model =", "training_log =", "threads ="].iter().any(|k| l.starts_with(k))
+        ["models =", "[unet]", "model =", "training_log =", "threads =", "fusion_share ="]
+            .iter()
+            .any(|k| l.starts_with(k))
     };
     let without: String = text.lines().filter(|l| !classifier_line(l)).map(|l| format!("{l}\n")).collect();
     std::fs::write(&config, without).unwrap();
@@ -337,7 +343,7 @@ fn sighup_reloads_what_it_can_and_rejects_a_bad_config() {
     let good = std::fs::read_to_string(&config).unwrap();
     std::fs::write(
         &config,
-        good.replace("threshold = 140.0", "threshold = 150.0")
+        good.replace("threshold = 76.0", "threshold = 80.0")
             .replace("health_interval_s = 0.5", "health_interval_s = 0.2"),
     )
     .unwrap();

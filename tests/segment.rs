@@ -35,7 +35,7 @@ use brickseg::postprocess::stage::FuseStage;
 use brickseg::preprocess::normalise::ColourInput;
 use brickseg::preprocess::stage::PreprocessStage;
 use brickseg::segment::{
-    OVERLAY_BRICK_AS_MORTAR, OVERLAY_MORTAR_AS_BRICK, Segmenter, StageSettings, error_overlay,
+    OVERLAY_BRICK_AS_MORTAR, OVERLAY_MORTAR_AS_BRICK, Segmenter, StageSettings, error_overlay, fusion_weights,
 };
 use brickseg::synth::{Generator, Scenario, WIDTH};
 use brickseg::unet::stage::{UnetStage, training_score};
@@ -73,6 +73,47 @@ fn settings() -> StageSettings {
     StageSettings::from_config(&Config::load(&path("config/brickseg.toml")).unwrap())
 }
 
+#[test]
+fn the_shipped_fusion_calls_mortar_only_where_the_unet_and_most_of_the_bundle_agree() {
+    // Every vote pattern of the seven and the UNet through the daemon's fuser as the shipped
+    // config and bundles build it (the README's rule for `[unet] fusion_share` with threshold 76).
+    let s = settings();
+    let capture = path("captures/red-clean.bsc");
+    let desc = CaptureReader::open(&capture).unwrap().description().clone();
+    for bundle_path in [path("config/models-depth.json"), path("config/models-color.json")] {
+        let bundle = Bundle::load(&bundle_path).unwrap();
+        let seg = Segmenter::new(&s, Some((&bundle, &bundle_path)), &desc).unwrap();
+        let weights = seg.weights();
+        assert_eq!(weights.len(), 8);
+        assert!((weights[7] - 0.4).abs() < 1e-12, "{weights:?}");
+        assert!((weights.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        let mut fuser = Fuser::from_weights(weights, s.threshold).unwrap();
+        for code in 0u32..256 {
+            let votes: Vec<[u8; 1]> = (0..8).map(|i| [((code >> i) & 1) as u8]).collect();
+            let masks: Vec<Option<&[u8]>> = votes.iter().map(|v| Some(&v[..])).collect();
+            let mut out = [9u8];
+            fuser.fuse(1, 1, &masks, &mut out, None).unwrap();
+            let unet_mortar = code & 0x80 == 0;
+            let bundle_mortar = (0..7).filter(|i| code & (1 << i) == 0).count();
+            let want = if unet_mortar && bundle_mortar >= 4 { MASK_MORTAR } else { MASK_BRICK };
+            assert_eq!(out[0], want, "{}: votes {code:08b}", bundle_path.display());
+        }
+    }
+    // Without a share, the paper's softmax over all eight.
+    let scores: Vec<_> = [0.9, 0.95, 0.99]
+        .iter()
+        .map(|&v| brickseg::postprocess::fusion::ModelScore { f1: v, accuracy: v })
+        .collect();
+    let paper = brickseg::postprocess::fusion::softmax_weights(&scores).unwrap();
+    assert_eq!(fusion_weights(&scores, None).unwrap(), paper);
+    let shared = fusion_weights(&scores, Some(0.25)).unwrap();
+    let rest = brickseg::postprocess::fusion::softmax_weights(&scores[..2]).unwrap();
+    assert!((shared[0] - 0.75 * rest[0]).abs() < 1e-12 && (shared[1] - 0.75 * rest[1]).abs() < 1e-12);
+    assert_eq!(shared[2], 0.25);
+    // One model alone takes all the weight, share or not.
+    assert_eq!(fusion_weights(&scores[..1], Some(0.25)).unwrap(), vec![1.0]);
+}
+
 fn read_mask(p: &Path, w: u32, h: u32) -> Vec<u8> {
     read_photo_mask(p, w, h).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
@@ -95,7 +136,7 @@ fn segmenter_equals_the_daemon_stages_by_hand_and_the_cli_writes_it() {
     let mut unet = UnetStage::new(&u.model, u.threads, &desc, names.len()).unwrap();
     scores.push(training_score(&u.training_log).unwrap());
     names.push("unet".into());
-    let fuser = Fuser::from_scores(&scores, s.threshold).unwrap();
+    let fuser = Fuser::from_weights(&fusion_weights(&scores, u.fusion_share).unwrap(), s.threshold).unwrap();
     let mut fuse =
         FuseStage::new(w, h, Some(fuser), s.postprocess.clone(), s.rectangles, s.plausibility).unwrap();
     let mut seg = Segmenter::new(&s, Some((&bundle, &bundle_path)), &desc).unwrap();
@@ -548,8 +589,11 @@ fn a_unet_that_fails_on_a_frame_votes_brick_and_the_frame_goes_out_degraded() {
     let dir = tempfile::tempdir().unwrap();
     let broken = dir.path().join("nan-on-light.onnx");
     broken_onnx::break_unet(&path("config/unet.onnx"), &broken, broken_onnx::Break::NanOnLight);
-    let good_settings = settings();
-    let mut bad_settings = settings();
+    // The plausibility check off, to compare confidences pixel by pixel (with it, the frame
+    // of the failed UNet, all brick, goes out as the fail-safe with confidence 0).
+    let mut good_settings = settings();
+    good_settings.plausibility.enabled = false;
+    let mut bad_settings = good_settings.clone();
     bad_settings.unet.as_mut().expect("the shipped config has a [unet]").model = broken;
     let bundle_path = path("config/models-depth.json");
     let bundle = Bundle::load(&bundle_path).unwrap();
@@ -567,8 +611,10 @@ fn a_unet_that_fails_on_a_frame_votes_brick_and_the_frame_goes_out_degraded() {
     assert_eq!((g.failed_models, g.flags & FLAG_DEGRADED), (0, 0));
     assert_eq!(b.failed_models, 1 << unet);
     assert_ne!(b.flags & FLAG_DEGRADED, 0);
-    assert!(b.implausible.is_none() && g.implausible.is_none());
     assert!(b.cleaned_masks[unet].iter().all(|&m| m == MASK_BRICK), "the failed UNet votes brick");
+    // The shipped fusion calls mortar only where the UNet does: without it, nothing is mortar.
+    assert!(b.fused.iter().all(|&m| m == MASK_BRICK), "mortar without the UNet's vote");
+    assert!(g.fused.contains(&MASK_MORTAR), "the working UNet and the bundle find joints");
     for i in 0..unet {
         assert_eq!(g.cleaned_masks[i], b.cleaned_masks[i], "model {i} is unchanged");
     }

@@ -1,6 +1,8 @@
-//! The UNet through tract: parity with onnxruntime on the fixture saved at export, refused models
-//! (missing, corrupt, wrong input, NaN weights), a frame whose output is not finite refused, and
-//! a mask on a held-out synthetic frame that beats the all-brick mask.
+//! The UNet through tract: parity with onnxruntime on the fixture saved at export, the training
+//! script's normaliser against the Rust one, the frame path (shrink, normalise, network,
+//! enlarge) against its parts, refused models (missing, corrupt, wrong input, unknown colour,
+//! NaN weights), a frame whose output is not finite refused, and a mask on a held-out synthetic
+//! frame that beats the all-brick mask.
 
 #[path = "common/broken_onnx.rs"]
 mod broken_onnx;
@@ -10,7 +12,8 @@ use std::path::{Path, PathBuf};
 use brickseg::capture::IndexedReader;
 use brickseg::frame::{Frame, MASK_IGNORE, PixelFormat};
 use brickseg::preprocess::color::yuyv_to_rgb;
-use brickseg::unet::{MASK_THRESHOLD, Unet, UnetError};
+use brickseg::preprocess::normalise::{ColourInput, FrameNormaliser, normalise_reference};
+use brickseg::unet::{MASK_THRESHOLD, Unet, UnetError, quantise};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 const W: usize = 848;
@@ -57,6 +60,77 @@ fn tract_matches_onnxruntime_on_the_export_fixture() {
 }
 
 #[test]
+fn the_numpy_normaliser_of_the_training_script_is_the_rust_one() {
+    // The training script saved raw working-size images and what its `normalise_u8` made of
+    // them: the network was trained on exactly what `Unet::infer` feeds it.
+    let (in_shape, raw) = read_npy::<u8>(&fixture("unet-normalise-input.npy"));
+    let (out_shape, want) = read_npy::<u8>(&fixture("unet-normalise-output.npy"));
+    assert_eq!(in_shape, out_shape);
+    let n = (in_shape[1] * in_shape[2] * 3) as usize;
+    let mut normaliser = FrameNormaliser::new();
+    for k in 0..in_shape[0] as usize {
+        let mut got = vec![0u8; n];
+        normaliser.normalise(&raw[k * n..(k + 1) * n], &mut got).unwrap();
+        assert!(got == want[k * n..(k + 1) * n], "image {k} differs");
+    }
+}
+
+#[test]
+fn the_shipped_model_sees_frame_normalised_colour_at_any_size() {
+    let unet = Unet::load(&model(), W, H).unwrap();
+    assert_eq!(unet.colour(), ColourInput::FrameNormalised);
+    assert_eq!(unet.working_size(), (212, 120));
+    // A photo patch runs at its own size, a large photo shrunk by a whole factor.
+    assert_eq!(Unet::load(&model(), 224, 224).unwrap().working_size(), (224, 224));
+    assert_eq!(Unet::load(&model(), 1280, 720).unwrap().working_size(), (212, 120));
+}
+
+#[test]
+fn infer_is_shrink_then_normalise_then_the_network_then_enlarge() {
+    // A seeded noise photo of 96x64 (working size its own): the frame path against its parts.
+    let (w, h) = (96usize, 64usize);
+    let mut state = 0x9e37_79b9_u32;
+    let rgb: Vec<u8> = (0..w * h * 3)
+        .map(|i| {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            // Bricks of two shades with darker joints, plus noise.
+            let (x, y) = ((i / 3) % w, (i / 3) / w);
+            let joint = y % 16 < 3 || (x + 24 * ((y / 16) % 2)) % 48 < 3;
+            let base = if joint { 90 } else { 170 };
+            (base + (state >> 28) as i32) as u8
+        })
+        .collect();
+    let mut unet = Unet::load(&model(), w, h).unwrap();
+    assert_eq!(unet.working_size(), (w, h));
+    let (mut prob, mut mask) = (vec![0u8; w * h], vec![0u8; w * h]);
+    unet.infer(&rgb, &mut prob, &mut mask).unwrap();
+    let mut normalised = vec![0u8; rgb.len()];
+    normalise_reference(&rgb, &mut normalised).unwrap();
+    let direct: Vec<u8> = unet.run_network(&normalised).unwrap().iter().map(|&p| quantise(p)).collect();
+    assert_eq!(prob, direct, "same size: the enlargement is the identity");
+    // Brightness and contrast do not move a frame-normalised network.
+    let dim: Vec<u8> = rgb.iter().map(|&v| (f32::from(v) * 0.6 + 10.0).round() as u8).collect();
+    let (mut prob_dim, mut mask_dim) = (vec![0u8; w * h], vec![0u8; w * h]);
+    unet.infer(&dim, &mut prob_dim, &mut mask_dim).unwrap();
+    let moved = mask.iter().zip(&mask_dim).filter(|(a, b)| a != b).count();
+    assert!(moved * 100 <= w * h, "{moved} of {} pixels changed class under a dimmer light", w * h);
+}
+
+#[test]
+fn an_unknown_colour_in_the_metadata_is_refused_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let odd = dir.path().join("odd.onnx");
+    broken_onnx::break_unet(&model(), &odd, broken_onnx::Break::Colour("hsv"));
+    let err = Unet::load(&odd, W, H).unwrap_err();
+    assert!(matches!(err, UnetError::Colour { .. }), "{err:?}");
+    let text = err.to_string();
+    assert!(text.contains("odd.onnx") && text.contains("hsv") && text.contains("colour_input"), "{text}");
+    let plain = dir.path().join("plain.onnx");
+    broken_onnx::break_unet(&model(), &plain, broken_onnx::Break::Colour("absolute"));
+    assert_eq!(Unet::load(&plain, W, H).unwrap().colour(), ColourInput::Absolute);
+}
+
+#[test]
 fn a_missing_model_is_a_read_error_naming_the_file() {
     let path = Path::new(ROOT).join("config/no-such-unet.onnx");
     let err = Unet::load(&path, W, H).unwrap_err();
@@ -89,12 +163,20 @@ fn a_model_with_the_wrong_input_is_refused_at_load() {
     assert!(matches!(err, UnetError::InputShape { .. }), "{err:?}");
     let text = err.to_string();
     assert!(text.contains("unet-wrong-input.onnx") && text.contains("1x4x"), "{text}");
-    // The shipped model on frames of another aspect ratio (640x480 against its 212x120).
-    let err = Unet::load(&model(), 640, 480).unwrap_err();
+    // A model of fixed size (212x120) on frames of another aspect ratio, and on frames smaller
+    // than its input.
+    let dir = tempfile::tempdir().unwrap();
+    let fixed = dir.path().join("fixed.onnx");
+    broken_onnx::break_unet(&model(), &fixed, broken_onnx::Break::FixedSize { width: 212, height: 120 });
+    assert_eq!(Unet::load(&fixed, W, H).unwrap().working_size(), (212, 120));
+    for (w, h) in [(640, 480), (106, 60)] {
+        let err = Unet::load(&fixed, w, h).unwrap_err();
+        assert!(matches!(err, UnetError::InputShape { .. }), "{w}x{h}: {err:?}");
+    }
+    // The shipped model is of free size, but needs a frame of at least 4x4.
+    let err = Unet::load(&model(), 3, 480).unwrap_err();
     assert!(matches!(err, UnetError::InputShape { .. }), "{err:?}");
-    // Smaller than the working size.
-    let err = Unet::load(&model(), 106, 60).unwrap_err();
-    assert!(matches!(err, UnetError::InputShape { .. }), "{err:?}");
+    assert!(err.to_string().contains("3x480"), "{err}");
     let err = Unet::load(&model(), 0, 480).unwrap_err();
     assert!(matches!(err, UnetError::FrameSize { .. }), "{err:?}");
 }

@@ -138,6 +138,10 @@ pub struct EvalArgs {
     /// fail-safe), before the pooled table.
     #[arg(long)]
     pub per_frame: bool,
+    /// Score the fusion (the daemon's stages) only, not each model exactly: quick, for
+    /// comparing fusion settings.
+    #[arg(long)]
+    pub fused_only: bool,
 }
 
 /// A progress bar on stderr, hidden when stderr is not a terminal (tests, CI, logs); a
@@ -429,8 +433,13 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
     };
     println!("colour: {}", bundle.colour.name());
     let mut rows = Vec::new();
-    let bar = progress_bar((bundle.entries.len() * frames.len()) as u64, "eval");
-    for e in &bundle.entries {
+    let bar = if args.fused_only {
+        ProgressBar::hidden()
+    } else {
+        progress_bar((bundle.entries.len() * frames.len()) as u64, "eval")
+    };
+    let scored = if args.fused_only { &[][..] } else { &bundle.entries[..] };
+    for e in scored {
         let t = Instant::now();
         bar.set_message(e.name.clone());
         let mut total = Confusion::default();
@@ -622,6 +631,7 @@ fn eval_unet(
     let t = Instant::now();
     let mut nets: HashMap<(usize, usize), brickseg::unet::Unet> = HashMap::new();
     let mut total = Confusion::default();
+    let mut colour = None;
     for (f, label) in frames.iter().zip(labels) {
         let net = match nets.entry((f.width, f.height)) {
             std::collections::hash_map::Entry::Occupied(o) => o.into_mut(),
@@ -630,12 +640,14 @@ fn eval_unet(
                     .with_context(|| format!("the UNet on {} ({}x{})", f.name, f.width, f.height))?,
             ),
         };
+        colour = Some(net.colour());
         let (mut prob, mut mask) = (vec![0u8; f.width * f.height], vec![0u8; f.width * f.height]);
         net.infer(&f.color, &mut prob, &mut mask).with_context(|| format!("the UNet on {}", f.name))?;
         total.add(&score_with_band(&mask, f, band)?);
         write_overlay(overlays, f, label, "unet", &mask)?;
     }
-    println!("unet: {} frames in {:.1} s", frames.len(), t.elapsed().as_secs_f64());
+    let colour = colour.map_or(String::new(), |c| format!(", colour {}", c.name()));
+    println!("unet: {} frames in {:.1} s{colour}", frames.len(), t.elapsed().as_secs_f64());
     Ok(Scores::from_confusion(&total))
 }
 

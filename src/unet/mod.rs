@@ -6,12 +6,18 @@
 //! loads it with tract-onnx 0.23 (`../shared/rust-crates.md` section 2), fixes its input shape,
 //! optimises it once at start-up and runs it per frame:
 //!
-//! 1. The RGB8 frame is shrunk to the network's working size (212x120 for 848x480, a quarter on
-//!    each side) with [`resize_bilinear`](crate::preprocess::tiles::resize_bilinear) (through
-//!    its fixed-size form [`BilinearResizer`], same bits), the resize the training script
-//!    reproduces in numpy.
-//! 2. The network takes `1x3xHxW` float32 `RGB / 255` and returns `1x1xHxW` sigmoid brick
-//!    probabilities.
+//! 1. The RGB8 frame is shrunk to the network's working size with
+//!    [`resize_bilinear`](crate::preprocess::tiles::resize_bilinear) (through its fixed-size
+//!    form [`BilinearResizer`], same bits), the resize the training script reproduces in numpy.
+//!    A model of fixed input size runs at that size (frames of its aspect ratio only); the
+//!    shipped model's H and W are free and it runs at [`free_working_size`]: 212x120 for the
+//!    D435's 848x480, a photo shrunk by the whole factor that brings it nearest that area
+//!    (a 224x224 patch at its own size).
+//! 2. A model whose ONNX metadata says `colour_input = frame_normalised` ([`COLOUR_KEY`], the
+//!    shipped one) sees the working-size image through [`FrameNormaliser`] (each channel's
+//!    median to 128, one robust standard deviation to 16 levels: colour relative to the wall in
+//!    view); then the network takes `1x3xHxW` float32 `value / 255` and returns `1x1xHxW`
+//!    sigmoid brick probabilities.
 //! 3. The probability is quantised to u8 (`round(p * 255)`, [`quantise`]) and enlarged back to the
 //!    frame with the same bilinear resize; that 0..255 plane is what fusion consumes, and the
 //!    mask is `prob >= 128`, i.e. `p >= 0.5` ([`MASK_THRESHOLD`]).
@@ -22,7 +28,8 @@
 //! `config/unet-training.json`.
 //!
 //! Everything that can fail with the model file (missing, corrupt, an input that is not `1x3xHxW`
-//! with the frame's aspect ratio, an output that is not `1x1xHxW`, a plan that does not run) fails
+//! with the frame's aspect ratio, an output that is not `1x1xHxW`, a colour it does not name, a
+//! plan that does not run) fails
 //! in [`Unet::load`], which also runs the network once on a blank frame, so a bad model stops the
 //! service at start-up rather than at its first frame. [`Unet::infer`] allocates nothing itself:
 //! the working-size buffers and the input tensor are made once (tract allocates its intermediate
@@ -47,6 +54,7 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::infer::Factoid;
 use tract_onnx::tract_hir::internal::DimLike;
 
+use crate::preprocess::normalise::{ColourInput, FrameNormaliser};
 use crate::preprocess::tiles::BilinearResizer;
 
 /// Probability (0..255) at or above which a pixel is brick: 128 is `p >= 0.5` after
@@ -56,9 +64,18 @@ pub const MASK_THRESHOLD: u8 = 128;
 /// Channels of the network's input (RGB, as the paper's UNet: Table 1 domain "RGB").
 pub const INPUT_CHANNELS: usize = 3;
 
-/// Shrink factor per side for a model whose input H and W are free: the shipped model's
-/// (212x120 for 848x480, `src/unet/train/train_unet.py` NET_W, NET_H).
-pub const FREE_SCALE: usize = 4;
+/// The working area (pixels) a model whose input H and W are free is run at: the shipped
+/// model's 212x120 (a quarter of 848x480 on each side, `src/unet/train/train_unet.py` NET_W,
+/// NET_H). See [`free_working_size`].
+pub const FREE_AREA: usize = 212 * 120;
+
+/// The network's spatial dims must be a multiple of this (its two 2x2 poolings).
+pub const SIZE_STEP: usize = 4;
+
+/// The ONNX metadata key that says how the network sees colour: `absolute` (RGB / 255, the
+/// default when the key is absent) or `frame_normalised` (the working-size RGB passed through
+/// [`FrameNormaliser`] first, then / 255). The training script writes it.
+pub const COLOUR_KEY: &str = "colour_input";
 
 /// Errors of the UNet: every model problem names the file.
 #[derive(Debug, thiserror::Error)]
@@ -71,6 +88,8 @@ pub enum UnetError {
     },
     #[error("UNet model {path}: not a usable ONNX model: {reason}")]
     Model { path: PathBuf, reason: String },
+    #[error("UNet model {path}: metadata {key} is {found:?}, expected \"absolute\" or \"frame_normalised\"")]
+    Colour { path: PathBuf, key: &'static str, found: String },
     #[error("UNet model {path}: input is {found}, expected {expected}")]
     InputShape { path: PathBuf, found: String, expected: String },
     #[error("UNet model {path}: output is {found}, expected {expected}")]
@@ -106,6 +125,9 @@ pub struct Unet {
     work: (usize, usize),
     /// RGB8 at the working size.
     small_rgb: Vec<u8>,
+    /// How the network sees colour, from the model's metadata ([`COLOUR_KEY`]).
+    colour: ColourInput,
+    normaliser: FrameNormaliser,
     /// The input tensor `1x3xHxW`, refilled in place each frame (tract holds no reference to it
     /// after a run, so `Arc::get_mut` succeeds).
     input: Arc<Tensor>,
@@ -126,6 +148,7 @@ impl std::fmt::Debug for Unet {
             .field("frame", &self.frame)
             .field("work", &self.work)
             .field("threads", &self.threads)
+            .field("colour", &self.colour)
             .finish_non_exhaustive()
     }
 }
@@ -158,12 +181,15 @@ fn shape_text(dims: &[Option<usize>]) -> String {
 
 impl Unet {
     /// Loads `path`, fixes its input to `1x3xHxW` (the model's own H and W; a model with free H
-    /// and W gets a quarter of the frame), optimises it and runs it once.
+    /// and W gets [`free_working_size`]), reads its colour ([`COLOUR_KEY`]), optimises it and
+    /// runs it once.
     ///
     /// Errors: [`UnetError::Read`] (missing or unreadable file), [`UnetError::Model`] (not ONNX, an
-    /// unsupported op, or the optimiser fails), [`UnetError::InputShape`] (not `1x3xHxW` f32, or H
-    /// and W not the frame's aspect ratio or larger than the frame), [`UnetError::OutputShape`]
-    /// (not `1x1xHxW`), [`UnetError::FrameSize`] (empty frame), [`UnetError::Run`].
+    /// unsupported op, or the optimiser fails), [`UnetError::InputShape`] (not `1x3xHxW` f32, H
+    /// and W fixed and not the frame's aspect ratio or larger than the frame, or free and the
+    /// frame under 4 px a side), [`UnetError::Colour`] (a colour it does not know),
+    /// [`UnetError::OutputShape`] (not `1x1xHxW`), [`UnetError::FrameSize`] (empty frame),
+    /// [`UnetError::Run`].
     pub fn load(path: &Path, frame_width: usize, frame_height: usize) -> Result<Unet, UnetError> {
         if frame_width == 0 || frame_height == 0 {
             return Err(UnetError::FrameSize { width: frame_width, height: frame_height });
@@ -173,6 +199,7 @@ impl Unet {
         let model =
             tract_onnx::onnx().model_for_read(&mut bytes.as_slice()).map_err(|e| model_err(path, e))?;
         let (work_w, work_h) = working_size(path, &model, frame_width, frame_height)?;
+        let colour = colour_input(path, &model)?;
         let shape = [1, INPUT_CHANNELS, work_h, work_w];
         let typed = model
             .with_input_fact(0, f32::fact(shape).into())
@@ -207,6 +234,8 @@ impl Unet {
             frame: (frame_width, frame_height),
             work: (work_w, work_h),
             small_rgb: vec![0; work_w * work_h * INPUT_CHANNELS],
+            colour,
+            normaliser: FrameNormaliser::new(),
             input,
             out: vec![0.0; work_w * work_h],
             small_prob: vec![0; work_w * work_h],
@@ -240,6 +269,11 @@ impl Unet {
         self.work
     }
 
+    /// How the network sees colour (the model's [`COLOUR_KEY`] metadata).
+    pub fn colour(&self) -> ColourInput {
+        self.colour
+    }
+
     /// The frame size `(width, height)` [`Unet::infer`] takes.
     pub fn frame_size(&self) -> (usize, usize) {
         self.frame
@@ -249,8 +283,9 @@ impl Unet {
         &self.path
     }
 
-    /// Runs the network on an RGB8 image already at the working size; returns its brick
-    /// probabilities (0..1, row-major, working size). The parity test's entry point.
+    /// Runs the network on an RGB8 image already at the working size and in the network's colour
+    /// (for a `frame_normalised` model: already normalised); returns its brick probabilities
+    /// (0..1, row-major, working size). The parity test's entry point.
     pub fn run_network(&mut self, small_rgb: &[u8]) -> Result<&[f32], UnetError> {
         check("working-size RGB input", small_rgb.len(), self.small_rgb.len())?;
         self.small_rgb.copy_from_slice(small_rgb);
@@ -266,6 +301,11 @@ impl Unet {
         check("probability output", prob.len(), fw * fh)?;
         check("mask output", mask.len(), fw * fh)?;
         if let Err(e) = self.shrink.resize(rgb, &mut self.small_rgb) {
+            return Err(self.run_err(e));
+        }
+        if self.colour == ColourInput::FrameNormalised
+            && let Err(e) = self.normaliser.normalise_in_place(&mut self.small_rgb)
+        {
             return Err(self.run_err(e));
         }
         self.run_network_on_small()?;
@@ -402,18 +442,58 @@ fn working_size(
     if dims[0].is_some_and(|n| n != 1) || dims[1] != Some(INPUT_CHANNELS) {
         return Err(bad());
     }
-    let (w, h) = match (dims[3], dims[2]) {
-        (Some(w), Some(h)) => (w, h),
-        // Free spatial dims: a quarter of the frame, the size the shipped model was trained at.
-        (None, None) if frame_width.is_multiple_of(FREE_SCALE) && frame_height.is_multiple_of(FREE_SCALE) => {
-            (frame_width / FREE_SCALE, frame_height / FREE_SCALE)
+    match (dims[3], dims[2]) {
+        (Some(w), Some(h)) => {
+            if w == 0 || h == 0 || w > frame_width || h > frame_height || w * frame_height != h * frame_width
+            {
+                return Err(bad());
+            }
+            Ok((w, h))
         }
-        _ => return Err(bad()),
-    };
-    if w == 0 || h == 0 || w > frame_width || h > frame_height || w * frame_height != h * frame_width {
-        return Err(bad());
+        // Free spatial dims: the frame shrunk to about the area the model was trained at.
+        (None, None) => free_working_size(frame_width, frame_height).ok_or_else(|| UnetError::InputShape {
+            path: path.to_path_buf(),
+            found: found.clone(),
+            expected: format!(
+                "a frame of at least {SIZE_STEP}x{SIZE_STEP} for a model of free size, not {frame_width}x{frame_height}"
+            ),
+        }),
+        _ => Err(bad()),
     }
-    Ok((w, h))
+}
+
+/// The working size of a model whose input H and W are free, for a `frame_width` x
+/// `frame_height` frame: the frame shrunk by the whole factor `f >= 1` that brings its area
+/// nearest to [`FREE_AREA`] (never enlarged), each side then rounded to a multiple of
+/// [`SIZE_STEP`]. 848x480 (the D435's frame) gives 212x120 (f = 4), as the shipped model was
+/// trained; a 424x240 photo gives 212x120 (f = 2), a 224x224 photo its own size (f = 1).
+/// Rounding never takes a side over the frame's; `None` when a side would be under
+/// [`SIZE_STEP`].
+pub fn free_working_size(frame_width: usize, frame_height: usize) -> Option<(usize, usize)> {
+    let area = (frame_width * frame_height) as f64;
+    let f = (area / FREE_AREA as f64).sqrt().round().max(1.0);
+    let side = |len: usize| {
+        let steps = len as f64 / f / SIZE_STEP as f64;
+        let mut s = (steps.round() as usize) * SIZE_STEP;
+        if s > len {
+            s = (steps.floor() as usize) * SIZE_STEP;
+        }
+        (s >= SIZE_STEP).then_some(s)
+    };
+    Some((side(frame_width)?, side(frame_height)?))
+}
+
+/// The colour the network was trained on: the model's [`COLOUR_KEY`] metadata.
+fn colour_input(path: &Path, model: &InferenceModel) -> Result<ColourInput, UnetError> {
+    let key = format!("onnx.metadata_props.{COLOUR_KEY}");
+    let Some(value) = model.properties.get(&key) else { return Ok(ColourInput::Absolute) };
+    let text = value.try_as_plain_ram().ok().and_then(|p| p.as_slice::<String>().ok()?.first().cloned());
+    let found = text.unwrap_or_else(|| format!("{value:?}"));
+    match found.as_str() {
+        "absolute" => Ok(ColourInput::Absolute),
+        "frame_normalised" => Ok(ColourInput::FrameNormalised),
+        _ => Err(UnetError::Colour { path: path.to_path_buf(), key: COLOUR_KEY, found }),
+    }
 }
 
 #[cfg(test)]
@@ -436,6 +516,27 @@ mod tests {
         assert_eq!(quantise(f32::NAN), 255, "NaN must never read as mortar");
         assert_eq!(quantise(f32::INFINITY), 255);
         assert_eq!(quantise(f32::NEG_INFINITY), 0);
+    }
+
+    #[test]
+    fn a_free_model_runs_near_the_trained_area_in_whole_shrink_factors() {
+        assert_eq!(free_working_size(848, 480), Some((212, 120)));
+        assert_eq!(free_working_size(424, 240), Some((212, 120)));
+        assert_eq!(free_working_size(640, 480), Some((212, 160)));
+        assert_eq!(free_working_size(1280, 720), Some((212, 120)));
+        assert_eq!(free_working_size(1920, 1080), Some((212, 120)));
+        assert_eq!(free_working_size(224, 224), Some((224, 224)));
+        assert_eq!(free_working_size(226, 223), Some((224, 220)));
+        assert_eq!(free_working_size(64, 32), Some((64, 32)));
+        assert_eq!(free_working_size(4, 4), Some((4, 4)));
+        assert_eq!(free_working_size(3, 64), None);
+        assert_eq!(free_working_size(1, 1), None);
+        for w in 4..300 {
+            for h in [4, 7, 120, 333] {
+                let (ww, wh) = free_working_size(w, h).unwrap();
+                assert!(ww.is_multiple_of(SIZE_STEP) && wh.is_multiple_of(SIZE_STEP) && ww <= w && wh <= h);
+            }
+        }
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! it writes its mask into `slot.model_masks[index]` (after the seven) and sets its bit of
 //! `slot.models_ok`, so the fuse stage weighs it like the others. Its fusion score (paper eq. 5:
 //! the mean of test F1 and accuracy) comes from the training log the script wrote next to the
-//! model (`final_test.full_848x480`), measured on held-out synthetic frames as the bundle's
+//! model (`final_test.full_frame`), measured on held-out frames as the bundle's
 //! scores are.
 
 use std::path::{Path, PathBuf};
@@ -27,18 +27,21 @@ pub enum ScoreError {
     Content { path: PathBuf, problem: String },
 }
 
-/// The test scores of the training log at `path` (`final_test.full_848x480.f1` and `.accuracy`,
-/// each in 0..=1).
+/// The test scores of the training log at `path` (`final_test.full_frame.f1` and `.accuracy`,
+/// each in 0..=1, at each test frame's own size; logs before free-size models call it
+/// `full_848x480`).
 pub fn training_score(path: &Path) -> Result<ModelScore, ScoreError> {
     let text = std::fs::read_to_string(path)
         .map_err(|source| ScoreError::Read { path: path.to_path_buf(), source })?;
     let bad = |problem: String| ScoreError::Content { path: path.to_path_buf(), problem };
     let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
     let get = |key: &str| {
-        v.pointer(&format!("/final_test/full_848x480/{key}"))
+        ["full_frame", "full_848x480"]
+            .iter()
+            .find_map(|size| v.pointer(&format!("/final_test/{size}/{key}")))
             .and_then(serde_json::Value::as_f64)
             .filter(|x| (0.0..=1.0).contains(x))
-            .ok_or_else(|| bad(format!("final_test.full_848x480.{key} is missing or not in 0..=1")))
+            .ok_or_else(|| bad(format!("final_test.full_frame.{key} is missing or not in 0..=1")))
     };
     Ok(ModelScore { f1: get("f1")?, accuracy: get("accuracy")? })
 }

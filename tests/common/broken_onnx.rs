@@ -1,12 +1,14 @@
-//! Doctored copies of the shipped UNet for the fail-safe tests, made by rewriting the weights in
-//! the ONNX protobuf (tract's own `pb` types). Taken in with `#[path]` by the tests that need it,
+//! Doctored copies of the shipped UNet for the fail-safe and loader tests, made by rewriting the
+//! ONNX protobuf (tract's own `pb` types): its weights, graph, input size or metadata. Taken in with `#[path]` by the tests that need it,
 //! each using some of the ways to break it.
 #![allow(dead_code)]
 
 use std::path::Path;
 
 use prost::Message;
-use tract_onnx::pb::{ModelProto, NodeProto, TensorProto};
+use tract_onnx::pb::tensor_shape_proto::dimension::Value;
+use tract_onnx::pb::type_proto::Value as TypeValue;
+use tract_onnx::pb::{ModelProto, NodeProto, StringStringEntryProto, TensorProto, ValueInfoProto};
 
 /// How to break the model.
 #[derive(Debug, Clone, Copy)]
@@ -14,10 +16,15 @@ pub enum Break {
     /// Every float weight NaN. (tract's ReLU and sigmoid turn NaN into finite numbers, so such a
     /// network gives finite nonsense: the UNet's load checks the weights themselves.)
     NanWeights,
-    /// The network replaced by `sqrt(0.5 - red)`, same input and output: finite on the black
-    /// start-up frame, NaN wherever a pixel's red is above half (tract's ReLU and sigmoid turn
-    /// NaN into finite numbers, so the real architecture cannot carry a NaN to its output).
+    /// The network replaced by `sqrt(0.5 - red)`, same input and output, seeing absolute colour
+    /// (its `colour_input` metadata dropped): finite on the black start-up frame, NaN wherever a
+    /// pixel's red is above half (tract's ReLU and sigmoid turn NaN into finite numbers, so the
+    /// real architecture cannot carry a NaN to its output).
     NanOnLight,
+    /// The input and output fixed at `width` x `height` (the shipped model's are free).
+    FixedSize { width: i64, height: i64 },
+    /// The `colour_input` metadata set to this value.
+    Colour(&'static str),
 }
 
 const FLOAT: i32 = 1; // TensorProto.DataType.FLOAT
@@ -33,6 +40,15 @@ fn map_floats(t: &mut TensorProto, f: impl Fn(f32) -> f32) {
             c.copy_from_slice(&v.to_le_bytes());
         }
     }
+}
+
+fn fix_spatial_dims(info: &mut ValueInfoProto, width: i64, height: i64) {
+    let Some(TypeValue::TensorType(t)) = info.r#type.as_mut().and_then(|t| t.value.as_mut()) else {
+        panic!("{} is not a tensor", info.name)
+    };
+    let dims = &mut t.shape.as_mut().expect("a shape").dim;
+    dims[2].value = Some(Value::DimValue(height));
+    dims[3].value = Some(Value::DimValue(width));
 }
 
 /// Writes `src` broken as `how` to `dst`.
@@ -74,6 +90,20 @@ pub fn break_unet(src: &Path, dst: &Path, how: Break) {
                 node("Sqrt", &["dark"], &output),
             ];
         }
+        Break::FixedSize { width, height } => {
+            fix_spatial_dims(&mut graph.input[0], width, height);
+            fix_spatial_dims(&mut graph.output[0], width, height);
+            graph.value_info.clear();
+        }
+        Break::Colour(value) => {
+            model.metadata_props.retain(|e| e.key != "colour_input");
+            model
+                .metadata_props
+                .push(StringStringEntryProto { key: "colour_input".into(), value: value.into() });
+        }
+    }
+    if matches!(how, Break::NanOnLight) {
+        model.metadata_props.retain(|e| e.key != "colour_input");
     }
     std::fs::write(dst, model.encode_to_vec()).unwrap();
 }

@@ -13,12 +13,22 @@ src/preprocess/tiles.rs (half-pixel centres, f32, rounded to u8), and its probab
 quantised to u8 and enlarged back with the same resize. `bilinear_u8` below is that function in
 numpy, so the accuracy measured here at full resolution is the accuracy of the Rust path.
 
-Input data: folders written by `brickseg capture export` (`<stem>_color.png` RGB8 and
-`<stem>_mask.png` grey: 255 brick, 0 mortar, 128 ignore; src/capture/images.rs).
+Input data, found anywhere under --train and --test: frames written by `brickseg capture
+export` (`<stem>_color.png` RGB8 848x480 and `<stem>_mask.png` grey: 255 brick, 0 mortar, 128
+ignore; src/capture/images.rs) and photo folders as `brickseg synth-photos` writes them (`NAME.png`
+with `NAME.mask.png`, the same grey levels, or brickseg's 0 mortar / 1 brick / 255 ignore). Each
+frame is shrunk to the working size the Rust side picks for its size (`free_working_size`: the
+whole factor that brings it nearest 212x120; 848x480 and 424x240 both give 212x120).
 
-Outputs: the ONNX model (opset 13, fixed input 1x3x120x212, float32 RGB / 255, NCHW; output
-1x1x120x212 sigmoid probability), a JSON training log with per-epoch loss and test metrics, and
-a parity fixture (inputs plus onnxruntime's outputs) for tests/unet.rs.
+With `--colour frame_normalised` the working-size image is passed through brickseg's frame
+normaliser (src/preprocess/normalise.rs: per channel, median to 128 and one robust standard
+deviation to 16 levels; `normalise_u8` below is that function in numpy) before it is divided by
+255, and the model says so in its ONNX metadata (`colour_input`), which the Rust loader reads.
+
+Outputs: the ONNX model (opset 13, input 1x3xHxW float32 / 255, NCHW, H and W free (multiples of
+4), 212x120 for a D435 frame; output 1x1xHxW sigmoid probability), a JSON training log with
+per-epoch loss and test metrics, and a parity fixture (inputs plus onnxruntime's outputs) for
+tests/unet.rs.
 """
 
 import argparse
@@ -39,8 +49,13 @@ from PIL import Image
 
 # D435 colour stream size used by brickseg (paper: streams at 848x480).
 FULL_W, FULL_H = 848, 480
-# Working size: a quarter on each side. Divisible by 4 for the network's two 2x2 poolings.
+# Working size of a D435 frame: a quarter on each side. Divisible by 4 for the network's two
+# 2x2 poolings. Other sizes: `free_working_size` (src/unet/mod.rs FREE_AREA, SIZE_STEP).
 NET_W, NET_H = 212, 120
+SIZE_STEP = 4
+# src/preprocess/normalise.rs
+NORM_CENTRE, NORM_SCALE, MAD_TO_SIGMA, MIN_SPREAD = 128.0, 16.0, 1.4826, 2.0
+COLOURS = ("absolute", "frame_normalised")
 # Mask values in the exported PNG (src/capture/images.rs mask_to_png_value).
 PNG_BRICK, PNG_MORTAR, PNG_IGNORE = 255, 0, 128
 # Paper: brick pixels' loss weight reduced by 65 %.
@@ -92,6 +107,46 @@ def bilinear_u8(img, dw, dh):
     return to_u8(bilinear(img, dw, dh))
 
 
+def free_working_size(w, h):
+    """src/unet/mod.rs `free_working_size`: shrink by the whole factor f >= 1 that brings the
+    area nearest NET_W x NET_H, round each side to a multiple of SIZE_STEP (down if it would pass
+    the frame's)."""
+    f = max(1.0, float(np.round(np.sqrt(w * h / float(NET_W * NET_H)))))
+
+    def side(n):
+        steps = n / f / SIZE_STEP
+        s = int(_round_half_away(steps)) * SIZE_STEP
+        if s > n:
+            s = int(np.floor(steps)) * SIZE_STEP
+        return s
+
+    return side(w), side(h), f
+
+
+def _round_half_away(x):
+    """Rust's f64::round: halves away from zero (numpy rounds halves to even)."""
+    x = np.asarray(x, dtype=np.float64)
+    return np.sign(x) * np.floor(np.abs(x) + 0.5)
+
+
+def normalise_u8(img):
+    """src/preprocess/normalise.rs `normalise_reference` on an HxWx3 u8 image: per channel the
+    lower median m and the lower median d of |v - m|, then
+    clamp(round(128 + 16 (v - m) / max(1.4826 d, 2)), 0, 255)."""
+    flat = img.reshape(-1, 3)
+    n = flat.shape[0]
+    rank = (n - 1) // 2
+    out = np.empty_like(flat)
+    for c in range(3):
+        v = flat[:, c].astype(np.int64)
+        m = np.sort(v)[rank]
+        d = np.sort(np.abs(v - m))[rank]
+        spread = max(MAD_TO_SIGMA * float(d), MIN_SPREAD)
+        x = NORM_CENTRE + NORM_SCALE * (v - m).astype(np.float64) / spread
+        out[:, c] = np.clip(_round_half_away(x), 0, 255).astype(np.uint8)
+    return out.reshape(img.shape)
+
+
 def prob_to_u8(p):
     """Network probability (0..1) to the u8 plane the Rust side upsamples (src/unet `quantise`)."""
     return to_u8(p.astype(np.float32) * np.float32(255.0))
@@ -101,33 +156,56 @@ def prob_to_u8(p):
 # Data
 
 
+def find_frames(root):
+    """(colour, mask) paths under `root`, sorted: in a folder of `capture export`'s
+    `*_color.png` those with their `*_mask.png`, in any other folder every `NAME.png` but
+    masks and depth with its `NAME.mask.png`."""
+    pairs = []
+    for folder in sorted({Path(p).parent for p in glob.glob(os.path.join(root, "**", "*.png"), recursive=True)}):
+        pngs = sorted(folder.glob("*.png"))
+        exported = [p for p in pngs if p.name.endswith("_color.png")]
+        if exported:
+            pairs += [(p, p.with_name(p.name.replace("_color.png", "_mask.png"))) for p in exported]
+        else:
+            photos = [p for p in pngs if not p.name.endswith((".mask.png", ".depth.png"))]
+            pairs += [(p, p.with_name(p.name[: -len(".png")] + ".mask.png")) for p in photos]
+    return pairs
+
+
 def load_frames(root):
-    """Every `<stem>_color.png` with its `<stem>_mask.png` under `root`, sorted by path."""
+    """Every frame with its mask under `root` (see the module doc), at its working size."""
     frames = []
-    for color in sorted(Path(p) for p in glob.glob(os.path.join(root, "**", "*_color.png"), recursive=True)):
-        mask_path = color.with_name(color.name.replace("_color.png", "_mask.png"))
+    for color, mask_path in find_frames(root):
         if not mask_path.exists():
             sys.exit(f"{mask_path}: missing (every training frame needs its ground truth)")
         rgb = np.array(Image.open(color).convert("RGB"))
         png = np.array(Image.open(mask_path))
-        if rgb.shape != (FULL_H, FULL_W, 3) or png.shape != (FULL_H, FULL_W):
-            sys.exit(f"{color}: {rgb.shape} / mask {png.shape}, expected {FULL_H}x{FULL_W}")
+        fh, fw = rgb.shape[:2]
+        if png.shape != (fh, fw):
+            sys.exit(f"{mask_path}: {png.shape}, its photo is {fh}x{fw}")
+        if (png == 1).any():
+            # brickseg's values: 0 mortar, 1 brick, 255 ignore.
+            png = np.select([png == 0, png == 1], [PNG_MORTAR, PNG_BRICK], PNG_IGNORE).astype(np.uint8)
         bad = ~np.isin(png, (PNG_BRICK, PNG_MORTAR, PNG_IGNORE))
         if bad.any():
             sys.exit(f"{mask_path}: grey levels other than 0, 128, 255")
-        small = bilinear_u8(rgb, NET_W, NET_H)
+        nw, nh, f = free_working_size(fw, fh)
+        k = int(f)
+        if nw * k != fw or nh * k != fh:
+            sys.exit(f"{color}: {fw}x{fh} is not its working size {nw}x{nh} times a whole factor")
+        small = bilinear_u8(rgb, nw, nh)
         valid = png != PNG_IGNORE
         brick = png == PNG_BRICK
-        # Per 4x4 block of the full frame: the brick fraction among valid pixels (a soft target)
+        # Per kxk block of the full frame: the brick fraction among valid pixels (a soft target)
         # and the valid fraction (the pixel's weight), so the reduced-resolution loss sees the
         # mortar joints' true width instead of an aliased nearest-neighbour sample.
-        blk = lambda a: a.reshape(NET_H, FULL_H // NET_H, NET_W, FULL_W // NET_W).mean(axis=(1, 3))
+        blk = lambda a: a.reshape(nh, k, nw, k).mean(axis=(1, 3))
         vfrac = blk(valid.astype(np.float32))
         bfrac = blk((brick & valid).astype(np.float32))
         target = np.where(vfrac > 0, bfrac / np.maximum(vfrac, 1e-6), 0.0).astype(np.float32)
         frames.append(
             {
-                "name": os.path.relpath(str(color).replace("_color.png", ""), root),
+                "name": os.path.relpath(str(color)[: -len(".png")].removesuffix("_color"), root),
                 "small": small,
                 "target": target,
                 "vfrac": vfrac,
@@ -135,17 +213,41 @@ def load_frames(root):
             }
         )
     if not frames:
-        sys.exit(f"{root}: no *_color.png found")
+        sys.exit(f"{root}: no frames found")
     return frames
 
 
+def net_input(small_u8, colour):
+    """The working-size u8 image as the network sees it: normalised for `frame_normalised`."""
+    return normalise_u8(small_u8) if colour == "frame_normalised" else small_u8
+
+
 def to_tensor(small_u8):
-    """HxWx3 u8 to 1x3xHxW float32 in 0..1: the network's input (src/unet `fill_input`)."""
+    """HxWx3 u8 (already in the network's colour) to 1x3xHxW float32 in 0..1: the network's
+    input (src/unet `run_network_on_small`)."""
     return torch.from_numpy(small_u8.astype(np.float32).transpose(2, 0, 1)[None] / np.float32(255.0))
 
 
-def augment(rng, x, t, w):
-    """The paper's augmentations: flips, contrast and brightness changes (x: 3xHxW in 0..1)."""
+def zoom(rng, x, t, w, max_zoom):
+    """Half the time, a random window 1/z of the image's sides (z uniform in 1..max_zoom)
+    enlarged back to its size: walls seen closer than the training frames (photos at 1-2 bricks
+    across, the D435 at 100 mm). x: 3xHxW, t and w: HxW; bilinear for all three."""
+    if max_zoom <= 1.0 or rng.random() < 0.5:
+        return x, t, w
+    _, h, wd = x.shape
+    z = rng.uniform(1.0, max_zoom)
+    ch, cw = max(4, int(round(h / z))), max(4, int(round(wd / z)))
+    y0, x0 = rng.integers(0, h - ch + 1), rng.integers(0, wd - cw + 1)
+    crop = lambda a: a[..., y0 : y0 + ch, x0 : x0 + cw]
+    xs = bilinear(crop(x).transpose(1, 2, 0), wd, h).transpose(2, 0, 1)
+    return xs, bilinear(crop(t), wd, h), bilinear(crop(w), wd, h)
+
+
+def augment(rng, x, t, w, colour, max_zoom=1.0):
+    """The paper's augmentations: flips, contrast and brightness changes (x: 3xHxW in 0..1),
+    and a zoom (`zoom`), then the frame normaliser for a `frame_normalised` network (which
+    undoes most of the contrast and brightness change, as it does on the camera's frames)."""
+    x, t, w = zoom(rng, x, t, w, max_zoom)
     if rng.random() < 0.5:
         x, t, w = x[:, :, ::-1], t[:, ::-1], w[:, ::-1]
     if rng.random() < 0.5:
@@ -155,8 +257,11 @@ def augment(rng, x, t, w):
     mean = x.mean()
     x = np.clip((x - mean) * contrast + mean + brightness, 0.0, 1.0)
     # Quantise like a u8 frame would be.
-    x = np.round(x * 255.0) / 255.0
-    return x.astype(np.float32), np.ascontiguousarray(t), np.ascontiguousarray(w)
+    u8 = np.round(x * 255.0).astype(np.uint8)
+    if colour == "frame_normalised":
+        u8 = normalise_u8(u8.transpose(1, 2, 0)).transpose(2, 0, 1)
+    x = u8.astype(np.float32) / np.float32(255.0)
+    return x, np.ascontiguousarray(t), np.ascontiguousarray(w)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -247,12 +352,12 @@ def scores(c):
 
 
 def reduced_truth(f):
-    """Ground truth at the working size: majority of each 4x4 block's valid pixels; a block with
+    """Ground truth at the working size: majority of each kxk block's valid pixels; a block with
     no valid pixel is ignored."""
     return np.where(f["vfrac"] > 0, (f["target"] >= 0.5).astype(np.uint8), 255).astype(np.uint8)
 
 
-def evaluate(model, frames):
+def evaluate(model, frames, colour):
     """Test metrics at the working size and, through the Rust path's quantise + bilinear
     enlargement + threshold, at full resolution; also the all-brick mask's F1 for reference."""
     model.eval()
@@ -262,22 +367,24 @@ def evaluate(model, frames):
     per = {}
     with torch.no_grad():
         for f in frames:
-            p = model(to_tensor(f["small"]))[0, 0].numpy()
+            p = model(to_tensor(net_input(f["small"], colour)))[0, 0].numpy()
             p8 = prob_to_u8(p)
             cs = confusion((p8 >= 128).astype(np.uint8), reduced_truth(f))
-            full8 = bilinear_u8(p8, FULL_W, FULL_H)
+            fh, fw = f["full_mask"].shape
+            full8 = bilinear_u8(p8, fw, fh)
             cf = confusion((full8 >= 128).astype(np.uint8), f["full_mask"])
             ca = confusion(np.ones_like(f["full_mask"]), f["full_mask"])
             c_small += cs
             c_full += cf
             c_all += ca
-            scen = f["name"].split("/")[0].rsplit("-", 1)[0]
+            top = f["name"].split("/")[0]
+            scen = top if "/" in f["name"] and not top[-1].isdigit() else top.rsplit("-", 1)[0]
             per.setdefault(scen, np.zeros(4, np.int64))
             per[scen] += cf
     model.train()
     return {
-        "reduced_212x120": scores(c_small),
-        "full_848x480": scores(c_full),
+        "reduced": scores(c_small),
+        "full_frame": scores(c_full),
         "all_brick_baseline_full": scores(c_all),
         "full_by_scenario": {k: {"f1": scores(v)["f1"], "accuracy": scores(v)["accuracy"]} for k, v in sorted(per.items())},
     }
@@ -299,6 +406,10 @@ def main():
     ap.add_argument("--arch", choices=sorted(ARCHS), default="unet", help="network variant")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1: see README)")
+    ap.add_argument("--colour", choices=COLOURS, default="absolute", help="how the network sees colour")
+    ap.add_argument("--brick-weight", type=float, default=BRICK_WEIGHT,
+                    help="loss weight of brick pixels against mortar's 1.0 (the paper: 0.35)")
+    ap.add_argument("--zoom", type=float, default=1.0, help="largest zoom of the zoom augmentation (1: none)")
     args = ap.parse_args()
 
     started = time.time()
@@ -324,14 +435,15 @@ def main():
             for i in order[b : b + args.batch]:
                 f = train[i]
                 x = f["small"].astype(np.float32).transpose(2, 0, 1) / np.float32(255.0)
-                x, t, w = augment(rng, x, f["target"], f["vfrac"])
+                x, t, w = augment(rng, x, f["target"], f["vfrac"], args.colour, args.zoom)
                 xs.append(x)
                 ts.append(t)
                 ws.append(w)
             x = torch.from_numpy(np.stack(xs))
             t = torch.from_numpy(np.stack(ts))[:, None]
-            # Brick pixels weigh 0.35, mortar 1.0 (soft targets interpolate), ignored pixels 0.
-            w = torch.from_numpy(np.stack(ws))[:, None] * (t * BRICK_WEIGHT + (1 - t))
+            # Brick pixels weigh --brick-weight, mortar 1.0 (soft targets interpolate), ignored
+            # pixels 0.
+            w = torch.from_numpy(np.stack(ws))[:, None] * (t * args.brick_weight + (1 - t))
             p = model(x).clamp(1e-6, 1 - 1e-6)
             loss = (nn.functional.binary_cross_entropy(p, t, reduction="none") * w).sum() / w.sum()
             opt.zero_grad()
@@ -341,31 +453,38 @@ def main():
             count += len(xs)
         lr = opt.param_groups[0]["lr"]
         sched.step()
-        m = evaluate(model, test)
+        m = evaluate(model, test, args.colour)
         rec = {
             "epoch": epoch + 1,
             "lr": lr,
             "train_loss": total / count,
-            "test_f1_reduced": m["reduced_212x120"]["f1"],
-            "test_accuracy_reduced": m["reduced_212x120"]["accuracy"],
-            "test_f1_full": m["full_848x480"]["f1"],
-            "test_accuracy_full": m["full_848x480"]["accuracy"],
+            "test_f1_reduced": m["reduced"]["f1"],
+            "test_accuracy_reduced": m["reduced"]["accuracy"],
+            "test_f1_full": m["full_frame"]["f1"],
+            "test_accuracy_full": m["full_frame"]["accuracy"],
             "seconds": time.time() - t0,
         }
         epochs.append(rec)
         print(json.dumps(rec), flush=True)
 
-    final = evaluate(model, test)
+    final = evaluate(model, test, args.colour)
     train_secs = time.time() - started
 
-    # Export: fixed shape, opset 13, the TorchScript exporter (no onnxscript needed).
+    # Export: opset 13, the TorchScript exporter (no onnxscript needed), H and W free so the
+    # Rust side runs it at the working size of any frame or photo; the colour it expects goes
+    # into the metadata.
     model.eval()
     dummy = torch.zeros(1, 3, NET_H, NET_W)
     torch.onnx.export(
         model, (dummy,), args.out, dynamo=False, opset_version=OPSET,
         input_names=["rgb"], output_names=["brick_probability"], do_constant_folding=True,
+        dynamic_axes={"rgb": {2: "height", 3: "width"}, "brick_probability": {2: "height", 3: "width"}},
     )
-    onnx.checker.check_model(onnx.load(args.out))
+    exported = onnx.load(args.out)
+    meta = exported.metadata_props.add()
+    meta.key, meta.value = "colour_input", args.colour
+    onnx.checker.check_model(exported)
+    onnx.save(exported, args.out)
     sess_opts = ort.SessionOptions()
     sess_opts.intra_op_num_threads = 1
     sess = ort.InferenceSession(args.out, sess_opts, providers=["CPUExecutionProvider"])
@@ -377,7 +496,9 @@ def main():
         fx = Path(args.fixture)
         fx.mkdir(parents=True, exist_ok=True)
         noise = np.random.default_rng(12345).integers(0, 256, (NET_H, NET_W, 3), dtype=np.uint8)
-        inputs = np.stack([test[0]["small"], noise])  # 2 x H x W x 3 u8
+        first = next(f for f in test if f["small"].shape[:2] == (NET_H, NET_W))
+        raw = np.stack([first["small"], noise])  # 2 x H x W x 3 u8, as shrunk from the frame
+        inputs = np.stack([net_input(u8, args.colour) for u8 in raw])  # the network's input
         outs = []
         for u8 in inputs:
             x = to_tensor(u8)
@@ -389,7 +510,12 @@ def main():
             outs.append(o[0, 0])
         np.save(fx / "unet-parity-input.npy", inputs)
         np.save(fx / "unet-parity-output.npy", np.stack(outs).astype(np.float32))
-        parity["inputs"] = [test[0]["name"], "uniform noise, numpy default_rng(12345)"]
+        # The normaliser in numpy against the Rust one (tests/unet.rs): raw working-size images
+        # and what `normalise_u8` makes of them.
+        np.save(fx / "unet-normalise-input.npy", raw)
+        np.save(fx / "unet-normalise-output.npy", np.stack([normalise_u8(u8) for u8 in raw]))
+        parity["inputs"] = [first["name"], "uniform noise, numpy default_rng(12345)"]
+        parity["colour"] = args.colour
         # A model the loader must refuse: a 4-channel (RGB-D) input, one convolution.
         wrong = nn.Sequential(nn.Conv2d(4, 1, 1), nn.Sigmoid()).eval()
         torch.onnx.export(
@@ -399,7 +525,7 @@ def main():
         print(f"parity fixture written, torch vs onnxruntime max |diff| {parity['torch_vs_onnxruntime_max_abs']:.2e}")
 
     # onnxruntime speed at the working size, one thread (for the record next to tract's).
-    x = to_tensor(test[0]["small"]).numpy()
+    x = to_tensor(net_input(first["small"] if args.fixture else test[0]["small"], args.colour)).numpy()
     times = []
     for _ in range(20):
         t0 = time.perf_counter()
@@ -416,9 +542,11 @@ def main():
         "parameters": params,
         "optimizer": "Adam",
         "lr": LR, "lr_step_epochs": LR_STEP_EPOCHS, "lr_gamma": LR_GAMMA,
-        "brick_loss_weight": BRICK_WEIGHT,
-        "input": {"name": "rgb", "shape": [1, 3, NET_H, NET_W], "scale": "RGB8 / 255, NCHW, shrunk from 848x480 with tiles.rs resize_bilinear"},
-        "output": {"name": "brick_probability", "shape": [1, 1, NET_H, NET_W]},
+        "brick_loss_weight": args.brick_weight,
+        "max_zoom": args.zoom,
+        "colour": args.colour,
+        "input": {"name": "rgb", "shape": [1, 3, "height", "width"], "d435_frame": [1, 3, NET_H, NET_W], "colour": args.colour, "scale": "RGB8 (frame-normalised for frame_normalised) / 255, NCHW, shrunk from the frame with tiles.rs resize_bilinear to free_working_size"},
+        "output": {"name": "brick_probability", "shape": [1, 1, "height", "width"]},
         "opset": OPSET,
         "train_frames": [f["name"] for f in train],
         "test_frames": [f["name"] for f in test],
