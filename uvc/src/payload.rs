@@ -119,6 +119,10 @@ pub struct Metadata {
     pub hw_timestamp: Option<u32>,
 }
 
+/// The Capture Stats flag bit that marks `hw_timestamp` valid (librealsense `src/metadata.h`,
+/// `md_capture_stat_attributes::hw_timestamp_attribute = 1 << 11`).
+pub const CAPTURE_STATS_HW_TIMESTAMP_BIT: u32 = 11;
+
 fn flagged(flags: u32, bit: u32, r: &Reader<'_>, off: usize) -> Result<Option<u32>, ParseError> {
     Ok(if flags & (1 << bit) != 0 { Some(r.u32(off)?) } else { None })
 }
@@ -186,7 +190,10 @@ pub fn parse_metadata(blob: &[u8], base: usize) -> Result<Metadata, ParseError> 
             }
             block::CAPTURE_STATS => {
                 need(16)?;
-                md.hw_timestamp = flagged(r.u32(8)?, 0, &r, 12)?;
+                // Flag bits 0..10 mark exposure, compensation, ISO, focus, lens, white balance,
+                // flash, flash power, zoom, scene mode and sensor frame rate; bit 11 the hardware
+                // timestamp (librealsense src/metadata.h, md_capture_stat_attributes).
+                md.hw_timestamp = flagged(r.u32(8)?, CAPTURE_STATS_HW_TIMESTAMP_BIT, &r, 12)?;
             }
             _ => {}
         }
@@ -292,9 +299,9 @@ pub fn encode_header(s: &HeaderSpec, out: &mut Vec<u8>) {
     for v in [1, 0x3f, s.frame_counter, s.exposure_us / 2, 0, s.exposure_us, s.frame_interval_us, 0] {
         out.extend(u32::to_le_bytes(v));
     }
-    // Capture Stats: flags bit 0 = hw_timestamp, the rest zero.
+    // Capture Stats: only the hw_timestamp flag set, the rest zero.
     block_start(out, block::CAPTURE_STATS, 80);
-    out.extend(1u32.to_le_bytes());
+    out.extend((1u32 << CAPTURE_STATS_HW_TIMESTAMP_BIT).to_le_bytes());
     out.extend(s.pts.to_le_bytes());
     out.extend([0u8; 64]);
     if s.depth {

@@ -180,6 +180,28 @@ fn spec() -> HeaderSpec {
 }
 
 #[test]
+fn capture_stats_marks_the_hardware_timestamp_with_flag_bit_11() {
+    // A Capture Stats block written out byte by byte, not by the encoder: id 3, size 80,
+    // flags, hw_timestamp, then zeros (librealsense src/metadata.h: md_capture_stats, and
+    // md_capture_stat_attributes::hw_timestamp_attribute = 1 << 11).
+    let block = |flags: u32| {
+        let mut b = Vec::new();
+        for v in [3u32, 80, flags, 987_654] {
+            b.extend(v.to_le_bytes());
+        }
+        b.resize(80, 0);
+        b
+    };
+    let md = payload::parse_metadata(&block(1 << 11), 0).unwrap();
+    assert_eq!(md.hw_timestamp, Some(987_654));
+    // Bit 0 is the exposure time's flag: it says nothing about the timestamp.
+    let md = payload::parse_metadata(&block(1), 0).unwrap();
+    assert_eq!(md.hw_timestamp, None);
+    let md = payload::parse_metadata(&block(0x7ff), 0).unwrap();
+    assert_eq!(md.hw_timestamp, None);
+}
+
+#[test]
 fn payload_header_and_metadata() {
     let mut b = Vec::new();
     payload::encode_header(&spec(), &mut b);
