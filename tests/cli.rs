@@ -71,6 +71,66 @@ fn capture_info_reports_the_header_and_the_frames() {
 }
 
 #[test]
+fn a_client_of_a_silent_server_gives_up_naming_it() {
+    // Accepts and never speaks.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let endpoint = listener.local_addr().unwrap().to_string();
+    let hold = std::thread::spawn(move || listener.accept().map(|(s, _)| s));
+    let start = std::time::Instant::now();
+    let out = brickseg().args(["client", "--connect", &endpoint, "--timeout", "0.5"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("no message from the server in 0.5 s") && err.contains(&endpoint), "{err}");
+    assert!(start.elapsed() < Duration::from_secs(30), "it took {:?}", start.elapsed());
+    drop(hold.join().unwrap());
+    let out = brickseg().args(["client", "--connect", &endpoint, "--timeout=-1"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--timeout -1"));
+}
+
+#[test]
+fn a_client_whose_reader_stops_ends_quietly() {
+    // `brickseg client | head -2`: the pipe closes under the client while results keep coming.
+    let server = Server::start(&ServerConfig::loopback(0), 8, 4).unwrap();
+    let endpoint = server.endpoint().to_string();
+    let mut child = brickseg()
+        .args(["client", "--connect", &endpoint])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut publisher = server.publisher();
+    let header = ResultHeader {
+        sequence: 0,
+        device_timestamp_us: 0,
+        host_timestamp_us: 0,
+        latency_us: 1_000,
+        flags: 0,
+        dropped: 0,
+        failed_models: 0,
+        intrinsics: Intrinsics::pinhole(8, 4, 6.0, 6.0, 4.0, 2.0),
+        depth_units_um: 100.0,
+        wall_distance_mm: 181.0,
+    };
+    let mut first = String::new();
+    std::io::BufRead::read_line(&mut lines, &mut first).unwrap();
+    assert!(first.contains("hello"), "{first}");
+    drop(lines);
+    for seq in 0.. {
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        assert!(seq < 500, "the client never noticed its stdout closed");
+        publisher.publish(&ResultHeader { sequence: seq, ..header.clone() }, &[1u8; 32], &[]);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}: {err}", out.status.code());
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
 fn client_prints_and_records_results() {
     let server = Server::start(&ServerConfig::loopback(0), 8, 4).unwrap();
     let endpoint = server.endpoint().to_string();

@@ -4,6 +4,7 @@
 use std::io::{self, Read, Write};
 use std::net::TcpStream;
 use std::os::unix::net::UnixStream;
+use std::time::Duration;
 
 use thiserror::Error;
 
@@ -21,6 +22,9 @@ pub enum ClientError {
     Protocol(#[from] ProtocolError),
     #[error("the server closed the connection")]
     Closed,
+    /// Nothing arrived within the read timeout ([`ResultClient::set_read_timeout`]).
+    #[error("no message from the server in {:.1} s (is it running and sending results?)", .0.as_secs_f64())]
+    Timeout(Duration),
 }
 
 enum Stream {
@@ -31,6 +35,7 @@ enum Stream {
 /// A connection to the result server.
 pub struct ResultClient {
     stream: Stream,
+    timeout: Option<Duration>,
     buf: Vec<u8>,
     /// The raw bytes of the last message received (for recording).
     last_raw: Vec<u8>,
@@ -47,9 +52,20 @@ impl ResultClient {
             }
             Endpoint::Unix(path) => Stream::Unix(UnixStream::connect(path)?),
         };
-        let mut client = ResultClient { stream, buf: Vec::new(), last_raw: Vec::new() };
+        let mut client = ResultClient { stream, timeout: None, buf: Vec::new(), last_raw: Vec::new() };
         client.send(&Message::Subscribe { options })?;
         Ok(client)
+    }
+
+    /// Makes [`ResultClient::next_message`] fail with [`ClientError::Timeout`] when no byte
+    /// arrives for `timeout` (`None`: wait forever, the default).
+    pub fn set_read_timeout(&mut self, timeout: Option<Duration>) -> Result<(), ClientError> {
+        match &self.stream {
+            Stream::Tcp(s) => s.set_read_timeout(timeout)?,
+            Stream::Unix(s) => s.set_read_timeout(timeout)?,
+        }
+        self.timeout = timeout;
+        Ok(())
     }
 
     /// Sends a client message (subscribe or ping).
@@ -90,9 +106,20 @@ impl ResultClient {
                 self.buf.drain(..len);
                 return Ok(msg);
             }
-            let n = match &mut self.stream {
-                Stream::Tcp(s) => s.read(&mut chunk)?,
-                Stream::Unix(s) => s.read(&mut chunk)?,
+            let read = match &mut self.stream {
+                Stream::Tcp(s) => s.read(&mut chunk),
+                Stream::Unix(s) => s.read(&mut chunk),
+            };
+            let n = match (read, self.timeout) {
+                (Ok(n), _) => n,
+                // A socket read timeout shows as WouldBlock on Unix, TimedOut elsewhere.
+                (Err(e), Some(t))
+                    if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) =>
+                {
+                    return Err(ClientError::Timeout(t));
+                }
+                (Err(e), _) if e.kind() == io::ErrorKind::Interrupted => continue,
+                (Err(e), _) => return Err(e.into()),
             };
             if n == 0 {
                 return Err(ClientError::Closed);
