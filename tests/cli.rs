@@ -121,7 +121,7 @@ fn a_client_whose_reader_stops_ends_quietly() {
             break;
         }
         assert!(seq < 500, "the client never noticed its stdout closed");
-        publisher.publish(&ResultHeader { sequence: seq, ..header.clone() }, &[1u8; 32], &[]);
+        publisher.publish(&ResultHeader { sequence: seq, ..header }, &[1u8; 32], &[]);
         std::thread::sleep(Duration::from_millis(20));
     }
     let out = child.wait_with_output().unwrap();
