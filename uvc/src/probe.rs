@@ -168,8 +168,9 @@ fn request(
 }
 
 /// Negotiate and commit `format_index`/`frame_index`/`interval` on VideoStreaming
-/// `interface`: GET_MAX, SET_CUR probe, GET_CUR probe, check, SET_CUR commit. Returns the
-/// committed block (with the device's dwMaxVideoFrameSize).
+/// `interface`: GET_MAX, SET_CUR probe, GET_CUR probe, check, SET_CUR commit (both SET_CURs
+/// with dwMaxVideoFrameSize and dwMaxPayloadTransferSize zero, as librealsense sends them).
+/// Returns the block the device settled on (with its dwMaxVideoFrameSize).
 pub fn negotiate(
     t: &dyn Transport,
     interface: u8,
@@ -200,6 +201,11 @@ pub fn negotiate(
     if got.max_video_frame_size == 0 {
         return Err(Error::protocol(format!("probe on interface {interface}: dwMaxVideoFrameSize 0")));
     }
-    request(t, interface, VS_COMMIT_CONTROL, SET_CUR, Some(&got.encode(len)), len).map_err(ctx)?;
+    // The commit carries the probe the device settled on with its two size fields zeroed, as
+    // librealsense writes every probe/commit SET_CUR (bytes 18..25 as 0: src/uvc/uvc-device.cpp,
+    // ../shared/d435-protocol.md section 2.2); both forms are legal UVC, but the camera is only
+    // known to accept librealsense's.
+    let commit = ProbeCommit { max_video_frame_size: 0, max_payload_transfer_size: 0, ..got };
+    request(t, interface, VS_COMMIT_CONTROL, SET_CUR, Some(&commit.encode(len)), len).map_err(ctx)?;
     Ok(got)
 }

@@ -462,6 +462,34 @@ fn usb_trace_records_setup_packets_and_data() {
 }
 
 #[test]
+fn probe_and_commit_send_the_size_fields_zeroed_as_librealsense_does() {
+    // librealsense zeroes bytes 18..25 (dwMaxVideoFrameSize, dwMaxPayloadTransferSize) of every
+    // probe/commit SET_CUR, the commit included; the device's sizes come back in GET_CUR.
+    let sim = SimD435::new(SimOptions::default());
+    let buf = SharedBuf::default();
+    let t = uvc::transport::trace::TraceTransport::new(sim.open().unwrap(), Box::new(buf.clone()));
+    let cam = Camera::open(Box::new(t), HwmPipe::Xu).unwrap();
+    let p = select_profile(&cam.config, cam.link, StreamKind::Depth, 848, 480, 90).unwrap();
+    let size = uvc::stream::start_stream(&*cam.transport(), cam.bcd_uvc_for(p.interface), &p).unwrap();
+    assert_eq!(size, 848 * 480 * 2, "the device's dwMaxVideoFrameSize reached the caller");
+    let text = buf.text();
+    // SET_CUR (0x01) to the probe (wValue 0x0100) and the commit (0x0200) of that interface.
+    let index = format!("wIndex {:#06x}", p.interface);
+    let mut seen = 0;
+    for control in ["0x0100", "0x0200"] {
+        let head = format!("control OUT bmRequestType 0x21 bRequest 0x01 wValue {control} {index}");
+        for line in text.lines().filter(|l| l.contains(&head)) {
+            let hex = line.rsplit(": ").next().unwrap();
+            let bytes: Vec<u8> = hex.split(' ').map(|h| u8::from_str_radix(h, 16).unwrap()).collect();
+            assert!(bytes.len() >= 26, "{line}");
+            assert_eq!(bytes[18..26], [0u8; 8], "{line}");
+            seen += 1;
+        }
+    }
+    assert_eq!(seen, 2, "one probe and one commit SET_CUR:\n{text}");
+}
+
+#[test]
 fn status_packets_on_the_interrupt_endpoint_reach_the_health_events() {
     use uvc::status::StatusPacket;
     let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });
