@@ -413,16 +413,17 @@ pub enum Route {
     },
 }
 
-/// Retries of an XU request that STALLs, and the pause between them (librealsense wraps every
-/// XU access in 100 tries 10 ms apart, `retry_controls_work_around`,
-/// `../shared/d435-protocol.md` section 2.1).
+/// Tries of an XU request that fails, and the pause between them: librealsense wraps every XU
+/// access in up to 100 tries 10 ms apart whatever the failure (`retry_controls_work_around`,
+/// src/platform/uvc-device.h; `../shared/d435-protocol.md` section 2.1). See [`retry`] for the
+/// failures no retry can cure, which fail at once here.
 pub const XU_RETRIES: u32 = 100;
 /// Pause between XU retries.
 pub const XU_RETRY_DELAY: Duration = Duration::from_millis(10);
 /// Timeout of one XU control transfer (librealsense: 100 ms).
 pub const XU_TIMEOUT: Duration = Duration::from_millis(100);
 
-/// Send a class request to an extension unit control, retrying transient STALLs.
+/// Send a class request to an extension unit control, retrying failures (see [`retry`]).
 pub fn xu_set(t: &dyn Transport, interface: u8, unit: u8, selector: u8, data: &[u8]) -> Result<()> {
     let setup = Setup {
         request_type: CLASS_INTERFACE_OUT,
@@ -433,7 +434,8 @@ pub fn xu_set(t: &dyn Transport, interface: u8, unit: u8, selector: u8, data: &[
     retry(|| t.control_out(setup, data, XU_TIMEOUT).map(|_| ()))
 }
 
-/// Read an extension unit control with `request` (GET_CUR, GET_MIN, ...), retrying STALLs.
+/// Read an extension unit control with `request` (GET_CUR, GET_MIN, ...), retrying failures (see
+/// [`retry`]).
 pub fn xu_get(
     t: &dyn Transport,
     interface: u8,
@@ -451,18 +453,30 @@ pub fn xu_get(
     retry(|| t.control_in(setup, buf, XU_TIMEOUT))
 }
 
+/// Up to [`XU_RETRIES`] tries, [`XU_RETRY_DELAY`] apart, of an XU transfer, as librealsense
+/// does for any failure (a STALL, a timeout of a slow GET_CUR, an I/O error). Not retried,
+/// where librealsense would spend a second on it: the device gone (the streamer's reconnect
+/// cures that), no permission, no such interface or endpoint, and a request we built wrong.
 fn retry<T>(mut f: impl FnMut() -> Result<T>) -> Result<T> {
     let mut tries = 0;
     loop {
         match f() {
-            Err(e) if e.kind() == ErrorKind::Stall && tries + 1 < XU_RETRIES => {
+            Err(e) if retryable(e.kind()) && tries + 1 < XU_RETRIES => {
                 tries += 1;
-                tracing::debug!(tries, "XU request stalled, retrying");
+                tracing::debug!(tries, error = %e, "XU request failed, retrying");
                 std::thread::sleep(XU_RETRY_DELAY);
             }
             other => return other,
         }
     }
+}
+
+/// Whether another try of a failed XU transfer can succeed.
+fn retryable(kind: ErrorKind) -> bool {
+    !matches!(
+        kind,
+        ErrorKind::Disconnected | ErrorKind::Access | ErrorKind::NotFound | ErrorKind::InvalidArgument
+    )
 }
 
 /// The hardware monitor of one camera.

@@ -89,6 +89,20 @@ fn transient_xu_stalls_are_retried() {
 }
 
 #[test]
+fn xu_requests_that_time_out_are_retried_like_stalls() {
+    // A slow GET_CUR (LIBUSB_ERROR_TIMEOUT) is retried as librealsense retries any failed XU
+    // request, 100 tries 10 ms apart; it failed at once when only STALLs were retried.
+    let (sim, cam) = sim(SimOptions::default());
+    sim.inject(Fault::XuTimeout(3));
+    assert_eq!(cam.info().unwrap().serial, "012345678901");
+    assert!(cam.xu().exposure_us().is_ok());
+    // More failures than tries: the error names the timeout.
+    sim.inject(Fault::XuTimeout(uvc::hwm::XU_RETRIES + 5));
+    let err = cam.xu().exposure_us().unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Timeout, "{err}");
+}
+
+#[test]
 fn calibration_tables_give_intrinsics_and_extrinsics() {
     let (_sim, cam) = sim(SimOptions::default());
     let (coef, rgb) = cam.calibration().unwrap();

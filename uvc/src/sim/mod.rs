@@ -66,6 +66,9 @@ pub enum Fault {
     Status(Vec<u8>),
     /// The next `n` extension-unit requests STALL (librealsense retries these).
     XuStall(u32),
+    /// The next `n` extension-unit requests time out (the firmware slow to answer; librealsense
+    /// retries every failed XU request, not only STALLs).
+    XuTimeout(u32),
     /// The next HWM command answers this status.
     HwmError(HwmStatus),
     /// The next SET_ADV answers success but stores nothing (what the read-back check is for).
@@ -187,6 +190,7 @@ struct State {
     bulk_reply: Option<Vec<u8>>,
     streams: HashMap<u8, StreamState>,
     xu_stalls: u32,
+    xu_timeouts: u32,
     hwm_fault: Option<HwmStatus>,
     lose_set_adv: bool,
     /// Status packets waiting for an interrupt IN transfer on the VideoControl endpoint.
@@ -240,6 +244,7 @@ impl SimD435 {
             bulk_reply: None,
             streams: HashMap::new(),
             xu_stalls: 0,
+            xu_timeouts: 0,
             hwm_fault: None,
             lose_set_adv: false,
             status_packets: VecDeque::new(),
@@ -261,6 +266,7 @@ impl SimD435 {
         match fault {
             Fault::Disconnect => s.drop_off_bus(),
             Fault::XuStall(n) => s.xu_stalls += n,
+            Fault::XuTimeout(n) => s.xu_timeouts += n,
             Fault::HwmError(st) => s.hwm_fault = Some(st),
             Fault::LoseSetAdv => s.lose_set_adv = true,
             Fault::Status(bytes) => s.status_packets.push_back(bytes),
@@ -519,6 +525,11 @@ impl State {
         if self.xu_stalls > 0 {
             self.xu_stalls -= 1;
             return Err(stall("injected XU stall"));
+        }
+        if self.xu_timeouts > 0 {
+            self.xu_timeouts -= 1;
+            // libusb's LIBUSB_ERROR_TIMEOUT.
+            return Err(Error::new(ErrorKind::Timeout, "injected XU timeout").with_raw(-7));
         }
         self.xu(selector, setup.request, data, out)
     }
