@@ -504,6 +504,21 @@ fn probe_and_commit_send_the_size_fields_zeroed_as_librealsense_does() {
 }
 
 #[test]
+fn the_usb_trace_reaches_its_file_line_by_line_through_a_buffered_writer() {
+    // `--usb-trace` writes through a BufWriter; a command that fails exits without dropping it,
+    // so every line must be on its way at once.
+    let sim = SimD435::new(SimOptions::default());
+    let buf = SharedBuf::default();
+    let writer = std::io::BufWriter::with_capacity(1 << 20, buf.clone());
+    let t = uvc::transport::trace::TraceTransport::new(sim.open().unwrap(), Box::new(writer));
+    let cam = Camera::open(Box::new(t), HwmPipe::Xu).unwrap();
+    cam.info().unwrap();
+    let text = buf.text();
+    assert!(text.contains("control IN bmRequestType 0xa1 bRequest 0x81"), "{text}");
+    std::mem::forget(cam);
+}
+
+#[test]
 fn status_packets_on_the_interrupt_endpoint_reach_the_health_events() {
     use uvc::status::StatusPacket;
     let (sim, cam) = sim(SimOptions { realtime: true, ..SimOptions::default() });

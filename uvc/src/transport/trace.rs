@@ -58,8 +58,10 @@ impl TraceLog {
             (Err(e), _) => format!("error: {e}"),
         };
         let mut out = self.out.lock().unwrap_or_else(|p| p.into_inner());
-        // A failing trace write must not break the camera; it is reported once per line.
-        if writeln!(out, "{t:.6} {what} -> {outcome}").is_err() {
+        // A failing trace write must not break the camera; it is reported once per line. Each
+        // line is flushed: the trace matters most when a command fails and the process exits
+        // at once, and a buffered writer would lose the lines that say why.
+        if writeln!(out, "{t:.6} {what} -> {outcome}").and_then(|()| out.flush()).is_err() {
             tracing::warn!("USB trace write failed");
         }
     }
