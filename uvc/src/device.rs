@@ -78,6 +78,24 @@ pub fn model_name(product_id: u16) -> Option<&'static str> {
     }
 }
 
+/// The model name with what the GVD adds: the D435f (a D435 with an IR-pass filter) has the
+/// D435's product id and says so in its GVD's IR-filter flag.
+pub fn model_for(product_id: u16, gvd: &crate::hwm::Gvd) -> Option<&'static str> {
+    match (product_id, gvd.ir_filter) {
+        (product::D435, Some(true)) => Some("Intel RealSense D435f"),
+        _ => model_name(product_id),
+    }
+}
+
+/// librealsense's minimum firmware for the product (D435i: 5.12.7.100; D435, D435f, D415:
+/// 5.8.15.0).
+pub fn min_firmware(product_id: u16) -> crate::hwm::FirmwareVersion {
+    match product_id {
+        product::D435I => crate::hwm::MIN_FIRMWARE_D435I,
+        _ => crate::hwm::MIN_FIRMWARE_D435,
+    }
+}
+
 fn claim(t: &dyn Transport, iface: u8) -> Result<()> {
     t.detach_kernel_driver(iface)?;
     let mut tries = 0;
@@ -153,14 +171,16 @@ impl Camera {
     /// Model, serial, firmware, link, advanced mode and depth table.
     pub fn info(&self) -> Result<CameraInfo> {
         let gvd = self.hwm.gvd()?;
-        if gvd.firmware < crate::hwm::MIN_FIRMWARE_D435 {
-            tracing::warn!(firmware = %gvd.firmware, minimum = %crate::hwm::MIN_FIRMWARE_D435, "firmware older than librealsense supports");
+        let model = model_for(self.device.product_id, &gvd).unwrap_or("unknown");
+        let minimum = min_firmware(self.device.product_id);
+        if gvd.firmware < minimum {
+            tracing::warn!(model, firmware = %gvd.firmware, %minimum, "firmware older than librealsense supports");
         }
         let advanced_mode = advanced::is_enabled(&self.hwm)?;
         let depth_table =
             if advanced_mode { Some(advanced::get::<DepthTable>(&self.hwm, Query::Current)?) } else { None };
         Ok(CameraInfo {
-            model: model_name(self.device.product_id).unwrap_or("unknown"),
+            model,
             product_id: self.device.product_id,
             serial: gvd.serial,
             firmware: gvd.firmware,

@@ -314,6 +314,14 @@ impl fmt::Display for FirmwareVersion {
 /// Minimum firmware librealsense accepts for the D435/D415 (`d400_device_to_fw_min_version`,
 /// `../shared/d435-protocol.md` section 1.1).
 pub const MIN_FIRMWARE_D435: FirmwareVersion = FirmwareVersion([5, 8, 15, 0]);
+/// librealsense's minimum firmware for the D435i (`../shared/d435-protocol.md` section 1.1;
+/// `firmware_notes/firmware-versions.md`).
+pub const MIN_FIRMWARE_D435I: FirmwareVersion = FirmwareVersion([5, 12, 7, 100]);
+
+/// The GVD structure version from which the IR-filter flag at offset 164 is present.
+pub const GVD_IR_FILTER_SINCE: u8 = 4;
+/// Offset of the IR-filter flag (1 on the D435f, which shares the D435's product id).
+pub const GVD_IR_FILTER_OFFSET: usize = 164;
 
 /// The parts of the GVD reply brickseg uses (`../shared/d435-protocol.md` section 4.4;
 /// offsets count from the first payload byte after the opcode echo).
@@ -330,6 +338,9 @@ pub struct Gvd {
     pub serial: String,
     /// ASIC serial: 6 bytes at 64, same encoding.
     pub asic_serial: String,
+    /// IR-filter flag (offset 164, GVD version 4 and later; `None` before, or when the reply
+    /// is too short to hold it): set on the D435f.
+    pub ir_filter: Option<bool>,
 }
 
 impl Gvd {
@@ -342,13 +353,17 @@ impl Gvd {
         r.need(Self::MIN_LEN)?;
         let v = r.array::<4>(12)?;
         let hex = |b: &[u8]| b.iter().map(|x| format!("{x:02x}")).collect::<String>();
-        let gvd = Gvd {
+        let mut gvd = Gvd {
             gvd_version: r.u8(2)?,
             firmware: FirmwareVersion([v[3], v[2], v[1], v[0]]),
             camera_locked: r.u8(25)? != 0,
             serial: hex(r.bytes(48, 6)?),
             asic_serial: hex(r.bytes(64, 6)?),
+            ir_filter: None,
         };
+        if gvd.gvd_version >= GVD_IR_FILTER_SINCE && payload.len() > GVD_IR_FILTER_OFFSET {
+            gvd.ir_filter = Some(r.u8(GVD_IR_FILTER_OFFSET)? == 1);
+        }
         if gvd.firmware.0[0] == 0 {
             return Err(r.err(
                 15,

@@ -109,6 +109,33 @@ fn gvd_fields() {
 }
 
 #[test]
+fn gvd_ir_filter_tells_a_d435f_from_a_d435_and_the_d435i_has_its_own_minimum() {
+    use uvc::device::{min_firmware, model_for};
+    use uvc::product;
+    let mut g = gvd_bytes();
+    assert_eq!(Gvd::parse(&g).unwrap().ir_filter, Some(false));
+    g[164] = 1;
+    let d435f = Gvd::parse(&g).unwrap();
+    assert_eq!(d435f.ir_filter, Some(true));
+    assert_eq!(model_for(product::D435, &d435f), Some("Intel RealSense D435f"));
+    assert_eq!(model_for(product::D435I, &d435f), Some("Intel RealSense D435i"));
+    // Before GVD version 4 the byte means nothing; a short reply has no flag.
+    g[2] = 3;
+    let old = Gvd::parse(&g).unwrap();
+    assert_eq!(old.ir_filter, None);
+    assert_eq!(model_for(product::D435, &old), Some("Intel RealSense D435"));
+    g[2] = 5;
+    assert_eq!(Gvd::parse(&g[..164]).unwrap().ir_filter, None);
+    assert_eq!(min_firmware(product::D435I).to_string(), "5.12.7.100");
+    assert_eq!(min_firmware(product::D435).to_string(), "5.8.15.0");
+    // 5.12.6 is new enough for a D435, not for a D435i.
+    let mut g = gvd_bytes();
+    g[12..16].copy_from_slice(&[0, 6, 12, 5]);
+    let fw = Gvd::parse(&g).unwrap().firmware;
+    assert!(fw >= min_firmware(product::D435) && fw < min_firmware(product::D435I));
+}
+
+#[test]
 fn temperatures() {
     assert_eq!(
         Temperatures::parse(&[1, 1, 38, 0xF6]).unwrap(),
