@@ -167,6 +167,35 @@ fn request(
     Err(last.unwrap_or_else(|| Error::protocol("probe/commit: no attempt made")))
 }
 
+/// Bytes of a probe/commit reply brickseg needs: through dwMaxVideoFrameSize (offset 18, 4
+/// bytes). The format, frame and interval the device chose and the frame size are read from
+/// GET_CUR; the fields beyond are only echoed back.
+pub const USED_REPLY_BYTES: usize = 22;
+
+/// A probe/commit GET reply as a whole `len`-byte block. librealsense reads the block into a
+/// zeroed struct and ignores how many bytes came, so a short reply that holds the fields
+/// brickseg uses ([`USED_REPLY_BYTES`]) is taken with the rest zero and a warning; a shorter one
+/// is an error naming the request and the counts.
+fn whole_block(what: &str, interface: u8, mut reply: Vec<u8>, len: usize) -> Result<Vec<u8>> {
+    if reply.len() < USED_REPLY_BYTES {
+        return Err(Error::protocol(format!(
+            "{what} on interface {interface}: {} bytes, fewer than the {USED_REPLY_BYTES} holding the fields used (of a {len}-byte block)",
+            reply.len()
+        )));
+    }
+    if reply.len() < len {
+        tracing::warn!(
+            interface,
+            request = what,
+            got = reply.len(),
+            block = len,
+            "short probe/commit reply: the missing fields are taken as 0"
+        );
+        reply.resize(len, 0);
+    }
+    Ok(reply)
+}
+
 /// Negotiate and commit `format_index`/`frame_index`/`interval` on VideoStreaming
 /// `interface`: GET_MAX, SET_CUR probe, GET_CUR probe, check, SET_CUR commit (both SET_CURs
 /// with dwMaxVideoFrameSize and dwMaxPayloadTransferSize zero, as librealsense sends them).
@@ -182,6 +211,7 @@ pub fn negotiate(
     let len = block_len(bcd_uvc);
     let ctx = |e: Error| e.within(&format!("probe/commit on interface {interface}"));
     let max = request(t, interface, VS_PROBE_CONTROL, GET_MAX, None, len).map_err(ctx)?;
+    let max = whole_block("GET_MAX probe", interface, max, len)?;
     let mut p = ProbeCommit::parse(&max).map_err(|e| Error::parse("GET_MAX probe", e))?;
     p.hint = 1;
     p.format_index = format_index;
@@ -191,6 +221,7 @@ pub fn negotiate(
     p.max_payload_transfer_size = 0;
     request(t, interface, VS_PROBE_CONTROL, SET_CUR, Some(&p.encode(len)), len).map_err(ctx)?;
     let cur = request(t, interface, VS_PROBE_CONTROL, GET_CUR, None, len).map_err(ctx)?;
+    let cur = whole_block("GET_CUR probe", interface, cur, len)?;
     let got = ProbeCommit::parse(&cur).map_err(|e| Error::parse("GET_CUR probe", e))?;
     if (got.format_index, got.frame_index, got.frame_interval) != (format_index, frame_index, interval) {
         return Err(Error::protocol(format!(

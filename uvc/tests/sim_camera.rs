@@ -504,6 +504,30 @@ fn probe_and_commit_send_the_size_fields_zeroed_as_librealsense_does() {
 }
 
 #[test]
+fn a_short_probe_reply_with_the_used_fields_is_taken_a_shorter_one_is_named() {
+    // librealsense ignores the transferred count of a probe GET; a reply that holds the fields
+    // brickseg reads (through dwMaxVideoFrameSize) starts the stream, with the rest zero.
+    let (sim, cam) = sim(SimOptions::default());
+    let p = select_profile(&cam.config, cam.link, StreamKind::Depth, 848, 480, 90).unwrap();
+    let bcd = cam.bcd_uvc_for(p.interface);
+    assert_eq!(uvc::probe::block_len(bcd), 48, "the D435's 48-byte block");
+    sim.inject(Fault::ShortProbeReply(30));
+    let size = uvc::stream::start_stream(&*cam.transport(), bcd, &p).unwrap();
+    assert_eq!(size, 848 * 480 * 2);
+    // GET_MAX comes first: 10 bytes lack the frame size and the echoed fields.
+    sim.inject(Fault::ShortProbeReply(10));
+    let err = uvc::stream::start_stream(&*cam.transport(), bcd, &p).unwrap_err();
+    let text = err.to_string();
+    assert_eq!(err.kind(), ErrorKind::Protocol, "{text}");
+    assert!(
+        text.contains("GET_MAX probe") && text.contains("10 bytes") && text.contains("48-byte"),
+        "{text}"
+    );
+    // The next negotiation, with whole replies again, works.
+    assert!(uvc::stream::start_stream(&*cam.transport(), bcd, &p).is_ok());
+}
+
+#[test]
 fn the_usb_trace_reaches_its_file_line_by_line_through_a_buffered_writer() {
     // `--usb-trace` writes through a BufWriter; a command that fails exits without dropping it,
     // so every line must be on its way at once.

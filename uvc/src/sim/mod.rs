@@ -69,6 +69,9 @@ pub enum Fault {
     /// The next `n` extension-unit requests time out (the firmware slow to answer; librealsense
     /// retries every failed XU request, not only STALLs).
     XuTimeout(u32),
+    /// The next probe/commit GET (GET_CUR, GET_MAX, ...) transfers only this many bytes of the
+    /// block (librealsense ignores the transferred count).
+    ShortProbeReply(usize),
     /// The next HWM command answers this status.
     HwmError(HwmStatus),
     /// The next SET_ADV answers success but stores nothing (what the read-back check is for).
@@ -191,6 +194,7 @@ struct State {
     streams: HashMap<u8, StreamState>,
     xu_stalls: u32,
     xu_timeouts: u32,
+    short_probe_reply: Option<usize>,
     hwm_fault: Option<HwmStatus>,
     lose_set_adv: bool,
     /// Status packets waiting for an interrupt IN transfer on the VideoControl endpoint.
@@ -245,6 +249,7 @@ impl SimD435 {
             streams: HashMap::new(),
             xu_stalls: 0,
             xu_timeouts: 0,
+            short_probe_reply: None,
             hwm_fault: None,
             lose_set_adv: false,
             status_packets: VecDeque::new(),
@@ -267,6 +272,7 @@ impl SimD435 {
             Fault::Disconnect => s.drop_off_bus(),
             Fault::XuStall(n) => s.xu_stalls += n,
             Fault::XuTimeout(n) => s.xu_timeouts += n,
+            Fault::ShortProbeReply(n) => s.short_probe_reply = Some(n),
             Fault::HwmError(st) => s.hwm_fault = Some(st),
             Fault::LoseSetAdv => s.lose_set_adv = true,
             Fault::Status(bytes) => s.status_packets.push_back(bytes),
@@ -643,6 +649,11 @@ impl State {
             };
             p.clock_frequency = 48_000_000;
             data.copy_from_slice(&p.encode(len));
+            if let Some(n) = self.short_probe_reply.take() {
+                let n = n.min(len);
+                data[n..].fill(0);
+                return Ok(n);
+            }
             return Ok(len);
         }
         if request != xu::SET_CUR {
