@@ -174,6 +174,7 @@ impl CameraSource {
                 }
                 // Logged by uvc as they happen; nothing to count for the health line.
                 HealthEvent::Stall { .. }
+                | HealthEvent::MetadataShort { .. }
                 | HealthEvent::WatchdogClearHalt { .. }
                 | HealthEvent::WatchdogReopen { .. }
                 | HealthEvent::Status(_)

@@ -97,9 +97,13 @@ impl PayloadHeader {
     }
 }
 
-/// Per-frame metadata brickseg uses. Fields are `None` when the block or its flag is absent.
+/// Per-frame metadata brickseg uses. Fields are `None` when the block or its flag is absent, or
+/// the block is shorter than its layout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Metadata {
+    /// Known blocks shorter than the layout the parser knows (newer or older firmware): their
+    /// fields are `None`.
+    pub short_blocks: u8,
     /// Capture Timing frame counter.
     pub frame_counter: Option<u32>,
     /// Capture Timing sensor_timestamp: on D4xx the exposure/2 offset; PTS minus it is the
@@ -128,8 +132,9 @@ fn flagged(flags: u32, bit: u32, r: &Reader<'_>, off: usize) -> Result<Option<u3
 }
 
 /// Walk the metadata blocks in `blob` (the bytes between the standard header and
-/// bHeaderLength). Each block is `u32 id, u32 size (including those 8 bytes)`; a block shorter
-/// than its known layout is rejected, unknown ids are skipped.
+/// bHeaderLength). Each block is `u32 id, u32 size (including those 8 bytes)`; a known block
+/// shorter than its layout is counted in [`Metadata::short_blocks`] and its fields left unset,
+/// unknown ids are skipped. A size that runs past the blob or under 8 is an error.
 pub fn parse_metadata(blob: &[u8], base: usize) -> Result<Metadata, ParseError> {
     let mut md = Metadata::default();
     let mut off = 0usize;
@@ -149,23 +154,16 @@ pub fn parse_metadata(blob: &[u8], base: usize) -> Result<Metadata, ParseError> 
             ));
         }
         let r = Reader::new(&blob[off..off + size], "metadata block", base + off);
-        let need = |min: usize| {
-            if size < min {
-                Err(r.err(
-                    4,
-                    ParseProblem::BadLength {
-                        field: "size",
-                        value: size,
-                        expected: format!(">= {min} for block {id:#x}"),
-                    },
-                ))
-            } else {
-                Ok(())
-            }
-        };
+        // A known block shorter than its layout (block sizes change with firmware) leaves its
+        // fields unset and is counted; the frame is kept.
+        let short = |min: usize| size < min;
         match id {
+            block::CAPTURE_TIMING | block::CONFIGURATION if short(40) => {
+                md.short_blocks = md.short_blocks.saturating_add(1)
+            }
+            block::DEPTH_CONTROL if short(56) => md.short_blocks = md.short_blocks.saturating_add(1),
+            block::CAPTURE_STATS if short(16) => md.short_blocks = md.short_blocks.saturating_add(1),
             block::CAPTURE_TIMING => {
-                need(40)?;
                 let flags = r.u32(12)?;
                 md.frame_counter = flagged(flags, 0, &r, 16)?;
                 md.sensor_timestamp_offset = flagged(flags, 1, &r, 20)?;
@@ -174,14 +172,12 @@ pub fn parse_metadata(blob: &[u8], base: usize) -> Result<Metadata, ParseError> 
             }
             block::DEPTH_CONTROL => {
                 // 56 bytes on older firmware (kernel doc), 60 with emitter/LED fields.
-                need(56)?;
                 let flags = r.u32(12)?;
                 md.gain = flagged(flags, 0, &r, 16)?;
                 md.exposure_us = md.exposure_us.or(flagged(flags, 1, &r, 20)?);
                 md.laser_power = flagged(flags, 2, &r, 24)?;
             }
             block::CONFIGURATION => {
-                need(40)?;
                 let flags = r.u32(12)?;
                 // Flag bits 0..10: hw_type, sku, cookie, format, width, height, fps, ...
                 if flags & (0b111 << 4) == 0b111 << 4 {
@@ -189,7 +185,6 @@ pub fn parse_metadata(blob: &[u8], base: usize) -> Result<Metadata, ParseError> 
                 }
             }
             block::CAPTURE_STATS => {
-                need(16)?;
                 // Flag bits 0..10 mark exposure, compensation, ISO, focus, lens, white balance,
                 // flash, flash power, zoom, scene mode and sensor frame rate; bit 11 the hardware
                 // timestamp (librealsense src/metadata.h, md_capture_stat_attributes).

@@ -166,6 +166,15 @@ pub enum HealthEvent {
         /// Why.
         reason: String,
     },
+    /// Frames whose metadata had a block shorter than its known layout (firmware changed the
+    /// block sizes): the frames are kept with those fields unset. Reported at the first such
+    /// frame of a stream and then every [`SHORT_METADATA_REPORT_EVERY`] frames.
+    MetadataShort {
+        /// Stream.
+        kind: StreamKind,
+        /// Such frames since the stream started.
+        frames: u64,
+    },
     /// The metadata frame counter jumped: frames the device could not send (no transfer in
     /// flight in time, or the camera dropped them).
     FramesLost {
@@ -283,6 +292,11 @@ impl Shared {
             HealthEvent::FramesLost { kind, count } => {
                 tracing::warn!(?kind, count, "frames lost before the host (frame counter jumped)")
             }
+            HealthEvent::MetadataShort { kind, frames } => tracing::warn!(
+                ?kind,
+                frames,
+                "frames kept with a metadata block shorter than its known layout (those fields unset)"
+            ),
             HealthEvent::Disconnected { error } => tracing::error!(error, "camera disconnected"),
             HealthEvent::Status(p) => tracing::info!(status = %p, "camera status packet"),
             HealthEvent::StatusMalformed { error } => tracing::warn!(error, "malformed camera status packet"),
@@ -311,6 +325,10 @@ pub fn start_stream(t: &dyn Transport, bcd_uvc: u16, p: &StreamProfile) -> Resul
     Ok(size)
 }
 
+/// [`HealthEvent::MetadataShort`] is reported at the first frame with a short metadata block
+/// and then once per this many (a firmware that shortens a block does so on every frame).
+pub const SHORT_METADATA_REPORT_EVERY: u64 = 1000;
+
 /// Frames missing between two frame counters (0 when `now` follows `last`; a counter that went
 /// back, as after a reopen, is no loss).
 pub fn counter_gap(last: u32, now: u32) -> u32 {
@@ -336,6 +354,7 @@ fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Ar
     let watchdog = period * shared.options.watchdog_periods;
     let mut last_frame = Instant::now();
     let mut last_counter: Option<u32> = None;
+    let mut short_metadata = 0u64;
     let mut halt_cleared = false;
     while !shared.stop.load(Ordering::Relaxed) {
         match queue.next(read_timeout) {
@@ -343,6 +362,13 @@ fn reader(t: Arc<dyn Transport>, p: StreamProfile, frame_size: usize, shared: Ar
                 Ok(pl) => {
                     last_frame = Instant::now();
                     halt_cleared = false;
+                    if pl.metadata.short_blocks > 0 {
+                        short_metadata += 1;
+                        if short_metadata % SHORT_METADATA_REPORT_EVERY == 1 {
+                            shared
+                                .report(HealthEvent::MetadataShort { kind: p.kind, frames: short_metadata });
+                        }
+                    }
                     if let Some(c) = pl.metadata.frame_counter {
                         let lost = last_counter.map_or(0, |l| counter_gap(l, c));
                         if lost > 0 {

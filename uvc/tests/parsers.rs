@@ -229,6 +229,39 @@ fn capture_stats_marks_the_hardware_timestamp_with_flag_bit_11() {
 }
 
 #[test]
+fn a_metadata_block_shorter_than_its_layout_is_counted_and_the_rest_still_read() {
+    // Block sizes change with firmware: a Depth Control block of 48 bytes (the parser knows 56
+    // and 60) and a 12-byte Capture Stats, between two whole blocks, written byte by byte.
+    let block = |id: u32, size: u32, words: &[u32]| {
+        let mut b = Vec::new();
+        for v in [id, size].iter().chain(words) {
+            b.extend(v.to_le_bytes());
+        }
+        b.resize(size as usize, 0);
+        b
+    };
+    let mut blob = Vec::new();
+    // Capture Timing: version 1, flags frame counter (bit 0), counter 42.
+    blob.extend(block(0x8000_0001, 40, &[1, 1, 42]));
+    // Depth Control, short: version, flags gain|exposure|laser, values that must not be read.
+    blob.extend(block(0x8000_0000, 48, &[1, 0b111, 16, 8500, 150]));
+    blob.extend(block(0x0000_0003, 12, &[1 << 11]));
+    // Configuration: version 1, flags width|height|fps (bits 4..6), then 848x480 at 90.
+    let mut config = block(0x8000_0002, 40, &[1, 0b111 << 4]);
+    config[24..30].copy_from_slice(&[0x50, 0x03, 0xe0, 0x01, 90, 0]);
+    blob.extend(config);
+    let md = payload::parse_metadata(&blob, 0).unwrap();
+    assert_eq!(md.short_blocks, 2);
+    assert_eq!(md.frame_counter, Some(42));
+    assert_eq!((md.gain, md.laser_power, md.hw_timestamp), (None, None, None));
+    assert_eq!(md.configuration, Some((848, 480, 90)));
+    // A size running past the blob is still an error.
+    let mut cut = blob.clone();
+    cut.truncate(blob.len() - 4);
+    assert!(payload::parse_metadata(&cut, 0).is_err());
+}
+
+#[test]
 fn payload_header_and_metadata() {
     let mut b = Vec::new();
     payload::encode_header(&spec(), &mut b);

@@ -528,6 +528,24 @@ fn a_short_probe_reply_with_the_used_fields_is_taken_a_shorter_one_is_named() {
 }
 
 #[test]
+fn a_frame_with_a_short_metadata_block_is_kept_and_counted() {
+    let (sim, cam) = sim(SimOptions::default());
+    let s = streamer(&sim, cam, vec![DEPTH_90], None);
+    frames(&s, StreamKind::Depth, 2);
+    sim.inject(Fault::ShortMetadata(0x82));
+    sim.inject(Fault::ShortMetadata(0x82));
+    let seen = wait_for(&s, "short metadata", |e| matches!(e, HealthEvent::MetadataShort { frames: 1, .. }));
+    assert!(
+        !seen.iter().any(|e| matches!(e, HealthEvent::FrameDropped { .. })),
+        "a short block drops no frame: {seen:?}"
+    );
+    // Frames go on, and the one with the short block came through with its counter.
+    let d = frames(&s, StreamKind::Depth, 3);
+    assert!(d.iter().all(|f| f.metadata.frame_counter.is_some()));
+    s.stop().unwrap();
+}
+
+#[test]
 fn the_usb_trace_reaches_its_file_line_by_line_through_a_buffered_writer() {
     // `--usb-trace` writes through a BufWriter; a command that fails exits without dropping it,
     // so every line must be on its way at once.

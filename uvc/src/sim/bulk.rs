@@ -132,11 +132,13 @@ impl State {
     fn emit_frame(&mut self, endpoint: u8, scheduled: Instant) -> Result<Vec<u8>> {
         let mut short = 0usize;
         let mut err = false;
+        let mut short_metadata = false;
         let st = self.streams.get_mut(&endpoint).expect("stream per endpoint");
         if let Some(f) = st.pending.pop_front() {
             match f {
                 Fault::ShortTransfer(_, n) => short = n,
                 Fault::ErrBit(_) => err = true,
+                Fault::ShortMetadata(_) => short_metadata = true,
                 _ => {}
             }
             self.log.push(format!("ep {endpoint:#04x}: {f:?}"));
@@ -167,10 +169,26 @@ impl State {
         };
         let mut out = Vec::with_capacity(256 + st.base.len());
         payload::encode_header(&spec, &mut out);
+        if short_metadata && st.depth {
+            shorten_depth_control(&mut out);
+        }
         out.extend(&st.base);
         out.truncate(out.len().saturating_sub(short));
         Ok(out)
     }
+}
+
+/// Cuts the Depth Control block of a depth header (12-byte standard header, then Capture Timing
+/// 40, Capture Stats 80, Depth Control 60, Configuration 40 bytes) to 48 bytes: its size field
+/// and bHeaderLength rewritten, its last 12 bytes removed.
+fn shorten_depth_control(header: &mut Vec<u8>) {
+    const AT: usize = 12 + 40 + 80;
+    const CUT: usize = 12;
+    let size = u32::from_le_bytes([header[AT + 4], header[AT + 5], header[AT + 6], header[AT + 7]]) as usize;
+    assert_eq!(size, 60, "the simulator's depth header layout");
+    header[AT + 4..AT + 8].copy_from_slice(&((size - CUT) as u32).to_le_bytes());
+    header.drain(AT + size - CUT..AT + size);
+    header[0] -= CUT as u8;
 }
 
 /// Wait on `sub` until its oldest transfer is filled or `deadline` passes.

@@ -48,6 +48,9 @@ pub enum Fault {
     ShortTransfer(u8, usize),
     /// The next frame's header has the ERR bit set.
     ErrBit(u8),
+    /// The next frame on the (depth) endpoint carries a Depth Control metadata block of 48
+    /// bytes instead of 60, as firmware with other block sizes might send.
+    ShortMetadata(u8),
     /// The camera drops off the bus now (cable pulled) and comes back after the
     /// re-enumeration time.
     Disconnect,
@@ -280,6 +283,7 @@ impl SimD435 {
             | Fault::Stuck(ep)
             | Fault::Wedged(ep)
             | Fault::ErrBit(ep)
+            | Fault::ShortMetadata(ep)
             | Fault::ShortTransfer(ep, _)
             | Fault::Late(ep, _)
             | Fault::DropFrames(ep, _) => {
