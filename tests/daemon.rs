@@ -502,3 +502,27 @@ fn a_capture_that_ends_mid_frame_delivers_every_whole_frame_then_says_where() {
     assert!(!out.status.success(), "a truncated capture is an error: {log}");
     assert!(log.contains("truncated") && log.contains("frame 5"), "the error says where: {log}");
 }
+
+#[test]
+fn a_second_daemon_on_a_live_socket_refuses_to_start_and_the_first_keeps_serving() {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("one.sock");
+    // The sample capture replays in a loop (the config's `looping`): the first daemon runs on.
+    let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
+    let mut first = brickseg().args(["run", "--config"]).arg(&config).stderr(Stdio::piped()).spawn().unwrap();
+    wait_for_socket(&mut first, &socket);
+    // Bounded, so that a second daemon that did start would end and fail the test, not hang it.
+    let second = brickseg().args(["run", "--frames", "5", "--config"]).arg(&config).output().unwrap();
+    let err = String::from_utf8_lossy(&second.stderr).into_owned();
+    // The first still serves on its socket.
+    let served = ResultClient::connect(&Endpoint::Unix(socket.clone()), 0)
+        .and_then(|mut c| c.next_message())
+        .map(|m| matches!(m, Message::Hello { .. }));
+    let _ = Command::new("kill").args(["-TERM", &first.id().to_string()]).status();
+    let first_out = first.wait_with_output().unwrap();
+    assert!(!second.status.success(), "the second daemon started: {err}");
+    assert!(err.contains("one.sock") && err.contains("another running"), "{err}");
+    assert!(matches!(served, Ok(true)), "the first daemon stopped serving: {served:?}");
+    assert!(first_out.status.success(), "{}", String::from_utf8_lossy(&first_out.stderr));
+    assert!(!socket.exists(), "the first daemon's socket is removed when it stops");
+}

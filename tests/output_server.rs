@@ -171,3 +171,41 @@ fn unix_socket_endpoint() {
     server.shutdown();
     assert!(!path.exists(), "the socket file is removed at shutdown");
 }
+
+#[test]
+fn a_second_server_refuses_a_live_socket_and_each_unlinks_only_its_own() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("brickseg.sock");
+    let mut config = ServerConfig::loopback(0);
+    config.endpoint = Endpoint::Unix(path.clone());
+    let first = Server::start(&config, W, H).unwrap();
+    // The path answers a connect: a second server must not take it over.
+    let err = Server::start(&config, W, H).err().expect("a second server on a live socket");
+    assert_eq!(err.kind(), std::io::ErrorKind::AddrInUse, "{err}");
+    assert!(
+        err.to_string().contains("brickseg.sock") && err.to_string().contains("another running"),
+        "{err}"
+    );
+    let mut client = ResultClient::connect(&Endpoint::Unix(path.clone()), 0).unwrap();
+    assert!(matches!(client.next_message().unwrap(), Message::Hello { .. }), "the first still serves");
+    drop(client);
+    // Someone removes the first server's socket file and a second server binds the path: when
+    // the first stops, the second's socket stays.
+    std::fs::remove_file(&path).unwrap();
+    let second = Server::start(&config, W, H).unwrap();
+    first.shutdown();
+    assert!(path.exists(), "the first server unlinked a socket that was not its own");
+    let mut client = ResultClient::connect(&Endpoint::Unix(path.clone()), 0).unwrap();
+    assert!(matches!(client.next_message().unwrap(), Message::Hello { .. }), "the second serves");
+    drop(client);
+    second.shutdown();
+    assert!(!path.exists(), "its own socket is removed at shutdown");
+    // A stale socket file (its server gone without removing it) is taken over.
+    drop(std::os::unix::net::UnixListener::bind(&path).unwrap());
+    assert!(path.exists());
+    let third = Server::start(&config, W, H).unwrap();
+    let mut client = ResultClient::connect(&Endpoint::Unix(path.clone()), 0).unwrap();
+    assert!(matches!(client.next_message().unwrap(), Message::Hello { .. }));
+    drop(client);
+    third.shutdown();
+}

@@ -168,6 +168,8 @@ struct Client {
 /// A running server. Dropping it (or [`Server::shutdown`]) stops every thread.
 pub struct Server {
     local: Endpoint,
+    /// Device and inode of the Unix socket file this server bound.
+    own_socket: Option<(u64, u64)>,
     stop: Arc<AtomicBool>,
     stats: Arc<ServerStats>,
     confidence_subscribers: Arc<AtomicUsize>,
@@ -189,10 +191,21 @@ impl Server {
                 (Listener::Tcp(l), local)
             }
             Endpoint::Unix(path) => {
-                // A socket file left by a previous run would make bind fail; remove only a socket.
+                // A socket file left by a previous run would make bind fail; remove only a socket,
+                // and only one nobody answers on: a live one belongs to another running brickseg
+                // (whose clients would silently lose it).
                 if let Ok(meta) = std::fs::symlink_metadata(path) {
                     use std::os::unix::fs::FileTypeExt;
                     if meta.file_type().is_socket() {
+                        if UnixStream::connect(path).is_ok() {
+                            return Err(io::Error::new(
+                                io::ErrorKind::AddrInUse,
+                                format!(
+                                    "{} is the live socket of another running server (it answered a connect); stop it or choose another output.endpoint",
+                                    path.display()
+                                ),
+                            ));
+                        }
                         std::fs::remove_file(path)?;
                     }
                 }
@@ -200,6 +213,14 @@ impl Server {
                 l.set_nonblocking(true)?;
                 (Listener::Unix(l), Endpoint::Unix(path.clone()))
             }
+        };
+        // The socket file this server made, to unlink on exit only if it is still ours.
+        let own_socket = match &local {
+            Endpoint::Unix(path) => {
+                use std::os::unix::fs::MetadataExt;
+                std::fs::symlink_metadata(path).ok().map(|m| (m.dev(), m.ino()))
+            }
+            Endpoint::Tcp(_) => None,
         };
         let (new_client_tx, new_client_rx) = bounded::<Client>(config.max_clients);
         // Two messages in flight to the fan-out thread: it only copies pointers, so it is never
@@ -230,7 +251,15 @@ impl Server {
             );
         }
         tracing::info!(endpoint = %local, "result server listening");
-        Ok(Server { local, stop, stats, confidence_subscribers, publish_tx: Some(publish_tx), threads })
+        Ok(Server {
+            local,
+            own_socket,
+            stop,
+            stats,
+            confidence_subscribers,
+            publish_tx: Some(publish_tx),
+            threads,
+        })
     }
 
     /// The bound endpoint (with the real port when 0 was asked for).
@@ -265,8 +294,13 @@ impl Server {
             // A panicked server thread has already logged; shutting down goes on.
             let _ = t.join();
         }
-        if let Endpoint::Unix(path) = &self.local {
-            let _ = std::fs::remove_file(path);
+        // Unlink the socket file only if it is still the one this server bound: another
+        // instance may have taken the path since (after removing ours), and its socket stays.
+        if let (Endpoint::Unix(path), Some(own)) = (&self.local, self.own_socket) {
+            use std::os::unix::fs::MetadataExt;
+            if std::fs::symlink_metadata(path).is_ok_and(|m| (m.dev(), m.ino()) == own) {
+                let _ = std::fs::remove_file(path);
+            }
         }
     }
 }
