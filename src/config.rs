@@ -145,7 +145,8 @@ fn yes() -> bool {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawOutput {
-    /// HOST:PORT, tcp://HOST:PORT or unix:///PATH. Loopback by default.
+    /// HOST:PORT, tcp://HOST:PORT or unix://PATH (a relative PATH is taken from the config's
+    /// folder). Loopback by default.
     #[serde(default = "default_endpoint")]
     pub endpoint: String,
     #[serde(default = "four")]
@@ -463,8 +464,12 @@ impl Config {
         }
         let rectangles = RectangleFill { enabled: raw.fusion.rectangle_fill, ..RectangleFill::default() };
         raw.fusion.plausibility.validate().map_err(|e| invalid("fusion.plausibility", e.to_string()))?;
-        let endpoint: Endpoint =
-            raw.output.endpoint.parse().map_err(|e: String| invalid("output.endpoint", e))?;
+        let endpoint = match raw.output.endpoint.parse().map_err(|e: String| invalid("output.endpoint", e))? {
+            // Like every other path here, a relative socket path is taken from the config's
+            // folder, not from wherever the daemon was started.
+            Endpoint::Unix(p) if p.is_relative() => Endpoint::Unix(base.join(p)),
+            e => e,
+        };
         if let Endpoint::Tcp(addr) = &endpoint
             && !is_loopback(addr)
         {

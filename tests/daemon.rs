@@ -526,3 +526,64 @@ fn a_second_daemon_on_a_live_socket_refuses_to_start_and_the_first_keeps_serving
     assert!(first_out.status.success(), "{}", String::from_utf8_lossy(&first_out.stderr));
     assert!(!socket.exists(), "the first daemon's socket is removed when it stops");
 }
+
+/// `--check-config` tries the endpoint as the server would (issue 16 item 8): what would make
+/// `run` fail after systemd's ExecStartPre= passed fails the check itself.
+#[test]
+fn the_config_check_tries_the_endpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let check = |endpoint: &str| {
+        let config = write_config(dir.path(), endpoint, "");
+        let out = brickseg().args(["run", "--check-config", "--config"]).arg(&config).output().unwrap();
+        (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    // A TCP port another program holds.
+    let held = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = held.local_addr().unwrap();
+    let (ok, err) = check(&addr.to_string());
+    assert!(!ok && err.contains("output.endpoint") && err.contains(&addr.to_string()), "{err}");
+    drop(held);
+    let (ok, err) = check(&addr.to_string());
+    assert!(ok, "a free port: {err}");
+    // A socket in a folder that does not exist.
+    let missing = dir.path().join("no-such-folder/results.sock");
+    let (ok, err) = check(&format!("unix://{}", missing.display()));
+    assert!(!ok && err.contains("does not exist") && err.contains("no-such-folder"), "{err}");
+    // A live socket (another server's) and a path that is no socket at all.
+    let live = dir.path().join("live.sock");
+    let _listener = std::os::unix::net::UnixListener::bind(&live).unwrap();
+    let (ok, err) = check(&format!("unix://{}", live.display()));
+    assert!(!ok && err.contains("live socket"), "{err}");
+    let file = dir.path().join("file.sock");
+    std::fs::write(&file, b"not a socket").unwrap();
+    let (ok, err) = check(&format!("unix://{}", file.display()));
+    assert!(!ok && err.contains("is not a socket"), "{err}");
+    // A free socket path passes, and the check leaves nothing behind.
+    let free = dir.path().join("free.sock");
+    let (ok, err) = check(&format!("unix://{}", free.display()));
+    assert!(ok, "{err}");
+    assert!(!free.exists(), "the check removes the socket it bound");
+}
+
+/// A relative `unix://` path is taken from the config's folder, like every other path in it
+/// (issue 16 item 8), not from the daemon's working directory.
+#[test]
+fn a_relative_socket_path_is_taken_from_the_config_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "unix://rel.sock", "");
+    let loaded = Config::load(&config).unwrap();
+    assert_eq!(loaded.output.endpoint, Endpoint::Unix(dir.path().join("rel.sock")));
+    // The daemon started elsewhere still makes its socket beside the config.
+    let elsewhere = tempfile::tempdir().unwrap();
+    let mut child = brickseg()
+        .args(["run", "--frames", "20", "--config"])
+        .arg(&config)
+        .current_dir(elsewhere.path())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_socket(&mut child, &dir.path().join("rel.sock"));
+    assert!(!elsewhere.path().join("rel.sock").exists());
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}

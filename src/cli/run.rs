@@ -22,7 +22,8 @@ pub struct RunArgs {
     /// The daemon's config file.
     #[arg(long, default_value = "config/brickseg.toml")]
     pub config: PathBuf,
-    /// Validate the config (and open the source) and exit: for systemd's ExecStartPre=.
+    /// Validate the config, open the source and try the output endpoint, then exit: for
+    /// systemd's ExecStartPre=.
     #[arg(long)]
     pub check_config: bool,
     /// Stop after this many frames are out (for tests and trials).
@@ -71,6 +72,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     }
     let stages = built.into_stages();
     if args.check_config {
+        Server::check(&config.output.endpoint).with_context(|| {
+            format!("{}: output.endpoint {}", config.path.display(), config.output.endpoint)
+        })?;
         println!(
             "{}: OK (source {} {}x{}, {} stages, output {})",
             config.path.display(),

@@ -16,7 +16,7 @@
 use std::io::{self, Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
 use std::os::unix::net::{UnixListener, UnixStream};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::thread::JoinHandle;
@@ -178,6 +178,36 @@ pub struct Server {
 }
 
 impl Server {
+    /// What `start` would do to the endpoint, without serving: binds the TCP address and lets
+    /// it go, or for a Unix socket checks that no live server answers on it, that its folder
+    /// exists, and (when nothing is there yet) binds and removes it. `run --check-config` calls
+    /// this so that a port in use or a missing folder fails before systemd starts the daemon.
+    pub fn check(endpoint: &Endpoint) -> io::Result<()> {
+        match endpoint {
+            Endpoint::Tcp(addr) => TcpListener::bind(addr).map(drop),
+            Endpoint::Unix(path) => {
+                let folder = match path.parent() {
+                    Some(f) if !f.as_os_str().is_empty() => f,
+                    _ => Path::new("."),
+                };
+                if !folder.is_dir() {
+                    return Err(io::Error::new(
+                        io::ErrorKind::NotFound,
+                        format!("the socket's folder {} does not exist", folder.display()),
+                    ));
+                }
+                match unix_path_state(path)? {
+                    UnixPathState::Absent => {
+                        UnixListener::bind(path)?;
+                        std::fs::remove_file(path)
+                    }
+                    // `start` removes it; binding needs the folder writable, as removing does.
+                    UnixPathState::StaleSocket => Ok(()),
+                }
+            }
+        }
+    }
+
     /// Binds and starts accepting. `width`/`height` go into each client's hello.
     pub fn start(config: &ServerConfig, width: u32, height: u32) -> io::Result<Server> {
         let stop = Arc::new(AtomicBool::new(false));
@@ -194,20 +224,8 @@ impl Server {
                 // A socket file left by a previous run would make bind fail; remove only a socket,
                 // and only one nobody answers on: a live one belongs to another running brickseg
                 // (whose clients would silently lose it).
-                if let Ok(meta) = std::fs::symlink_metadata(path) {
-                    use std::os::unix::fs::FileTypeExt;
-                    if meta.file_type().is_socket() {
-                        if UnixStream::connect(path).is_ok() {
-                            return Err(io::Error::new(
-                                io::ErrorKind::AddrInUse,
-                                format!(
-                                    "{} is the live socket of another running server (it answered a connect); stop it or choose another output.endpoint",
-                                    path.display()
-                                ),
-                            ));
-                        }
-                        std::fs::remove_file(path)?;
-                    }
+                if unix_path_state(path)? == UnixPathState::StaleSocket {
+                    std::fs::remove_file(path)?;
                 }
                 let l = UnixListener::bind(path)?;
                 l.set_nonblocking(true)?;
@@ -377,6 +395,39 @@ struct AcceptContext {
 /// How often the non-blocking accept loop looks for clients and for the stop flag: a client
 /// waits at most this long to be accepted, and shutdown at most this long to be noticed.
 const ACCEPT_POLL: Duration = Duration::from_millis(20);
+
+/// What lies at a Unix socket path before a server binds it.
+#[derive(Debug, PartialEq, Eq)]
+enum UnixPathState {
+    Absent,
+    /// A socket nobody answers on: left by a server that did not exit cleanly.
+    StaleSocket,
+}
+
+/// Refuses a live socket (another running server's: its clients would silently lose it) and
+/// anything that is not a socket.
+fn unix_path_state(path: &Path) -> io::Result<UnixPathState> {
+    use std::os::unix::fs::FileTypeExt;
+    let Ok(meta) = std::fs::symlink_metadata(path) else {
+        return Ok(UnixPathState::Absent);
+    };
+    if !meta.file_type().is_socket() {
+        return Err(io::Error::new(
+            io::ErrorKind::AlreadyExists,
+            format!("{} exists and is not a socket; choose another output.endpoint", path.display()),
+        ));
+    }
+    if UnixStream::connect(path).is_ok() {
+        return Err(io::Error::new(
+            io::ErrorKind::AddrInUse,
+            format!(
+                "{} is the live socket of another running server (it answered a connect); stop it or choose another output.endpoint",
+                path.display()
+            ),
+        ));
+    }
+    Ok(UnixPathState::StaleSocket)
+}
 
 fn accept_loop(listener: Listener, new_clients: Sender<Client>, ctx: AcceptContext) {
     let mut next_id = 0u64;
