@@ -26,7 +26,7 @@ impl SourceError {
     /// True when the source can go on after this error (one damaged frame), false when the
     /// stream has ended for good (truncation, I/O failure).
     pub fn is_recoverable(&self) -> bool {
-        matches!(self, SourceError::Capture(CaptureError::RecordCrc { .. } | CaptureError::Corrupt { .. }))
+        matches!(self, SourceError::Capture(e) if e.is_skippable())
     }
 }
 

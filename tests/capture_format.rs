@@ -335,3 +335,69 @@ proptest! {
         prop_assert_eq!((streamed, indexed), (0, 0));
     }
 }
+
+/// A looping replay of a capture cut inside its last record (a killed recording, a copy that
+/// stopped) loops over the whole frames before the cut instead of ending (issue 16 item 4).
+#[test]
+fn a_looping_replay_of_a_cut_capture_loops_over_its_whole_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_file(&dir, 4);
+    let bytes = std::fs::read(&path).unwrap();
+    let last = IndexedReader::new(Cursor::new(&bytes)).unwrap().entries()[3].offset as usize;
+    std::fs::write(&path, &bytes[..last + RECORD_PREFIX + 3]).unwrap();
+    let desc = small_description(16, 12);
+    let looping = ReplayOptions { pacing: Pacing::AsFastAsPossible, looping: true };
+    let mut src = CaptureSource::open(&path, looping).unwrap();
+    src.start().unwrap();
+    let mut f = Frame::default();
+    let mut counters = Vec::new();
+    for i in 0..10u64 {
+        assert!(src.next_frame(&mut f).unwrap(), "frame {i}");
+        assert_eq!(f.depth, test_frame(&desc, i % 3).depth, "frame {i}");
+        counters.push(f.counter);
+    }
+    assert!(counters.windows(2).all(|w| w[1] > w[0]), "{counters:?}");
+    // Played once, the same file still ends with the error that says where.
+    let once = ReplayOptions { pacing: Pacing::AsFastAsPossible, looping: false };
+    let mut src = CaptureSource::open(&path, once).unwrap();
+    src.start().unwrap();
+    for _ in 0..3 {
+        assert!(src.next_frame(&mut f).unwrap());
+    }
+    let err = src.next_frame(&mut f).unwrap_err();
+    assert!(
+        matches!(err, brickseg::source::SourceError::Capture(CaptureError::Truncated { frame: 3, .. })),
+        "{err}"
+    );
+}
+
+/// A capture with no frame a replay could send is refused when it is opened, so that
+/// `run --check-config` fails instead of `run` exiting 0 having sent nothing (issue 16 item 4).
+#[test]
+fn a_capture_with_no_readable_frame_is_refused_at_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_file(&dir, 2);
+    let bytes = std::fs::read(&path).unwrap();
+    let entries = IndexedReader::new(Cursor::new(&bytes)).unwrap().entries().to_vec();
+    let opts = ReplayOptions { pacing: Pacing::AsFastAsPossible, looping: true };
+    // The header and a few bytes of the first record.
+    std::fs::write(&path, &bytes[..entries[0].offset as usize + 5]).unwrap();
+    let err = CaptureSource::open(&path, opts).err().expect("a header-only capture was accepted");
+    let text = err.to_string();
+    assert!(matches!(err, CaptureError::NoReadableFrame { records: 0, .. }), "{text}");
+    assert!(text.contains("no readable frame") && text.contains("truncated in frame 0"), "{text}");
+    // Every record damaged: the reader steps over each, and there is still nothing to send.
+    let mut damaged = bytes.clone();
+    for e in &entries {
+        damaged[e.offset as usize + RECORD_PREFIX + FRAME_FIXED + 5] ^= 1;
+    }
+    std::fs::write(&path, &damaged).unwrap();
+    let err = CaptureSource::open(&path, opts).err().expect("a capture of damaged frames was accepted");
+    let text = err.to_string();
+    assert!(matches!(err, CaptureError::NoReadableFrame { records: 2, .. }), "{text}");
+    assert!(text.contains("CRC mismatch"), "{text}");
+    // One good frame is enough.
+    damaged[entries[1].offset as usize + RECORD_PREFIX + FRAME_FIXED + 5] ^= 1;
+    std::fs::write(&path, &damaged).unwrap();
+    CaptureSource::open(&path, opts).unwrap();
+}

@@ -587,3 +587,39 @@ fn a_relative_socket_path_is_taken_from_the_config_folder() {
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// A looping daemon on a capture cut mid-frame keeps sending (over the whole frames, warning
+/// once), instead of exiting 1 after one pass into a systemd restart loop; a capture with no
+/// readable frame fails the config check (issue 16 item 4).
+#[test]
+fn a_looping_daemon_goes_on_over_a_cut_capture_and_refuses_an_empty_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = longer_capture(dir.path(), 4);
+    let bytes = std::fs::read(&whole).unwrap();
+    let entries = brickseg::capture::IndexedReader::open(&whole).unwrap().entries().to_vec();
+    let cut = dir.path().join("cut.bsc");
+    std::fs::write(&cut, &bytes[..entries[3].offset as usize + 100]).unwrap();
+    let socket = dir.path().join("loop.sock");
+    let config = replay_config(dir.path(), &socket, &cut);
+    let text = std::fs::read_to_string(&config).unwrap().replacen("looping = false", "looping = true", 1);
+    std::fs::write(&config, text).unwrap();
+    let mut child = brickseg().args(["run", "--config"]).arg(&config).stderr(Stdio::piped()).spawn().unwrap();
+    wait_for_socket(&mut child, &socket);
+    let mut client = ResultClient::connect(&Endpoint::Unix(socket.clone()), 0).unwrap();
+    // Three passes over the three whole frames.
+    let results = receive(&mut client, 8, 100);
+    let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+    let out = child.wait_with_output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(results.last().map(|r| r.header.sequence), Some(8), "{log}");
+    assert!(out.status.success(), "{log}");
+    assert_eq!(log.matches("the capture ends in damage").count(), 1, "{log}");
+
+    let empty = dir.path().join("empty.bsc");
+    std::fs::write(&empty, &bytes[..entries[0].offset as usize + 10]).unwrap();
+    let config = replay_config(dir.path(), &socket, &empty);
+    let out = brickseg().args(["run", "--check-config", "--config"]).arg(&config).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a capture with no frame passed the check");
+    assert!(err.contains("empty.bsc") && err.contains("no readable frame"), "{err}");
+}

@@ -120,6 +120,15 @@ pub enum CaptureError {
     NoSuchFrame { index: u64, count: u64 },
     #[error("cannot write frame {frame}: {what}")]
     FrameMismatch { frame: u64, what: String },
+    #[error("no readable frame in {records} frame records{}", first_problem.as_ref().map(|p| format!(" (the first problem: {p})")).unwrap_or_default())]
+    NoReadableFrame { records: u64, first_problem: Option<String> },
+}
+
+impl CaptureError {
+    /// A damaged record the reader has stepped over: reading can go on with the next frame.
+    pub fn is_skippable(&self) -> bool {
+        matches!(self, CaptureError::RecordCrc { .. } | CaptureError::Corrupt { .. })
+    }
 }
 
 /// Result alias for capture operations.

@@ -54,6 +54,8 @@ pub struct CaptureSource<C: Clock = SystemClock> {
     last_counter: u64,
     first_ts_us: Option<u64>,
     frames_this_loop: u64,
+    /// A looping replay of a capture that ends in damage says so once, not on every pass.
+    broken_end_reported: bool,
 }
 
 impl CaptureSource<SystemClock> {
@@ -65,8 +67,10 @@ impl CaptureSource<SystemClock> {
 
 impl<C: Clock> CaptureSource<C> {
     /// Opens a capture for replay with an injected clock.
+    /// Refuses a capture with no readable frame: a replay of it would send nothing.
     pub fn with_clock(path: &Path, options: ReplayOptions, clock: C) -> Result<Self, CaptureError> {
         let reader = CaptureReader::open(path)?;
+        first_readable_frame(path)?;
         Ok(CaptureSource {
             path: path.to_path_buf(),
             desc: reader.description().clone(),
@@ -80,6 +84,7 @@ impl<C: Clock> CaptureSource<C> {
             last_counter: 0,
             first_ts_us: None,
             frames_this_loop: 0,
+            broken_end_reported: false,
         })
     }
 
@@ -121,7 +126,24 @@ impl<C: Clock> FrameSource for CaptureSource<C> {
 
     fn next_frame(&mut self, frame: &mut Frame) -> Result<bool, SourceError> {
         let reader = self.reader.as_mut().ok_or(SourceError::NotStarted)?;
-        let mut got = reader.next_frame(frame)?;
+        let mut got = match reader.next_frame(frame) {
+            Ok(got) => got,
+            // A file cut short (a recording that was killed, a copy that stopped) loops over
+            // the frames before the damage instead of ending the replay.
+            Err(err) if self.options.looping && self.frames_this_loop > 0 && !err.is_skippable() => {
+                if !self.broken_end_reported {
+                    tracing::warn!(
+                        path = %self.path.display(),
+                        error = %err,
+                        frames = self.frames_this_loop,
+                        "the capture ends in damage: looping over the frames before it"
+                    );
+                    self.broken_end_reported = true;
+                }
+                false
+            }
+            Err(err) => return Err(err.into()),
+        };
         if !got && self.options.looping && self.frames_this_loop > 0 {
             let first = self.first_ts_us.unwrap_or(0);
             self.loop_time_us += self.last_ts_us.saturating_sub(first) + self.frame_period_us();
@@ -148,4 +170,24 @@ impl<C: Clock> FrameSource for CaptureSource<C> {
         self.reader = None;
         Ok(())
     }
+}
+
+/// Reads records until one decodes, stepping over damaged ones as a replay would.
+fn first_readable_frame(path: &Path) -> Result<(), CaptureError> {
+    let mut reader = CaptureReader::open(path)?;
+    let mut frame = Frame::default();
+    let mut first_problem = None;
+    loop {
+        match reader.next_frame(&mut frame) {
+            Ok(true) => return Ok(()),
+            Ok(false) => break,
+            Err(err) => {
+                first_problem.get_or_insert_with(|| err.to_string());
+                if !err.is_skippable() {
+                    break;
+                }
+            }
+        }
+    }
+    Err(CaptureError::NoReadableFrame { records: reader.frames_read(), first_problem })
 }
