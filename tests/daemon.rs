@@ -1,6 +1,8 @@
 //! The daemon (`brickseg run`) as systemd would run it: config check, results on a socket,
 //! the fail-safe output while no classifier is wired in, and a prompt stop on SIGTERM.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -622,4 +624,22 @@ fn a_looping_daemon_goes_on_over_a_cut_capture_and_refuses_an_empty_one() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "a capture with no frame passed the check");
     assert!(err.contains("empty.bsc") && err.contains("no readable frame"), "{err}");
+}
+
+/// A capture too small for the UNet fails the config check (issue 16 item 3: a 1x1 capture
+/// used to pass it and then send nothing).
+#[test]
+fn a_capture_too_small_for_the_models_fails_the_config_check() {
+    use brickseg::capture::{CaptureWriter, WriterOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let desc = common::small_description(1, 1);
+    let tiny = dir.path().join("tiny.bsc");
+    let mut w = CaptureWriter::create(&tiny, &desc, WriterOptions::default()).unwrap();
+    w.write_frame(&common::test_frame(&desc, 0)).unwrap();
+    w.finish().unwrap();
+    let config = replay_config(dir.path(), &dir.path().join("tiny.sock"), &tiny);
+    let out = brickseg().args(["run", "--check-config", "--config"]).arg(&config).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a 1x1 capture passed the check: {err}");
+    assert!(err.contains("UNet") && err.contains("1x1"), "{err}");
 }

@@ -141,15 +141,24 @@ fn a_slow_stage_drops_the_oldest_frames_and_latency_stays_bounded() {
 }
 
 #[test]
-fn a_failing_stage_loses_only_its_frames() {
+fn a_failing_stage_sends_only_its_frames_as_the_fail_safe() {
     let dir = tempfile::tempdir().unwrap();
     let path = write_capture(&dir, 20);
     let config = PipelineConfig { queue_capacity: 2, lossless: true, workers: 0 };
     let (out, frames_in, dropped) =
         run(&path, vec![Box::new(FailsSometimes), Box::new(DepthSplit)], config, Pacing::AsFastAsPossible);
-    assert_eq!((frames_in, dropped), (20, 4));
+    assert_eq!((frames_in, dropped), (20, 0));
     let seqs: Vec<u64> = out.iter().map(|(s, _)| *s).collect();
-    assert_eq!(seqs, (0..20).filter(|s| s % 5 != 0).collect::<Vec<_>>());
+    assert_eq!(seqs, (0..20).collect::<Vec<_>>());
+    // The failed frames are all brick; the others are DepthSplit's masks.
+    let (ok, _, _) = run(&path, vec![Box::new(DepthSplit)], config, Pacing::AsFastAsPossible);
+    for ((sequence, mask), (_, want)) in out.iter().zip(&ok) {
+        if sequence % 5 == 0 {
+            assert_eq!(*mask, vec![brickseg::frame::MASK_BRICK; 32 * 24], "frame {sequence}");
+        } else {
+            assert_eq!(mask, want, "frame {sequence}");
+        }
+    }
 }
 
 #[test]
@@ -186,7 +195,13 @@ fn grouped_stages_give_the_same_masks_and_keep_per_stage_statistics() {
         assert_eq!(stats.stages[2].busy.take_summary().count, 16, "workers {workers}");
         results.push(sink.0.lock().unwrap().clone());
     }
-    assert_eq!(results[0].len(), 16);
+    // The frames the first stage failed on skipped the others and went out as the fail-safe.
+    assert_eq!(results[0].len(), 20);
+    for (sequence, mask) in &results[0] {
+        if sequence.is_multiple_of(5) {
+            assert_eq!(*mask, vec![brickseg::frame::MASK_BRICK; 32 * 24], "frame {sequence}");
+        }
+    }
     assert!(results.iter().all(|r| *r == results[0]), "grouping must not change the output");
 }
 
@@ -217,4 +232,84 @@ fn a_yuyv_frame_is_converted_once_per_frame_and_again_after_begin_frame() {
     slot.begin_frame(2);
     slot.frame.color.truncate(10);
     assert!(slot.rgb(Some((4, 2))).is_err());
+}
+
+/// Fails on every frame.
+struct AlwaysFails;
+
+impl Stage for AlwaysFails {
+    fn name(&self) -> &'static str {
+        "always-fails"
+    }
+    fn process(&mut self, _slot: &mut Slot) -> Result<(), StageError> {
+        Err(StageError { stage: "always-fails", message: "this frame is refused".into() })
+    }
+}
+
+/// (sequence, flags, mask, stage that failed) of every frame that came out.
+#[derive(Clone, Default)]
+struct CollectFailSafes(Arc<Mutex<Vec<(u64, u32, Vec<u8>, Option<&'static str>)>>>);
+
+impl Sink for CollectFailSafes {
+    fn consume(&mut self, slot: &Slot) {
+        self.0.lock().unwrap().push((slot.sequence, slot.flags, slot.mask.clone(), slot.failed_stage));
+    }
+}
+
+/// Every `tracing` line written, for counting warnings.
+#[derive(Clone, Default)]
+struct LogLines(Arc<Mutex<Vec<u8>>>);
+
+impl std::io::Write for LogLines {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// A stage that fails on every frame (issue 16 item 3): every frame still goes out, as the
+/// fail-safe (all brick, flagged degraded) without the stages after the failure, and the
+/// warning is written once, not once a frame; every failure is counted.
+#[test]
+fn frames_a_stage_fails_on_go_out_as_the_fail_safe_with_one_warning() {
+    let log = LogLines::default();
+    let writer = log.clone();
+    let subscriber = tracing_subscriber::fmt().with_writer(move || writer.clone()).with_ansi(false).finish();
+    // Global: the stages log from their own threads. Other tests' lines are not counted.
+    tracing::subscriber::set_global_default(subscriber).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_capture(&dir, 50);
+    // The two stages on one thread, then each on its own.
+    for workers in [1, 0] {
+        let config = PipelineConfig { queue_capacity: 2, lossless: true, workers };
+        let source =
+            CaptureSource::open(&path, ReplayOptions { pacing: Pacing::AsFastAsPossible, looping: false })
+                .unwrap();
+        let sink = CollectFailSafes::default();
+        let stages: Vec<Box<dyn Stage>> = vec![Box::new(AlwaysFails), Box::new(DepthSplit)];
+        let p = Pipeline::start(Box::new(source), stages, Box::new(sink.clone()), config).unwrap();
+        let stats = p.stats().clone();
+        p.finish().unwrap();
+        let out = sink.0.lock().unwrap().clone();
+        assert_eq!(out.len(), 50, "workers {workers}");
+        for (sequence, flags, mask, failed) in &out {
+            assert_ne!(flags & brickseg::output::protocol::FLAG_DEGRADED, 0, "frame {sequence}");
+            assert_eq!(*mask, vec![brickseg::frame::MASK_BRICK; 32 * 24], "frame {sequence}");
+            assert_eq!(*failed, Some("always-fails"), "frame {sequence}");
+        }
+        assert_eq!(stats.stages[0].errors.load(std::sync::atomic::Ordering::SeqCst), 50);
+        // The stage after the failure never ran; nothing was dropped.
+        assert_eq!(
+            stats.stages[1].processed.load(std::sync::atomic::Ordering::SeqCst),
+            0,
+            "workers {workers}"
+        );
+        assert_eq!(stats.dropped(), 0);
+    }
+    let text = String::from_utf8(log.0.lock().unwrap().clone()).unwrap();
+    let warnings = text.lines().filter(|l| l.contains("always-fails")).count();
+    assert_eq!(warnings, 2, "one warning per run of 50 failures: {text}");
 }

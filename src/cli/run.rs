@@ -13,7 +13,7 @@ use brickseg::capture::CaptureSource;
 use brickseg::config::{Config, SourceConfig};
 use brickseg::output::server::Server;
 use brickseg::output::sink::{OutputSink, OutputStats, WORKING_RANGE_MM};
-use brickseg::pipeline::{Pipeline, PipelineStats};
+use brickseg::pipeline::{Pipeline, PipelineStats, Slot, Stage};
 use brickseg::source::FrameSource;
 use clap::Args;
 
@@ -61,7 +61,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             args.config.display()
         );
     }
-    let (source, source_label) = open_source(&source_config, &config.camera, args.usb_trace.as_deref())?;
+    let (mut source, source_label) = open_source(&source_config, &config.camera, args.usb_trace.as_deref())?;
     let desc = source.description().clone();
     let (width, height) = (desc.color.width as usize, desc.color.height as usize);
     let built = brickseg::segment::DaemonStages::from_config(&config, &desc)?;
@@ -70,11 +70,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     } else {
         tracing::info!(models = %built.model_names.join(", "), weights = ?built.weights, "classifiers loaded");
     }
-    let stages = built.into_stages();
+    let mut stages = built.into_stages();
     if args.check_config {
         Server::check(&config.output.endpoint).with_context(|| {
             format!("{}: output.endpoint {}", config.path.display(), config.output.endpoint)
         })?;
+        first_frame_through(source.as_mut(), &mut stages)
+            .with_context(|| format!("{}: the first frame of {source_label}", config.path.display()))?;
         println!(
             "{}: OK (source {} {}x{}, {} stages, output {})",
             config.path.display(),
@@ -169,6 +171,35 @@ fn open_source(
             (Box::new(s), label)
         }
     })
+}
+
+/// Reads the source's first frame and runs it through every stage, as `run` would: a source
+/// whose frames every stage chain refuses (a capture of another size, say) fails the config
+/// check instead of sending only fail-safes.
+fn first_frame_through(source: &mut dyn FrameSource, stages: &mut [Box<dyn Stage>]) -> anyhow::Result<()> {
+    /// Damaged frames (a camera's, a capture's) stepped over before giving up.
+    const TRIES: usize = 30;
+    let mut slot = Slot::for_stream(source.description());
+    source.start()?;
+    let mut got = false;
+    for _ in 0..TRIES {
+        match source.next_frame(&mut slot.frame) {
+            Ok(true) => {
+                got = true;
+                break;
+            }
+            Ok(false) => anyhow::bail!("the source ended before delivering a frame"),
+            Err(err) if err.is_recoverable() => tracing::warn!(%err, "source: frame skipped"),
+            Err(err) => return Err(err.into()),
+        }
+    }
+    let _ = source.stop();
+    anyhow::ensure!(got, "{TRIES} frames in a row were damaged");
+    slot.begin_frame(0);
+    for stage in stages.iter_mut() {
+        stage.process(&mut slot)?;
+    }
+    Ok(())
 }
 
 /// SIGHUP: re-reads the config file. What a running pipeline can take safely (the health
@@ -278,7 +309,7 @@ impl HealthClock {
         let s = server.stats();
         let camera = self.camera.as_ref().map_or(String::new(), |c| format!("; {}", c.summary()));
         tracing::info!(
-            "health: fps in {fps_in:.1} out {fps_out:.1}{camera}; in flight {in_flight}/{}; queues [{}]; input drops {}; source errors {};{stages}; end-to-end p50 {:.1} p99 {:.1} max {:.1} ms; wall {wall:.1} mm; low-confidence {:.1} %; degraded {} (implausible {}); clients {} (drops {})",
+            "health: fps in {fps_in:.1} out {fps_out:.1}{camera}; in flight {in_flight}/{}; queues [{}]; input drops {}; source errors {};{stages}; end-to-end p50 {:.1} p99 {:.1} max {:.1} ms; wall {wall:.1} mm; low-confidence {:.1} %; degraded {} (implausible {}, stage failed {}); clients {} (drops {})",
             stats.pool_size,
             queues.join(" "),
             stats.dropped_at_input.load(Ordering::Relaxed),
@@ -289,6 +320,7 @@ impl HealthClock {
             out.low_confidence_bp.load(Ordering::Relaxed) as f64 / 100.0,
             out.degraded.load(Ordering::Relaxed),
             out.implausible.load(Ordering::Relaxed),
+            out.stage_failed.load(Ordering::Relaxed),
             s.clients.load(Ordering::Relaxed),
             s.client_drops.load(Ordering::Relaxed),
         );
@@ -303,5 +335,57 @@ impl HealthClock {
         self.last = Instant::now();
         self.frames_in = frames_in;
         self.frames_out = frames_out;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use brickseg::capture::{Pacing, ReplayOptions};
+    use brickseg::pipeline::StageError;
+
+    /// Refuses every frame, naming it.
+    struct Refuses;
+
+    impl Stage for Refuses {
+        fn name(&self) -> &'static str {
+            "refuses"
+        }
+        fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
+            Err(StageError { stage: "refuses", message: format!("frame {} is refused", slot.frame.counter) })
+        }
+    }
+
+    /// Remembers the counter of each frame it sees.
+    struct Sees(std::sync::Arc<std::sync::Mutex<Vec<u64>>>);
+
+    impl Stage for Sees {
+        fn name(&self) -> &'static str {
+            "sees"
+        }
+        fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
+            self.0.lock().unwrap().push(slot.frame.counter);
+            Ok(())
+        }
+    }
+
+    /// `--check-config` runs the source's first frame through every stage (issue 16 item 3):
+    /// a stage that refuses it fails the check, naming the stage.
+    #[test]
+    fn the_config_check_runs_the_first_frame_through_every_stage() {
+        let capture = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/captures/red-clean.bsc"));
+        let options = ReplayOptions { pacing: Pacing::AsFastAsPossible, looping: false };
+        let mut first = brickseg::frame::Frame::default();
+        brickseg::capture::CaptureReader::open(capture).unwrap().next_frame(&mut first).unwrap();
+        let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let mut source = CaptureSource::open(capture, options).unwrap();
+        let mut stages: Vec<Box<dyn Stage>> =
+            vec![Box::new(Sees(seen.clone())), Box::new(Sees(seen.clone()))];
+        first_frame_through(&mut source, &mut stages).unwrap();
+        assert_eq!(*seen.lock().unwrap(), vec![first.counter; 2]);
+        let mut source = CaptureSource::open(capture, options).unwrap();
+        let mut stages: Vec<Box<dyn Stage>> = vec![Box::new(Sees(seen.clone())), Box::new(Refuses)];
+        let err = first_frame_through(&mut source, &mut stages).unwrap_err().to_string();
+        assert!(err.contains("refuses") && err.contains(&format!("frame {}", first.counter)), "{err}");
     }
 }

@@ -27,6 +27,8 @@ pub struct OutputStats {
     /// Of those, frames whose fused result was implausible for a brick wall and went out as
     /// the fail-safe (all brick).
     pub implausible: AtomicU64,
+    /// Of those, frames a stage failed on (preprocess, classify, fuse), sent as the fail-safe.
+    pub stage_failed: AtomicU64,
 }
 
 impl OutputStats {
@@ -88,6 +90,9 @@ impl Sink for OutputSink {
         }
         if slot.implausible {
             self.stats.implausible.fetch_add(1, Ordering::Relaxed);
+        }
+        if slot.failed_stage.is_some() {
+            self.stats.stage_failed.fetch_add(1, Ordering::Relaxed);
         }
         let dropped_total = (self.dropped)();
         let dropped = dropped_total.saturating_sub(self.dropped_seen);

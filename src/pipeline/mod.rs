@@ -62,6 +62,9 @@ pub struct Slot {
     pub implausible: bool,
     /// The wall distance measured on this frame, millimetres (0 when unknown).
     pub wall_distance_mm: f32,
+    /// The stage that failed on this frame: the frame skipped the stages after it and goes
+    /// out as the fail-safe ([`Slot::fail_safe`]).
+    pub failed_stage: Option<&'static str>,
     /// The colour frame as RGB8 when the stream is YUYV, converted once per frame by the first
     /// stage that asks ([`Slot::rgb`]); unused for RGB8 streams.
     rgb: Vec<u8>,
@@ -78,7 +81,18 @@ impl Slot {
         self.models_ok = 0;
         self.flags = 0;
         self.implausible = false;
+        self.failed_stage = None;
         self.rgb_ready = false;
+    }
+
+    /// Makes this frame's result the fail-safe: `pixels` of brick, confidence 0, flagged
+    /// degraded. What goes out when brickseg cannot tell.
+    pub fn fail_safe(&mut self, pixels: usize) {
+        self.mask.clear();
+        self.mask.resize(pixels, crate::frame::MASK_BRICK);
+        self.confidence.clear();
+        self.confidence.resize(pixels, 0);
+        self.flags |= crate::output::protocol::FLAG_DEGRADED;
     }
 
     /// The frame's colour as RGB8: the frame itself for an RGB8 stream; for a YUYV stream
@@ -132,8 +146,9 @@ pub struct StageError {
 pub trait Stage: Send {
     /// A short name for logs and statistics.
     fn name(&self) -> &'static str;
-    /// Processes one frame in place. An error drops this frame (counted) and the pipeline
-    /// goes on with the next.
+    /// Processes one frame in place. On an error the frame skips the later stages and goes
+    /// out as the fail-safe (counted, logged at a limited rate); the pipeline goes on with the
+    /// next.
     fn process(&mut self, slot: &mut Slot) -> Result<(), StageError>;
 }
 
@@ -175,6 +190,9 @@ pub fn group_sizes(stages: usize, workers: usize) -> Vec<usize> {
     (0..t).map(|g| base + usize::from(g >= t - extra)).collect()
 }
 
+/// A stage's failures are logged on the first and then every this many.
+const ERROR_LOG_EVERY: u64 = 1000;
+
 /// How often blocked threads look at the stop flag.
 const POLL: std::time::Duration = std::time::Duration::from_millis(20);
 
@@ -197,6 +215,7 @@ impl Pipeline {
         config: PipelineConfig,
     ) -> Result<Pipeline, SourceError> {
         let desc = source.description().clone();
+        let pixels = desc.color.pixels();
         let cap = config.queue_capacity.max(1);
         let sizes = group_sizes(stages.len(), config.workers);
         // Enough slots that the source always finds one: every queue full, every stage thread
@@ -229,25 +248,31 @@ impl Pipeline {
                     let st = &stats.stages[first..first + size];
                     let mut busy: Vec<LatencyRecorder> = st.iter().map(|s| LatencyRecorder::new(&s.busy)).collect();
                     while let Some(mut slot) = recv(&input, &stop) {
-                        let mut ok = true;
                         for (k, stage) in group.iter_mut().enumerate() {
+                            if slot.failed_stage.is_some() {
+                                break;
+                            }
                             let t0 = Instant::now();
                             let result = stage.process(&mut slot);
                             busy[k].record(t0.elapsed());
                             st[k].processed.fetch_add(1, Ordering::Relaxed);
                             if let Err(err) = result {
-                                st[k].errors.fetch_add(1, Ordering::Relaxed);
-                                tracing::warn!(stage = stage.name(), sequence = slot.sequence, %err, "frame dropped");
-                                ok = false;
-                                break;
+                                let n = st[k].errors.fetch_add(1, Ordering::Relaxed) + 1;
+                                if n == 1 || n.is_multiple_of(ERROR_LOG_EVERY) {
+                                    tracing::warn!(
+                                        stage = stage.name(),
+                                        sequence = slot.sequence,
+                                        failures = n,
+                                        %err,
+                                        "frame sent as the fail-safe (all brick, degraded); the first and every {ERROR_LOG_EVERY}th failure of a stage are logged, all are counted in the health line"
+                                    );
+                                }
+                                slot.failed_stage = Some(stage.name());
+                                slot.fail_safe(pixels);
                             }
                         }
-                        if ok {
-                            let link = Link { tx: &out_tx, rx: &out_rx, free: &free_tx, stop: &stop };
-                            link.forward(slot, &st[size - 1].dropped_after, config.lossless);
-                        } else {
-                            let _ = free_tx.send(slot);
-                        }
+                        let link = Link { tx: &out_tx, rx: &out_rx, free: &free_tx, stop: &stop };
+                        link.forward(slot, &st[size - 1].dropped_after, config.lossless);
                     }
                 })
                 .map_err(|e| SourceError::Camera(format!("spawning a stage thread: {e}")))?;
@@ -297,8 +322,10 @@ impl Pipeline {
                         }
                         Ok(false) => break Ok(()),
                         Err(err) if err.is_recoverable() => {
-                            stats_s.source_errors.fetch_add(1, Ordering::Relaxed);
-                            tracing::warn!(%err, "source: frame skipped");
+                            let n = stats_s.source_errors.fetch_add(1, Ordering::Relaxed) + 1;
+                            if n == 1 || n.is_multiple_of(ERROR_LOG_EVERY) {
+                                tracing::warn!(%err, skipped = n, "source: frame skipped (the first and every {ERROR_LOG_EVERY}th are logged, all are counted in the health line)");
+                            }
                             let _ = free_tx.send(slot);
                         }
                         Err(err) => break Err(err),

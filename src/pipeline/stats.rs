@@ -101,7 +101,8 @@ impl Drop for LatencyRecorder<'_> {
 pub struct StageStats {
     pub name: &'static str,
     pub processed: AtomicU64,
-    /// Frames the stage failed on (dropped, logged).
+    /// Frames the stage failed on: each went on as the fail-safe (all brick, degraded) without
+    /// the stages after it; the first and every 1000th are logged.
     pub errors: AtomicU64,
     /// Frames dropped from the queue after this stage because the next one was behind.
     pub dropped_after: AtomicU64,
@@ -148,14 +149,11 @@ impl PipelineStats {
         }
     }
 
-    /// Frames dropped anywhere (queues and stage errors).
+    /// Frames dropped anywhere: from a full queue. (A frame a stage failed on is not dropped:
+    /// it goes out as the fail-safe.)
     pub fn dropped(&self) -> u64 {
         self.dropped_at_input.load(Ordering::Relaxed)
-            + self
-                .stages
-                .iter()
-                .map(|s| s.dropped_after.load(Ordering::Relaxed) + s.errors.load(Ordering::Relaxed))
-                .sum::<u64>()
+            + self.stages.iter().map(|s| s.dropped_after.load(Ordering::Relaxed)).sum::<u64>()
     }
 
     /// True when the source has ended.

@@ -78,12 +78,6 @@ impl FuseStage {
     pub fn last_verdict(&self) -> Option<Implausible> {
         self.last_verdict
     }
-
-    fn fail_safe(slot: &mut Slot) {
-        slot.mask.fill(crate::frame::MASK_BRICK);
-        slot.confidence.fill(0);
-        slot.flags |= FLAG_DEGRADED;
-    }
 }
 
 impl Stage for FuseStage {
@@ -101,7 +95,7 @@ impl Stage for FuseStage {
         slot.failed_models = all_models & !present;
         self.last_verdict = None;
         let Some(fuser) = self.fuser.as_mut().filter(|_| present != 0) else {
-            Self::fail_safe(slot);
+            slot.fail_safe(pixels);
             return Ok(());
         };
         if slot.model_masks.len() < self.models {
@@ -137,7 +131,7 @@ impl Stage for FuseStage {
             .map_err(err)?;
         if let Some(v) = verdict {
             tracing::debug!(sequence = slot.sequence, reason = %v, "implausible result: sent as the fail-safe");
-            Self::fail_safe(slot);
+            slot.fail_safe(pixels);
             slot.implausible = true;
             self.last_verdict = Some(v);
         }

@@ -53,6 +53,8 @@ pub struct UnetStage {
     index: usize,
     yuyv: Option<(usize, usize)>,
     prob: Vec<u8>,
+    /// Frames the network failed on; the first and every 1000th are logged.
+    failures: u64,
 }
 
 impl UnetStage {
@@ -74,6 +76,7 @@ impl UnetStage {
             index,
             yuyv: (desc.color.format == PixelFormat::Yuyv).then_some((w, h)),
             prob: vec![0; w * h],
+            failures: 0,
         })
     }
 
@@ -109,7 +112,17 @@ impl Stage for UnetStage {
         slot.model_masks[self.index] = mask;
         match result {
             Ok(()) => slot.models_ok |= 1 << self.index,
-            Err(e) => tracing::warn!(sequence = slot.sequence, error = %e, "UNet failed on this frame"),
+            Err(e) => {
+                self.failures += 1;
+                if self.failures == 1 || self.failures.is_multiple_of(1000) {
+                    tracing::warn!(
+                        sequence = slot.sequence,
+                        failures = self.failures,
+                        error = %e,
+                        "UNet failed on this frame: it votes brick (the first and every 1000th failure are logged; the health line counts degraded frames)"
+                    );
+                }
+            }
         }
         Ok(())
     }
