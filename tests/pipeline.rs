@@ -246,9 +246,11 @@ impl Stage for AlwaysFails {
     }
 }
 
-/// (sequence, flags, mask, stage that failed) of every frame that came out.
+/// (sequence, flags, mask, stage that failed) of one frame that came out.
+type FailSafe = (u64, u32, Vec<u8>, Option<&'static str>);
+
 #[derive(Clone, Default)]
-struct CollectFailSafes(Arc<Mutex<Vec<(u64, u32, Vec<u8>, Option<&'static str>)>>>);
+struct CollectFailSafes(Arc<Mutex<Vec<FailSafe>>>);
 
 impl Sink for CollectFailSafes {
     fn consume(&mut self, slot: &Slot) {
