@@ -418,3 +418,87 @@ fn bench_measures_the_daemons_pipeline_on_the_sample_capture() {
         }
     }
 }
+
+/// Four sample frames (the sample capture's two, alternating): with frame 1's record damaged,
+/// and undamaged but cut inside frame 3's record.
+fn damaged_captures(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    use brickseg::capture::format::RECORD_PREFIX;
+    use brickseg::capture::{CaptureReader, IndexedReader};
+    let mut reader = CaptureReader::open(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/captures/red-clean.bsc"
+    )))
+    .unwrap();
+    let desc = reader.description().clone();
+    let mut sample = Vec::new();
+    let mut f = brickseg::frame::Frame::default();
+    while reader.next_frame(&mut f).unwrap() {
+        sample.push(f.clone());
+    }
+    let whole = dir.join("whole.bsc");
+    let mut w = CaptureWriter::create(&whole, &desc, WriterOptions::default()).unwrap();
+    for i in 0..4u64 {
+        let mut f = sample[(i % 2) as usize].clone();
+        f.counter = i;
+        f.device_timestamp_us = 1_000_000 + i * 33_333;
+        w.write_frame(&f).unwrap();
+    }
+    w.finish().unwrap();
+    let entries = IndexedReader::open(&whole).unwrap().entries().to_vec();
+    let whole = std::fs::read(&whole).unwrap();
+    let mut bytes = whole.clone();
+    bytes[entries[1].offset as usize + RECORD_PREFIX + 40] ^= 0x10;
+    let damaged = dir.join("damaged.bsc");
+    std::fs::write(&damaged, &bytes).unwrap();
+    let cut = dir.join("cut.bsc");
+    std::fs::write(&cut, &whole[..entries[3].offset as usize + 200]).unwrap();
+    (damaged, cut)
+}
+
+/// `capture export` and `segment` step over a damaged frame to the intact ones after it and
+/// say which they skipped; a file cut short exports every whole frame and then fails saying
+/// where it ends, instead of exiting 0 in silence (issue 16 item 6).
+#[test]
+fn export_and_segment_skip_a_damaged_frame_and_report_a_cut_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let (damaged, cut) = damaged_captures(dir.path());
+    let export = |file: &std::path::Path, out: &std::path::Path| {
+        brickseg().args(["capture", "export"]).arg(file).arg("--out").arg(out).output().unwrap()
+    };
+    let out_damaged = dir.path().join("damaged");
+    let out = export(&damaged, &out_damaged);
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stdout.contains("exported 3 frames") && stdout.contains("skipped 1 damaged frames: [1]"),
+        "{stdout}"
+    );
+    assert!(stderr.contains("frame 1") && stderr.contains("CRC"), "{stderr}");
+    for (i, there) in [(0, true), (1, false), (2, true), (3, true)] {
+        assert_eq!(out_damaged.join(format!("frame_{i:06}_color.png")).exists(), there, "frame {i}");
+    }
+
+    let out_cut = dir.path().join("cut");
+    let out = export(&cut, &out_cut);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a cut file exported in silence");
+    assert!(
+        stderr.contains("cut.bsc")
+            && stderr.contains("ends in damage")
+            && stderr.contains("truncated in frame 3"),
+        "{stderr}"
+    );
+    assert!(out_cut.join("frame_000002_color.png").exists(), "the whole frames before the cut are exported");
+
+    let seg = dir.path().join("segmented");
+    let out = brickseg().args(["segment", "--in"]).arg(&damaged).arg("--out").arg(&seg).output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stdout.contains("3 frames segmented") && stdout.contains("skipped 1 damaged frames: [1]"),
+        "{stdout}"
+    );
+    for (i, there) in [(0, true), (1, false), (2, true), (3, true)] {
+        assert_eq!(seg.join(format!("frame-{i:06}.fused.png")).exists(), there, "frame {i}");
+    }
+}

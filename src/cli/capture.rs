@@ -106,8 +106,18 @@ fn export(args: &ExportArgs) -> anyhow::Result<()> {
     let end = args.count.map_or(reader.len(), |n| (args.first + n).min(reader.len()));
     let mut frame = Frame::default();
     let mut written = 0;
+    let mut skipped = Vec::new();
     for i in args.first..end {
-        reader.read_frame(i, &mut frame).with_context(|| format!("reading {}", args.file.display()))?;
+        match reader.read_frame(i, &mut frame) {
+            Ok(()) => {}
+            // A damaged record the index steps over: the frames after it are intact.
+            Err(err) if err.is_skippable() => {
+                tracing::warn!(file = %args.file.display(), %err, "frame {i} skipped");
+                skipped.push(i);
+                continue;
+            }
+            Err(err) => return Err(err).with_context(|| format!("reading {}", args.file.display())),
+        }
         let stem = frame_stem(i);
         export_frame_with_view(&desc, &frame, &args.out, &stem, view)
             .with_context(|| format!("exporting frame {i} to {}", args.out.display()))?;
@@ -119,6 +129,18 @@ fn export(args: &ExportArgs) -> anyhow::Result<()> {
     }
     let toml = write_folder_description(&desc, &args.out)?;
     println!("exported {written} frames to {} (description: {})", args.out.display(), toml.display());
+    if !skipped.is_empty() {
+        println!("skipped {} damaged frames: {skipped:?}", skipped.len());
+    }
+    // A file cut short (no footer, and the scan stopped at the damage): every whole frame is
+    // out, and the command fails saying where the file ends, as a replay does.
+    if let IndexSource::Scanned { stopped: Some(why) } = reader.index_source() {
+        anyhow::bail!(
+            "{} ends in damage after its {} whole frames: {why}",
+            args.file.display(),
+            reader.len()
+        );
+    }
     Ok(())
 }
 

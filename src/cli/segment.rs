@@ -108,10 +108,21 @@ fn segment_capture(
     let bar = progress_bar(args.frames.or(total).unwrap_or(0), "segment");
     let mut frame = Frame::default();
     let mut n = 0u64;
-    while args.frames.is_none_or(|max| n < max)
-        && reader.next_frame(&mut frame).with_context(|| format!("reading {}", path.display()))?
-    {
-        let stem = format!("frame-{n:06}");
+    let mut skipped = Vec::new();
+    while args.frames.is_none_or(|max| n < max) {
+        match reader.next_frame(&mut frame) {
+            Ok(true) => {}
+            Ok(false) => break,
+            // A damaged record the reader steps over: the frames after it are intact.
+            Err(err) if err.is_skippable() => {
+                bar.suspend(|| tracing::warn!(file = %path.display(), %err, "frame skipped"));
+                skipped.push(reader.frames_read() - 1);
+                continue;
+            }
+            Err(err) => return Err(err).with_context(|| format!("reading {}", path.display())),
+        }
+        // Named by its place in the file, so a skipped frame leaves a gap, not a shift.
+        let stem = format!("frame-{:06}", reader.frames_read() - 1);
         let size = seg.size();
         let r = seg.process(&frame).with_context(|| format!("{}", path.display()))?;
         if let Some(v) = r.implausible {
@@ -128,6 +139,9 @@ fn segment_capture(
         names.len(),
         args.out.display()
     );
+    if !skipped.is_empty() {
+        println!("skipped {} damaged frames: {skipped:?}", skipped.len());
+    }
     Ok(())
 }
 
