@@ -234,20 +234,24 @@ fn results_reach_a_client_and_sigterm_stops_promptly() {
     }
 }
 
-#[test]
-fn without_models_the_output_is_the_all_brick_fail_safe() {
-    let dir = tempfile::tempdir().unwrap();
-    let socket = dir.path().join("failsafe.sock");
-    let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
-    let text = std::fs::read_to_string(&config).unwrap();
-    // Neither the bundle nor the UNet.
+/// Takes the bundle and the UNet out of `config`.
+fn without_classifiers(config: &Path) {
+    let text = std::fs::read_to_string(config).unwrap();
     let classifier_line = |l: &str| {
         ["models =", "[unet]", "model =", "training_log =", "threads =", "fusion_share ="]
             .iter()
             .any(|k| l.starts_with(k))
     };
     let without: String = text.lines().filter(|l| !classifier_line(l)).map(|l| format!("{l}\n")).collect();
-    std::fs::write(&config, without).unwrap();
+    std::fs::write(config, without).unwrap();
+}
+
+#[test]
+fn without_models_the_output_is_the_all_brick_fail_safe() {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("failsafe.sock");
+    let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
+    without_classifiers(&config);
     let (results, log) = run_and_receive(&config, &socket, 2);
     assert!(log.contains("no model bundle configured"), "{log}");
     for r in &results {
@@ -642,4 +646,116 @@ fn a_capture_too_small_for_the_models_fails_the_config_check() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "a 1x1 capture passed the check: {err}");
     assert!(err.contains("UNet") && err.contains("1x1"), "{err}");
+}
+
+/// What systemd hears (issue 16 item 21): READY=1 once frames are out, WATCHDOG=1 at least
+/// every half of WATCHDOG_USEC, RELOADING=1 then READY=1 on SIGHUP, STOPPING=1 on SIGTERM.
+#[test]
+fn systemd_hears_ready_watchdog_reload_and_stop() {
+    use std::os::unix::net::UnixDatagram;
+    let dir = tempfile::tempdir().unwrap();
+    let notify_path = dir.path().join("notify.sock");
+    let notify = UnixDatagram::bind(&notify_path).unwrap();
+    notify.set_read_timeout(Some(Duration::from_millis(100))).unwrap();
+    let socket = dir.path().join("results.sock");
+    let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
+    // Without the classifiers the frames come out at the camera's rate on a loaded machine too.
+    without_classifiers(&config);
+    let watchdog = Duration::from_secs(1);
+    let mut child = brickseg()
+        .args(["run", "--config"])
+        .arg(&config)
+        .env("NOTIFY_SOCKET", &notify_path)
+        .env("WATCHDOG_USEC", watchdog.as_micros().to_string())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id().to_string();
+    // Every datagram with its arrival time, read on a thread of its own.
+    let heard: std::sync::Arc<std::sync::Mutex<Vec<(Instant, String)>>> = Default::default();
+    let listening = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let reader = {
+        let (heard, listening) = (heard.clone(), listening.clone());
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 512];
+            while listening.load(std::sync::atomic::Ordering::SeqCst) {
+                if let Ok(n) = notify.recv(&mut buf) {
+                    let text = String::from_utf8_lossy(&buf[..n]).into_owned();
+                    heard.lock().unwrap().push((Instant::now(), text));
+                }
+            }
+        })
+    };
+    // The index of the first datagram after `from` that holds the line `want`.
+    let wait_for = |want: &str, from: usize, within: Duration| {
+        let start = Instant::now();
+        while start.elapsed() < within {
+            let h = heard.lock().unwrap();
+            let found = h[from.min(h.len())..].iter().position(|(_, t)| t.lines().any(|l| l == want));
+            drop(h);
+            if let Some(i) = found {
+                return from + i;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = Command::new("kill").args(["-KILL", &pid]).status();
+        panic!("no {want} within {within:?}; heard {:?}", heard.lock().unwrap());
+    };
+    let ready = wait_for("READY=1", 0, Duration::from_secs(60));
+    // Frames are coming out: the pings follow, each within half the watchdog interval.
+    std::thread::sleep(Duration::from_millis(2500));
+    let sighup = Instant::now();
+    assert!(Command::new("kill").args(["-HUP", &pid]).status().unwrap().success());
+    let reloading = wait_for("RELOADING=1", ready, Duration::from_secs(10));
+    let ready_again = wait_for("READY=1", reloading, Duration::from_secs(10));
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let stopping = wait_for("STOPPING=1", ready_again, Duration::from_secs(10));
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    listening.store(false, std::sync::atomic::Ordering::SeqCst);
+    reader.join().unwrap();
+    let heard = heard.lock().unwrap().clone();
+
+    let pings: Vec<Instant> = heard[ready..reloading]
+        .iter()
+        .filter(|(_, t)| t.lines().any(|l| l == "WATCHDOG=1"))
+        .map(|h| h.0)
+        .collect();
+    let before_hup: Vec<&Instant> = pings.iter().filter(|&&t| t < sighup).collect();
+    assert!(before_hup.len() >= 4, "{} pings in 2.5 s: {heard:?}", before_hup.len());
+    let gaps: Vec<Duration> = before_hup.windows(2).map(|w| *w[1] - *w[0]).collect();
+    let mut sorted = gaps.clone();
+    sorted.sort();
+    // The median gap is the daemon's own period (at most half the interval); the longest
+    // stays inside the interval, so a loaded machine never trips the watchdog.
+    assert!(sorted[sorted.len() / 2] <= watchdog / 2, "ping gaps {gaps:?}");
+    assert!(*sorted.last().unwrap() < watchdog, "ping gaps {gaps:?}");
+    assert!(heard[reloading].1.contains("MONOTONIC_USEC="), "{:?}", heard[reloading].1);
+    assert!(reloading < ready_again && ready_again < stopping);
+}
+
+/// The shipped unit file passes `systemd-analyze verify` without a warning (issue 16 item 21),
+/// with its commands pointed at the binary under test (the unit names the installed path).
+/// CI installs systemd's tools (.ci/run); elsewhere the test says it could not run.
+#[test]
+fn the_unit_file_passes_systemd_analyze_verify() {
+    let unit = std::fs::read_to_string(format!("{ROOT}/config/brickseg.service")).unwrap();
+    assert!(unit.contains("/usr/local/bin/brickseg run"));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("brickseg.service");
+    std::fs::write(&path, unit.replace("/usr/local/bin/brickseg", env!("CARGO_BIN_EXE_brickseg"))).unwrap();
+    let out = match Command::new("systemd-analyze").arg("verify").arg(&path).output() {
+        Ok(out) => out,
+        Err(e) if std::env::var("CI").as_deref() != Ok("true") => {
+            eprintln!("systemd-analyze could not run ({e}): the unit file was not checked");
+            return;
+        }
+        Err(e) => panic!("systemd-analyze: {e} (.ci/run installs Debian's systemd package)"),
+    };
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && stderr.trim().is_empty(), "{stderr}");
+    // And it does catch a mistake.
+    std::fs::write(&path, unit.replace("TimeoutStopSec=", "TimeoutStopSecs=")).unwrap();
+    let out = Command::new("systemd-analyze").arg("verify").arg(&path).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("TimeoutStopSecs"));
 }

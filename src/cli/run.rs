@@ -105,7 +105,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
 
     let watchdog = sd_notify::watchdog_enabled();
     let mut ready = false;
-    let mut last_out = 0;
+    // Frames out at the last watchdog ping.
+    let mut out_at_ping = 0;
     let mut last_ping = Instant::now();
     let mut health = HealthClock::new(config.health_interval, &stats, camera_status);
     loop {
@@ -115,18 +116,23 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             ready = true;
             notify(&[sd_notify::NotifyState::Ready]);
         }
-        // Ping only on progress: a pipeline that stopped delivering is restarted by systemd.
+        // Ping only on progress (a frame out since the last ping), a third of the interval
+        // apart: a pipeline that stopped delivering is restarted by systemd.
         if let Some(period) = watchdog
-            && out > last_out
+            && out > out_at_ping
             && last_ping.elapsed() >= period / 3
         {
             notify(&[sd_notify::NotifyState::Watchdog]);
             last_ping = Instant::now();
+            out_at_ping = out;
         }
-        last_out = out;
         health.maybe_report(&pipeline, &out_stats, &server);
         if hangup.swap(false, Ordering::SeqCst) {
-            notify(&[sd_notify::NotifyState::Reloading]);
+            // systemd 253+ wants the reload's start time with it (sd_notify(3)).
+            match sd_notify::NotifyState::monotonic_usec_now() {
+                Ok(now) => notify(&[sd_notify::NotifyState::Reloading, now]),
+                Err(_) => notify(&[sd_notify::NotifyState::Reloading]),
+            }
             reload(&config, &mut health);
             notify(&[sd_notify::NotifyState::Ready]);
         }
