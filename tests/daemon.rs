@@ -662,7 +662,7 @@ fn systemd_hears_ready_watchdog_reload_and_stop() {
     // Without the classifiers the frames come out at the camera's rate on a loaded machine too.
     without_classifiers(&config);
     let watchdog = Duration::from_secs(1);
-    let mut child = brickseg()
+    let child = brickseg()
         .args(["run", "--config"])
         .arg(&config)
         .env("NOTIFY_SOCKET", &notify_path)
