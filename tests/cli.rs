@@ -502,3 +502,48 @@ fn export_and_segment_skip_a_damaged_frame_and_report_a_cut_file() {
         assert_eq!(seg.join(format!("frame-{i:06}.fused.png")).exists(), there, "frame {i}");
     }
 }
+
+/// `record` stopped by SIGINT (Ctrl-C) or SIGTERM finishes like a recording that reached
+/// `--frames`: the streams stop, the file gets its index and summary (issue 16 item 7). On the
+/// way out nothing touches the camera's interfaces after they are released, and each goes back
+/// to the kernel driver (item 17).
+#[test]
+fn record_stopped_by_a_signal_finishes_the_file_and_stops_the_camera() {
+    for signal in ["-INT", "-TERM"] {
+        let dir = tempfile::tempdir().unwrap();
+        let (capture, trace) = (dir.path().join("stopped.bsc"), dir.path().join("usb.txt"));
+        let child = brickseg()
+            .args(["record", "--simulated", "--frames", "1000000", "--usb-trace"])
+            .arg(&trace)
+            .arg("--out")
+            .arg(&capture)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Some frames in the file first (the writer syncs as it goes; the header alone is small).
+        let start = std::time::Instant::now();
+        while std::fs::metadata(&capture).map_or(0, |m| m.len()) < 200_000 {
+            assert!(start.elapsed() < Duration::from_secs(60), "no frames recorded");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let status = Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap();
+        assert!(status.success());
+        let out = child.wait_with_output().unwrap();
+        let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success(), "{signal}: {stderr}");
+        assert!(stderr.contains("interrupted") && stdout.contains("recorded "), "{signal}: {stdout}{stderr}");
+        let r = brickseg::capture::IndexedReader::open(&capture).unwrap();
+        assert_eq!(
+            *r.index_source(),
+            brickseg::capture::IndexSource::Footer,
+            "{signal}: finished with its index"
+        );
+        assert!(!r.is_empty());
+        let trace = std::fs::read_to_string(&trace).unwrap();
+        let released = trace.find("release interface 0").unwrap_or_else(|| panic!("{signal}: {trace}"));
+        let after = &trace[released..];
+        assert!(!after.contains("not claimed"), "{signal}: a transfer after the release:\n{after}");
+        assert!(after.contains("attach kernel driver 0 -> ok"), "{signal}:\n{after}");
+    }
+}

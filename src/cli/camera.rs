@@ -5,6 +5,7 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::Context;
 use brickseg::camera::{CameraOptions, CameraSource};
@@ -183,6 +184,15 @@ pub fn configure(args: &ConfigureArgs) -> anyhow::Result<()> {
 }
 
 pub fn record(args: &RecordArgs) -> anyhow::Result<()> {
+    // Ctrl-C or a SIGTERM ends the recording as reaching --frames does: the streams stop and
+    // the file gets its index, instead of the process dying mid-write.
+    let interrupted = Arc::new(AtomicBool::new(false));
+    // A second one ends the process at once (exit 1), for a camera that stopped answering.
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(signal, 1, interrupted.clone())
+            .and_then(|_| signal_hook::flag::register(signal, interrupted.clone()))
+            .context("installing signal handlers")?;
+    }
     let options = match &args.config {
         Some(path) => brickseg::config::Config::load(path)?.camera,
         None => CameraOptions::default(),
@@ -195,12 +205,15 @@ pub fn record(args: &RecordArgs) -> anyhow::Result<()> {
     let mut frame = Frame::default();
     let mut n = 0;
     let result = (|| -> anyhow::Result<()> {
-        while n < args.frames && source.next_frame(&mut frame)? {
+        while n < args.frames && !interrupted.load(Ordering::SeqCst) && source.next_frame(&mut frame)? {
             writer.write_frame(&frame)?;
             n += 1;
         }
         Ok(())
     })();
+    if interrupted.load(Ordering::SeqCst) {
+        eprintln!("interrupted: stopping the streams and finishing {}", args.out.display());
+    }
     // Whatever happened, stop the camera and finish the file: every frame written stays readable.
     let stopped = source.stop();
     writer.finish()?;

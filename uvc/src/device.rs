@@ -65,7 +65,8 @@ pub struct Camera {
     pub link: Link,
     xu: DepthXu,
     hwm: HwMonitor,
-    claimed: Vec<u8>,
+    /// Claimed interfaces, and whether a kernel driver was detached from each.
+    claimed: Vec<(u8, bool)>,
 }
 
 /// The model name for a product id brickseg accepts.
@@ -96,8 +97,9 @@ pub fn min_firmware(product_id: u16) -> crate::hwm::FirmwareVersion {
     }
 }
 
-fn claim(t: &dyn Transport, iface: u8) -> Result<()> {
-    t.detach_kernel_driver(iface)?;
+/// Claims `iface`, detaching its kernel driver first; true when there was one to detach.
+fn claim(t: &dyn Transport, iface: u8) -> Result<bool> {
+    let detached = t.detach_kernel_driver(iface)?;
     let mut tries = 0;
     loop {
         match t.claim_interface(iface) {
@@ -105,7 +107,7 @@ fn claim(t: &dyn Transport, iface: u8) -> Result<()> {
                 tries += 1;
                 std::thread::sleep(CLAIM_RETRY_DELAY);
             }
-            other => return other,
+            other => return other.map(|()| detached),
         }
     }
 }
@@ -131,15 +133,15 @@ impl Camera {
         let mut claimed = Vec::new();
         for (vc_iface, vc) in config.video_controls() {
             for iface in std::iter::once(vc_iface.number()).chain(vc.header.interfaces.iter().copied()) {
-                claim(&*transport, iface).map_err(|e| e.within("open camera"))?;
-                claimed.push(iface);
+                let detached = claim(&*transport, iface).map_err(|e| e.within("open camera"))?;
+                claimed.push((iface, detached));
             }
         }
         let xu = DepthXu::find(transport.clone(), &config)?;
         let route = match (pipe, config.hwm_bulk_interface()) {
             (HwmPipe::BulkIfPresent, Some((interface, out_ep, in_ep))) => {
-                claim(&*transport, interface)?;
-                claimed.push(interface);
+                let detached = claim(&*transport, interface)?;
+                claimed.push((interface, detached));
                 Route::Bulk { interface, out_ep, in_ep }
             }
             _ => xu.hwm_route(),
@@ -238,8 +240,12 @@ impl Camera {
 
 impl Drop for Camera {
     fn drop(&mut self) {
-        for &i in &self.claimed {
+        for &(i, detached) in &self.claimed {
             let _ = self.transport.release_interface(i);
+            // The kernel driver gets back what brickseg took from it.
+            if detached && let Err(e) = self.transport.attach_kernel_driver(i) {
+                tracing::warn!(interface = i, error = %e, "giving the interface back to the kernel driver failed");
+            }
         }
     }
 }

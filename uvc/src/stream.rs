@@ -633,9 +633,12 @@ fn supervise(
     depth: Option<DepthConfig>,
     shared: Arc<Shared>,
     (etx, erx): (mpsc::Sender<ReaderDone>, Receiver<ReaderDone>),
-    mut status: StatusThreads,
+    status: StatusThreads,
 ) -> Result<()> {
     let mut camera = Some(camera);
+    // Declared after the camera, so dropped before it: the status readers are stopped and
+    // joined while the interface they read is still claimed (the camera's drop releases it).
+    let mut status = status;
     let mut running = requests.len();
     let stop_all = |shared: &Shared| shared.stop.load(Ordering::Relaxed);
     let mut last_temperature: Option<Instant> = None;

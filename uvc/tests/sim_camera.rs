@@ -32,6 +32,32 @@ fn claiming_needs_the_kernel_driver_detached() {
     t.claim_interface(0).unwrap();
 }
 
+/// Closing the camera gives each video interface back to the kernel driver it was taken from
+/// (issue 16 item 17: uvcvideo was never re-attached, so the camera stayed unusable to other
+/// programs until it was re-plugged).
+#[test]
+fn closing_the_camera_gives_the_interfaces_back_to_uvcvideo() {
+    let sim = SimD435::new(SimOptions::default());
+    let video: Vec<u8> = (0..8).filter(|&i| sim.kernel_bound(i)).collect();
+    assert!(video.contains(&0) && video.len() >= 3, "{video:?}");
+    let cam = Camera::open(Box::new(sim.open().unwrap()), HwmPipe::Xu).unwrap();
+    assert!(video.iter().all(|&i| !sim.kernel_bound(i)), "claimed from the driver");
+    drop(cam);
+    assert!(video.iter().all(|&i| sim.kernel_bound(i)), "given back");
+    // A second open works as the first did.
+    drop(Camera::open(Box::new(sim.open().unwrap()), HwmPipe::Xu).unwrap());
+    assert!(video.iter().all(|&i| sim.kernel_bound(i)));
+    // Re-attaching refuses a claimed interface and one no driver had.
+    let t = sim.open().unwrap();
+    assert!(t.detach_kernel_driver(0).unwrap());
+    assert!(!t.detach_kernel_driver(0).unwrap(), "nothing left to detach");
+    t.claim_interface(0).unwrap();
+    assert_eq!(t.attach_kernel_driver(0).unwrap_err().kind(), ErrorKind::Busy);
+    t.release_interface(0).unwrap();
+    t.attach_kernel_driver(0).unwrap();
+    assert!(sim.kernel_bound(0));
+}
+
 #[test]
 fn only_d435_d435i_d415_are_accepted() {
     for (pid, ok) in [(0x0B07, true), (0x0B3A, true), (0x0AD3, true), (0x0B5C, false), (0x0ADB, false)] {

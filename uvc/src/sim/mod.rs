@@ -308,6 +308,11 @@ impl SimD435 {
         self.lock().depth_table
     }
 
+    /// Whether the host's kernel driver (`uvcvideo`) holds `interface`.
+    pub fn kernel_bound(&self, interface: u8) -> bool {
+        self.lock().kernel_bound.contains(&interface)
+    }
+
     /// How many resets / disconnects happened.
     pub fn generation(&self) -> u64 {
         self.lock().generation
@@ -969,8 +974,24 @@ impl Transport for SimTransport {
         Ok(())
     }
 
-    fn detach_kernel_driver(&self, interface: u8) -> Result<()> {
-        self.state()?.kernel_bound.remove(&interface);
+    fn detach_kernel_driver(&self, interface: u8) -> Result<bool> {
+        Ok(self.state()?.kernel_bound.remove(&interface))
+    }
+
+    fn attach_kernel_driver(&self, interface: u8) -> Result<()> {
+        let mut s = self.state()?;
+        // As Linux: a claimed interface is busy; one the driver never had is not its.
+        if s.claimed.contains(&interface) {
+            return Err(Error::new(ErrorKind::Busy, format!("interface {interface} is claimed")).with_raw(-6));
+        }
+        if s.parsed.interface(interface).is_none_or(|i| i.descriptor.class != 0x0E) {
+            return Err(Error::new(
+                ErrorKind::NotFound,
+                format!("no kernel driver for interface {interface}"),
+            )
+            .with_raw(-5));
+        }
+        s.kernel_bound.insert(interface);
         Ok(())
     }
 

@@ -127,9 +127,13 @@ pub trait Transport: Send + Sync {
     /// Release a claimed interface.
     fn release_interface(&self, interface: u8) -> Result<()>;
 
-    /// Detach a kernel driver (`uvcvideo`) from an interface, if one is attached. Not an error
-    /// when none is, or on platforms without kernel drivers to detach.
-    fn detach_kernel_driver(&self, interface: u8) -> Result<()>;
+    /// Detach a kernel driver (`uvcvideo`) from an interface, if one is attached; true when
+    /// one was. Not an error when none is, or on platforms without kernel drivers to detach.
+    fn detach_kernel_driver(&self, interface: u8) -> Result<bool>;
+
+    /// Give a released interface back to the kernel driver detached from it, so the camera
+    /// works with other programs (`uvcvideo`, the RealSense Viewer) after brickseg exits.
+    fn attach_kernel_driver(&self, interface: u8) -> Result<()>;
 
     /// Clear a halt (STALL) condition on an endpoint.
     fn clear_halt(&self, endpoint: u8) -> Result<()>;

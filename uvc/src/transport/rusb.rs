@@ -226,15 +226,22 @@ impl Transport for RusbTransport {
             .map_err(|e| map_error(e, &format!("release interface {interface}")))
     }
 
-    fn detach_kernel_driver(&self, interface: u8) -> Result<()> {
+    fn detach_kernel_driver(&self, interface: u8) -> Result<bool> {
         match self.handle.kernel_driver_active(interface) {
             Ok(true) => self
                 .handle
                 .detach_kernel_driver(interface)
+                .map(|()| true)
                 .map_err(|e| map_error(e, &format!("detach kernel driver from interface {interface}"))),
-            Ok(false) | Err(rusb::Error::NotSupported) => Ok(()),
+            Ok(false) | Err(rusb::Error::NotSupported) => Ok(false),
             Err(e) => Err(map_error(e, &format!("query kernel driver on interface {interface}"))),
         }
+    }
+
+    fn attach_kernel_driver(&self, interface: u8) -> Result<()> {
+        self.handle
+            .attach_kernel_driver(interface)
+            .map_err(|e| map_error(e, &format!("attach kernel driver to interface {interface}")))
     }
 
     fn clear_halt(&self, endpoint: u8) -> Result<()> {

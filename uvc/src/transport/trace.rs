@@ -174,9 +174,19 @@ impl<T: Transport> Transport for TraceTransport<T> {
         r
     }
 
-    fn detach_kernel_driver(&self, interface: u8) -> Result<()> {
+    fn detach_kernel_driver(&self, interface: u8) -> Result<bool> {
         let r = self.inner.detach_kernel_driver(interface);
-        self.line(format!("detach kernel driver {interface}"), &r, None);
+        let what = match r {
+            Ok(false) => format!("detach kernel driver {interface} (none attached)"),
+            _ => format!("detach kernel driver {interface}"),
+        };
+        self.line(what, &r, None);
+        r
+    }
+
+    fn attach_kernel_driver(&self, interface: u8) -> Result<()> {
+        let r = self.inner.attach_kernel_driver(interface);
+        self.line(format!("attach kernel driver {interface}"), &r, None);
         r
     }
 
@@ -230,8 +240,11 @@ impl Transport for Box<dyn Transport> {
     fn release_interface(&self, interface: u8) -> Result<()> {
         (**self).release_interface(interface)
     }
-    fn detach_kernel_driver(&self, interface: u8) -> Result<()> {
+    fn detach_kernel_driver(&self, interface: u8) -> Result<bool> {
         (**self).detach_kernel_driver(interface)
+    }
+    fn attach_kernel_driver(&self, interface: u8) -> Result<()> {
+        (**self).attach_kernel_driver(interface)
     }
     fn clear_halt(&self, endpoint: u8) -> Result<()> {
         (**self).clear_halt(endpoint)
