@@ -227,6 +227,12 @@ impl Camera {
         advanced::configure(&self.hwm, cfg)
     }
 
+    /// Write an advanced-mode JSON (the RealSense Viewer's): its groups read back and checked,
+    /// its depth-sensor controls range-checked ([`crate::viewer_json::apply`]).
+    pub fn apply_viewer_json(&self, json: &crate::viewer_json::ViewerJson) -> Result<()> {
+        crate::viewer_json::apply(&self.hwm, &self.xu, json)
+    }
+
     /// Reset the camera (it re-enumerates; this camera is then dead).
     pub fn hardware_reset(self) -> Result<()> {
         self.hwm.hardware_reset()

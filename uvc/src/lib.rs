@@ -44,6 +44,7 @@ pub mod sim;
 pub mod status;
 pub mod stream;
 pub mod transport;
+pub mod viewer_json;
 pub mod xu;
 
 pub use error::{Error, ErrorKind, ParseError, ParseProblem, Result};

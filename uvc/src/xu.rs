@@ -115,6 +115,28 @@ impl DepthXu {
         Ok(u16::from_le_bytes(self.get::<2>(LASER_POWER, GET_CUR)?))
     }
 
+    /// Set the laser power, mW, after checking it against the device's GET_MIN/GET_MAX.
+    pub fn set_laser_power(&self, mw: u16) -> Result<()> {
+        let min = u16::from_le_bytes(self.get::<2>(LASER_POWER, GET_MIN)?);
+        let max = u16::from_le_bytes(self.get::<2>(LASER_POWER, GET_MAX)?);
+        if !(min..=max).contains(&mw) {
+            return Err(Error::invalid(format!(
+                "laser power {mw} mW outside the device range {min}..={max}"
+            )));
+        }
+        self.set(LASER_POWER, &mw.to_le_bytes())
+    }
+
+    /// Depth auto-exposure on?
+    pub fn auto_exposure(&self) -> Result<bool> {
+        Ok(self.get::<1>(AUTO_EXPOSURE, GET_CUR)?[0] != 0)
+    }
+
+    /// Turn depth auto-exposure on or off.
+    pub fn set_auto_exposure(&self, on: bool) -> Result<()> {
+        self.set(AUTO_EXPOSURE, &[u8::from(on)])
+    }
+
     /// Emitter mode (0 off, 1 laser, 2 laser auto, 3 LED).
     pub fn emitter(&self) -> Result<u8> {
         Ok(self.get::<1>(EMITTER_ENABLED, GET_CUR)?[0])

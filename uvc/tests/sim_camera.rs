@@ -210,6 +210,63 @@ fn presets_are_written_as_advanced_mode_tables() {
     assert_eq!((dc.score_thresh_a, dc.score_thresh_b), (1, 2047));
 }
 
+/// A complete Viewer-style advanced-mode file (High Accuracy with brickseg's depth table, as
+/// the paper's author kept his camera; issue 16 item 18b): every group it sets is written and
+/// read back, the depth controls are set, the colour sensor's controls are listed as not
+/// applied; an out-of-range value names its key and leaves the camera as it was.
+#[test]
+fn a_viewer_json_file_is_written_and_read_back() {
+    use uvc::advanced::{Census, Hdad, RauColorThresholds, Rsm};
+    use uvc::viewer_json::ViewerJson;
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/viewer-high-accuracy.json"
+    ))
+    .unwrap();
+    let json = ViewerJson::parse(&text).unwrap();
+    assert_eq!(json.not_applied.len(), 14, "{:?}", json.not_applied);
+    assert!(json.not_applied.iter().all(|k| k.starts_with("controls-color-") || k == "controls-depth-gain"));
+    let (_sim, cam) = sim(SimOptions::default());
+    cam.apply_viewer_json(&json).unwrap();
+    // The stereo groups are High Accuracy's, as the preset writes them.
+    let dc: DepthControl = advanced::get(cam.hwm(), Query::Current).unwrap();
+    let want = Preset::HighAccuracy.groups();
+    assert!(want.contains(&advanced::GroupValue::DepthControl(dc)), "{dc:?}");
+    let rctc: RauColorThresholds = advanced::get(cam.hwm(), Query::Current).unwrap();
+    assert_eq!((rctc.red, rctc.green, rctc.blue), (1007, 578, 803));
+    let rsm: Rsm = advanced::get(cam.hwm(), Query::Current).unwrap();
+    assert_eq!((rsm.rsm_bypass, rsm.remove_thresh), (0, 136));
+    let hdad: Hdad = advanced::get(cam.hwm(), Query::Current).unwrap();
+    assert_eq!((hdad.lambda_census, hdad.lambda_ad), (6.0, 751.0));
+    let census: Census = advanced::get(cam.hwm(), Query::Current).unwrap();
+    assert_eq!((census.u_diameter, census.v_diameter), (9, 9));
+    let t: DepthTable = advanced::get(cam.hwm(), Query::Current).unwrap();
+    assert_eq!(
+        (t.depth_units, t.depth_clamp_min, t.depth_clamp_max, t.disparity_shift),
+        (100, 1000, 2460, 86)
+    );
+    assert_eq!(cam.xu().laser_power().unwrap(), 150);
+    assert_eq!(cam.xu().emitter().unwrap(), 1);
+    assert!(cam.xu().auto_exposure().unwrap());
+
+    // Out of the device's ranges: the key is named.
+    for (from, to, key) in [
+        ("\"controls-laserpower\": \"150\"", "\"controls-laserpower\": \"400\"", "controls-laserpower"),
+        ("\"param-disparityshift\": \"86\"", "\"param-disparityshift\": \"900\"", "param-disparityshift"),
+    ] {
+        let json = ViewerJson::parse(&text.replace(from, to)).unwrap();
+        let e = cam.apply_viewer_json(&json).unwrap_err().to_string();
+        assert!(e.contains(key), "{e}");
+    }
+    // Checked before anything was written: the camera is as the good file left it.
+    let t: DepthTable = advanced::get(cam.hwm(), Query::Current).unwrap();
+    assert_eq!(t.disparity_shift, 86);
+    assert_eq!(cam.xu().laser_power().unwrap(), 150);
+    // Advanced mode off: refused, as librealsense does.
+    let (_sim, off) = sim(SimOptions { advanced_mode: false, ..SimOptions::default() });
+    assert_eq!(off.apply_viewer_json(&json).unwrap_err().kind(), ErrorKind::InvalidArgument);
+}
+
 #[test]
 fn enabling_advanced_mode_resets_and_persists() {
     let (sim, cam) = sim(SimOptions { advanced_mode: false, ..SimOptions::default() });

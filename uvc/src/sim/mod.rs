@@ -151,6 +151,8 @@ pub const DEPTH_TABLE_MAX: DepthTable = DepthTable {
 
 /// Depth XU exposure range the simulator reports, µs (D435 depth exposure 1..165000).
 pub const EXPOSURE_RANGE: (u32, u32) = (1, 165_000);
+/// Laser power range (mW) the simulator reports: the kernel's D4xx driver documents 0..360.
+pub const LASER_POWER_RANGE: (u16, u16) = (0, 360);
 
 #[derive(Debug, Clone)]
 struct StreamState {
@@ -192,6 +194,7 @@ struct State {
     emitter: u8,
     exposure: u32,
     laser_power: u16,
+    auto_exposure: u8,
     xu_reply: Option<Vec<u8>>,
     bulk_reply: Option<Vec<u8>>,
     streams: HashMap<u8, StreamState>,
@@ -247,6 +250,7 @@ impl SimD435 {
             emitter: 1,
             exposure: 8500,
             laser_power: 150,
+            auto_exposure: 1,
             xu_reply: None,
             bulk_reply: None,
             streams: HashMap::new(),
@@ -606,7 +610,32 @@ impl State {
                 };
                 fixed(data, &v.to_le_bytes())
             }
-            (xu::LASER_POWER, false) => fixed(data, &self.laser_power.to_le_bytes()),
+            (xu::LASER_POWER, true) => {
+                let v = u16::from_le_bytes(data.try_into().map_err(|_| stall("laser power length"))?);
+                if !(LASER_POWER_RANGE.0..=LASER_POWER_RANGE.1).contains(&v) {
+                    return Err(stall("laser power out of range"));
+                }
+                self.laser_power = v;
+                Ok(2)
+            }
+            (xu::LASER_POWER, false) => {
+                let v = match request {
+                    xu::GET_MIN => LASER_POWER_RANGE.0,
+                    xu::GET_MAX => LASER_POWER_RANGE.1,
+                    xu::GET_DEF => 150,
+                    xu::GET_RES => 30,
+                    _ => self.laser_power,
+                };
+                fixed(data, &v.to_le_bytes())
+            }
+            (xu::AUTO_EXPOSURE, true) => {
+                if data.len() != 1 || data[0] > 1 {
+                    return Err(stall("auto-exposure value"));
+                }
+                self.auto_exposure = data[0];
+                Ok(1)
+            }
+            (xu::AUTO_EXPOSURE, false) => fixed(data, &[self.auto_exposure]),
             (xu::TEMPERATURES, false) => {
                 let streaming = self.streams.values().any(|s| s.started.is_some());
                 fixed(data, &[u8::from(streaming), u8::from(streaming), 38, 41])
