@@ -124,7 +124,7 @@ impl CameraSource {
             depth_to_color: Extrinsics { rotation: e.rotation, translation: e.translation },
             baseline_mm: coeffs.baseline_mm.abs(),
             settings: CameraSettings {
-                preset: options.depth.preset.map_or_else(|| "unchanged".to_string(), |p| format!("{p:?}")),
+                preset: preset_label(&options.depth),
                 depth_table: DepthTable {
                     depth_units_um: table.depth_units,
                     depth_clamp_min: table.depth_clamp_min,
@@ -215,7 +215,7 @@ impl FrameSource for CameraSource {
             camera,
             self.connector.clone(),
             requests.to_vec(),
-            Some(self.options.depth),
+            Some(self.options.depth.clone()),
             StreamOptions { transfers: self.options.usb_transfers, ..StreamOptions::default() },
         )
         .map_err(|e| camera_err("starting the streams", e))?;
@@ -252,5 +252,18 @@ impl FrameSource for CameraSource {
             Some(s) => s.stop().map_err(|e| camera_err("stopping the streams", e)),
             None => Ok(()),
         }
+    }
+}
+
+/// What the capture header records as the preset: the named preset and the advanced-mode
+/// JSON written over it, or "unchanged".
+fn preset_label(depth: &uvc::advanced::DepthConfig) -> String {
+    let named = depth.preset.map(|p| format!("{p:?}"));
+    let json = depth.preset_json.as_ref().map(|p| format!("JSON {}", p.display()));
+    match (named, json) {
+        (None, None) => "unchanged".to_string(),
+        (Some(n), None) => n,
+        (None, Some(j)) => j,
+        (Some(n), Some(j)) => format!("{n} then {j}"),
     }
 }

@@ -396,12 +396,14 @@ impl Config {
                 ),
             ));
         }
+        let mut depth = raw.camera.depth;
+        depth.load_preset_json(base).map_err(|e| invalid("camera.depth.preset_json", e))?;
         let camera = crate::camera::CameraOptions {
             width: raw.camera.width,
             usb_transfers: raw.camera.usb_transfers,
             height: raw.camera.height,
             fps: raw.camera.fps,
-            depth: raw.camera.depth,
+            depth,
             // Half a frame period: depth and colour of one exposure are closer than that.
             pair_tolerance_us: 500_000 / raw.camera.fps,
             ..crate::camera::CameraOptions::default()

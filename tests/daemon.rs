@@ -759,3 +759,38 @@ fn the_unit_file_passes_systemd_analyze_verify() {
     let out = Command::new("systemd-analyze").arg("verify").arg(&path).output().unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("TimeoutStopSecs"));
 }
+
+/// `[camera.depth] preset_json` (issue 16 item 18b): a relative path is taken from the config's
+/// folder and the file is read at load, so a bad key fails the config check naming the key;
+/// the simulated camera then gets it written.
+#[test]
+fn a_preset_json_in_the_config_is_read_and_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixture =
+        std::fs::read_to_string(format!("{ROOT}/uvc/tests/fixtures/viewer-high-accuracy.json")).unwrap();
+    std::fs::write(dir.path().join("camera.json"), &fixture).unwrap();
+    let config = write_config(dir.path(), "127.0.0.1:0", "");
+    let text = std::fs::read_to_string(&config).unwrap().replacen(
+        "# preset_json = \"camera.json\"",
+        "preset_json = \"camera.json\"",
+        1,
+    );
+    std::fs::write(&config, &text).unwrap();
+    let loaded = Config::load(&config).unwrap();
+    let json = loaded.camera.depth.viewer_json.as_ref().expect("the JSON is read at load");
+    assert_eq!(json.not_applied.len(), 14);
+    assert_eq!(loaded.camera.depth.preset_json.as_deref(), Some(dir.path().join("camera.json").as_path()));
+    // Written to the simulated camera by the config check, which opens the source.
+    let out =
+        brickseg().args(["run", "--check-config", "--simulated", "--config"]).arg(&config).output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("advanced-mode JSON written") && log.contains("depth table written"), "{log}");
+    // A misspelt key fails the check, naming the file and the key.
+    std::fs::write(dir.path().join("camera.json"), fixture.replace("param-lambdaad", "param-lambda-ad"))
+        .unwrap();
+    let err = Config::load(&config).unwrap_err().to_string();
+    assert!(err.contains("camera.depth.preset_json") && err.contains("param-lambda-ad"), "{err}");
+    let out = brickseg().args(["run", "--check-config", "--config"]).arg(&config).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("param-lambda-ad"));
+}

@@ -48,6 +48,10 @@ pub struct ConfigureArgs {
     /// brickseg's values (100 um, 1000..2460, shift 86) when omitted.
     #[arg(long)]
     pub depth: Option<PathBuf>,
+    /// An advanced-mode JSON as the RealSense Viewer saves it, written after the preset and
+    /// before the depth table (each group read back; the colour sensor's controls are left).
+    #[arg(long, value_name = "FILE")]
+    pub preset_json: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -169,13 +173,25 @@ pub fn devices(args: &DevicesArgs) -> anyhow::Result<()> {
 }
 
 pub fn configure(args: &ConfigureArgs) -> anyhow::Result<()> {
-    let cfg = depth_config(&args.depth)?;
+    let mut cfg = depth_config(&args.depth)?;
+    if let Some(file) = &args.preset_json {
+        cfg.preset_json = Some(file.clone());
+        cfg.load_preset_json(std::path::Path::new(".")).map_err(anyhow::Error::msg)?;
+    }
     let opened = open(&args.camera)?;
     let camera = Camera::open(opened.transport, HwmPipe::Xu).context("opening the camera")?;
     let camera = camera
         .ensure_advanced_mode(&*opened.connector, std::time::Duration::from_secs(10), HwmPipe::Xu)
         .context("enabling advanced mode")?;
-    let t = camera.configure(&cfg).context("writing the depth table")?;
+    let t = camera.configure(&cfg).context("writing the depth configuration")?;
+    if let Some(json) = &cfg.viewer_json {
+        println!(
+            "{}: {} written, each group read back ({} colour-sensor and gain controls left as they are)",
+            opened.label,
+            args.preset_json.as_ref().map_or_else(String::new, |p| p.display().to_string()),
+            json.not_applied.len()
+        );
+    }
     println!(
         "{}: depth table written and read back: units {} um, clamp {}..{}, disparity shift {}",
         opened.label, t.depth_units, t.depth_clamp_min, t.depth_clamp_max, t.disparity_shift

@@ -176,7 +176,7 @@ pub fn set<G: Group>(hwm: &HwMonitor, value: &G) -> Result<()> {
 }
 
 /// The depth-table fields brickseg owns, validated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DepthConfig {
     /// Micrometres per Z16 step. brickseg: 100 (0.1 mm).
@@ -190,6 +190,13 @@ pub struct DepthConfig {
     /// Preset written before the depth table, if any.
     #[serde(default)]
     pub preset: Option<Preset>,
+    /// An advanced-mode JSON file (the RealSense Viewer's) written after the preset and before
+    /// the depth table, as given (relative paths: see [`DepthConfig::load_preset_json`]).
+    #[serde(default)]
+    pub preset_json: Option<std::path::PathBuf>,
+    /// That file, read ([`DepthConfig::load_preset_json`]).
+    #[serde(skip)]
+    pub viewer_json: Option<crate::viewer_json::ViewerJson>,
 }
 
 /// Errors in a depth configuration file.
@@ -219,6 +226,8 @@ impl Default for DepthConfig {
             clamp_max: 2460,
             disparity_shift: 86,
             preset: None,
+            preset_json: None,
+            viewer_json: None,
         }
     }
 }
@@ -260,6 +269,19 @@ impl DepthConfig {
         if self.disparity_shift < 0 {
             return range("disparity_shift", self.disparity_shift.into(), "must not be negative".into());
         }
+        Ok(())
+    }
+
+    /// Reads `preset_json` (a relative path from `base`) into `viewer_json`; the error names
+    /// the file and, where one is to blame, the key.
+    pub fn load_preset_json(&mut self, base: &std::path::Path) -> Result<(), String> {
+        let Some(path) = &self.preset_json else { return Ok(()) };
+        let path = base.join(path);
+        let text = std::fs::read_to_string(&path).map_err(|e| format!("reading {}: {e}", path.display()))?;
+        let json =
+            crate::viewer_json::ViewerJson::parse(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        self.preset_json = Some(path);
+        self.viewer_json = Some(json);
         Ok(())
     }
 
@@ -471,8 +493,11 @@ pub fn apply_preset(hwm: &HwMonitor, preset: Preset) -> Result<()> {
     Ok(())
 }
 
-/// Apply a depth configuration: preset (if any), then the depth table. Advanced mode must be on.
-pub fn configure(hwm: &HwMonitor, cfg: &DepthConfig) -> Result<DepthTable> {
+/// Apply a depth configuration: preset (if any), the advanced-mode JSON (if any, through the
+/// depth extension unit `xu` for its controls), then the depth table, which brickseg owns:
+/// where the JSON sets the table too, the config's values are the ones left (a warning names
+/// the JSON keys that differ). Advanced mode must be on.
+pub fn configure(hwm: &HwMonitor, xu: &crate::xu::DepthXu, cfg: &DepthConfig) -> Result<DepthTable> {
     if !is_enabled(hwm)? {
         return Err(Error::invalid(
             "advanced mode is off: enable it first (the camera resets and re-enumerates)",
@@ -480,6 +505,34 @@ pub fn configure(hwm: &HwMonitor, cfg: &DepthConfig) -> Result<DepthTable> {
     }
     if let Some(p) = cfg.preset {
         apply_preset(hwm, p)?;
+    }
+    if let Some(json) = &cfg.viewer_json {
+        let file =
+            cfg.preset_json.as_ref().map_or_else(|| "advanced-mode JSON".into(), |p| p.display().to_string());
+        crate::viewer_json::apply(hwm, xu, json).map_err(|e| e.within(&file))?;
+        for n in &json.not_applied {
+            tracing::debug!(file, key = %n, "advanced-mode JSON key not applied (a UVC control brickseg leaves as it is)");
+        }
+        if !json.not_applied.is_empty() {
+            tracing::info!(
+                file,
+                keys = json.not_applied.len(),
+                "advanced-mode JSON written; its colour-sensor and depth gain controls are left as they are"
+            );
+        }
+        let current: DepthTable = get(hwm, Query::Current)?;
+        let table = json.depth_table(&current);
+        let ours = (cfg.depth_units_um, cfg.clamp_min, cfg.clamp_max, cfg.disparity_shift);
+        if !json.depth_table_keys().is_empty()
+            && (table.depth_units, table.depth_clamp_min, table.depth_clamp_max, table.disparity_shift)
+                != ours
+        {
+            tracing::warn!(
+                file,
+                keys = ?json.depth_table_keys(),
+                "the JSON's depth table differs from [camera.depth]'s, which is written after it and stays"
+            );
+        }
     }
     write_depth_table(hwm, cfg)
 }

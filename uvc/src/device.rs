@@ -224,7 +224,7 @@ impl Camera {
 
     /// Write the depth configuration (preset, then the depth table, verified).
     pub fn configure(&self, cfg: &DepthConfig) -> Result<DepthTable> {
-        advanced::configure(&self.hwm, cfg)
+        advanced::configure(&self.hwm, &self.xu, cfg)
     }
 
     /// Write an advanced-mode JSON (the RealSense Viewer's): its groups read back and checked,

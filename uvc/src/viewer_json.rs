@@ -212,7 +212,7 @@ const NOT_APPLIED: &[&str] = &[
 ];
 
 /// A depth-sensor control the file sets, written through the depth extension unit.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Control {
     /// `controls-laserstate`: off / on / auto (emitter 0 / 1 / 2).
     LaserState(u8),
@@ -239,7 +239,7 @@ fn bad(key: &str, reason: impl Into<String>) -> JsonError {
 }
 
 /// A parsed advanced-mode file: the group fields and controls it sets.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ViewerJson {
     /// (group, field, 4 stored bytes, key), in the file's key order (sorted, as librealsense's
     /// map reads it: where two keys set one field, the later one wins).
