@@ -406,7 +406,9 @@ fn bench_measures_the_daemons_pipeline_on_the_sample_capture() {
         let fps: f64 = block.split_whitespace().next().unwrap().parse().unwrap();
         assert!(fps > 0.0, "{block}");
         assert!(block.contains("over 3 frames, 0 dropped"), "{block}");
-        // One row per stage, each having timed every frame it saw.
+        // One row per stage, each having timed frames. Not necessarily all three: the stages
+        // run ahead of the sink, so a stage may have timed a measured frame before the bench
+        // reset the histograms at the warm-up's end (it then counts later ones instead).
         for stage in ["preprocess", "classify", "unet", "fuse"] {
             let row = block
                 .lines()
@@ -414,7 +416,7 @@ fn bench_measures_the_daemons_pipeline_on_the_sample_capture() {
                 .unwrap_or_else(|| panic!("{block}"));
             let cols: Vec<f64> = row.split_whitespace().skip(1).map(|v| v.parse().unwrap()).collect();
             // The histogram rounds to its buckets: p50 may read a hair above the max.
-            assert!(cols[2] > 0.0 && cols[0] <= cols[2] * 1.01 + 0.01 && cols[3] >= 3.0, "{row}");
+            assert!(cols[2] > 0.0 && cols[0] <= cols[2] * 1.01 + 0.01 && cols[3] >= 1.0, "{row}");
         }
     }
 }
