@@ -794,3 +794,52 @@ fn a_preset_json_in_the_config_is_read_and_checked() {
     let out = brickseg().args(["run", "--check-config", "--config"]).arg(&config).output().unwrap();
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("param-lambda-ad"));
 }
+
+/// `run --simulated --simulated-fault SPEC` (issue 16 item 20): the daemon goes through each
+/// camera fault, recovers, and keeps sending results; the log shows the fault and the recovery.
+#[test]
+fn the_daemon_recovers_from_each_simulated_camera_fault() {
+    let cases = [
+        ("stall:depth", "Stall { kind: Depth }"),
+        ("short:color", "frame dropped"),
+        ("err:depth", "frame dropped"),
+        ("timeout:depth", "WatchdogClearHalt"),
+        ("wedged:depth", "WatchdogReopen"),
+        ("drop:depth:5", "frames lost before the host"),
+        ("disconnect", "Reconnected"),
+        ("status:0101000200", "camera status packet"),
+    ];
+    for (spec, recovery) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        let socket = dir.path().join("fault.sock");
+        let config = write_config(dir.path(), &format!("unix://{}", socket.display()), "");
+        // Without the classifiers: the frames come out at the camera's rate on a loaded machine.
+        without_classifiers(&config);
+        let mut child = brickseg()
+            .args(["run", "--simulated", "--simulated-fault", &format!("{spec}@1"), "--config"])
+            .arg(&config)
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        wait_for_socket(&mut child, &socket);
+        let mut client = ResultClient::connect(&Endpoint::Unix(socket.clone()), 0).unwrap();
+        // Four seconds of results: the fault comes one second after the camera opened.
+        let start = Instant::now();
+        let mut arrivals = Vec::new();
+        while start.elapsed() < Duration::from_secs(4) {
+            if let Message::Result(r) = client.next_message().unwrap() {
+                arrivals.push((start.elapsed(), r.header.sequence));
+            }
+        }
+        let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+        let out = child.wait_with_output().unwrap();
+        let log = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{spec}: {log}");
+        assert!(log.contains(&format!("simulated fault injected spec={spec}@1")), "{spec}: {log}");
+        assert!(log.contains(recovery), "{spec}: no {recovery:?} in\n{log}");
+        // Still sending at the end, well after the fault and its recovery.
+        let late = arrivals.iter().filter(|(t, _)| *t > Duration::from_millis(2500)).count();
+        assert!(late >= 5, "{spec}: {late} results in the last 1.5 s\n{log}");
+        assert!(arrivals.windows(2).all(|w| w[1].1 > w[0].1), "{spec}: sequences go up");
+    }
+}

@@ -15,6 +15,7 @@ use brickseg::source::FrameSource;
 use clap::{Args, Subcommand};
 use uvc::advanced::DepthConfig;
 use uvc::device::{Camera, HwmPipe};
+use uvc::sim::schedule::ScheduledFault;
 use uvc::sim::{SimD435, SimOptions};
 use uvc::transport::rusb::Usb;
 use uvc::transport::trace::TraceTransport;
@@ -32,6 +33,12 @@ pub struct CameraSelect {
     /// Log every USB transfer (setup packet, data in hex) to this file.
     #[arg(long, value_name = "FILE")]
     pub usb_trace: Option<PathBuf>,
+    /// With --simulated: inject a fault into the simulated camera, NAME[:ARG...][@SECONDS]
+    /// after it is opened (default 1 s): stall:STREAM, short:STREAM[:BYTES], err:STREAM,
+    /// timeout:STREAM, wedged:STREAM, drop:STREAM:N, late:STREAM:MS, short-metadata:STREAM,
+    /// disconnect, xu-stall:N, xu-timeout:N, status:HEX (STREAM: depth or color). Repeatable.
+    #[arg(long = "simulated-fault", value_name = "SPEC")]
+    pub faults: Vec<ScheduledFault>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -95,9 +102,24 @@ fn traced(transport: Box<dyn Transport>, trace: &Option<PathBuf>) -> anyhow::Res
 
 /// Opens the selected camera (the first one on the bus, or the simulated one).
 pub fn open(select: &CameraSelect) -> anyhow::Result<Opened> {
+    anyhow::ensure!(
+        select.faults.is_empty() || select.simulated,
+        "--simulated-fault needs the simulated camera (--simulated, or source.kind = \"simulated\")"
+    );
     if select.simulated {
         let sim = SimD435::new(SimOptions { realtime: true, ..SimOptions::default() });
         let transport = Box::new(sim.open().context("opening the simulated D435")?);
+        for scheduled in &select.faults {
+            let (sim, scheduled) = (sim.clone(), scheduled.clone());
+            std::thread::Builder::new()
+                .name("sim-fault".into())
+                .spawn(move || {
+                    std::thread::sleep(scheduled.at);
+                    tracing::warn!(spec = %scheduled.spec, "simulated fault injected");
+                    sim.inject(scheduled.fault);
+                })
+                .context("starting a fault injection thread")?;
+        }
         return Ok(Opened {
             transport: traced(transport, &select.usb_trace)?,
             connector: Arc::new(sim.connector()),

@@ -36,6 +36,10 @@ pub struct RunArgs {
     /// (`source.kind = "camera"` or `"simulated"`, or `--simulated`).
     #[arg(long, value_name = "FILE")]
     pub usb_trace: Option<PathBuf>,
+    /// Inject a fault into the simulated camera (with --simulated), to try the daemon's
+    /// recovery: NAME[:ARG...][@SECONDS], as `brickseg devices --help` lists. Repeatable.
+    #[arg(long = "simulated-fault", value_name = "SPEC")]
+    pub simulated_faults: Vec<uvc::sim::schedule::ScheduledFault>,
 }
 
 /// How often the supervising loop looks at signals, progress and the health clock. SIGTERM is
@@ -61,7 +65,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             args.config.display()
         );
     }
-    let (mut source, source_label) = open_source(&source_config, &config.camera, args.usb_trace.as_deref())?;
+    if !args.simulated_faults.is_empty() && !matches!(source_config, SourceConfig::Simulated) {
+        anyhow::bail!(
+            "--simulated-fault needs the simulated camera (--simulated, or source.kind = \"simulated\")"
+        );
+    }
+    let (mut source, source_label) =
+        open_source(&source_config, &config.camera, args.usb_trace.as_deref(), &args.simulated_faults)?;
     let desc = source.description().clone();
     let (width, height) = (desc.color.width as usize, desc.color.height as usize);
     let built = brickseg::segment::DaemonStages::from_config(&config, &desc)?;
@@ -157,6 +167,7 @@ fn open_source(
     source: &SourceConfig,
     camera: &brickseg::camera::CameraOptions,
     usb_trace: Option<&std::path::Path>,
+    faults: &[uvc::sim::schedule::ScheduledFault],
 ) -> anyhow::Result<(Box<dyn FrameSource>, String)> {
     Ok(match source {
         SourceConfig::Capture { path, replay } => {
@@ -172,6 +183,7 @@ fn open_source(
                     _ => None,
                 },
                 usb_trace: usb_trace.map(std::path::Path::to_path_buf),
+                faults: faults.to_vec(),
             };
             let (s, label) = super::camera::open_source(&select, camera.clone())?;
             (Box::new(s), label)

@@ -247,9 +247,15 @@ impl Camera {
 impl Drop for Camera {
     fn drop(&mut self) {
         for &(i, detached) in &self.claimed {
-            let _ = self.transport.release_interface(i);
-            // The kernel driver gets back what brickseg took from it.
-            if detached && let Err(e) = self.transport.attach_kernel_driver(i) {
+            let released = self.transport.release_interface(i);
+            // The kernel driver gets back what brickseg took from it; a camera that is gone
+            // (unplugged, reset) has nothing to give back.
+            if !detached || released.as_ref().is_err_and(|e| e.kind() == ErrorKind::Disconnected) {
+                continue;
+            }
+            if let Err(e) = self.transport.attach_kernel_driver(i)
+                && e.kind() != ErrorKind::Disconnected
+            {
                 tracing::warn!(interface = i, error = %e, "giving the interface back to the kernel driver failed");
             }
         }

@@ -25,6 +25,7 @@
 
 mod bulk;
 pub mod d435_descriptors;
+pub mod schedule;
 
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
