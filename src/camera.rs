@@ -29,11 +29,14 @@ use crate::source::{CameraState, CameraStatus, FrameSource, SourceError};
 pub struct CameraOptions {
     pub width: u16,
     pub height: u16,
+    /// Depth rate.
     pub fps: u32,
+    /// Colour rate: the pairs come at the slower of the two.
+    pub color_fps: u32,
     /// Bulk transfers in flight per stream (`uvc::stream::StreamOptions::transfers`).
     pub usb_transfers: usize,
     pub depth: DepthConfig,
-    /// How depth and colour timestamps may differ and still pair: half a frame period at 30 fps.
+    /// How depth and colour timestamps may differ and still pair ([`pair_tolerance_us`]).
     pub pair_tolerance_us: u32,
     /// How long `next_frame` waits for a pair before reporting the camera as silent. The
     /// `uvc` watchdog acts after 10 frame periods; this is longer, so it has had its chance.
@@ -46,12 +49,20 @@ impl Default for CameraOptions {
             width: 848,
             height: 480,
             fps: 30,
+            color_fps: 30,
             usb_transfers: StreamOptions::default().transfers,
             depth: DepthConfig::default(),
-            pair_tolerance_us: 16_000,
+            pair_tolerance_us: pair_tolerance_us(30, 30),
             frame_timeout: Duration::from_secs(2),
         }
     }
+}
+
+/// Half a period of the faster stream: every frame of the slower one has exactly one frame of
+/// the faster one that near (the pairer takes the first that comes), so at different rates the
+/// partner is the closest frame, and the faster stream's other frames are let go.
+pub fn pair_tolerance_us(depth_fps: u32, color_fps: u32) -> u32 {
+    500_000 / depth_fps.max(color_fps).max(1)
 }
 
 fn camera_err(what: &str, e: impl std::fmt::Display) -> SourceError {
@@ -117,7 +128,7 @@ impl CameraSource {
                 },
             },
             depth: StreamInfo { width: w, height: h, format: PixelFormat::Z16, fps: options.fps },
-            color: StreamInfo { width: w, height: h, format: PixelFormat::Yuyv, fps: options.fps },
+            color: StreamInfo { width: w, height: h, format: PixelFormat::Yuyv, fps: options.color_fps },
             depth_units_um: table.depth_units as f32,
             depth_intrinsics: intrinsics(&coeffs.depth_intrinsics(w, h)),
             color_intrinsics: intrinsics(&rgb.color_intrinsics(w, h)),
@@ -205,12 +216,13 @@ impl FrameSource for CameraSource {
     fn start(&mut self) -> Result<(), SourceError> {
         let camera =
             self.camera.take().ok_or_else(|| SourceError::Camera("the camera was already started".into()))?;
-        let requests = [StreamKind::Depth, StreamKind::Color].map(|kind| StreamRequest {
-            kind,
-            width: self.options.width,
-            height: self.options.height,
-            fps: self.options.fps,
-        });
+        let requests = [(StreamKind::Depth, self.options.fps), (StreamKind::Color, self.options.color_fps)]
+            .map(|(kind, fps)| StreamRequest {
+                kind,
+                width: self.options.width,
+                height: self.options.height,
+                fps,
+            });
         let streamer = Streamer::start(
             camera,
             self.connector.clone(),

@@ -64,8 +64,13 @@ pub struct RawCamera {
     pub width: u16,
     #[serde(default = "default_height")]
     pub height: u16,
+    /// The depth stream's rate.
     #[serde(default = "default_fps")]
     pub fps: u32,
+    /// The colour stream's rate (default: `fps`). The D435's colour stops at 60: with depth at
+    /// 90 it is 30 or 60, and the pairs come at the slower rate.
+    #[serde(default)]
+    pub color_fps: Option<u32>,
     /// Bulk transfers kept in flight per stream (librealsense: 2).
     #[serde(default = "default_usb_transfers")]
     pub usb_transfers: usize,
@@ -95,6 +100,7 @@ fn default_camera() -> RawCamera {
         width: default_width(),
         height: default_height(),
         fps: default_fps(),
+        color_fps: None,
         usb_transfers: default_usb_transfers(),
         depth: Default::default(),
     }
@@ -373,7 +379,18 @@ impl Config {
         if ![6, 15, 30, 60, 90].contains(&raw.camera.fps) {
             return Err(invalid(
                 "camera.fps",
-                format!("{} is not one of the D435's 6, 15, 30, 60, 90", raw.camera.fps),
+                format!("{} is not one of the D435's depth rates 6, 15, 30, 60, 90", raw.camera.fps),
+            ));
+        }
+        let color_fps = raw.camera.color_fps.unwrap_or(raw.camera.fps);
+        if ![6, 15, 30, 60].contains(&color_fps) {
+            let (key, hint) = match raw.camera.color_fps {
+                Some(_) => ("camera.color_fps", ""),
+                None => ("camera.fps", ": set camera.color_fps to 30 or 60 for the colour stream"),
+            };
+            return Err(invalid(
+                key,
+                format!("colour at {color_fps} fps: the D435's colour rates are 6, 15, 30, 60{hint}"),
             ));
         }
         if raw.camera.width == 0
@@ -403,9 +420,10 @@ impl Config {
             usb_transfers: raw.camera.usb_transfers,
             height: raw.camera.height,
             fps: raw.camera.fps,
+            color_fps,
             depth,
             // Half a frame period: depth and colour of one exposure are closer than that.
-            pair_tolerance_us: 500_000 / raw.camera.fps,
+            pair_tolerance_us: crate::camera::pair_tolerance_us(raw.camera.fps, color_fps),
             ..crate::camera::CameraOptions::default()
         };
         if raw.pipeline.workers > 16 {

@@ -66,3 +66,49 @@ fn a_usb2_link_is_refused_with_what_it_means() {
     let text = err.to_string();
     assert!(text.contains("USB 2") && text.contains("848x480"), "{text}");
 }
+
+/// Depth and colour at their own rates (issue 16 item 10: 90 fps could not be configured,
+/// because the colour stream was asked for the depth rate and stops at 60). Every combination
+/// the D435 offers at 848x480 streams on the simulated camera; the pairs come at the slower
+/// rate, each colour frame with the depth frame nearest it.
+#[test]
+fn every_offered_depth_and_colour_rate_pairs() {
+    for depth_fps in [6, 15, 30, 60, 90] {
+        for color_fps in [6, 15, 30, 60] {
+            let sim = SimD435::new(SimOptions { realtime: true, ..SimOptions::default() });
+            let options = CameraOptions {
+                fps: depth_fps,
+                color_fps,
+                pair_tolerance_us: brickseg::camera::pair_tolerance_us(depth_fps, color_fps),
+                ..CameraOptions::default()
+            };
+            let mut src =
+                CameraSource::open(Box::new(sim.open().unwrap()), Arc::new(sim.connector()), options)
+                    .unwrap();
+            let d = src.description();
+            assert_eq!((d.depth.fps, d.color.fps), (depth_fps, color_fps));
+            src.start().unwrap();
+            let mut f = Frame::default();
+            let mut stamps = Vec::new();
+            for _ in 0..4 {
+                assert!(src.next_frame(&mut f).unwrap(), "{depth_fps}/{color_fps}");
+                assert_eq!((f.depth.len(), f.color.len()), (848 * 480, 848 * 480 * 2));
+                stamps.push(f.device_timestamp_us);
+            }
+            src.stop().unwrap();
+            // Pairs a whole number of the slower stream's periods apart (one, or more where
+            // the loaded machine lost frames), give or take the half period of the faster
+            // stream by which the nearest partner may miss (the stamp is the depth frame's).
+            let period = 1_000_000 / u64::from(depth_fps.min(color_fps));
+            let slack = 0.6 * 1e6 / f64::from(depth_fps.max(color_fps)) + 0.1 * period as f64;
+            for w in stamps.windows(2) {
+                let gap = w[1] - w[0];
+                let periods = (gap as f64 / period as f64).round();
+                assert!(
+                    periods >= 1.0 && (gap as f64 - periods * period as f64).abs() <= slack,
+                    "{depth_fps}/{color_fps}: pairs {gap} us apart, period {period} us: {stamps:?}"
+                );
+            }
+        }
+    }
+}

@@ -70,6 +70,8 @@ fn bad_configs_name_the_key() {
         ("queue_capacity = 2", "queue_capacity = 0", "pipeline.queue_capacity"),
         ("speed = 1.0", "speed = -2.0", "source.speed"),
         ("fps = 30 ", "fps = 25 ", "camera.fps"),
+        ("fps = 30 ", "fps = 90 ", "camera.color_fps to 30 or 60"),
+        ("# color_fps = 30 ", "color_fps = 90 ", "camera.color_fps"),
         ("usb_transfers = 2 ", "usb_transfers = 0 ", "camera.usb_transfers"),
         ("usb_transfers = 2 ", "usb_transfers = 9 ", "camera.usb_transfers"),
         ("disparity_shift = 86", "disparity_shift = -5", "camera.depth"),

@@ -93,8 +93,9 @@ impl<C: Clock> CaptureSource<C> {
         &self.clock
     }
 
+    /// The period of the paired frames: the slower stream's.
     fn frame_period_us(&self) -> u64 {
-        1_000_000 / u64::from(self.desc.depth.fps.max(1))
+        1_000_000 / u64::from(self.desc.depth.fps.min(self.desc.color.fps).max(1))
     }
 
     fn pace(&mut self, device_ts_us: u64) {

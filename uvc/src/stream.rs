@@ -754,7 +754,8 @@ impl Pairer {
     /// Frames kept per stream while waiting for a partner.
     pub const KEEP: usize = 4;
 
-    /// A pairer; half the slower stream's period is a sensible tolerance.
+    /// A pairer. The first frame of the other stream within `tolerance_us` is taken: half the
+    /// faster stream's period makes that the nearest one when the rates differ.
     pub fn new(tolerance_us: u32) -> Self {
         Pairer { tolerance_us, depth: Vec::new(), color: Vec::new(), discarded: 0 }
     }
