@@ -105,6 +105,10 @@ impl CameraSource {
         options: CameraOptions,
     ) -> Result<CameraSource, SourceError> {
         let camera = Camera::open(transport, HwmPipe::Xu).map_err(|e| camera_err("opening the camera", e))?;
+        // Identity, calibration and the depth configuration with a status request pending, as
+        // librealsense's invoke_powered keeps one around every command outside streaming.
+        let powered =
+            uvc::stream::Powered::up(&camera).map_err(|e| camera_err("powering the camera up", e))?;
         let info = camera.info().map_err(|e| camera_err("reading the camera's identity", e))?;
         if info.link == Link::Usb2 && options.width == 848 {
             return Err(SourceError::Camera(
@@ -115,6 +119,7 @@ impl CameraSource {
         let (coeffs, rgb) =
             camera.calibration().map_err(|e| camera_err("reading the calibration tables", e))?;
         let table = camera.configure(&options.depth).map_err(|e| camera_err("writing the depth table", e))?;
+        drop(powered);
         let (w, h) = (u32::from(options.width), u32::from(options.height));
         let e = rgb.depth_to_color();
         let desc = StreamDescription {

@@ -112,3 +112,21 @@ fn every_offered_depth_and_colour_rate_pairs() {
         }
     }
 }
+
+/// Opening the source (identity, calibration, preset and depth table) sends every
+/// hardware-monitor command with a status request pending (issue 16 item 16).
+#[test]
+fn opening_the_camera_keeps_a_status_request_pending_around_its_commands() {
+    let sim = SimD435::new(SimOptions { realtime: true, ..SimOptions::default() });
+    let options = CameraOptions {
+        depth: uvc::advanced::DepthConfig {
+            preset: Some(uvc::advanced::Preset::HighAccuracy),
+            ..Default::default()
+        },
+        ..CameraOptions::default()
+    };
+    let src = CameraSource::open(Box::new(sim.open().unwrap()), Arc::new(sim.connector()), options).unwrap();
+    // At most a stray one in the moment between two requests (uvc's sim_camera test says why).
+    assert!(sim.hwm_commands_unpowered() <= 2, "{}", sim.hwm_commands_unpowered());
+    drop(src);
+}

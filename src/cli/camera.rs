@@ -17,6 +17,7 @@ use uvc::advanced::DepthConfig;
 use uvc::device::{Camera, HwmPipe};
 use uvc::sim::schedule::ScheduledFault;
 use uvc::sim::{SimD435, SimOptions};
+use uvc::stream::Powered;
 use uvc::transport::rusb::Usb;
 use uvc::transport::trace::TraceTransport;
 use uvc::{Connector, Transport};
@@ -177,6 +178,8 @@ fn depth_config(path: &Option<PathBuf>) -> anyhow::Result<DepthConfig> {
 pub fn devices(args: &DevicesArgs) -> anyhow::Result<()> {
     let opened = open(&args.camera)?;
     let camera = Camera::open(opened.transport, HwmPipe::Xu).context("opening the camera")?;
+    // A status request pending around the commands, as librealsense's invoke_powered keeps.
+    let _powered = Powered::up(&camera).context("powering the camera up")?;
     let info = camera.info().context("reading the camera's identity")?;
     println!("{}", opened.label);
     println!("  model          {} (product id {:#06x})", info.model, info.product_id);
@@ -202,9 +205,14 @@ pub fn configure(args: &ConfigureArgs) -> anyhow::Result<()> {
     }
     let opened = open(&args.camera)?;
     let camera = Camera::open(opened.transport, HwmPipe::Xu).context("opening the camera")?;
+    // A status request pending around the commands, as librealsense's invoke_powered keeps;
+    // again for the camera that comes back if enabling advanced mode resets it.
+    let powered = Powered::up(&camera).context("powering the camera up")?;
     let camera = camera
         .ensure_advanced_mode(&*opened.connector, std::time::Duration::from_secs(10), HwmPipe::Xu)
         .context("enabling advanced mode")?;
+    drop(powered);
+    let _powered = Powered::up(&camera).context("powering the camera up")?;
     let t = camera.configure(&cfg).context("writing the depth configuration")?;
     if let Some(json) = &cfg.viewer_json {
         println!(

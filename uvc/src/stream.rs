@@ -287,7 +287,15 @@ struct Shared {
 
 impl Shared {
     fn report(&self, e: HealthEvent) {
-        match &e {
+        log_event(&e);
+        let _ = self.health.send(e);
+    }
+}
+
+/// How each health event is logged.
+fn log_event(e: &HealthEvent) {
+    {
+        match e {
             HealthEvent::FrameDropped { kind, reason } => tracing::warn!(?kind, reason, "frame dropped"),
             HealthEvent::FramesLost { kind, count } => {
                 tracing::warn!(?kind, count, "frames lost before the host (frame counter jumped)")
@@ -305,7 +313,6 @@ impl Shared {
             }
             other => tracing::info!(event = ?other, "stream health"),
         }
-        let _ = self.health.send(e);
     }
 }
 
@@ -450,13 +457,18 @@ pub fn status_endpoint(config: &Configuration) -> Option<u8> {
 /// keep the UVC function powered, and reports each packet. Ends at stop, or when the camera
 /// is gone (the stream readers report that).
 fn status_reader(t: Arc<dyn Transport>, endpoint: u8, shared: Arc<Shared>) {
+    read_status(&*t, endpoint, &shared.stop, &|e| shared.report(e));
+}
+
+/// The loop of [`status_reader`]: one request pending at a time until `stop`.
+fn read_status(t: &dyn Transport, endpoint: u8, stop: &AtomicBool, report: &dyn Fn(HealthEvent)) {
     // librealsense's request size; the endpoint's packets are at most 64 bytes.
     let mut buf = vec![0u8; 1024];
-    while !shared.stop.load(Ordering::Relaxed) {
+    while !stop.load(Ordering::Relaxed) {
         match t.interrupt_in(endpoint, &mut buf, Duration::from_millis(100)) {
             Ok(n) => match StatusPacket::parse(&buf[..n]) {
-                Ok(p) => shared.report(HealthEvent::Status(p)),
-                Err(e) => shared.report(HealthEvent::StatusMalformed { error: e.to_string() }),
+                Ok(p) => report(HealthEvent::Status(p)),
+                Err(e) => report(HealthEvent::StatusMalformed { error: e.to_string() }),
             },
             Err(e) => match e.kind() {
                 ErrorKind::Timeout => {}
@@ -483,6 +495,48 @@ fn spawn_status_reader(camera: &Camera, shared: &Arc<Shared>) -> Result<Option<J
         .spawn(move || status_reader(t, endpoint, sh))
         .map(Some)
         .map_err(|e| Error::new(ErrorKind::Io, format!("spawn status reader: {e}")))
+}
+
+/// A camera powered up as librealsense's `invoke_powered` does around every command outside
+/// streaming: an interrupt request pending on the status endpoint for as long as this lives
+/// (`shared/d435-protocol.md` 1.4). Status packets that arrive are logged.
+pub struct Powered {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Powered {
+    /// Starts the status request on `camera`'s interrupt endpoint (none: nothing to keep
+    /// pending, as on a USB 2 descriptor set without one). Returns once the reader runs.
+    pub fn up(camera: &Camera) -> Result<Powered> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let Some(endpoint) = status_endpoint(&camera.config) else {
+            return Ok(Powered { stop, thread: None });
+        };
+        let (t, st) = (camera.transport(), stop.clone());
+        let (ready_tx, ready_rx) = mpsc::channel();
+        let thread = std::thread::Builder::new()
+            .name("uvc-powered".into())
+            .spawn(move || {
+                let _ = ready_tx.send(());
+                read_status(&*t, endpoint, &st, &|e| log_event(&e));
+            })
+            .map_err(|e| Error::new(ErrorKind::Io, format!("spawn status reader: {e}")))?;
+        let _ = ready_rx.recv();
+        // The reader is about to submit its first request: give it the moment to do so before
+        // the first command goes out.
+        std::thread::sleep(Duration::from_millis(5));
+        Ok(Powered { stop, thread: Some(thread) })
+    }
+}
+
+impl Drop for Powered {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 /// The status readers of one streamer's cameras (one per reconnect). Dropped when the
@@ -724,12 +778,14 @@ fn reconnect(connector: &dyn Connector, depth: &Option<DepthConfig>, shared: &Sh
                 continue;
             }
         };
+        let powered = Powered::up(&cam);
         if let Some(cfg) = depth
             && let Err(e) = cam.configure(cfg)
         {
             tracing::warn!(error = %e, "re-applying the depth configuration failed");
             continue;
         }
+        drop(powered);
         shared.report(HealthEvent::Reconnected { attempts: attempt });
         return Ok(cam);
     }

@@ -58,6 +58,35 @@ fn closing_the_camera_gives_the_interfaces_back_to_uvcvideo() {
     assert!(sim.kernel_bound(0));
 }
 
+/// Hardware-monitor commands outside streaming go out with a status request pending, as
+/// librealsense's `invoke_powered` keeps one (issue 16 item 16); without the guard the
+/// simulated firmware counts them.
+#[test]
+fn commands_outside_streaming_run_with_a_status_request_pending() {
+    let (sim, cam) = sim(SimOptions::default());
+    let before = sim.hwm_commands_unpowered();
+    cam.info().unwrap();
+    assert!(sim.hwm_commands_unpowered() > before, "the count sees an unpowered command");
+    let counted = sim.hwm_commands_unpowered();
+    let commands = |sim: &SimD435| sim.log().iter().filter(|l| l.starts_with("HWM")).count();
+    let sent = commands(&sim);
+    {
+        let _powered = uvc::stream::Powered::up(&cam).unwrap();
+        cam.info().unwrap();
+        cam.calibration().unwrap();
+        cam.configure(&DepthConfig { preset: Some(Preset::HighAccuracy), ..DepthConfig::default() }).unwrap();
+    }
+    // One request is pending at a time, and the next follows the last at once (as in
+    // librealsense, whose callback resubmits it): a command may fall into that moment on a
+    // loaded machine, so a stray one or two of the many are let pass.
+    let sent = commands(&sim) - sent;
+    let unpowered = sim.hwm_commands_unpowered() - counted;
+    assert!(sent >= 20 && unpowered <= 2, "{unpowered} of {sent} commands without a status request");
+    // The guard's reader has stopped: nothing is pending now.
+    cam.info().unwrap();
+    assert!(sim.hwm_commands_unpowered() > counted);
+}
+
 #[test]
 fn only_d435_d435i_d415_are_accepted() {
     for (pid, ok) in [(0x0B07, true), (0x0B3A, true), (0x0AD3, true), (0x0B5C, false), (0x0ADB, false)] {

@@ -201,6 +201,10 @@ struct State {
     streams: HashMap<u8, StreamState>,
     xu_stalls: u32,
     xu_timeouts: u32,
+    /// Interrupt IN requests on the status endpoint in progress now.
+    status_requests: u32,
+    /// HWM commands that arrived with no status request pending (librealsense keeps one).
+    hwm_unpowered: u32,
     short_probe_reply: Option<usize>,
     hwm_fault: Option<HwmStatus>,
     lose_set_adv: bool,
@@ -257,6 +261,8 @@ impl SimD435 {
             streams: HashMap::new(),
             xu_stalls: 0,
             xu_timeouts: 0,
+            status_requests: 0,
+            hwm_unpowered: 0,
             short_probe_reply: None,
             hwm_fault: None,
             lose_set_adv: false,
@@ -311,6 +317,12 @@ impl SimD435 {
     /// The depth table in force.
     pub fn depth_table(&self) -> DepthTable {
         self.lock().depth_table
+    }
+
+    /// Hardware-monitor commands that arrived while no interrupt request was pending on the
+    /// status endpoint (librealsense powers the function around each: `invoke_powered`).
+    pub fn hwm_commands_unpowered(&self) -> u32 {
+        self.lock().hwm_unpowered
     }
 
     /// Whether the host's kernel driver (`uvcvideo`) holds `interface`.
@@ -429,6 +441,9 @@ impl State {
     }
 
     fn hwm(&mut self, request: &[u8]) -> Option<Vec<u8>> {
+        if self.status_requests == 0 {
+            self.hwm_unpowered += 1;
+        }
         let cmd = match Command::parse(request) {
             Ok(c) => c,
             Err(e) => {
@@ -862,6 +877,46 @@ impl SimTransport {
         s.alive(self.generation)?;
         Ok(s)
     }
+
+    /// One interrupt IN request on the status endpoint: a queued status packet, or a timeout.
+    fn status_request(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            {
+                let mut s = self.state()?;
+                let vc = s
+                    .parsed
+                    .video_controls()
+                    .find(|(i, _)| {
+                        i.endpoint(crate::descriptors::TransferType::Interrupt, true)
+                            .is_some_and(|e| e.address == endpoint)
+                    })
+                    .map(|(i, _)| i.number())
+                    .ok_or_else(|| {
+                        Error::new(ErrorKind::NotFound, format!("interrupt endpoint {endpoint:#04x}"))
+                            .with_raw(-5)
+                    })?;
+                if !s.claimed.contains(&vc) {
+                    return Err(
+                        Error::new(ErrorKind::NotFound, format!("interface {vc} not claimed")).with_raw(-5)
+                    );
+                }
+                if let Some(p) = s.status_packets.pop_front() {
+                    let n = p.len().min(buf.len());
+                    buf[..n].copy_from_slice(&p[..n]);
+                    s.log.push(format!("status packet on {endpoint:#04x}: {p:02x?}"));
+                    return Ok(n);
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(
+                    Error::new(ErrorKind::Timeout, format!("interrupt IN {endpoint:#04x}")).with_raw(-7)
+                );
+            }
+            std::thread::sleep((deadline - now).min(Duration::from_millis(5)));
+        }
+    }
 }
 
 impl Transport for SimTransport {
@@ -925,42 +980,11 @@ impl Transport for SimTransport {
     }
 
     fn interrupt_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize> {
-        let deadline = Instant::now() + timeout;
-        loop {
-            {
-                let mut s = self.state()?;
-                let vc = s
-                    .parsed
-                    .video_controls()
-                    .find(|(i, _)| {
-                        i.endpoint(crate::descriptors::TransferType::Interrupt, true)
-                            .is_some_and(|e| e.address == endpoint)
-                    })
-                    .map(|(i, _)| i.number())
-                    .ok_or_else(|| {
-                        Error::new(ErrorKind::NotFound, format!("interrupt endpoint {endpoint:#04x}"))
-                            .with_raw(-5)
-                    })?;
-                if !s.claimed.contains(&vc) {
-                    return Err(
-                        Error::new(ErrorKind::NotFound, format!("interface {vc} not claimed")).with_raw(-5)
-                    );
-                }
-                if let Some(p) = s.status_packets.pop_front() {
-                    let n = p.len().min(buf.len());
-                    buf[..n].copy_from_slice(&p[..n]);
-                    s.log.push(format!("status packet on {endpoint:#04x}: {p:02x?}"));
-                    return Ok(n);
-                }
-            }
-            let now = Instant::now();
-            if now >= deadline {
-                return Err(
-                    Error::new(ErrorKind::Timeout, format!("interrupt IN {endpoint:#04x}")).with_raw(-7)
-                );
-            }
-            std::thread::sleep((deadline - now).min(Duration::from_millis(5)));
-        }
+        self.state()?.status_requests += 1;
+        let result = self.status_request(endpoint, buf, timeout);
+        let mut s = self.sim.lock();
+        s.status_requests = s.status_requests.saturating_sub(1);
+        result
     }
 
     fn bulk_in_queue(&self, endpoint: u8, size: usize, depth: usize) -> Result<Box<dyn BulkInQueue>> {
