@@ -55,6 +55,29 @@ fn capture_info_reports_the_header_and_the_frames() {
     assert!(text.contains("counter 1002"), "{text}");
     assert!(text.contains("masks       2 of 3 frames"), "{text}");
 
+    // A damaged footer is not "the writer did not finish" (issue 16 item 9); no footer is.
+    let whole = std::fs::read(&path).unwrap();
+    let index_at = brickseg::capture::IndexedReader::open(&path).unwrap().entries()[2].offset as usize;
+    let info = |bytes: &[u8]| {
+        std::fs::write(&path, bytes).unwrap();
+        let out = brickseg().args(["capture", "info"]).arg(&path).output().unwrap();
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let mut damaged = whole.clone();
+    let n = damaged.len();
+    damaged[n - 30] ^= 0xff; // inside the index body: its CRC fails
+    let text = info(&damaged);
+    assert!(
+        text.contains("frames      3 (index: rebuilt by scanning (the footer index is damaged"),
+        "{text}"
+    );
+    // Cut where the index record starts, right after the last frame record.
+    let index_tag = whole.windows(4).rposition(|w| w == brickseg::capture::format::INDEX_TAG).unwrap();
+    assert!(index_tag > index_at);
+    let text = info(&whole[..index_tag]);
+    assert!(text.contains("(the writer did not finish)"), "{text}");
+    std::fs::write(&path, &whole).unwrap();
+
     // A damaged file: the command names the damage and fails.
     let mut bytes = std::fs::read(&path).unwrap();
     let len = bytes.len();

@@ -172,6 +172,10 @@ fn run_and_receive(
     // needs one 50 ms tick plus one frame per stage.
     assert!(waited < Duration::from_secs(5), "took {waited:?} to stop");
     assert!(!socket.exists(), "the socket file is removed on exit");
+    // "Finishing the frames in flight" means it (issue 16 item 9): the last health line,
+    // written after the stop, has none left in flight.
+    let last = log.lines().rfind(|l| l.contains("health: fps in")).unwrap();
+    assert!(last.contains("in flight 0/"), "{last}");
     (results, log)
 }
 

@@ -267,6 +267,20 @@ fn folder() -> (tempfile::TempDir, StreamDescription) {
     (dir, desc)
 }
 
+/// An image over the size limit says how large it is and what the limit is (issue 16 item 9:
+/// the decoder's own message was "Image size exceeds limit").
+#[test]
+fn an_image_too_large_names_its_size_and_the_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("wide.png");
+    image::GrayImage::new(5000, 2).save(&p).unwrap();
+    for e in [brickseg::capture::images::read_photo(&p).unwrap_err(), read_depth_image(&p).unwrap_err()] {
+        let text = e.to_string();
+        assert!(matches!(e, ImageIoError::TooLarge { .. }), "{e:?}");
+        assert!(text.contains("5000x2") && text.contains("4096x4096") && text.contains("wide.png"), "{text}");
+    }
+}
+
 #[test]
 fn bad_depth_files_are_errors() {
     let dir = tempfile::tempdir().unwrap();

@@ -209,3 +209,48 @@ fn a_second_server_refuses_a_live_socket_and_each_unlinks_only_its_own() {
     drop(client);
     third.shutdown();
 }
+
+/// Every `tracing` line written, for counting warnings.
+#[derive(Clone, Default)]
+struct LogLines(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+impl std::io::Write for LogLines {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Clients beyond `max_clients` are refused, counted, and logged once, not once each: a
+/// controller reconnecting in a loop must not fill the journal (issue 16 item 9).
+#[test]
+fn refused_clients_are_counted_and_logged_once() {
+    let log = LogLines::default();
+    let writer = log.clone();
+    let subscriber = tracing_subscriber::fmt().with_writer(move || writer.clone()).with_ansi(false).finish();
+    // Global: the server logs from its accept thread. Only this test's lines are counted.
+    tracing::subscriber::set_global_default(subscriber).unwrap();
+    let config = ServerConfig { max_clients: 1, ..ServerConfig::loopback(0) };
+    let server = Server::start(&config, W, H).unwrap();
+    let mut first = ResultClient::connect(server.endpoint(), 0).unwrap();
+    assert_eq!(first.next_message().unwrap(), Message::Hello { width: W, height: H });
+    wait_for("the first client", || server.stats().clients.load(Ordering::SeqCst) == 1);
+    let Endpoint::Tcp(addr) = server.endpoint().clone() else { panic!("loopback is TCP") };
+    for _ in 0..30 {
+        let mut c = TcpStream::connect(addr).unwrap();
+        // Refused: the server closes the connection without a hello.
+        let mut buf = [0u8; 16];
+        c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        assert_eq!(std::io::Read::read(&mut c, &mut buf).unwrap_or(0), 0);
+    }
+    wait_for("30 refusals", || server.stats().refused.load(Ordering::SeqCst) == 30);
+    let text = String::from_utf8(log.0.lock().unwrap().clone()).unwrap();
+    assert_eq!(text.lines().filter(|l| l.contains("refusing a client")).count(), 1, "{text}");
+    // The one connected still gets its results.
+    assert!(server.publisher().publish(&header(1), &mask(1), &[0; (W * H) as usize]));
+    assert_eq!(expect_result(&mut first).header.sequence, 1);
+    server.shutdown();
+}

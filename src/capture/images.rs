@@ -66,6 +66,8 @@ pub enum ImageIoError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("{path}: {source}")]
     Image { path: PathBuf, source: image::ImageError },
+    #[error("{path} is {width}x{height}: brickseg takes images up to {max}x{max} pixels{why}")]
+    TooLarge { path: PathBuf, width: u32, height: u32, max: u32, why: String },
     #[error("{path}: {reason}")]
     Npy { path: PathBuf, reason: String },
     #[error("{path} holds {found}, expected {expected}")]
@@ -251,11 +253,35 @@ fn decode(path: &Path) -> Result<DynamicImage> {
         .map_err(|source| ImageIoError::Io { path: path.to_path_buf(), source })?
         .with_guessed_format()
         .map_err(|source| ImageIoError::Io { path: path.to_path_buf(), source })?;
+    // The header first: an image too large is refused saying how large, before any decoding
+    // (the decoder's own "Image size exceeds limit" names neither).
+    let (width, height) = ImageReader::open(path)
+        .and_then(|r| r.with_guessed_format())
+        .map_err(|source| ImageIoError::Io { path: path.to_path_buf(), source })?
+        .into_dimensions()
+        .map_err(|source| ImageIoError::Image { path: path.to_path_buf(), source })?;
+    let too_large = |why: String| ImageIoError::TooLarge {
+        path: path.to_path_buf(),
+        width,
+        height,
+        max: MAX_DIMENSION,
+        why,
+    };
+    if width > MAX_DIMENSION || height > MAX_DIMENSION {
+        return Err(too_large(String::new()));
+    }
     let mut limits = Limits::default();
     limits.max_image_width = Some(MAX_DIMENSION);
     limits.max_image_height = Some(MAX_DIMENSION);
+    let alloc = limits.max_alloc;
     reader.limits(limits);
-    reader.decode().map_err(|source| ImageIoError::Image { path: path.to_path_buf(), source })
+    reader.decode().map_err(|source| match source {
+        image::ImageError::Limits(e) => too_large(format!(
+            " and {} MiB decoded ({e})",
+            alloc.map_or_else(|| "unlimited".to_string(), |a| (a >> 20).to_string())
+        )),
+        source => ImageIoError::Image { path: path.to_path_buf(), source },
+    })
 }
 
 fn color_name(c: ColorType) -> String {

@@ -301,6 +301,16 @@ impl<R: Read + Seek> IndexedReader<R> {
         &self.reader.desc
     }
 
+    /// How the file ended when the index was rebuilt by scanning: [`Ending::NoIndex`] (the
+    /// writer did not finish), [`Ending::DamagedIndex`] (it did, and the footer is damaged) or
+    /// [`Ending::Broken`]; [`Ending::NotYet`] when the footer was read.
+    pub fn scan_ending(&self) -> Ending {
+        match self.source {
+            IndexSource::Footer => Ending::NotYet,
+            IndexSource::Scanned { .. } => self.reader.ending(),
+        }
+    }
+
     /// Number of frames in the index.
     pub fn len(&self) -> u64 {
         self.entries.len() as u64

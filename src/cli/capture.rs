@@ -210,6 +210,9 @@ fn info(args: &InfoArgs) -> anyhow::Result<()> {
     }
     let index = match indexed.index_source() {
         IndexSource::Footer => "footer".to_string(),
+        IndexSource::Scanned { stopped: None } if indexed.scan_ending() == Ending::DamagedIndex => {
+            "rebuilt by scanning (the footer index is damaged; every frame is intact)".to_string()
+        }
         IndexSource::Scanned { stopped: None } => {
             "rebuilt by scanning (the writer did not finish)".to_string()
         }

@@ -155,7 +155,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             break;
         }
     }
-    let result = pipeline.shutdown();
+    // Whatever the source delivered goes out: on SIGTERM and on --frames alike.
+    let result = pipeline.drain();
     health.report(&pipeline, &out_stats, &server);
     server.shutdown();
     result.context("the frame source failed")?;
@@ -327,7 +328,7 @@ impl HealthClock {
         let s = server.stats();
         let camera = self.camera.as_ref().map_or(String::new(), |c| format!("; {}", c.summary()));
         tracing::info!(
-            "health: fps in {fps_in:.1} out {fps_out:.1}{camera}; in flight {in_flight}/{}; queues [{}]; input drops {}; source errors {};{stages}; end-to-end p50 {:.1} p99 {:.1} max {:.1} ms; wall {wall:.1} mm; low-confidence {:.1} %; degraded {} (implausible {}, stage failed {}); clients {} (drops {})",
+            "health: fps in {fps_in:.1} out {fps_out:.1}{camera}; in flight {in_flight}/{}; queues [{}]; input drops {}; source errors {};{stages}; end-to-end p50 {:.1} p99 {:.1} max {:.1} ms; wall {wall:.1} mm; low-confidence {:.1} %; degraded {} (implausible {}, stage failed {}); clients {} (drops {}, refused {})",
             stats.pool_size,
             queues.join(" "),
             stats.dropped_at_input.load(Ordering::Relaxed),
@@ -341,6 +342,7 @@ impl HealthClock {
             out.stage_failed.load(Ordering::Relaxed),
             s.clients.load(Ordering::Relaxed),
             s.client_drops.load(Ordering::Relaxed),
+            s.refused.load(Ordering::Relaxed),
         );
         if wall > 0.0 && !(WORKING_RANGE_MM.0..=WORKING_RANGE_MM.1).contains(&wall) {
             tracing::warn!(

@@ -104,6 +104,8 @@ pub struct ServerStats {
     pub fanout_drops: AtomicU64,
     /// Clients disconnected for sending something that is not a client message.
     pub protocol_errors: AtomicU64,
+    /// Connections refused because `max_clients` were connected.
+    pub refused: AtomicU64,
 }
 
 enum Conn {
@@ -429,6 +431,9 @@ fn unix_path_state(path: &Path) -> io::Result<UnixPathState> {
     Ok(UnixPathState::StaleSocket)
 }
 
+/// Refused connections are logged on the first and then every this many.
+const REFUSED_LOG_EVERY: u64 = 1000;
+
 fn accept_loop(listener: Listener, new_clients: Sender<Client>, ctx: AcceptContext) {
     let mut next_id = 0u64;
     while !ctx.stop.load(Ordering::SeqCst) {
@@ -453,7 +458,17 @@ fn accept_loop(listener: Listener, new_clients: Sender<Client>, ctx: AcceptConte
             }
         };
         if ctx.stats.clients.load(Ordering::SeqCst) >= ctx.config.max_clients {
-            tracing::warn!(%peer, max = ctx.config.max_clients, "result server: refusing a client, too many");
+            // A client that reconnects in a loop would otherwise fill the log: the first and
+            // every 1000th are logged, all are counted (the health line's `refused`).
+            let n = ctx.stats.refused.fetch_add(1, Ordering::Relaxed) + 1;
+            if n == 1 || n.is_multiple_of(REFUSED_LOG_EVERY) {
+                tracing::warn!(
+                    %peer,
+                    max = ctx.config.max_clients,
+                    refused = n,
+                    "result server: refusing a client, too many (the first and every {REFUSED_LOG_EVERY}th are logged)"
+                );
+            }
             conn.shutdown();
             continue;
         }

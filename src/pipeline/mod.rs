@@ -201,6 +201,8 @@ pub struct Pipeline {
     /// A receiver of every queue (into each stage, then into the sink), to read their depths.
     queues: Vec<Receiver<Box<Slot>>>,
     stop: Arc<AtomicBool>,
+    /// Stops the source only: the frames already in go on to the sink ([`Pipeline::drain`]).
+    source_stop: Arc<AtomicBool>,
     stats: Arc<PipelineStats>,
     threads: Vec<JoinHandle<()>>,
     source_thread: Option<JoinHandle<Result<(), SourceError>>>,
@@ -301,13 +303,14 @@ impl Pipeline {
             );
         }
         let (first_tx, first_rx) = (links[0].0.clone(), links[0].1.clone());
-        let (stats_s, stop_s) = (stats.clone(), stop.clone());
+        let source_stop = Arc::new(AtomicBool::new(false));
+        let (stats_s, stop_s, source_stop_s) = (stats.clone(), stop.clone(), source_stop.clone());
         let source_thread = std::thread::Builder::new()
             .name("source".into())
             .spawn(move || {
                 let mut sequence = 0u64;
                 let result = loop {
-                    if stop_s.load(Ordering::SeqCst) {
+                    if stop_s.load(Ordering::SeqCst) || source_stop_s.load(Ordering::SeqCst) {
                         break Ok(());
                     }
                     let Some(mut slot) = recv(&free_rx, &stop_s) else { break Ok(()) };
@@ -337,7 +340,7 @@ impl Pipeline {
             })
             .map_err(|e| SourceError::Camera(format!("spawning the source thread: {e}")))?;
         let queues = links.iter().map(|(_, rx)| rx.clone()).collect();
-        Ok(Pipeline { queues, stop, stats, threads, source_thread: Some(source_thread) })
+        Ok(Pipeline { queues, stop, source_stop, stats, threads, source_thread: Some(source_thread) })
     }
 
     /// Live statistics.
@@ -374,6 +377,18 @@ impl Pipeline {
             }
             None => Ok(()),
         }
+    }
+
+    /// Stops the source and lets every frame it already delivered through to the sink, then
+    /// joins: the daemon's SIGTERM ("finishing the frames in flight"). Takes at most the frames
+    /// in flight times the slowest stage.
+    pub fn drain(&mut self) -> Result<(), SourceError> {
+        self.source_stop.store(true, Ordering::SeqCst);
+        let result = self.join_source();
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+        result
     }
 
     /// Stops at once: frames in flight are finished by the stage that holds them, queued
