@@ -474,3 +474,34 @@ fn status_packets_and_their_one_field_mutations() {
     assert!(matches!(problem(&[0x02, 0x04]), ParseProblem::Truncated { .. }));
     assert!(matches!(problem(&[0x02, 0x04, 0x00, 0x07]), ParseProblem::BadValue { field: "bValue", .. }));
 }
+
+/// The client's framing against the document's byte layout (`shared/d435-protocol.md` 4.1,
+/// 4.2), not against the simulator's, which has its own (`uvc::sim::wire`; issue 16 item 19).
+#[test]
+fn the_client_frames_hwm_commands_as_the_protocol_document_lays_them_out() {
+    use uvc::hwm::{Command, HwmStatus, opcode, parse_reply};
+    let gvd = Command::new(opcode::GVD, [0; 4]).encode().unwrap();
+    let documented = [0x14, 0x00, 0xAB, 0xCD, 0x10, 0, 0, 0];
+    assert_eq!(&gvd[..8], &documented);
+    assert!(gvd[8..24].iter().all(|&b| b == 0) && gvd[24..].iter().all(|&b| b == 0));
+    let set = Command { opcode: opcode::SET_ADV, params: [9, 0, 0, 0], data: (1..=20u8).collect() };
+    let bytes = set.encode().unwrap();
+    assert_eq!(&bytes[..12], &[0x28, 0x00, 0xAB, 0xCD, 0x2B, 0, 0, 0, 9, 0, 0, 0]);
+    assert_eq!(&bytes[24..44], &(1..=20u8).collect::<Vec<_>>()[..]);
+    // Replies: the opcode echoed then the payload; a negative code in its place is the error.
+    assert_eq!(parse_reply(0x10, &[0x10, 0, 0, 0, 7, 8]).unwrap(), &[7, 8]);
+    let e = parse_reply(0x2C, &(-27i32).to_le_bytes()).unwrap_err();
+    assert_eq!(e.kind(), uvc::ErrorKind::Device(HwmStatus::CommandIsLocked));
+    // The simulated firmware's codes are the document's, as the client reads them.
+    for (code, st) in [
+        (uvc::sim::wire::status::WRONG_COMMAND, HwmStatus::WrongCommand),
+        (uvc::sim::wire::status::WRONG_PARAMETER, HwmStatus::WrongParameter),
+        (uvc::sim::wire::status::HW_NOT_READY, HwmStatus::HwNotReady),
+        (uvc::sim::wire::status::ILLEGAL_SIZE, HwmStatus::IllegalSize),
+        (uvc::sim::wire::status::COMMAND_IS_LOCKED, HwmStatus::CommandIsLocked),
+        (uvc::sim::wire::status::CALIBRATION_WRONG_TABLE_ID, HwmStatus::CalibrationWrongTableId),
+        (uvc::sim::wire::status::VALUE_OUT_OF_RANGE, HwmStatus::ValueOutOfRange),
+    ] {
+        assert_eq!(HwmStatus::from_code(code), st, "{code}");
+    }
+}

@@ -128,7 +128,7 @@ fn hwm_errors_are_typed_with_the_raw_code() {
     assert_eq!(e.raw(), Some(-1));
     let e = cam.hwm().calibration_table(99).unwrap_err();
     assert_eq!(e.kind(), ErrorKind::Device(HwmStatus::CalibrationWrongTableId));
-    sim.inject(Fault::HwmError(HwmStatus::HwNotReady));
+    sim.inject(Fault::HwmError(uvc::sim::wire::status::HW_NOT_READY));
     let e = cam.hwm().gvd().unwrap_err();
     assert_eq!(e.kind(), ErrorKind::Device(HwmStatus::HwNotReady));
     assert!(e.is_transient());

@@ -26,19 +26,20 @@
 mod bulk;
 pub mod d435_descriptors;
 pub mod schedule;
+pub mod wire;
 
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use crate::advanced::{self, DepthTable, Group};
+use crate::advanced::{DepthTable, Group};
 use crate::calib;
 use crate::descriptors::{Configuration, Link};
 use crate::error::{Error, ErrorKind, Result};
-use crate::hwm::{self, Command, HwmStatus, opcode};
 use crate::probe::{self, ProbeCommit};
 use crate::transport::{BulkInQueue, Connector, Setup, Speed, Transport};
 use crate::xu;
+use wire::{op, status};
 
 /// Faults to inject.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -76,8 +77,8 @@ pub enum Fault {
     /// The next probe/commit GET (GET_CUR, GET_MAX, ...) transfers only this many bytes of the
     /// block (librealsense ignores the transferred count).
     ShortProbeReply(usize),
-    /// The next HWM command answers this status.
-    HwmError(HwmStatus),
+    /// The next HWM command answers this status code (`wire::status`, or any negative code).
+    HwmError(i32),
     /// The next SET_ADV answers success but stores nothing (what the read-back check is for).
     LoseSetAdv,
 }
@@ -206,7 +207,7 @@ struct State {
     /// HWM commands that arrived with no status request pending (librealsense keeps one).
     hwm_unpowered: u32,
     short_probe_reply: Option<usize>,
-    hwm_fault: Option<HwmStatus>,
+    hwm_fault: Option<i32>,
     lose_set_adv: bool,
     /// Status packets waiting for an interrupt IN transfer on the VideoControl endpoint.
     status_packets: VecDeque<Vec<u8>>,
@@ -444,60 +445,61 @@ impl State {
         if self.status_requests == 0 {
             self.hwm_unpowered += 1;
         }
-        let cmd = match Command::parse(request) {
+        let cmd = match wire::read_request(request) {
             Ok(c) => c,
             Err(e) => {
                 self.log.push(format!("HWM: bad request: {e}"));
-                return Some(hwm::encode_reply(Err(HwmStatus::WrongCommand), &[]));
+                return Some(wire::failure(status::WRONG_COMMAND));
             }
         };
         self.log.push(format!("HWM opcode {:#04x} params {:?}", cmd.opcode, cmd.params));
-        if let Some(st) = self.hwm_fault.take() {
-            return Some(hwm::encode_reply(Err(st), &[]));
+        if let Some(code) = self.hwm_fault.take() {
+            return Some(wire::failure(code));
         }
-        let ok = |payload: Vec<u8>| Some(hwm::encode_reply(Ok(cmd.opcode), &payload));
-        let err = |st: HwmStatus| Some(hwm::encode_reply(Err(st), &[]));
+        let ok = |payload: Vec<u8>| Some(wire::success(cmd.opcode, &payload));
+        let err = |code: i32| Some(wire::failure(code));
         match cmd.opcode {
-            opcode::GVD => ok(self.gvd()),
-            opcode::GETINTCAL => match cmd.params[0] {
+            op::GVD => ok(self.gvd()),
+            op::GETINTCAL => match cmd.params[0] {
                 calib::COEFFICIENTS_TABLE_ID => ok(coefficients_table()),
                 calib::RGB_TABLE_ID => ok(rgb_table()),
-                _ => err(HwmStatus::CalibrationWrongTableId),
+                _ => err(status::CALIBRATION_WRONG_TABLE_ID),
             },
-            opcode::UAMG => ok(vec![u8::from(self.advanced_enabled), 0, 0, 0]),
-            opcode::EN_ADV => {
+            op::UAMG => ok(vec![u8::from(self.advanced_enabled), 0, 0, 0]),
+            op::EN_ADV => {
                 if cmd.params[0] > 1 {
-                    return err(HwmStatus::WrongParameter);
+                    return err(status::WRONG_PARAMETER);
                 }
                 self.advanced_after_reset = cmd.params[0] == 1;
                 ok(Vec::new())
             }
-            opcode::HWRST => {
+            op::HWRST => {
                 self.drop_off_bus();
                 None
             }
-            opcode::GET_ADV => {
+            op::GET_ADV => {
                 if !self.advanced_enabled {
-                    return err(HwmStatus::CommandIsLocked);
+                    return err(status::COMMAND_IS_LOCKED);
                 }
                 let (group, mode) = (cmd.params[0], cmd.params[1]);
-                if mode > 2 || group > 12 {
-                    return err(HwmStatus::WrongParameter);
-                }
+                let Some(size) = wire::group_len(group).filter(|_| mode <= 2) else {
+                    return err(status::WRONG_PARAMETER);
+                };
                 if group == DepthTable::ID {
                     let t = [self.depth_table, DEPTH_TABLE_MIN, DEPTH_TABLE_MAX][mode as usize];
                     return ok(t.encode());
                 }
-                let size = group_size(group);
                 ok(self.groups.get(&group).cloned().unwrap_or_else(|| vec![0; size]))
             }
-            opcode::SET_ADV => {
+            op::SET_ADV => {
                 if !self.advanced_enabled {
-                    return err(HwmStatus::CommandIsLocked);
+                    return err(status::COMMAND_IS_LOCKED);
                 }
                 let group = cmd.params[0];
-                if advanced::check_group_len(group, cmd.data.len()).is_err() {
-                    return err(if group > 12 { HwmStatus::WrongParameter } else { HwmStatus::IllegalSize });
+                match wire::group_len(group) {
+                    None => return err(status::WRONG_PARAMETER),
+                    Some(n) if n != cmd.data.len() => return err(status::ILLEGAL_SIZE),
+                    Some(_) => {}
                 }
                 if std::mem::take(&mut self.lose_set_adv) {
                     return ok(Vec::new());
@@ -512,7 +514,7 @@ impl State {
                         && (lo.disparity_shift..=hi.disparity_shift).contains(&t.disparity_shift)
                         && t.depth_clamp_min <= t.depth_clamp_max;
                     if !inside {
-                        return err(HwmStatus::ValueOutOfRange);
+                        return err(status::VALUE_OUT_OF_RANGE);
                     }
                     self.depth_table = t;
                 } else {
@@ -520,7 +522,7 @@ impl State {
                 }
                 ok(Vec::new())
             }
-            _ => err(HwmStatus::WrongCommand),
+            _ => err(status::WRONG_COMMAND),
         }
     }
 
@@ -583,15 +585,15 @@ impl State {
         };
         match (selector, out) {
             (xu::HWMONITOR, true) => {
-                if data.len() != hwm::BUFFER_SIZE {
+                if data.len() != wire::BUFFER {
                     return Err(stall("HWMONITOR SET_CUR must be 1024 bytes"));
                 }
                 let reply = self.hwm(data);
                 self.xu_reply = reply.map(|r| {
-                    let mut buf = vec![0u8; hwm::BUFFER_SIZE];
-                    let n = r.len().min(hwm::XU_REPLY_LENGTH_OFFSET);
+                    let mut buf = vec![0u8; wire::BUFFER];
+                    let n = r.len().min(wire::REPLY_LENGTH_AT);
                     buf[..n].copy_from_slice(&r[..n]);
-                    buf[hwm::XU_REPLY_LENGTH_OFFSET..].copy_from_slice(&((n - 4) as u32).to_le_bytes());
+                    buf[wire::REPLY_LENGTH_AT..].copy_from_slice(&((n - 4) as u32).to_le_bytes());
                     buf
                 });
                 Ok(data.len())
@@ -788,10 +790,6 @@ impl State {
         }
         out
     }
-}
-
-fn group_size(id: u32) -> usize {
-    (1..=1024).find(|&n| advanced::check_group_len(id, n).is_ok()).unwrap_or(0)
 }
 
 fn hex_bytes(s: &str) -> [u8; 6] {

@@ -1,0 +1,203 @@
+//! The simulated firmware's own reading of hardware-monitor requests and writing of replies,
+//! from `shared/d435-protocol.md` section 4 (librealsense `src/hw-monitor.cpp`
+//! `fill_usb_buffer`, `send`) and the group sizes of section 5.2. It shares no code with the
+//! client's `hwm` and `advanced` modules, so a framing mistake made on one side is caught by
+//! the other; `tests` below check both against byte vectors written from the document.
+
+/// Opcodes the simulated firmware answers (section 4.3, `enum fw_cmd`).
+pub mod op {
+    /// Get version data.
+    pub const GVD: u32 = 0x10;
+    /// Read a calibration table, p1 = table id.
+    pub const GETINTCAL: u32 = 0x15;
+    /// Hardware reset (no reply).
+    pub const HWRST: u32 = 0x20;
+    /// Write an advanced-mode group, p1 = group id.
+    pub const SET_ADV: u32 = 0x2B;
+    /// Read an advanced-mode group, p1 = group id, p2 = 0 value / 1 min / 2 max.
+    pub const GET_ADV: u32 = 0x2C;
+    /// Enable (p1 = 1) or disable advanced mode, in force after the next reset.
+    pub const EN_ADV: u32 = 0x2D;
+    /// Is advanced mode on?
+    pub const UAMG: u32 = 0x30;
+}
+
+/// Bytes of a request before its payload: length, magic, opcode, four parameters.
+pub const REQUEST_HEADER: usize = 24;
+/// The tunnel buffer (`HW_MONITOR_BUFFER_SIZE`).
+pub const BUFFER: usize = 1024;
+/// Where the XU tunnel's GET_CUR buffer holds the reply's length after its 4-byte status
+/// (section 3.1: the u32 at bytes 1020..1023, plus 4, is what the host keeps).
+pub const REPLY_LENGTH_AT: usize = 1020;
+
+/// Firmware status codes (section 4.2, `d400_hwmon_response`), the ones the simulator answers.
+pub mod status {
+    /// The opcode is not one this firmware knows.
+    pub const WRONG_COMMAND: i32 = -1;
+    /// A parameter is outside what the command takes.
+    pub const WRONG_PARAMETER: i32 = -6;
+    /// The hardware is not ready.
+    pub const HW_NOT_READY: i32 = -7;
+    /// The payload has the wrong size for the command (`hwm_IllegalSize` in librealsense's
+    /// `src/ds/d400/d400-private.h`; the document's list stops short of it).
+    pub const ILLEGAL_SIZE: i32 = -15;
+    /// Advanced-mode tables are locked (advanced mode off).
+    pub const COMMAND_IS_LOCKED: i32 = -27;
+    /// No calibration table of that id.
+    pub const CALIBRATION_WRONG_TABLE_ID: i32 = -28;
+    /// A value outside its range.
+    pub const VALUE_OUT_OF_RANGE: i32 = -29;
+}
+
+/// A request as the firmware reads it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Request {
+    pub opcode: u32,
+    pub params: [u32; 4],
+    pub data: Vec<u8>,
+}
+
+/// Why a request was not read.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Malformed {
+    /// Fewer bytes than the header.
+    Short(usize),
+    /// Bytes 2..4 are not `AB CD`.
+    Magic([u8; 2]),
+    /// The length field (total - 4) points outside the bytes given or below the header.
+    Length(u16),
+}
+
+impl std::fmt::Display for Malformed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Malformed::Short(n) => write!(f, "{n} bytes, shorter than the {REQUEST_HEADER}-byte header"),
+            Malformed::Magic(m) => write!(f, "magic bytes {m:02x?}, expected [ab, cd]"),
+            Malformed::Length(l) => {
+                write!(f, "length field {l} outside {}..={}", REQUEST_HEADER - 4, BUFFER - 4)
+            }
+        }
+    }
+}
+
+fn le32(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
+}
+
+/// Reads a request from what the host sent: the exact command (bulk) or the zero-padded
+/// 1024-byte tunnel buffer (XU); the length field says where the payload ends.
+pub fn read_request(bytes: &[u8]) -> Result<Request, Malformed> {
+    if bytes.len() < REQUEST_HEADER {
+        return Err(Malformed::Short(bytes.len()));
+    }
+    if bytes[2..4] != [0xAB, 0xCD] {
+        return Err(Malformed::Magic([bytes[2], bytes[3]]));
+    }
+    let length = u16::from_le_bytes([bytes[0], bytes[1]]);
+    let total = usize::from(length) + 4;
+    if !(REQUEST_HEADER..=BUFFER).contains(&total) || total > bytes.len() {
+        return Err(Malformed::Length(length));
+    }
+    Ok(Request {
+        opcode: le32(bytes, 4),
+        params: [le32(bytes, 8), le32(bytes, 12), le32(bytes, 16), le32(bytes, 20)],
+        data: bytes[REQUEST_HEADER..total].to_vec(),
+    })
+}
+
+/// A success reply: the opcode echoed, then the payload.
+pub fn success(opcode: u32, payload: &[u8]) -> Vec<u8> {
+    let mut out = opcode.to_le_bytes().to_vec();
+    out.extend_from_slice(payload);
+    out
+}
+
+/// A failure reply: the negative status code in place of the opcode, nothing after it.
+pub fn failure(code: i32) -> Vec<u8> {
+    code.to_le_bytes().to_vec()
+}
+
+/// Bytes of advanced-mode group `id` (section 5.2: every field is 4 bytes; group 12 is the
+/// amplitude factor, one f32). `None` for an id the firmware does not have.
+pub fn group_len(id: u32) -> Option<usize> {
+    let fields = match id {
+        0 => 10, // STDepthControlGroup
+        1 => 4,  // STRsm
+        2 => 8,  // STRauSupportVectorControl
+        3 => 5,  // STColorControl
+        4 => 3,  // STRauColorThresholdsControl
+        5 => 3,  // STSloColorThresholdsControl
+        6 => 6,  // STSloPenaltyControl
+        7 => 3,  // STHdad
+        8 => 12, // STColorCorrection
+        9 => 5,  // STDepthTableControl
+        10 => 1, // STAEControl
+        11 => 2, // STCensusRadius
+        12 => 1, // STAFactor
+        _ => return None,
+    };
+    Some(4 * fields)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Section 4.1's example, written out: GVD (0x10), no parameters, no payload.
+    const GVD: [u8; 24] =
+        [0x14, 0x00, 0xAB, 0xCD, 0x10, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0];
+
+    #[test]
+    fn the_documented_gvd_request_reads() {
+        let r = read_request(&GVD).unwrap();
+        assert_eq!(r, Request { opcode: 0x10, params: [0; 4], data: Vec::new() });
+        // Zero-padded to the tunnel buffer, the same request.
+        let mut padded = GVD.to_vec();
+        padded.resize(BUFFER, 0);
+        assert_eq!(read_request(&padded).unwrap(), r);
+    }
+
+    #[test]
+    fn a_set_adv_with_a_payload_reads_its_payload_only() {
+        // SET_ADV (0x2B) group 9 with a 20-byte depth table: length 20 + 20 = 40 = 0x28.
+        let mut b = vec![0x28, 0x00, 0xAB, 0xCD, 0x2B, 0, 0, 0, 9, 0, 0, 0];
+        b.extend([0u8; 12]);
+        b.extend(1..=20u8);
+        b.extend([0xEE; 30]); // padding past the length is not payload
+        let r = read_request(&b).unwrap();
+        assert_eq!((r.opcode, r.params[0], r.data.len()), (0x2B, 9, 20));
+        assert_eq!(r.data, (1..=20u8).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn malformed_requests_are_named() {
+        assert_eq!(read_request(&GVD[..10]), Err(Malformed::Short(10)));
+        let mut m = GVD;
+        m[3] = 0xCE;
+        assert_eq!(read_request(&m), Err(Malformed::Magic([0xAB, 0xCE])));
+        let mut l = GVD;
+        l[0] = 0x40; // says 64 + 4 bytes, 24 given
+        assert_eq!(read_request(&l), Err(Malformed::Length(0x40)));
+        l[0] = 0x10; // below the header
+        assert_eq!(read_request(&l), Err(Malformed::Length(0x10)));
+    }
+
+    #[test]
+    fn replies_are_the_opcode_or_the_code_then_the_payload() {
+        assert_eq!(success(0x10, &[1, 2]), vec![0x10, 0, 0, 0, 1, 2]);
+        assert_eq!(failure(status::COMMAND_IS_LOCKED), vec![0xE5, 0xFF, 0xFF, 0xFF]);
+    }
+
+    #[test]
+    fn group_sizes_are_the_documented_ones() {
+        let sizes: Vec<Option<usize>> = (0..14).map(group_len).collect();
+        assert_eq!(
+            sizes,
+            [40, 16, 32, 20, 12, 12, 24, 12, 48, 20, 4, 8, 4]
+                .map(Some)
+                .into_iter()
+                .chain([None])
+                .collect::<Vec<_>>()
+        );
+    }
+}
