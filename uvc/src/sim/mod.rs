@@ -33,7 +33,6 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use crate::advanced::{DepthTable, Group};
-use crate::calib;
 use crate::descriptors::{Configuration, Link};
 use crate::error::{Error, ErrorKind, Result};
 use crate::probe::{self, ProbeCommit};
@@ -461,8 +460,8 @@ impl State {
         match cmd.opcode {
             op::GVD => ok(self.gvd()),
             op::GETINTCAL => match cmd.params[0] {
-                calib::COEFFICIENTS_TABLE_ID => ok(coefficients_table()),
-                calib::RGB_TABLE_ID => ok(rgb_table()),
+                wire::table::COEFFICIENTS_ID => ok(coefficients_table()),
+                wire::table::RGB_ID => ok(rgb_table()),
                 _ => err(status::CALIBRATION_WRONG_TABLE_ID),
             },
             op::UAMG => ok(vec![u8::from(self.advanced_enabled), 0, 0, 0]),
@@ -808,11 +807,11 @@ pub const SIM_BASELINE_MM: f32 = -50.02;
 
 /// The simulated coefficients table (id 25), sealed with its CRC.
 pub fn coefficients_table() -> Vec<u8> {
-    let mut body = vec![0u8; calib::COEFFICIENTS_LEN - calib::HEADER_LEN];
-    let at = |off: usize| off - calib::HEADER_LEN;
+    let mut body = vec![0u8; wire::table::COEFFICIENTS_BYTES - wire::table::HEADER];
+    let at = |off: usize| off - wire::table::HEADER;
     body[at(160)..at(164)].copy_from_slice(&SIM_BASELINE_MM.to_le_bytes());
     body[at(164)..at(168)].copy_from_slice(&1u32.to_le_bytes());
-    for (i, &(w, h)) in calib::RECT_RESOLUTIONS.iter().enumerate() {
+    for (i, &(w, h)) in wire::table::RECT_SLOTS.iter().enumerate() {
         if w == 0 {
             continue;
         }
@@ -829,7 +828,7 @@ pub fn coefficients_table() -> Vec<u8> {
             body[off..off + 4].copy_from_slice(&v.to_le_bytes());
         }
     }
-    calib::seal_table(0x0203, 25, &body)
+    wire::table::seal(0x0203, 25, &body)
 }
 
 /// `translation_rect` of the simulated unit, mm: the colour imager about 15 mm along +x of the
@@ -839,10 +838,10 @@ pub const SIM_RGB_TRANSLATION_MM: [f32; 3] = [14.8, 0.08, 0.35];
 
 /// The simulated RGB table (id 32), sealed with its CRC: calibrated at 1920x1080, fx 1380 px.
 pub fn rgb_table() -> Vec<u8> {
-    let mut body = vec![0u8; calib::RGB_LEN - calib::HEADER_LEN];
+    let mut body = vec![0u8; wire::table::RGB_BYTES - wire::table::HEADER];
     let put = |body: &mut Vec<u8>, off: usize, vals: &[f32]| {
         for (k, v) in vals.iter().enumerate() {
-            let o = off - calib::HEADER_LEN + 4 * k;
+            let o = off - wire::table::HEADER + 4 * k;
             body[o..o + 4].copy_from_slice(&v.to_le_bytes());
         }
     };
@@ -853,14 +852,14 @@ pub fn rgb_table() -> Vec<u8> {
         16,
         &[fx / 960.0, 0.0, ppx / 960.0 - 1.0, 0.0, fy / 540.0, ppy / 540.0 - 1.0, 0.0, 0.0, 1.0],
     );
-    let o = 144 - calib::HEADER_LEN;
+    let o = 144 - wire::table::HEADER;
     body[o..o + 2].copy_from_slice(&1920u16.to_le_bytes());
     body[o + 2..o + 4].copy_from_slice(&1080u16.to_le_bytes());
     // A small rotation about y (0.5 degree), column-major.
     let (c, s) = (0.5f32.to_radians().cos(), 0.5f32.to_radians().sin());
     put(&mut body, 184, &[c, 0.0, -s, 0.0, 1.0, 0.0, s, 0.0, c]);
     put(&mut body, 220, &SIM_RGB_TRANSLATION_MM);
-    calib::seal_table(0x0203, 32, &body)
+    wire::table::seal(0x0203, 32, &body)
 }
 
 /// A transport to the simulated camera.

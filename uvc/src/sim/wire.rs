@@ -139,6 +139,54 @@ pub fn group_len(id: u32) -> Option<usize> {
     Some(4 * fields)
 }
 
+/// Calibration tables as the firmware keeps them (section 4.5, `table_header`).
+pub mod table {
+    /// GETINTCAL p1 of the coefficients table (depth rectification, baseline).
+    pub const COEFFICIENTS_ID: u32 = 25;
+    /// GETINTCAL p1 of the RGB table (colour intrinsics, depth-colour extrinsics).
+    pub const RGB_ID: u32 = 32;
+    /// The common header: u16 version (big-endian), u16 type, u32 size, u32 param, u32 CRC.
+    pub const HEADER: usize = 16;
+    /// The coefficients table, header included.
+    pub const COEFFICIENTS_BYTES: usize = 576;
+    /// The RGB table, header included.
+    pub const RGB_BYTES: usize = 256;
+    /// `ds_rect_resolutions`: the `rect_params` slots of the coefficients table (0x0 reserved).
+    pub const RECT_SLOTS: [(u32, u32); 16] = [
+        (1920, 1080),
+        (1280, 720),
+        (640, 480),
+        (848, 480),
+        (640, 360),
+        (424, 240),
+        (320, 240),
+        (480, 270),
+        (1280, 800),
+        (960, 540),
+        (0, 0),
+        (0, 0),
+        (640, 400),
+        (576, 576),
+        (720, 720),
+        (1152, 1152),
+    ];
+
+    /// A table as GETINTCAL returns it: the header (size = the bytes after it, param 0, the
+    /// CRC-32 of those bytes), then `body`.
+    pub fn seal(version: u16, table_type: u16, body: &[u8]) -> Vec<u8> {
+        let mut out = Vec::with_capacity(HEADER + body.len());
+        out.extend_from_slice(&version.to_be_bytes());
+        out.extend_from_slice(&table_type.to_le_bytes());
+        out.extend_from_slice(&(body.len() as u32).to_le_bytes());
+        out.extend_from_slice(&[0; 4]);
+        let mut crc = crc32fast::Hasher::new();
+        crc.update(body);
+        out.extend_from_slice(&crc.finalize().to_le_bytes());
+        out.extend_from_slice(body);
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -186,6 +234,16 @@ mod tests {
     fn replies_are_the_opcode_or_the_code_then_the_payload() {
         assert_eq!(success(0x10, &[1, 2]), vec![0x10, 0, 0, 0, 1, 2]);
         assert_eq!(failure(status::COMMAND_IS_LOCKED), vec![0xE5, 0xFF, 0xFF, 0xFF]);
+    }
+
+    #[test]
+    fn a_sealed_table_has_the_documented_header() {
+        let t = table::seal(0x0203, 25, &[1, 2, 3, 4]);
+        // Version big-endian, type and size little-endian, param 0, then the zlib CRC-32 of
+        // the body (CRC-32 of 01 02 03 04 is 0xB63CFBCD).
+        assert_eq!(&t[..12], &[0x02, 0x03, 25, 0, 4, 0, 0, 0, 0, 0, 0, 0]);
+        assert_eq!(&t[12..16], &0xB63C_FBCDu32.to_le_bytes());
+        assert_eq!(&t[16..], &[1, 2, 3, 4]);
     }
 
     #[test]
