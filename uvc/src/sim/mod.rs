@@ -35,9 +35,9 @@ use std::time::{Duration, Instant};
 use crate::advanced::{DepthTable, Group};
 use crate::descriptors::{Configuration, Link};
 use crate::error::{Error, ErrorKind, Result};
-use crate::probe::{self, ProbeCommit};
 use crate::transport::{BulkInQueue, Connector, Setup, Speed, Transport};
 use crate::xu;
+use wire::probe::{self as vs, Negotiated};
 use wire::{op, status};
 
 /// Faults to inject.
@@ -157,8 +157,8 @@ pub const LASER_POWER_RANGE: (u16, u16) = (0, 360);
 
 #[derive(Debug, Clone)]
 struct StreamState {
-    probe: ProbeCommit,
-    committed: Option<ProbeCommit>,
+    probe: Negotiated,
+    committed: Option<Negotiated>,
     width: u16,
     height: u16,
     bpp: u8,
@@ -388,7 +388,7 @@ impl State {
             self.streams.insert(
                 ep,
                 StreamState {
-                    probe: ProbeCommit::default(),
+                    probe: Negotiated::default(),
                     committed: None,
                     width: 0,
                     height: 0,
@@ -671,20 +671,20 @@ impl State {
         out: bool,
     ) -> Result<usize> {
         let bcd = self.parsed.control_for_stream(iface).map_or(0x0100, |(_, vc)| vc.header.bcd_uvc);
-        let len = probe::block_len(bcd);
+        let len = vs::block_len(bcd);
         if data.len() != len {
             return Err(stall(format!("probe/commit block of {} bytes, expected {len}", data.len())));
         }
-        if selector != probe::VS_PROBE_CONTROL && selector != probe::VS_COMMIT_CONTROL {
+        if selector != vs::PROBE && selector != vs::COMMIT {
             return Err(stall(format!("VS selector {selector}")));
         }
         let (_, vs) = self.stream_by_interface(iface).expect("interface checked");
         let vs = vs.clone();
         let st = self.streams.get_mut(&ep).expect("stream per VS interface");
         if !out {
-            let mut p = match request {
+            let p = match request {
                 xu::GET_CUR => {
-                    if selector == probe::VS_PROBE_CONTROL {
+                    if selector == vs::PROBE {
                         st.probe
                     } else {
                         st.committed.unwrap_or(st.probe)
@@ -693,7 +693,7 @@ impl State {
                 xu::GET_MIN | xu::GET_MAX | xu::GET_DEF => {
                     let f = &vs.formats[0];
                     let fr = &f.frames[usize::from(f.default_frame_index) - 1];
-                    ProbeCommit {
+                    Negotiated {
                         format_index: f.index,
                         frame_index: fr.index,
                         frame_interval: fr.default_interval,
@@ -702,8 +702,7 @@ impl State {
                 }
                 _ => return Err(stall(format!("VS request {request:#x}"))),
             };
-            p.clock_frequency = 48_000_000;
-            data.copy_from_slice(&p.encode(len));
+            data.copy_from_slice(&p.block(len));
             if let Some(n) = self.short_probe_reply.take() {
                 let n = n.min(len);
                 data[n..].fill(0);
@@ -714,7 +713,7 @@ impl State {
         if request != xu::SET_CUR {
             return Err(stall("VS OUT request other than SET_CUR"));
         }
-        let mut p = ProbeCommit::parse(data).map_err(|e| stall(e.to_string()))?;
+        let mut p = Negotiated::from_set(data).ok_or_else(|| stall("probe/commit block too short"))?;
         let format =
             vs.format_by_index(p.format_index).ok_or_else(|| stall(format!("format {}", p.format_index)))?;
         let frame = format
@@ -731,7 +730,7 @@ impl State {
         let size = format.frame_bytes(frame) as u32;
         p.max_video_frame_size = size;
         p.max_payload_transfer_size = size + 255;
-        if selector == probe::VS_PROBE_CONTROL {
+        if selector == vs::PROBE {
             st.probe = p;
         } else {
             if (p.format_index, p.frame_index, p.frame_interval)

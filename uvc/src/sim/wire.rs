@@ -187,6 +187,67 @@ pub mod table {
     }
 }
 
+/// The streaming interface's probe/commit block (section 2.2) as the firmware keeps it: the
+/// fields the simulator negotiates; the others are answered zero.
+pub mod probe {
+    /// VS_PROBE_CONTROL.
+    pub const PROBE: u8 = 0x01;
+    /// VS_COMMIT_CONTROL.
+    pub const COMMIT: u8 = 0x02;
+
+    /// Block bytes for the VideoControl header's bcdUVC: 1.1 -> 34, 1.5 -> 48, else 26.
+    pub fn block_len(bcd_uvc: u16) -> usize {
+        match bcd_uvc {
+            0x0110 => 34,
+            0x0150 => 48,
+            _ => 26,
+        }
+    }
+
+    /// What the firmware negotiated for one stream.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+    pub struct Negotiated {
+        pub format_index: u8,
+        pub frame_index: u8,
+        /// 100 ns units.
+        pub frame_interval: u32,
+        pub max_video_frame_size: u32,
+        pub max_payload_transfer_size: u32,
+    }
+
+    /// The device's clock (dwClockFrequency), 48 MHz (`shared/d435-protocol.md` 1.3).
+    pub const CLOCK_HZ: u32 = 48_000_000;
+
+    impl Negotiated {
+        /// Reads the fields a host's SET_CUR sets (bFormatIndex, bFrameIndex,
+        /// dwFrameInterval); `None` when `block` is shorter than 8 bytes.
+        pub fn from_set(block: &[u8]) -> Option<Negotiated> {
+            let b = block.get(..8)?;
+            Some(Negotiated {
+                format_index: b[2],
+                frame_index: b[3],
+                frame_interval: u32::from_le_bytes([b[4], b[5], b[6], b[7]]),
+                ..Negotiated::default()
+            })
+        }
+
+        /// The block of `len` bytes a GET answers: these fields, the clock frequency where
+        /// the block has room for it, zero elsewhere.
+        pub fn block(&self, len: usize) -> Vec<u8> {
+            let mut b = vec![0u8; len];
+            b[2] = self.format_index;
+            b[3] = self.frame_index;
+            b[4..8].copy_from_slice(&self.frame_interval.to_le_bytes());
+            b[18..22].copy_from_slice(&self.max_video_frame_size.to_le_bytes());
+            b[22..26].copy_from_slice(&self.max_payload_transfer_size.to_le_bytes());
+            if len >= 30 {
+                b[26..30].copy_from_slice(&CLOCK_HZ.to_le_bytes());
+            }
+            b
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -244,6 +305,26 @@ mod tests {
         assert_eq!(&t[..12], &[0x02, 0x03, 25, 0, 4, 0, 0, 0, 0, 0, 0, 0]);
         assert_eq!(&t[12..16], &0xB63C_FBCDu32.to_le_bytes());
         assert_eq!(&t[16..], &[1, 2, 3, 4]);
+    }
+
+    #[test]
+    fn probe_blocks_are_laid_out_as_uvc_says() {
+        let n = probe::Negotiated {
+            format_index: 1,
+            frame_index: 7,
+            frame_interval: 333_333,
+            max_video_frame_size: 814_080,
+            max_payload_transfer_size: 814_335,
+        };
+        let b = n.block(48);
+        assert_eq!(&b[2..8], &[1, 7, 0x15, 0x16, 0x05, 0x00]);
+        assert_eq!(&b[18..22], &814_080u32.to_le_bytes());
+        assert_eq!(&b[26..30], &48_000_000u32.to_le_bytes());
+        assert_eq!(n.block(26).len(), 26);
+        let set = probe::Negotiated::from_set(&b).unwrap();
+        assert_eq!((set.format_index, set.frame_index, set.frame_interval), (1, 7, 333_333));
+        assert_eq!(set.max_video_frame_size, 0, "a SET's sizes are not read");
+        assert_eq!([0x0100, 0x0110, 0x0150].map(probe::block_len), [26, 34, 48]);
     }
 
     #[test]
