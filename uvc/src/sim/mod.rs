@@ -32,7 +32,7 @@ use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use crate::advanced::{DepthTable, Group};
+use crate::advanced::DepthTable;
 use crate::descriptors::{Configuration, Link};
 use crate::error::{Error, ErrorKind, Result};
 use crate::transport::{BulkInQueue, Connector, Setup, Speed, Transport};
@@ -484,9 +484,9 @@ impl State {
                 let Some(size) = wire::group_len(group).filter(|_| mode <= 2) else {
                     return err(status::WRONG_PARAMETER);
                 };
-                if group == DepthTable::ID {
+                if group == wire::depth_table::GROUP {
                     let t = [self.depth_table, DEPTH_TABLE_MIN, DEPTH_TABLE_MAX][mode as usize];
-                    return ok(t.encode());
+                    return ok(wire::depth_table::bytes(&t));
                 }
                 ok(self.groups.get(&group).cloned().unwrap_or_else(|| vec![0; size]))
             }
@@ -503,8 +503,8 @@ impl State {
                 if std::mem::take(&mut self.lose_set_adv) {
                     return ok(Vec::new());
                 }
-                if group == DepthTable::ID {
-                    let t = DepthTable::decode(&cmd.data).expect("length checked");
+                if group == wire::depth_table::GROUP {
+                    let t = wire::depth_table::read(&cmd.data).expect("length checked");
                     let (lo, hi) = (DEPTH_TABLE_MIN, DEPTH_TABLE_MAX);
                     let inside = (lo.depth_units..=hi.depth_units).contains(&t.depth_units)
                         && (lo.depth_clamp_min..=hi.depth_clamp_min).contains(&t.depth_clamp_min)

@@ -248,6 +248,41 @@ pub mod probe {
     }
 }
 
+/// STDepthTableControl (group 9, section 5.3): u32 depthUnits, i32 clampMin, i32 clampMax,
+/// u32 disparityMode, i32 disparityShift, little-endian, in that order.
+pub mod depth_table {
+    use crate::advanced::DepthTable;
+
+    /// The group id.
+    pub const GROUP: u32 = 9;
+
+    /// The 20 bytes of `t`.
+    pub fn bytes(t: &DepthTable) -> Vec<u8> {
+        let mut b = Vec::with_capacity(20);
+        b.extend_from_slice(&t.depth_units.to_le_bytes());
+        b.extend_from_slice(&t.depth_clamp_min.to_le_bytes());
+        b.extend_from_slice(&t.depth_clamp_max.to_le_bytes());
+        b.extend_from_slice(&t.disparity_mode.to_le_bytes());
+        b.extend_from_slice(&t.disparity_shift.to_le_bytes());
+        b
+    }
+
+    /// The table in 20 bytes (`None` for any other length).
+    pub fn read(b: &[u8]) -> Option<DepthTable> {
+        if b.len() != 20 {
+            return None;
+        }
+        let w = |i: usize| [b[4 * i], b[4 * i + 1], b[4 * i + 2], b[4 * i + 3]];
+        Some(DepthTable {
+            depth_units: u32::from_le_bytes(w(0)),
+            depth_clamp_min: i32::from_le_bytes(w(1)),
+            depth_clamp_max: i32::from_le_bytes(w(2)),
+            disparity_mode: u32::from_le_bytes(w(3)),
+            disparity_shift: i32::from_le_bytes(w(4)),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -325,6 +360,21 @@ mod tests {
         assert_eq!((set.format_index, set.frame_index, set.frame_interval), (1, 7, 333_333));
         assert_eq!(set.max_video_frame_size, 0, "a SET's sizes are not read");
         assert_eq!([0x0100, 0x0110, 0x0150].map(probe::block_len), [26, 34, 48]);
+    }
+
+    #[test]
+    fn the_depth_table_is_laid_out_as_section_5_3_says() {
+        let t = crate::advanced::DepthTable {
+            depth_units: 100,
+            depth_clamp_min: 1000,
+            depth_clamp_max: 2460,
+            disparity_mode: 0,
+            disparity_shift: 86,
+        };
+        let b = depth_table::bytes(&t);
+        assert_eq!(b, [100, 0, 0, 0, 0xE8, 3, 0, 0, 0x9C, 9, 0, 0, 0, 0, 0, 0, 86, 0, 0, 0]);
+        assert_eq!(depth_table::read(&b), Some(t));
+        assert_eq!(depth_table::read(&b[..19]), None);
     }
 
     #[test]
