@@ -505,3 +505,41 @@ fn the_client_frames_hwm_commands_as_the_protocol_document_lays_them_out() {
         assert_eq!(HwmStatus::from_code(code), st, "{code}");
     }
 }
+
+/// Extension-unit selectors and UVC requests: the client's and the simulated firmware's, each
+/// against the protocol document's table (section 3; UVC 1.5 table A-8), not against each other.
+#[test]
+fn extension_unit_selectors_and_requests_are_the_documented_ones() {
+    use uvc::sim::wire::{req, sel};
+    let documented_selectors = [0x01u8, 0x02, 0x03, 0x04, 0x09, 0x0B];
+    let client = [
+        uvc::xu::HWMONITOR,
+        uvc::xu::EMITTER_ENABLED,
+        uvc::xu::EXPOSURE,
+        uvc::xu::LASER_POWER,
+        uvc::xu::TEMPERATURES,
+        uvc::xu::AUTO_EXPOSURE,
+    ];
+    let firmware = [
+        sel::HWMONITOR,
+        sel::EMITTER_ENABLED,
+        sel::EXPOSURE,
+        sel::LASER_POWER,
+        sel::TEMPERATURES,
+        sel::AUTO_EXPOSURE,
+    ];
+    assert_eq!(client, documented_selectors);
+    assert_eq!(firmware, documented_selectors);
+    let documented_requests = [0x01u8, 0x81, 0x82, 0x83, 0x84, 0x87];
+    let client = [
+        uvc::xu::SET_CUR,
+        uvc::xu::GET_CUR,
+        uvc::xu::GET_MIN,
+        uvc::xu::GET_MAX,
+        uvc::xu::GET_RES,
+        uvc::xu::GET_DEF,
+    ];
+    let firmware = [req::SET_CUR, req::GET_CUR, req::GET_MIN, req::GET_MAX, req::GET_RES, req::GET_DEF];
+    assert_eq!(client, documented_requests);
+    assert_eq!(firmware, documented_requests);
+}

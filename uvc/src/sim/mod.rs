@@ -36,7 +36,6 @@ use crate::advanced::DepthTable;
 use crate::descriptors::{Configuration, Link};
 use crate::error::{Error, ErrorKind, Result};
 use crate::transport::{BulkInQueue, Connector, Setup, Speed, Transport};
-use crate::xu;
 use wire::probe::{self as vs, Negotiated};
 use wire::{op, status};
 
@@ -583,7 +582,7 @@ impl State {
             Ok(value.len())
         };
         match (selector, out) {
-            (xu::HWMONITOR, true) => {
+            (wire::sel::HWMONITOR, true) => {
                 if data.len() != wire::BUFFER {
                     return Err(stall("HWMONITOR SET_CUR must be 1024 bytes"));
                 }
@@ -597,19 +596,19 @@ impl State {
                 });
                 Ok(data.len())
             }
-            (xu::HWMONITOR, false) if request == xu::GET_CUR => {
+            (wire::sel::HWMONITOR, false) if request == wire::req::GET_CUR => {
                 let r = self.xu_reply.take().ok_or_else(|| stall("HWMONITOR GET_CUR without a command"))?;
                 fixed(data, &r)
             }
-            (xu::EMITTER_ENABLED, true) => {
+            (wire::sel::EMITTER_ENABLED, true) => {
                 if data.len() != 1 || data[0] > 3 {
                     return Err(stall("emitter value"));
                 }
                 self.emitter = data[0];
                 Ok(1)
             }
-            (xu::EMITTER_ENABLED, false) => fixed(data, &[self.emitter]),
-            (xu::EXPOSURE, true) => {
+            (wire::sel::EMITTER_ENABLED, false) => fixed(data, &[self.emitter]),
+            (wire::sel::EXPOSURE, true) => {
                 let v = u32::from_le_bytes(data.try_into().map_err(|_| stall("exposure length"))?);
                 if !(EXPOSURE_RANGE.0..=EXPOSURE_RANGE.1).contains(&v) {
                     return Err(stall("exposure out of range"));
@@ -617,17 +616,17 @@ impl State {
                 self.exposure = v;
                 Ok(4)
             }
-            (xu::EXPOSURE, false) => {
+            (wire::sel::EXPOSURE, false) => {
                 let v = match request {
-                    xu::GET_MIN => EXPOSURE_RANGE.0,
-                    xu::GET_MAX => EXPOSURE_RANGE.1,
-                    xu::GET_DEF => 8500,
-                    xu::GET_RES => 1,
+                    wire::req::GET_MIN => EXPOSURE_RANGE.0,
+                    wire::req::GET_MAX => EXPOSURE_RANGE.1,
+                    wire::req::GET_DEF => 8500,
+                    wire::req::GET_RES => 1,
                     _ => self.exposure,
                 };
                 fixed(data, &v.to_le_bytes())
             }
-            (xu::LASER_POWER, true) => {
+            (wire::sel::LASER_POWER, true) => {
                 let v = u16::from_le_bytes(data.try_into().map_err(|_| stall("laser power length"))?);
                 if !(LASER_POWER_RANGE.0..=LASER_POWER_RANGE.1).contains(&v) {
                     return Err(stall("laser power out of range"));
@@ -635,25 +634,25 @@ impl State {
                 self.laser_power = v;
                 Ok(2)
             }
-            (xu::LASER_POWER, false) => {
+            (wire::sel::LASER_POWER, false) => {
                 let v = match request {
-                    xu::GET_MIN => LASER_POWER_RANGE.0,
-                    xu::GET_MAX => LASER_POWER_RANGE.1,
-                    xu::GET_DEF => 150,
-                    xu::GET_RES => 30,
+                    wire::req::GET_MIN => LASER_POWER_RANGE.0,
+                    wire::req::GET_MAX => LASER_POWER_RANGE.1,
+                    wire::req::GET_DEF => 150,
+                    wire::req::GET_RES => 30,
                     _ => self.laser_power,
                 };
                 fixed(data, &v.to_le_bytes())
             }
-            (xu::AUTO_EXPOSURE, true) => {
+            (wire::sel::AUTO_EXPOSURE, true) => {
                 if data.len() != 1 || data[0] > 1 {
                     return Err(stall("auto-exposure value"));
                 }
                 self.auto_exposure = data[0];
                 Ok(1)
             }
-            (xu::AUTO_EXPOSURE, false) => fixed(data, &[self.auto_exposure]),
-            (xu::TEMPERATURES, false) => {
+            (wire::sel::AUTO_EXPOSURE, false) => fixed(data, &[self.auto_exposure]),
+            (wire::sel::TEMPERATURES, false) => {
                 let streaming = self.streams.values().any(|s| s.started.is_some());
                 fixed(data, &[u8::from(streaming), u8::from(streaming), 38, 41])
             }
@@ -683,14 +682,14 @@ impl State {
         let st = self.streams.get_mut(&ep).expect("stream per VS interface");
         if !out {
             let p = match request {
-                xu::GET_CUR => {
+                wire::req::GET_CUR => {
                     if selector == vs::PROBE {
                         st.probe
                     } else {
                         st.committed.unwrap_or(st.probe)
                     }
                 }
-                xu::GET_MIN | xu::GET_MAX | xu::GET_DEF => {
+                wire::req::GET_MIN | wire::req::GET_MAX | wire::req::GET_DEF => {
                     let f = &vs.formats[0];
                     let fr = &f.frames[usize::from(f.default_frame_index) - 1];
                     Negotiated {
@@ -710,7 +709,7 @@ impl State {
             }
             return Ok(len);
         }
-        if request != xu::SET_CUR {
+        if request != wire::req::SET_CUR {
             return Err(stall("VS OUT request other than SET_CUR"));
         }
         let mut p = Negotiated::from_set(data).ok_or_else(|| stall("probe/commit block too short"))?;

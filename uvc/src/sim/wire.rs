@@ -22,6 +22,32 @@ pub mod op {
     pub const UAMG: u32 = 0x30;
 }
 
+/// UVC class requests (bRequest; section 2.1 and the UVC 1.5 specification, table A-8).
+pub mod req {
+    pub const SET_CUR: u8 = 0x01;
+    pub const GET_CUR: u8 = 0x81;
+    pub const GET_MIN: u8 = 0x82;
+    pub const GET_MAX: u8 = 0x83;
+    pub const GET_RES: u8 = 0x84;
+    pub const GET_DEF: u8 = 0x87;
+}
+
+/// Depth extension unit selectors the simulated firmware answers (section 3, `ds-private.h`).
+pub mod sel {
+    /// The HW-monitor tunnel, 1024 bytes.
+    pub const HWMONITOR: u8 = 0x01;
+    /// u8 emitter mode.
+    pub const EMITTER_ENABLED: u8 = 0x02;
+    /// u32 depth exposure, µs.
+    pub const EXPOSURE: u8 = 0x03;
+    /// u16 laser power, mW.
+    pub const LASER_POWER: u8 = 0x04;
+    /// 4 bytes: projector valid, ASIC valid, projector °C, ASIC °C.
+    pub const TEMPERATURES: u8 = 0x09;
+    /// u8 depth auto-exposure.
+    pub const AUTO_EXPOSURE: u8 = 0x0B;
+}
+
 /// Bytes of a request before its payload: length, magic, opcode, four parameters.
 pub const REQUEST_HEADER: usize = 24;
 /// The tunnel buffer (`HW_MONITOR_BUFFER_SIZE`).
