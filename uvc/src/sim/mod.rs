@@ -21,7 +21,17 @@
 //!   colour; optional real-time pacing at the committed frame rate, with frames lost when the
 //!   host has no transfer submitted (the [`bulk`] model, which is what transfers in flight are
 //!   for);
-//! - injected [`Fault`]s.
+//! - injected [`Fault`]s, from Rust or from the command line ([`schedule`]).
+//!
+//! The firmware's side of the wire is its own ([`wire`]): HWM request framing, reply codes,
+//! opcodes, group sizes, the depth table's layout, calibration-table sealing, the probe/commit
+//! block, XU selectors and UVC requests are written from `shared/d435-protocol.md`, not taken
+//! from the client's `hwm`, `advanced`, `calib`, `probe` and `xu` modules, so a mistake on one
+//! side is caught by the other. Still open in issue 16 item 19: the simulator looks up its own
+//! streams with the client's descriptor parser and shares the `DepthTable` type; its depth-table
+//! limits are invented (the firmware's are not in the document); and its USB 2 descriptors are
+//! the USB 3 set cut down (the shared USB 2 dump holds the device and configuration headers
+//! only).
 
 mod bulk;
 pub mod d435_descriptors;
