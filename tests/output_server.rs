@@ -1,6 +1,8 @@
 //! The result server with real sockets on loopback: several clients, a stuck client that must
 //! not stall anyone, a client that sends garbage, and the Unix-socket endpoint.
 
+mod common;
+
 use std::net::TcpStream;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -210,29 +212,11 @@ fn a_second_server_refuses_a_live_socket_and_each_unlinks_only_its_own() {
     third.shutdown();
 }
 
-/// Every `tracing` line written, for counting warnings.
-#[derive(Clone, Default)]
-struct LogLines(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
-
-impl std::io::Write for LogLines {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.0.lock().unwrap().extend_from_slice(buf);
-        Ok(buf.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-
 /// Clients beyond `max_clients` are refused, counted, and logged once, not once each: a
 /// controller reconnecting in a loop must not fill the journal (issue 16 item 9).
 #[test]
 fn refused_clients_are_counted_and_logged_once() {
-    let log = LogLines::default();
-    let writer = log.clone();
-    let subscriber = tracing_subscriber::fmt().with_writer(move || writer.clone()).with_ansi(false).finish();
-    // Global: the server logs from its accept thread. Only this test's lines are counted.
-    tracing::subscriber::set_global_default(subscriber).unwrap();
+    let log = common::capture_logs();
     let config = ServerConfig { max_clients: 1, ..ServerConfig::loopback(0) };
     let server = Server::start(&config, W, H).unwrap();
     let mut first = ResultClient::connect(server.endpoint(), 0).unwrap();
@@ -247,7 +231,7 @@ fn refused_clients_are_counted_and_logged_once() {
         assert_eq!(std::io::Read::read(&mut c, &mut buf).unwrap_or(0), 0);
     }
     wait_for("30 refusals", || server.stats().refused.load(Ordering::SeqCst) == 30);
-    let text = String::from_utf8(log.0.lock().unwrap().clone()).unwrap();
+    let text = log.text();
     assert_eq!(text.lines().filter(|l| l.contains("refusing a client")).count(), 1, "{text}");
     // The one connected still gets its results.
     assert!(server.publisher().publish(&header(1), &mask(1), &[0; (W * H) as usize]));

@@ -258,30 +258,12 @@ impl Sink for CollectFailSafes {
     }
 }
 
-/// Every `tracing` line written, for counting warnings.
-#[derive(Clone, Default)]
-struct LogLines(Arc<Mutex<Vec<u8>>>);
-
-impl std::io::Write for LogLines {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.0.lock().unwrap().extend_from_slice(buf);
-        Ok(buf.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-
 /// A stage that fails on every frame (issue 16 item 3): every frame still goes out, as the
 /// fail-safe (all brick, flagged degraded) without the stages after the failure, and the
 /// warning is written once, not once a frame; every failure is counted.
 #[test]
 fn frames_a_stage_fails_on_go_out_as_the_fail_safe_with_one_warning() {
-    let log = LogLines::default();
-    let writer = log.clone();
-    let subscriber = tracing_subscriber::fmt().with_writer(move || writer.clone()).with_ansi(false).finish();
-    // Global: the stages log from their own threads. Other tests' lines are not counted.
-    tracing::subscriber::set_global_default(subscriber).unwrap();
+    let log = common::capture_logs();
     let dir = tempfile::tempdir().unwrap();
     let path = write_capture(&dir, 50);
     // The two stages on one thread, then each on its own.
@@ -311,7 +293,7 @@ fn frames_a_stage_fails_on_go_out_as_the_fail_safe_with_one_warning() {
         );
         assert_eq!(stats.dropped(), 0);
     }
-    let text = String::from_utf8(log.0.lock().unwrap().clone()).unwrap();
+    let text = log.text();
     let warnings = text.lines().filter(|l| l.contains("always-fails")).count();
     assert_eq!(warnings, 2, "one warning per run of 50 failures: {text}");
 }

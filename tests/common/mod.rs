@@ -107,3 +107,34 @@ pub fn capture_bytes(
     }
     if finish { w.finish().unwrap() } else { w.abandon() }
 }
+
+/// Every `tracing` line the test binary writes, for counting warnings ([`capture_logs`]).
+#[derive(Clone, Default)]
+pub struct LogLines(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+impl LogLines {
+    /// What was written so far.
+    pub fn text(&self) -> String {
+        String::from_utf8_lossy(&self.0.lock().unwrap()).into_owned()
+    }
+}
+
+impl std::io::Write for LogLines {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Sends the binary's `tracing` output to a buffer. Global, because the code under test logs
+/// from its own threads: one test per binary may call it, and counts only its own lines.
+pub fn capture_logs() -> LogLines {
+    let log = LogLines::default();
+    let writer = log.clone();
+    let subscriber = tracing_subscriber::fmt().with_writer(move || writer.clone()).with_ansi(false).finish();
+    tracing::subscriber::set_global_default(subscriber).expect("one log capture per test binary");
+    log
+}
