@@ -2,7 +2,7 @@
 //! ground truth consistent with the geometry, the D435 depth model, and every scenario.
 
 use brickseg::frame::{Frame, MASK_BRICK, MASK_MORTAR};
-use brickseg::synth::{Generator, SCENARIOS, Scenario, camera};
+use brickseg::synth::{Generator, PAPER_SCENARIOS, SCENARIOS, Scenario, camera};
 
 use brickseg::capture::{CaptureReader, WriterOptions};
 use brickseg::frame::MASK_IGNORE;
@@ -83,28 +83,50 @@ fn every_scenario_is_physically_plausible() {
         let mortar = mask.iter().filter(|&&m| m == MASK_MORTAR).count() as f64;
         let ignore = mask.iter().filter(|&&m| m == MASK_IGNORE).count();
         assert_eq!(brick as usize + mortar as usize + ignore, W * H, "{name}: stray mask values");
+        // A stretcher's share of its slot is 228 x 54 over (228 + joint) x (54 + joint); headers,
+        // chips and the view's edges move it by a few percent.
         let share = brick / (brick + mortar);
-        assert!((0.7..0.92).contains(&share), "{name}: brick share {share:.3}");
+        let nominal = 228.0 * 54.0 / ((228.0 + sc.joint_mm) * (54.0 + sc.joint_mm));
+        assert!(
+            (nominal - 0.1..nominal + 0.12).contains(&share),
+            "{name}: brick share {share:.3}, nominal {nominal:.3} for {} mm joints",
+            sc.joint_mm
+        );
 
-        // Colour agrees with the mask: brick pixels are more saturated than mortar on average
-        // (mortar is grey/beige), except on the multicoloured wall with grey bricks, where it
-        // only has to be no less saturated.
+        // Colour agrees with the mask. On the paper's walls brick pixels are more saturated than
+        // mortar on average (mortar is grey/beige), except on the multicoloured wall with grey
+        // bricks, where they only have to be no less saturated. On every wall the mean colours
+        // of brick and mortar are apart, except on the painted one, where one paint covers both
+        // and only the joints' shadow makes mortar darker.
         let (mut sb, mut sm) = (Vec::new(), Vec::new());
+        let (mut cb, mut cm) = ([0.0f64; 3], [0.0f64; 3]);
         for (i, &m) in mask.iter().enumerate() {
-            let s = saturation(&f.color[3 * i..3 * i + 3]);
+            let px = &f.color[3 * i..3 * i + 3];
+            let s = saturation(px);
             if m == MASK_BRICK {
                 sb.push(s);
+                (0..3).for_each(|c| cb[c] += px[c] as f64 / brick);
             } else if m == MASK_MORTAR {
                 sm.push(s);
+                (0..3).for_each(|c| cm[c] += px[c] as f64 / mortar);
             }
         }
-        let margin = if *name == "multicolor" { 0.0 } else { 0.15 };
-        assert!(
-            mean(&sb) > mean(&sm) + margin,
-            "{name}: saturation brick {} mortar {}",
-            mean(&sb),
-            mean(&sm)
-        );
+        if PAPER_SCENARIOS.contains(name) {
+            let margin = if *name == "multicolor" { 0.0 } else { 0.15 };
+            assert!(
+                mean(&sb) > mean(&sm) + margin,
+                "{name}: saturation brick {} mortar {}",
+                mean(&sb),
+                mean(&sm)
+            );
+        }
+        let apart = (0..3).map(|c| (cb[c] - cm[c]).powi(2)).sum::<f64>().sqrt();
+        if *name == "painted" {
+            let luma = |c: [f64; 3]| 0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2];
+            assert!(luma(cm) < luma(cb) - 5.0, "{name}: mortar {cm:?} not darker than brick {cb:?}");
+        } else {
+            assert!(apart > 20.0, "{name}: mean brick {cb:?} and mortar {cm:?} only {apart:.1} apart");
+        }
 
         // Depth: only zero or inside the clamp; enough of it valid.
         let valid: Vec<f64> = f.depth.iter().filter(|&&d| d > 0).map(|&d| d as f64 / 10.0).collect();

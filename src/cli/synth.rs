@@ -17,7 +17,9 @@ use clap::Args;
 
 #[derive(Debug, Args)]
 pub struct SynthArgs {
-    /// Scenario name: red-clean, shadow, multicolor, dirty-mortar, near, far, tilted.
+    /// Scenario name: red-clean, shadow, multicolor, dirty-mortar, near, far, tilted (the paper's
+    /// walls), purple-brown, yellow-stock, dark-fired, grey-brick, tan-dark-mortar, painted,
+    /// green-stained, thin-joints, wide-joints.
     #[arg(long, default_value = "red-clean")]
     pub scenario: String,
     /// Number of frames (30 per second of session).

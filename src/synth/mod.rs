@@ -5,7 +5,7 @@
 //! look like the camera's output, so the generator models the scene *and* the sensor:
 //!
 //! - **Scene** ([`wall`]): bricks 228 x 54 mm (paper), headers 102.5 mm, in running, stack,
-//!   Flemish or English bond; joints 8-14 mm; mortar recessed 2-10 mm, raked or concave;
+//!   Flemish or English bond; joints 5-22 mm (8-14 on the paper's walls); mortar recessed 2-10 mm, raked or concave;
 //!   rounded and chipped edges; bricks slightly proud, tilted and skewed.
 //! - **Rig**: the depth camera (left IR imager) 100-250 mm from the wall, tilted up to 10 deg,
 //!   moving along the wall a few mm per frame. The colour camera sits at the inverse of the
@@ -52,10 +52,32 @@ use crate::frame::{
 
 /// Version of the generator's model. Bump it whenever the same (scenario, seed) would render
 /// different bytes, so captures carry which model made them (provenance key `synth_version`).
-pub const SYNTH_VERSION: u32 = 1;
+/// 2: nine more scenarios (other brick and mortar colours, painted walls, 6 and 20 mm joints)
+/// and the corner grime of raked joints read from an exact distance (see `wall::E_OUT_EXACT_MM`).
+pub const SYNTH_VERSION: u32 = 2;
 
 /// Names of the built-in scenarios, for [`Scenario::by_name`].
-pub const SCENARIOS: &[&str] =
+pub const SCENARIOS: &[&str] = &[
+    "red-clean",
+    "shadow",
+    "multicolor",
+    "dirty-mortar",
+    "near",
+    "far",
+    "tilted",
+    "purple-brown",
+    "yellow-stock",
+    "dark-fired",
+    "grey-brick",
+    "tan-dark-mortar",
+    "painted",
+    "green-stained",
+    "thin-joints",
+    "wide-joints",
+];
+
+/// The scenarios of the first generator model, the ones the shipped depth bundle was trained on.
+pub const PAPER_SCENARIOS: &[&str] =
     &["red-clean", "shadow", "multicolor", "dirty-mortar", "near", "far", "tilted"];
 
 /// Stream size: the paper's 848x480 for both streams.
@@ -113,6 +135,19 @@ pub enum Palette {
     Brown,
     /// Blended wall: reds, yellow stock, grey and dark-fired bricks.
     Multicolor,
+    /// Purple-brown and plum (Staffordshire-like engineering bricks), often greyish.
+    Purple,
+    /// Dark-fired ("blue") bricks: near-black greys and browns.
+    DarkFired,
+    /// Buff and yellow stock bricks.
+    Yellow,
+    /// Tan and light brown.
+    Tan,
+    /// Grey bricks (concrete and grey-fired).
+    Grey,
+    /// Bricks and joints under one coat of off-white masonry paint (the mortar colour should be
+    /// the paint's too: only shading and texture tell them apart).
+    Painted,
 }
 
 /// A soft cast shadow over part of the frame (paper: recording b, shadow on the right).
@@ -149,7 +184,8 @@ pub struct Scenario {
     pub roll_deg: f64,
     /// Travel along the wall per frame, mm (0..10).
     pub speed_mm_per_frame: f64,
-    /// Nominal joint width, mm (8..14).
+    /// Nominal joint width, mm (5..22). Jitter and skew must leave a brick inside its slot:
+    /// `joint_jitter_mm + skew reach + 0.6 < joint_mm / 2` (see [`Scenario::validate`]).
     pub joint_mm: f64,
     /// Per-edge jitter of brick footprints, +- mm (0..2); joints vary by twice this.
     pub joint_jitter_mm: f64,
@@ -296,6 +332,94 @@ impl Scenario {
                 s.roll_deg = 1.5;
                 s.recess_mm = (4.0, 9.0);
             }
+            "purple-brown" => {
+                // Greyish purple-brown bricks beside grey mortar: close in hue, apart mostly in
+                // lightness.
+                s.palette = Palette::Purple;
+                s.bond = Bond::English;
+                s.mortar_srgb = [150, 148, 144];
+                s.mortar_dirt = 0.25;
+                s.stains = 0.35;
+                s.distance_mm = 210.0;
+            }
+            "yellow-stock" => {
+                // Buff bricks in cream mortar: the mortar is lighter, but both are yellow.
+                s.palette = Palette::Yellow;
+                s.bond = Bond::Flemish;
+                s.mortar_srgb = [212, 200, 170];
+                s.joint_mm = 9.0;
+                s.soot = 0.2;
+                s.stains = 0.3;
+            }
+            "dark-fired" => {
+                // Near-black bricks in white mortar, in hard sun.
+                s.palette = Palette::DarkFired;
+                s.mortar_srgb = [216, 214, 206];
+                s.sun = 1.3;
+                s.ambient = 0.35;
+                s.sun_elevation_deg = 25.0;
+                s.distance_mm = 160.0;
+            }
+            "grey-brick" => {
+                // Grey bricks in slightly lighter, slightly warmer grey mortar.
+                s.palette = Palette::Grey;
+                s.bond = Bond::Stack;
+                s.mortar_srgb = [196, 192, 184];
+                s.mortar_dirt = 0.15;
+                s.distance_mm = 200.0;
+            }
+            "tan-dark-mortar" => {
+                // Tan bricks in dark (soot or black) mortar: mortar darker than brick.
+                s.palette = Palette::Tan;
+                s.mortar_srgb = [74, 70, 66];
+                s.joint_mm = 8.0;
+                s.joint_jitter_mm = 1.0;
+                s.distance_mm = 230.0;
+            }
+            "painted" => {
+                // One coat of off-white paint over bricks and joints: only shading, relief and
+                // texture separate them. Low sun makes the joints' shadows.
+                s.palette = Palette::Painted;
+                s.mortar_srgb = [214, 212, 204];
+                s.mortar_dirt = 0.1;
+                s.stains = 0.15;
+                s.sun_elevation_deg = 20.0;
+                s.sun = 1.1;
+                s.ambient = 0.4;
+                s.exposure = 0.8;
+            }
+            "green-stained" => {
+                // Red bricks, mortar stained green by algae on a damp wall, under a cast shadow.
+                s.mortar_srgb = [118, 130, 100];
+                s.mortar_dirt = 0.45;
+                s.stains = 0.5;
+                s.efflorescence = 0.15;
+                s.cast_shadow =
+                    Some(CastShadow { edge_frac: 0.35, slope: -0.5, penumbra_mm: 40.0, darkness: 0.7 });
+                s.white_balance_drift = 0.08;
+            }
+            "thin-joints" => {
+                // 6 mm joints seen from 240 mm: joints 12-16 colour pixels wide, blurred.
+                s.palette = Palette::Orange;
+                s.joint_mm = 6.0;
+                s.joint_jitter_mm = 0.8;
+                s.skew_deg = 0.3;
+                s.edge_radius_mm = (0.5, 1.5);
+                s.distance_mm = 240.0;
+                s.blur_px = 1.2;
+                s.mortar_srgb = [196, 190, 178];
+            }
+            "wide-joints" => {
+                // 20 mm joints of dark, dirty mortar seen from 110 mm, slightly out of focus.
+                s.palette = Palette::Brown;
+                s.joint_mm = 20.0;
+                s.distance_mm = 110.0;
+                s.mortar_srgb = [128, 122, 112];
+                s.mortar_dirt = 0.5;
+                s.recess_mm = (3.0, 10.0);
+                s.blur_px = 1.5;
+                s.sensor_noise = 2.0;
+            }
             _ => return Err(SynthError::UnknownScenario { name: name.to_string() }),
         }
         Ok(s)
@@ -309,7 +433,7 @@ impl Scenario {
             ("yaw_deg", self.yaw_deg, -10.0, 10.0, "-10..=10"),
             ("roll_deg", self.roll_deg, -5.0, 5.0, "-5..=5"),
             ("speed_mm_per_frame", self.speed_mm_per_frame, 0.0, 10.0, "0..=10"),
-            ("joint_mm", self.joint_mm, 8.0, 14.0, "8..=14"),
+            ("joint_mm", self.joint_mm, 5.0, 22.0, "5..=22"),
             ("joint_jitter_mm", self.joint_jitter_mm, 0.0, 2.0, "0..=2"),
             ("recess_mm.0", self.recess_mm.0, 1.0, 12.0, "1..=12"),
             ("recess_mm.1", self.recess_mm.1, self.recess_mm.0, 12.0, "recess_mm.0..=12"),
@@ -344,6 +468,15 @@ impl Scenario {
             if !(value.is_finite() && value >= lo && value <= hi) {
                 return Err(SynthError::OutOfRange { scenario: self.name.clone(), parameter, value, range });
             }
+        }
+        let room = self.joint_mm / 2.0 - joint_reach_mm(self.skew_deg) - SLOT_MARGIN_MM;
+        if self.joint_jitter_mm >= room {
+            return Err(SynthError::OutOfRange {
+                scenario: self.name.clone(),
+                parameter: "joint_jitter_mm",
+                value: self.joint_jitter_mm,
+                range: "below joint_mm / 2 - skew reach - 0.6 (bricks must stay in their slots)",
+            });
         }
         if let Some(cs) = &self.cast_shadow {
             for (parameter, value, lo, hi, range) in [
@@ -614,6 +747,14 @@ pub fn write_session<W: std::io::Write + crate::capture::writer::SyncData>(
     Ok((writer.finish()?, bytes))
 }
 
+/// How far a brick outline wanders past its footprint rectangle (the wall's edge relief), mm.
+const SLOT_MARGIN_MM: f64 = 0.6;
+
+/// How far skew can swing a brick's corner towards a joint, mm (the wall's own bound).
+fn joint_reach_mm(skew_deg: f64) -> f64 {
+    (0.5 * (wall::STRETCHER_MM + wall::BRICK_HEIGHT_MM) + 4.0) * detmath::rad(skew_deg)
+}
+
 /// Clamps every parameter into the supported range (see [`Scenario::validate`]).
 fn clamp_scenario(s: &Scenario) -> Scenario {
     let c = |v: f64, lo: f64, hi: f64| if v.is_finite() { v.clamp(lo, hi) } else { lo };
@@ -623,12 +764,15 @@ fn clamp_scenario(s: &Scenario) -> Scenario {
     o.yaw_deg = c(s.yaw_deg, -10.0, 10.0);
     o.roll_deg = c(s.roll_deg, -5.0, 5.0);
     o.speed_mm_per_frame = c(s.speed_mm_per_frame, 0.0, 10.0);
-    o.joint_mm = c(s.joint_mm, 8.0, 14.0);
+    o.joint_mm = c(s.joint_mm, 5.0, 22.0);
     o.joint_jitter_mm = c(s.joint_jitter_mm, 0.0, 2.0);
     o.recess_mm.0 = c(s.recess_mm.0, 1.0, 12.0);
     o.recess_mm.1 = c(s.recess_mm.1, o.recess_mm.0, 12.0);
     o.proud_mm = c(s.proud_mm, 0.0, 3.0);
     o.skew_deg = c(s.skew_deg, 0.0, 1.0);
+    // What is left of half a joint for the jitter (validate's rule), less 0.05 mm.
+    let room = o.joint_mm / 2.0 - joint_reach_mm(o.skew_deg) - SLOT_MARGIN_MM - 0.05;
+    o.joint_jitter_mm = o.joint_jitter_mm.min(room.max(0.0));
     o.edge_radius_mm.0 = c(s.edge_radius_mm.0, 0.3, 4.0);
     o.edge_radius_mm.1 = c(s.edge_radius_mm.1, o.edge_radius_mm.0, 4.0);
     for v in [&mut o.chipping, &mut o.mortar_dirt, &mut o.stains, &mut o.efflorescence, &mut o.soot] {

@@ -15,7 +15,7 @@
 
 use super::detmath::pow;
 use super::noise::{byte, derive, fbm2, mix, smoothstep, spots, value2};
-use super::wall::Surf;
+use super::wall::{E_OUT_EXACT_MM, Surf};
 use super::{Palette, Scenario};
 
 /// Red brick faces (sRGB).
@@ -47,6 +47,24 @@ const MULTI: &[[u8; 3]] = &[
     [122, 74, 60],
     [198, 120, 80],
 ];
+
+/// Purple-brown and plum (Staffordshire-like), some greyish: beside grey mortar these differ
+/// from it more in lightness than in hue.
+const PURPLE: &[[u8; 3]] =
+    &[[104, 72, 78], [92, 64, 70], [116, 84, 88], [86, 62, 64], [118, 96, 100], [100, 82, 90]];
+/// Dark-fired ("blue") bricks.
+const DARK_FIRED: &[[u8; 3]] = &[[58, 52, 54], [48, 44, 48], [66, 58, 56], [54, 50, 58], [74, 62, 58]];
+/// Buff and yellow stock.
+const YELLOW: &[[u8; 3]] =
+    &[[206, 172, 112], [196, 160, 104], [214, 182, 128], [188, 150, 98], [220, 192, 142]];
+/// Tan and light brown.
+const TAN: &[[u8; 3]] = &[[176, 140, 104], [164, 128, 96], [186, 152, 114], [170, 136, 106], [156, 122, 92]];
+/// Grey-fired and concrete bricks.
+const GREY: &[[u8; 3]] =
+    &[[138, 132, 126], [124, 120, 116], [148, 144, 138], [116, 114, 112], [132, 130, 128]];
+/// Off-white masonry paint (bricks and joints alike; the bricks' spread is the paint's
+/// weathering).
+const PAINTED: &[[u8; 3]] = &[[222, 220, 214], [214, 212, 206], [228, 226, 222], [218, 216, 212]];
 
 /// sRGB to linear light (IEC 61966-2-1).
 pub fn srgb_to_linear(c: u8) -> f32 {
@@ -97,6 +115,12 @@ impl Texture {
             Palette::Orange => ORANGE,
             Palette::Brown => BROWN,
             Palette::Multicolor => MULTI,
+            Palette::Purple => PURPLE,
+            Palette::DarkFired => DARK_FIRED,
+            Palette::Yellow => YELLOW,
+            Palette::Tan => TAN,
+            Palette::Grey => GREY,
+            Palette::Painted => PAINTED,
         };
         Texture {
             palette: pal.iter().map(|&c| lin3(c)).collect(),
@@ -233,7 +257,7 @@ impl Texture {
         // Voids (the same spots as the relief in `Wall::fine_relief`) hold shadow and dirt.
         let void = spots(self.s_void, x, y, 3.0, 0.25, 0.3) as f32;
         // Dust and grime settle in the corner where the mortar meets the brick.
-        let corner = 1.0 - 0.12 * (1.0 - s.e_out as f32 / 1.5).max(0.0);
+        let corner = 1.0 - 0.12 * (1.0 - s.e_out as f32 / E_OUT_EXACT_MM as f32).max(0.0);
         let gs = gs * corner * (1.0 - 0.4 * void);
         c = [c[0] * gs * (1.0 + 0.08 * tint), c[1] * gs, c[2] * gs * (1.0 - 0.1 * tint)];
         if self.dirt > 0.0 {

@@ -29,6 +29,9 @@ pub const BRICK_HEIGHT_MM: f64 = 54.0;
 /// Width of the band along a brick edge where chips can occur (mm): chips on real walls are a
 /// few millimetres deep into the face.
 const CHIP_BAND_MM: f64 = 5.0;
+/// Up to this distance from a brick, [`Surf::e_out`] is exact: the raked fillet (1.2 mm) and
+/// the texture's corner grime (1.5 mm) read no farther.
+pub const E_OUT_EXACT_MM: f64 = 1.5;
 
 /// One brick's geometry and identity, all derived from a hash of (wall seed, course, index).
 #[derive(Debug, Clone, Copy)]
@@ -95,7 +98,9 @@ pub struct Surf {
     pub ly: f64,
     /// Distance inside the brick's footprint from its nearest edge (negative: outside).
     pub d_in: f64,
-    /// Distance from the point to the nearest brick footprint (0 on a brick).
+    /// Distance from the point to the nearest brick footprint (0 on a brick). Exact up to
+    /// [`E_OUT_EXACT_MM`]; beyond it, in raked joints, it may be the distance to the slot's own
+    /// brick when a neighbour is nearer (both are then farther than that).
     pub e_out: f64,
     /// How chipped the point is (0..1), for texture.
     pub chip: f64,
@@ -468,12 +473,13 @@ impl Wall {
         let room = (e.min(d_slot) - 0.7).max(0.0);
         // Two neighbouring footprints are at least `sep` apart (joint minus both jitters minus
         // what skew can swing a corner), so a neighbour is at least `sep - e` away: when that cannot beat
-        // `e`, or (raked joints) neither distance can reach the 1.2 mm fillet, skip the lookups.
+        // `e`, or (raked joints) neither distance is below what anything reads of `e_out` (the
+        // 1.2 mm fillet, the texture's 1.5 mm corner grime), skip the lookups.
         let reach = (0.5 * (STRETCHER_MM + BRICK_HEIGHT_MM) + 4.0) * self.skew;
         let sep = self.joint - 2.0 * self.jitter - 2.0 * reach - 0.1;
         let skip = match self.profile {
             JointProfile::Concave => sep - e >= e,
-            JointProfile::Raked => sep - e >= e || (e >= 1.2 && sep - e >= 1.2),
+            JointProfile::Raked => sep - e >= e || (e >= E_OUT_EXACT_MM && sep - e >= E_OUT_EXACT_MM),
         };
         if e > 0.0 && (always_neighbours || !skip) {
             // In a joint: the nearest brick may be the neighbour across it. Bricks never leave
@@ -697,7 +703,12 @@ mod tests {
                     let fast = w.surface_impl(x, y, false);
                     let full = w.surface_impl(x, y, true);
                     assert_eq!(fast.z.to_bits(), full.z.to_bits(), "{name} at {x} {y}");
-                    assert_eq!(fast.e_out.to_bits(), full.e_out.to_bits(), "{name} at {x} {y}");
+                    let (ef, eu) = (fast.e_out.min(E_OUT_EXACT_MM), full.e_out.min(E_OUT_EXACT_MM));
+                    assert_eq!(ef.to_bits(), eu.to_bits(), "{name} at {x} {y}");
+                    assert!(
+                        fast.e_out >= full.e_out,
+                        "{name} at {x} {y}: the fast path's distance is too short"
+                    );
                 }
             }
         }
