@@ -3,6 +3,7 @@
 //! at run time. Every descriptor lsusb prints must appear in the same order with the same
 //! bLength/type/subtype, and every format and frame field must match.
 
+use uvc::Connector;
 use uvc::descriptors::{Configuration, FrameIntervals, split_descriptors};
 use uvc::sim::d435_descriptors::config_usb3;
 
@@ -148,4 +149,68 @@ fn usb2_device_descriptor_matches_issue_4042_dump() {
     assert_eq!(c.header.num_interfaces.to_string(), value("bNumInterfaces"));
     assert_eq!(format!("{:#04x}", c.header.attributes), value("bmAttributes"));
     assert_eq!(uvc::descriptors::Link::detect(&d, uvc::Speed::Unknown), uvc::descriptors::Link::Usb2);
+    // The strings the dump prints beside their indices (iManufacturer, iProduct, the depth
+    // function's iFunction) are the ones the simulated camera answers at USB 2.
+    let string = |name: &str| -> (u8, String) {
+        let line = text.lines().find(|l| l.split_whitespace().next() == Some(name)).unwrap();
+        let mut p = line.split_whitespace().skip(1);
+        let index = p.next().unwrap().parse().unwrap();
+        (index, p.collect::<Vec<_>>().join(" "))
+    };
+    let sim = uvc::sim::SimD435::new(uvc::sim::SimOptions {
+        link: uvc::descriptors::Link::Usb2,
+        ..Default::default()
+    });
+    let t = sim.connector().open().unwrap();
+    for name in ["iManufacturer", "iProduct", "iFunction"] {
+        let (index, want) = string(name);
+        assert_eq!(t.read_string(index).unwrap(), want, "{name}");
+    }
+}
+
+/// The simulated firmware answers from its own table of interfaces, formats and frames
+/// (`d435_descriptors::Layout`), not by parsing its descriptors. Both must say the same: the
+/// client's parser reading the bytes finds exactly what the firmware's table holds, on both
+/// links.
+#[test]
+fn the_firmware_layout_is_what_its_descriptors_say() {
+    use uvc::descriptors::{Configuration, FrameIntervals, Guid, TransferType};
+    use uvc::sim::d435_descriptors::{self as d, Layout};
+    for usb3 in [true, false] {
+        let bytes = if usb3 { d::config_usb3() } else { d::config_usb2() };
+        let c = Configuration::parse(&bytes).unwrap();
+        let layout = Layout { usb3 };
+        let numbers: Vec<u8> = c.interfaces.iter().map(|i| i.number()).collect();
+        assert_eq!(numbers, layout.interfaces().collect::<Vec<_>>(), "usb3 {usb3}");
+        let video: Vec<u8> =
+            c.interfaces.iter().filter(|i| i.descriptor.class == 14).map(|i| i.number()).collect();
+        assert_eq!(video, layout.video_interfaces().collect::<Vec<_>>());
+        assert_eq!(c.hwm_bulk_interface(), layout.hwm());
+        let (xu_iface, xu) = c.find_extension_unit(&Guid(d::DEPTH_XU_GUID)).unwrap();
+        assert_eq!((xu_iface.number(), xu.id), (d::DEPTH_CONTROL_INTERFACE, d::DEPTH_XU_UNIT));
+        assert_eq!(Guid(d::DEPTH_XU_GUID), Guid::DEPTH_XU);
+        let status = xu_iface.endpoint(TransferType::Interrupt, true).unwrap();
+        assert_eq!(status.address, d::STATUS_ENDPOINT);
+        for (iface, vc) in c.video_controls() {
+            assert_eq!(vc.header.bcd_uvc, d::BCD_UVC, "interface {}", iface.number());
+        }
+        assert_eq!(c.video_streams().count(), d::STREAMING.len());
+        for (iface, vs) in c.video_streams() {
+            let spec = layout.streaming(iface.number()).unwrap();
+            assert_eq!(vs.header.endpoint_address, spec.endpoint);
+            assert_eq!(vs.formats.len(), spec.formats.len());
+            for (k, (f, fs)) in vs.formats.iter().zip(spec.formats).enumerate() {
+                assert_eq!((f.index as usize, f.guid, f.bits_per_pixel), (k + 1, Guid(fs.0), fs.1));
+                let frames = layout.frames(fs);
+                assert_eq!(f.frames.len(), frames.len(), "interface {} format {}", iface.number(), k + 1);
+                for (j, (fr, &&(w, h, default, intervals))) in f.frames.iter().zip(&frames).enumerate() {
+                    assert_eq!(
+                        (fr.index as usize, fr.width, fr.height, fr.default_interval),
+                        (j + 1, w, h, default)
+                    );
+                    assert_eq!(fr.intervals, FrameIntervals::Discrete(intervals.to_vec()));
+                }
+            }
+        }
+    }
 }

@@ -15,6 +15,17 @@ use uvc::sim::{Fault, SimD435, SimOptions};
 use uvc::stream::{HealthEvent, Pairer, StreamKind, StreamOptions, StreamRequest, Streamer, select_profile};
 use uvc::{Connector, ErrorKind, Transport};
 
+/// The firmware's depth table in the client's type (the simulator keeps its own).
+fn as_client(t: uvc::sim::FirmwareDepthTable) -> DepthTable {
+    DepthTable {
+        depth_units: t.depth_units,
+        depth_clamp_min: t.depth_clamp_min,
+        depth_clamp_max: t.depth_clamp_max,
+        disparity_mode: t.disparity_mode,
+        disparity_shift: t.disparity_shift,
+    }
+}
+
 fn sim(opts: SimOptions) -> (SimD435, Camera) {
     let sim = SimD435::new(opts);
     let cam = Camera::open(Box::new(sim.open().unwrap()), HwmPipe::Xu).unwrap();
@@ -110,7 +121,7 @@ fn info_over_xu_and_bulk() {
     assert_eq!(info.firmware.to_string(), "5.14.0.0");
     assert_eq!(info.link, Link::Usb3);
     assert!(info.advanced_mode);
-    assert_eq!(info.depth_table, Some(uvc::sim::DEFAULT_DEPTH_TABLE));
+    assert_eq!(info.depth_table, Some(as_client(uvc::sim::DEFAULT_DEPTH_TABLE)));
     assert_eq!(info.hwm_route, Route::Xu { interface: 0, unit: 3 });
     drop(cam);
 
@@ -203,7 +214,7 @@ fn depth_table_read_modify_write_is_verified() {
             disparity_shift: 86
         }
     );
-    assert_eq!(sim.depth_table(), t);
+    assert_eq!(as_client(sim.depth_table()), t);
     // Outside the device's range: refused before anything is written.
     let bad = DepthConfig { disparity_shift: 600, ..cfg };
     let e = cam.configure(&bad).unwrap_err();
@@ -315,7 +326,7 @@ fn enabling_advanced_mode_resets_and_persists() {
     let cam = Camera::open(t, HwmPipe::Xu).unwrap();
     let info = cam.info().unwrap();
     assert!(info.advanced_mode);
-    assert_eq!(info.depth_table, Some(uvc::sim::DEFAULT_DEPTH_TABLE));
+    assert_eq!(info.depth_table, Some(as_client(uvc::sim::DEFAULT_DEPTH_TABLE)));
 }
 
 #[test]

@@ -243,11 +243,51 @@ def zoom(rng, x, t, w, max_zoom):
     return xs, bilinear(crop(t), wd, h), bilinear(crop(w), wd, h)
 
 
-def augment(rng, x, t, w, colour, max_zoom=1.0):
+def recolour(rng, x):
+    """Half the time, the wall in other colours: its chroma (each pixel less its channel mean)
+    turned about the grey axis by a random angle and scaled by 0.3..1.4, then a gamma of
+    0.75..1.33 per channel. Red walls become purple, grey, green or yellow ones, with the same
+    joints, so the network cannot learn "mortar is the grey part" (x: 3xHxW in 0..1)."""
+    if rng.random() < 0.5:
+        return x
+    theta = rng.uniform(-np.pi, np.pi)
+    k = np.ones(3) / np.sqrt(3.0)
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    rot = np.eye(3) + np.sin(theta) * kx + (1.0 - np.cos(theta)) * (kx @ kx)
+    grey = x.mean(axis=0, keepdims=True)
+    chroma = np.tensordot(rot * rng.uniform(0.3, 1.4), x - grey, axes=1)
+    gamma = np.exp(rng.uniform(np.log(0.75), np.log(1.33), 3))[:, None, None]
+    return (np.clip(grey + chroma, 0.0, 1.0) ** gamma).astype(np.float32)
+
+
+def degrade(rng, u8):
+    """The camera's and the photo's faults, each a third of the time: Gaussian blur (sigma
+    0.3..1.2 working pixels), sensor noise (sigma 1..6 levels), JPEG at quality 30..90
+    (u8: 3xHxW)."""
+    from PIL import ImageFilter
+    import io
+    img = Image.fromarray(np.ascontiguousarray(u8.transpose(1, 2, 0)))
+    if rng.random() < 1 / 3:
+        img = img.filter(ImageFilter.GaussianBlur(radius=float(rng.uniform(0.3, 1.2))))
+    a = np.asarray(img).astype(np.float32)
+    if rng.random() < 1 / 3:
+        a = a + rng.normal(0.0, rng.uniform(1.0, 6.0), a.shape)
+    img = Image.fromarray(np.clip(np.round(a), 0, 255).astype(np.uint8))
+    if rng.random() < 1 / 3:
+        buf = io.BytesIO()
+        img.save(buf, format="JPEG", quality=int(rng.integers(30, 91)))
+        img = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
+    return np.asarray(img).transpose(2, 0, 1)
+
+
+def augment(rng, x, t, w, colour, max_zoom=1.0, wide=False):
     """The paper's augmentations: flips, contrast and brightness changes (x: 3xHxW in 0..1),
-    and a zoom (`zoom`), then the frame normaliser for a `frame_normalised` network (which
-    undoes most of the contrast and brightness change, as it does on the camera's frames)."""
+    and a zoom (`zoom`); with `wide`, also `recolour` and `degrade`; then the frame normaliser
+    for a `frame_normalised` network (which undoes most of the contrast and brightness change,
+    as it does on the camera's frames)."""
     x, t, w = zoom(rng, x, t, w, max_zoom)
+    if wide:
+        x = recolour(rng, x)
     if rng.random() < 0.5:
         x, t, w = x[:, :, ::-1], t[:, ::-1], w[:, ::-1]
     if rng.random() < 0.5:
@@ -258,6 +298,8 @@ def augment(rng, x, t, w, colour, max_zoom=1.0):
     x = np.clip((x - mean) * contrast + mean + brightness, 0.0, 1.0)
     # Quantise like a u8 frame would be.
     u8 = np.round(x * 255.0).astype(np.uint8)
+    if wide:
+        u8 = degrade(rng, u8)
     if colour == "frame_normalised":
         u8 = normalise_u8(u8.transpose(1, 2, 0)).transpose(2, 0, 1)
     x = u8.astype(np.float32) / np.float32(255.0)
@@ -410,6 +452,8 @@ def main():
     ap.add_argument("--brick-weight", type=float, default=BRICK_WEIGHT,
                     help="loss weight of brick pixels against mortar's 1.0 (the paper: 0.35)")
     ap.add_argument("--zoom", type=float, default=1.0, help="largest zoom of the zoom augmentation (1: none)")
+    ap.add_argument("--wide-augment", action="store_true",
+                    help="also recolour the walls and blur, noise and JPEG-compress them (`recolour`, `degrade`)")
     args = ap.parse_args()
 
     started = time.time()
@@ -435,7 +479,7 @@ def main():
             for i in order[b : b + args.batch]:
                 f = train[i]
                 x = f["small"].astype(np.float32).transpose(2, 0, 1) / np.float32(255.0)
-                x, t, w = augment(rng, x, f["target"], f["vfrac"], args.colour, args.zoom)
+                x, t, w = augment(rng, x, f["target"], f["vfrac"], args.colour, args.zoom, args.wide_augment)
                 xs.append(x)
                 ts.append(t)
                 ws.append(w)
@@ -544,6 +588,7 @@ def main():
         "lr": LR, "lr_step_epochs": LR_STEP_EPOCHS, "lr_gamma": LR_GAMMA,
         "brick_loss_weight": args.brick_weight,
         "max_zoom": args.zoom,
+        "wide_augment": args.wide_augment,
         "colour": args.colour,
         "input": {"name": "rgb", "shape": [1, 3, "height", "width"], "d435_frame": [1, 3, NET_H, NET_W], "colour": args.colour, "scale": "RGB8 (frame-normalised for frame_normalised) / 255, NCHW, shrunk from the frame with tiles.rs resize_bilinear to free_working_size"},
         "output": {"name": "brick_probability", "shape": [1, 1, "height", "width"]},

@@ -17,9 +17,8 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use super::{Fault, SimD435, State, gone, stall};
+use super::{Fault, SimD435, State, gone, stall, wire};
 use crate::error::{Error, ErrorKind, Result};
-use crate::payload::{self, HeaderSpec};
 use crate::transport::{self, BulkInQueue};
 
 /// The transfers one host reader has submitted on an endpoint, as the device sees them.
@@ -47,11 +46,10 @@ impl State {
         now: Instant,
         sub: &mut Submitted,
     ) -> Result<Option<Instant>> {
-        let iface = self
-            .parsed
-            .video_streams()
-            .find(|(_, vs)| vs.header.endpoint_address == endpoint)
-            .map(|(i, _)| i.number())
+        let iface = super::d435_descriptors::STREAMING
+            .iter()
+            .find(|vs| vs.endpoint == endpoint)
+            .map(|vs| vs.number)
             .ok_or_else(|| {
                 Error::new(ErrorKind::NotFound, format!("endpoint {endpoint:#04x}")).with_raw(-5)
             })?;
@@ -155,20 +153,20 @@ impl State {
         let n = st.frame;
         st.frame += 1;
         let pts = scheduled.saturating_duration_since(clock_start).as_micros() as u32;
-        let spec = HeaderSpec {
+        let header = wire::payload::Header {
             fid: n % 2 == 1,
             err,
-            pts,
-            stc: pts,
-            sof: ((pts / 1000) & 0x7FF) as u16,
+            pts_us: pts,
             frame_counter: n,
             exposure_us: 8500,
             frame_interval_us: p.frame_interval / 10,
-            size: (st.width, st.height, (10_000_000 / p.frame_interval) as u16),
+            width: st.width,
+            height: st.height,
+            fps: (10_000_000 / p.frame_interval) as u16,
             depth: st.depth,
         };
         let mut out = Vec::with_capacity(256 + st.base.len());
-        payload::encode_header(&spec, &mut out);
+        out.extend(wire::payload::header(&header));
         if short_metadata && st.depth {
             shorten_depth_control(&mut out);
         }
@@ -182,10 +180,10 @@ impl State {
 /// 40, Capture Stats 80, Depth Control 60, Configuration 40 bytes) to 48 bytes: its size field
 /// and bHeaderLength rewritten, its last 12 bytes removed.
 fn shorten_depth_control(header: &mut Vec<u8>) {
-    const AT: usize = 12 + 40 + 80;
+    const AT: usize = wire::payload::DEPTH_CONTROL_AT;
     const CUT: usize = 12;
     let size = u32::from_le_bytes([header[AT + 4], header[AT + 5], header[AT + 6], header[AT + 7]]) as usize;
-    assert_eq!(size, 60, "the simulator's depth header layout");
+    assert_eq!(size, wire::payload::DEPTH_CONTROL_SIZE, "the simulator's depth header layout");
     header[AT + 4..AT + 8].copy_from_slice(&((size - CUT) as u32).to_le_bytes());
     header.drain(AT + size - CUT..AT + size);
     header[0] -= CUT as u8;

@@ -23,15 +23,18 @@
 //!   for);
 //! - injected [`Fault`]s, from Rust or from the command line ([`schedule`]).
 //!
-//! The firmware's side of the wire is its own ([`wire`]): HWM request framing, reply codes,
-//! opcodes, group sizes, the depth table's layout, calibration-table sealing, the probe/commit
-//! block, XU selectors and UVC requests are written from `shared/d435-protocol.md`, not taken
-//! from the client's `hwm`, `advanced`, `calib`, `probe` and `xu` modules, so a mistake on one
-//! side is caught by the other. Still open in issue 16 item 19: the simulator looks up its own
-//! streams with the client's descriptor parser and shares the `DepthTable` type; its depth-table
-//! limits are invented (the firmware's are not in the document); and its USB 2 descriptors are
-//! the USB 3 set cut down (the shared USB 2 dump holds the device and configuration headers
-//! only).
+//! The firmware's side of the wire is its own ([`wire`], [`d435_descriptors`]): HWM request
+//! framing, reply codes, opcodes, group sizes, the depth table and its layout, calibration-table
+//! sealing, the probe/commit block, XU selectors, UVC requests, the payload header with its
+//! metadata blocks, and its interfaces, formats and frames (the tables its descriptor bytes
+//! are written from, never parsed back) are written from `shared/d435-protocol.md` and the
+//! lsusb dumps, not taken from the client's `descriptors`, `hwm`, `advanced`, `calib`,
+//! `probe`, `xu` and `payload` modules, so a mistake on one side is caught by the other. Two
+//! things are not documented and stay the simulator's choice: the depth table's GET_ADV
+//! minimum and maximum ([`DEPTH_TABLE_MIN`], [`DEPTH_TABLE_MAX`]; the document's section 10:
+//! the firmware's ranges were not found in librealsense, which reads them from the device), and
+//! the USB 2 descriptors past the configuration header (the shared USB 2 dump holds only the
+//! device descriptor, the configuration header and the first IAD; see [`d435_descriptors`]).
 
 mod bulk;
 pub mod d435_descriptors;
@@ -42,10 +45,11 @@ use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use crate::advanced::DepthTable;
-use crate::descriptors::{Configuration, Link};
+use crate::descriptors::Link;
 use crate::error::{Error, ErrorKind, Result};
 use crate::transport::{BulkInQueue, Connector, Setup, Speed, Transport};
+use d435_descriptors::Layout;
+pub use wire::depth_table::Table as FirmwareDepthTable;
 use wire::probe::{self as vs, Negotiated};
 use wire::{op, status};
 
@@ -125,7 +129,7 @@ impl Default for SimOptions {
             device_hold: Duration::from_millis(2),
             wall_mm: 180.0,
             serial: "012345678901".into(),
-            product_id: crate::product::D435,
+            product_id: d435_descriptors::PRODUCT_ID,
         }
     }
 }
@@ -134,7 +138,7 @@ impl Default for SimOptions {
 pub const SIM_FIRMWARE: [u8; 4] = [5, 14, 0, 0];
 
 /// The depth table at power-up (presets.cpp `default_430`: units 1000, clamps 0..65536).
-pub const DEFAULT_DEPTH_TABLE: DepthTable = DepthTable {
+pub const DEFAULT_DEPTH_TABLE: FirmwareDepthTable = FirmwareDepthTable {
     depth_units: 1000,
     depth_clamp_min: 0,
     depth_clamp_max: 65536,
@@ -142,7 +146,7 @@ pub const DEFAULT_DEPTH_TABLE: DepthTable = DepthTable {
     disparity_shift: 0,
 };
 /// Depth-table minimum the simulator reports (GET_ADV mode 1).
-pub const DEPTH_TABLE_MIN: DepthTable = DepthTable {
+pub const DEPTH_TABLE_MIN: FirmwareDepthTable = FirmwareDepthTable {
     depth_units: 1,
     depth_clamp_min: 0,
     depth_clamp_max: 0,
@@ -151,7 +155,7 @@ pub const DEPTH_TABLE_MIN: DepthTable = DepthTable {
 };
 /// Depth-table maximum the simulator reports (GET_ADV mode 2). The 511 disparity-shift bound
 /// is a value users quote (`../shared/d435-protocol.md` section 10, unverified).
-pub const DEPTH_TABLE_MAX: DepthTable = DepthTable {
+pub const DEPTH_TABLE_MAX: FirmwareDepthTable = FirmwareDepthTable {
     depth_units: 100_000,
     depth_clamp_min: 65536,
     depth_clamp_max: 65536,
@@ -190,7 +194,7 @@ struct State {
     options: SimOptions,
     device: Vec<u8>,
     config: Vec<u8>,
-    parsed: Configuration,
+    layout: Layout,
     /// Bumped at every reset/disconnect; transports of older generations are dead.
     generation: u64,
     /// The camera is off the bus until then.
@@ -199,7 +203,7 @@ struct State {
     claimed: HashSet<u8>,
     advanced_enabled: bool,
     advanced_after_reset: bool,
-    depth_table: DepthTable,
+    depth_table: FirmwareDepthTable,
     groups: HashMap<u32, Vec<u8>>,
     emitter: u8,
     exposure: u32,
@@ -246,13 +250,13 @@ impl SimD435 {
         };
         let mut device = device;
         device[10..12].copy_from_slice(&options.product_id.to_le_bytes());
-        let parsed = Configuration::parse(&config).expect("built-in descriptors parse");
+        let layout = Layout { usb3: options.link == Link::Usb3 };
         let advanced = options.advanced_mode;
         let mut s = State {
             options,
             device,
             config,
-            parsed,
+            layout,
             generation: 0,
             absent_until: None,
             kernel_bound: HashSet::new(),
@@ -324,7 +328,7 @@ impl SimD435 {
     }
 
     /// The depth table in force.
-    pub fn depth_table(&self) -> DepthTable {
+    pub fn depth_table(&self) -> FirmwareDepthTable {
         self.lock().depth_table
     }
 
@@ -377,13 +381,7 @@ impl SimD435 {
 
 impl State {
     fn power_up(&mut self) {
-        self.kernel_bound = self
-            .parsed
-            .interfaces
-            .iter()
-            .filter(|i| i.descriptor.class == 0x0E)
-            .map(|i| i.number())
-            .collect();
+        self.kernel_bound = self.layout.video_interfaces().collect();
         self.claimed.clear();
         self.advanced_enabled = self.advanced_after_reset;
         self.depth_table = DEFAULT_DEPTH_TABLE;
@@ -391,9 +389,9 @@ impl State {
         self.xu_reply = None;
         self.bulk_reply = None;
         self.streams.clear();
-        for (_, vs) in self.parsed.video_streams() {
-            let ep = vs.header.endpoint_address;
-            let depth = vs.format(&crate::descriptors::Guid::Z16).is_some();
+        for vs in &d435_descriptors::STREAMING {
+            let ep = vs.endpoint;
+            let depth = vs.formats.iter().any(|f| f.0 == d435_descriptors::Z16);
             self.streams.insert(
                 ep,
                 StreamState {
@@ -442,11 +440,8 @@ impl State {
         Ok(())
     }
 
-    fn stream_by_interface(&self, iface: u8) -> Option<(u8, &crate::descriptors::VideoStreaming)> {
-        self.parsed
-            .video_streams()
-            .find(|(i, _)| i.number() == iface)
-            .map(|(_, vs)| (vs.header.endpoint_address, vs))
+    fn stream_by_interface(&self, iface: u8) -> Option<(u8, &'static d435_descriptors::StreamingInterface)> {
+        self.layout.streaming(iface).map(|vs| (vs.endpoint, vs))
     }
 
     fn hwm(&mut self, request: &[u8]) -> Option<Vec<u8>> {
@@ -559,12 +554,7 @@ impl State {
         if let Some((ep, _)) = self.stream_by_interface(iface) {
             return self.probe_commit(ep, iface, selector, setup.request, data, out);
         }
-        let (xu_iface, xu) = self
-            .parsed
-            .find_extension_unit(&crate::descriptors::Guid::DEPTH_XU)
-            .map(|(i, x)| (i.number(), x.id))
-            .ok_or_else(|| stall("no XU"))?;
-        if iface != xu_iface || unit != xu {
+        if iface != d435_descriptors::DEPTH_CONTROL_INTERFACE || unit != d435_descriptors::DEPTH_XU_UNIT {
             return Err(stall(format!("unit {unit} on interface {iface} not simulated")));
         }
         if self.xu_stalls > 0 {
@@ -679,8 +669,7 @@ impl State {
         data: &mut [u8],
         out: bool,
     ) -> Result<usize> {
-        let bcd = self.parsed.control_for_stream(iface).map_or(0x0100, |(_, vc)| vc.header.bcd_uvc);
-        let len = vs::block_len(bcd);
+        let len = vs::block_len(d435_descriptors::BCD_UVC);
         if data.len() != len {
             return Err(stall(format!("probe/commit block of {} bytes, expected {len}", data.len())));
         }
@@ -688,7 +677,7 @@ impl State {
             return Err(stall(format!("VS selector {selector}")));
         }
         let (_, vs) = self.stream_by_interface(iface).expect("interface checked");
-        let vs = vs.clone();
+        let layout = self.layout;
         let st = self.streams.get_mut(&ep).expect("stream per VS interface");
         if !out {
             let p = match request {
@@ -700,14 +689,7 @@ impl State {
                     }
                 }
                 wire::req::GET_MIN | wire::req::GET_MAX | wire::req::GET_DEF => {
-                    let f = &vs.formats[0];
-                    let fr = &f.frames[usize::from(f.default_frame_index) - 1];
-                    Negotiated {
-                        format_index: f.index,
-                        frame_index: fr.index,
-                        frame_interval: fr.default_interval,
-                        ..Default::default()
-                    }
+                    vs::limits(request, vs.formats.iter().map(|f| (f.1, layout.frames(f))))
                 }
                 _ => return Err(stall(format!("VS request {request:#x}"))),
             };
@@ -723,22 +705,20 @@ impl State {
             return Err(stall("VS OUT request other than SET_CUR"));
         }
         let mut p = Negotiated::from_set(data).ok_or_else(|| stall("probe/commit block too short"))?;
-        let format =
-            vs.format_by_index(p.format_index).ok_or_else(|| stall(format!("format {}", p.format_index)))?;
-        let frame = format
-            .frames
-            .iter()
-            .find(|f| f.index == p.frame_index)
+        // Indices are 1-based positions in the interface's and the format's lists.
+        let format = usize::from(p.format_index)
+            .checked_sub(1)
+            .and_then(|i| vs.formats.get(i))
+            .ok_or_else(|| stall(format!("format {}", p.format_index)))?;
+        let &(width, height, _, intervals) = usize::from(p.frame_index)
+            .checked_sub(1)
+            .and_then(|i| layout.frames(format).get(i).copied())
             .ok_or_else(|| stall(format!("frame {}", p.frame_index)))?;
-        let crate::descriptors::FrameIntervals::Discrete(list) = &frame.intervals else {
-            return Err(stall("continuous"));
-        };
-        if !list.contains(&p.frame_interval) {
+        if !intervals.contains(&p.frame_interval) {
             return Err(stall(format!("interval {}", p.frame_interval)));
         }
-        let size = format.frame_bytes(frame) as u32;
-        p.max_video_frame_size = size;
-        p.max_payload_transfer_size = size + 255;
+        let bpp = format.1;
+        (p.max_video_frame_size, p.max_payload_transfer_size) = vs::sizes(width, height, bpp);
         if selector == vs::PROBE {
             st.probe = p;
         } else {
@@ -749,18 +729,15 @@ impl State {
             }
             st.committed = Some(p);
             st.wedged = false;
-            st.width = frame.width;
-            st.height = frame.height;
-            st.bpp = format.bits_per_pixel;
+            st.width = width;
+            st.height = height;
+            st.bpp = bpp;
             st.frame = 0;
             st.lost = 0;
             st.started = None;
             st.not_before = None;
             st.base = Vec::new();
-            self.log.push(format!(
-                "commit ep {ep:#04x}: {}x{} interval {}",
-                frame.width, frame.height, p.frame_interval
-            ));
+            self.log.push(format!("commit ep {ep:#04x}: {width}x{height} interval {}", p.frame_interval));
         }
         Ok(len)
     }
@@ -889,18 +866,14 @@ impl SimTransport {
         loop {
             {
                 let mut s = self.state()?;
-                let vc = s
-                    .parsed
-                    .video_controls()
-                    .find(|(i, _)| {
-                        i.endpoint(crate::descriptors::TransferType::Interrupt, true)
-                            .is_some_and(|e| e.address == endpoint)
-                    })
-                    .map(|(i, _)| i.number())
-                    .ok_or_else(|| {
-                        Error::new(ErrorKind::NotFound, format!("interrupt endpoint {endpoint:#04x}"))
-                            .with_raw(-5)
-                    })?;
+                if endpoint != d435_descriptors::STATUS_ENDPOINT {
+                    return Err(Error::new(
+                        ErrorKind::NotFound,
+                        format!("interrupt endpoint {endpoint:#04x}"),
+                    )
+                    .with_raw(-5));
+                }
+                let vc = d435_descriptors::DEPTH_CONTROL_INTERFACE;
                 if !s.claimed.contains(&vc) {
                     return Err(
                         Error::new(ErrorKind::NotFound, format!("interface {vc} not claimed")).with_raw(-5)
@@ -935,10 +908,11 @@ impl Transport for SimTransport {
 
     fn read_string(&self, index: u8) -> Result<String> {
         let s = self.state()?;
-        if index == 3 {
+        if index == 3 && s.layout.usb3 {
             return Ok(s.options.serial.clone());
         }
-        d435_descriptors::STRINGS
+        s.layout
+            .strings()
             .iter()
             .find(|(i, _)| *i == index)
             .map(|(_, t)| t.to_string())
@@ -963,8 +937,8 @@ impl Transport for SimTransport {
 
     fn bulk_in(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize> {
         let mut s = self.state()?;
-        if endpoint == 0x81 && s.parsed.hwm_bulk_interface().is_some() {
-            s.interface_usable(5)?;
+        if let Some((iface, _, _)) = s.layout.hwm().filter(|&(_, _, in_ep)| in_ep == endpoint) {
+            s.interface_usable(iface)?;
             return match s.bulk_reply.take() {
                 Some(r) if r.len() <= buf.len() => {
                     buf[..r.len()].copy_from_slice(&r);
@@ -999,7 +973,7 @@ impl Transport for SimTransport {
 
     fn bulk_out(&self, endpoint: u8, data: &[u8], _timeout: Duration) -> Result<usize> {
         let mut s = self.state()?;
-        let Some((iface, out_ep, _)) = s.parsed.hwm_bulk_interface() else {
+        let Some((iface, out_ep, _)) = s.layout.hwm() else {
             return Err(Error::new(ErrorKind::NotFound, format!("endpoint {endpoint:#04x}")).with_raw(-5));
         };
         if endpoint != out_ep {
@@ -1012,7 +986,7 @@ impl Transport for SimTransport {
 
     fn claim_interface(&self, interface: u8) -> Result<()> {
         let mut s = self.state()?;
-        if s.parsed.interface(interface).is_none() {
+        if !s.layout.interfaces().any(|i| i == interface) {
             return Err(Error::new(ErrorKind::NotFound, format!("interface {interface}")).with_raw(-5));
         }
         if s.kernel_bound.contains(&interface) {
@@ -1043,7 +1017,7 @@ impl Transport for SimTransport {
         if s.claimed.contains(&interface) {
             return Err(Error::new(ErrorKind::Busy, format!("interface {interface} is claimed")).with_raw(-6));
         }
-        if s.parsed.interface(interface).is_none_or(|i| i.descriptor.class != 0x0E) {
+        if !s.layout.video_interfaces().any(|i| i == interface) {
             return Err(Error::new(
                 ErrorKind::NotFound,
                 format!("no kernel driver for interface {interface}"),

@@ -244,6 +244,62 @@ pub mod probe {
     /// The device's clock (dwClockFrequency), 48 MHz (`shared/d435-protocol.md` 1.3).
     pub const CLOCK_HZ: u32 = 48_000_000;
 
+    /// A frame's pixel bytes and the payload transfer that carries it (the header's 255 bytes
+    /// at most on top).
+    pub fn sizes(width: u16, height: u16, bpp: u8) -> (u32, u32) {
+        let size = u32::from(width) * u32::from(height) * u32::from(bpp) / 8;
+        (size, size + 255)
+    }
+
+    /// The block GET_DEF, GET_MIN or GET_MAX answers for a streaming interface whose formats
+    /// are `formats` (bits per pixel, frames in index order). UVC 1.5 (section 4.3.1.1) has
+    /// these return each negotiable field's default, smallest and largest value; what a D435
+    /// puts in the fields it does not negotiate is not in the document, so they stay 0 (the
+    /// host copies wKeyFrameRate..wDelay from GET_MAX, section 2.2: zero for these formats).
+    pub fn limits<'a>(
+        request: u8,
+        formats: impl Iterator<Item = (u8, Vec<&'a crate::sim::d435_descriptors::FrameSpec>)>,
+    ) -> Negotiated {
+        let formats: Vec<_> = formats.collect();
+        let frames = || formats.iter().flat_map(|(bpp, frames)| frames.iter().map(move |f| (*bpp, *f)));
+        let size = |(bpp, f): (u8, &crate::sim::d435_descriptors::FrameSpec)| sizes(f.0, f.1, bpp);
+        match request {
+            super::req::GET_DEF => {
+                // Format 1 and its bDefaultFrameIndex (1 for every D435 format), that frame's
+                // default interval.
+                let (bpp, frames) = &formats[0];
+                let (max_video_frame_size, max_payload_transfer_size) = size((*bpp, frames[0]));
+                Negotiated {
+                    format_index: 1,
+                    frame_index: 1,
+                    frame_interval: frames[0].2,
+                    max_video_frame_size,
+                    max_payload_transfer_size,
+                }
+            }
+            super::req::GET_MIN => {
+                let smallest = frames().map(size).min().unwrap_or_default();
+                Negotiated {
+                    format_index: 1,
+                    frame_index: 1,
+                    frame_interval: frames().flat_map(|(_, f)| f.3.iter().copied()).min().unwrap_or(0),
+                    max_video_frame_size: smallest.0,
+                    max_payload_transfer_size: smallest.1,
+                }
+            }
+            _ => {
+                let largest = frames().map(size).max().unwrap_or_default();
+                Negotiated {
+                    format_index: formats.len() as u8,
+                    frame_index: formats.iter().map(|(_, f)| f.len()).max().unwrap_or(0) as u8,
+                    frame_interval: frames().flat_map(|(_, f)| f.3.iter().copied()).max().unwrap_or(0),
+                    max_video_frame_size: largest.0,
+                    max_payload_transfer_size: largest.1,
+                }
+            }
+        }
+    }
+
     impl Negotiated {
         /// Reads the fields a host's SET_CUR sets (bFormatIndex, bFrameIndex,
         /// dwFrameInterval); `None` when `block` is shorter than 8 bytes.
@@ -277,13 +333,25 @@ pub mod probe {
 /// STDepthTableControl (group 9, section 5.3): u32 depthUnits, i32 clampMin, i32 clampMax,
 /// u32 disparityMode, i32 disparityShift, little-endian, in that order.
 pub mod depth_table {
-    use crate::advanced::DepthTable;
-
     /// The group id.
     pub const GROUP: u32 = 9;
 
+    /// The depth table as the firmware holds it (the field names are the document's).
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub struct Table {
+        /// µm per Z16 step.
+        pub depth_units: u32,
+        /// In depth units.
+        pub depth_clamp_min: i32,
+        pub depth_clamp_max: i32,
+        /// 0 depth, 1 disparity in the Z16 stream.
+        pub disparity_mode: u32,
+        /// Pixels.
+        pub disparity_shift: i32,
+    }
+
     /// The 20 bytes of `t`.
-    pub fn bytes(t: &DepthTable) -> Vec<u8> {
+    pub fn bytes(t: &Table) -> Vec<u8> {
         let mut b = Vec::with_capacity(20);
         b.extend_from_slice(&t.depth_units.to_le_bytes());
         b.extend_from_slice(&t.depth_clamp_min.to_le_bytes());
@@ -294,18 +362,115 @@ pub mod depth_table {
     }
 
     /// The table in 20 bytes (`None` for any other length).
-    pub fn read(b: &[u8]) -> Option<DepthTable> {
+    pub fn read(b: &[u8]) -> Option<Table> {
         if b.len() != 20 {
             return None;
         }
         let w = |i: usize| [b[4 * i], b[4 * i + 1], b[4 * i + 2], b[4 * i + 3]];
-        Some(DepthTable {
+        Some(Table {
             depth_units: u32::from_le_bytes(w(0)),
             depth_clamp_min: i32::from_le_bytes(w(1)),
             depth_clamp_max: i32::from_le_bytes(w(2)),
             disparity_mode: u32::from_le_bytes(w(3)),
             disparity_shift: i32::from_le_bytes(w(4)),
         })
+    }
+}
+
+/// The UVC payload header the firmware puts before every frame (section 2.6) with its
+/// RealSense metadata blocks (section 2.7), in the depth-frame layout librealsense reads at
+/// fixed offsets: UVC header 12, Capture Timing 40, Capture Stats 80, Depth Control 60 (RGB
+/// Control 72 on colour frames), Configuration 40.
+pub mod payload {
+    /// bmHeaderInfo bits (UVC 1.5 section 2.4.3.3).
+    pub const FID: u8 = 1 << 0;
+    pub const EOF: u8 = 1 << 1;
+    pub const PTS: u8 = 1 << 2;
+    pub const SCR: u8 = 1 << 3;
+    pub const ERR: u8 = 1 << 6;
+    pub const EOH: u8 = 1 << 7;
+
+    /// Metadata block ids.
+    pub const DEPTH_CONTROL: u32 = 0x8000_0000;
+    pub const CAPTURE_TIMING: u32 = 0x8000_0001;
+    pub const CONFIGURATION: u32 = 0x8000_0002;
+    pub const RGB_CONTROL: u32 = 0x8000_0005;
+    pub const CAPTURE_STATS: u32 = 0x0000_0003;
+
+    /// Offset of the Depth Control block in a depth frame's header.
+    pub const DEPTH_CONTROL_AT: usize = 12 + 40 + 80;
+    /// Depth Control's size with the emitter and LED fields (older firmware: 56).
+    pub const DEPTH_CONTROL_SIZE: usize = 60;
+
+    /// What one frame's header says.
+    #[derive(Debug, Clone, Copy)]
+    pub struct Header {
+        pub fid: bool,
+        pub err: bool,
+        /// Device clock at the frame, µs (PTS, SCR and the hardware timestamp).
+        pub pts_us: u32,
+        pub frame_counter: u32,
+        pub exposure_us: u32,
+        pub frame_interval_us: u32,
+        pub width: u16,
+        pub height: u16,
+        pub fps: u16,
+        /// Depth frame (Depth Control) or colour (RGB Control).
+        pub depth: bool,
+    }
+
+    fn block(out: &mut Vec<u8>, id: u32, size: usize, body: &[u8]) {
+        out.extend_from_slice(&id.to_le_bytes());
+        out.extend_from_slice(&(size as u32).to_le_bytes());
+        out.extend_from_slice(body);
+        out.resize(out.len() + size - 8 - body.len(), 0);
+    }
+
+    fn words(v: &[u32]) -> Vec<u8> {
+        v.iter().flat_map(|w| w.to_le_bytes()).collect()
+    }
+
+    /// The header's bytes (bHeaderLength is the whole header, metadata included).
+    pub fn header(h: &Header) -> Vec<u8> {
+        let mut info = EOF | PTS | SCR | EOH;
+        if h.fid {
+            info |= FID;
+        }
+        if h.err {
+            info |= ERR;
+        }
+        let mut out = vec![0, info];
+        out.extend_from_slice(&h.pts_us.to_le_bytes());
+        // SCR: the source clock and a 1 kHz start-of-frame count (11 bits).
+        out.extend_from_slice(&h.pts_us.to_le_bytes());
+        out.extend_from_slice(&(((h.pts_us / 1000) & 0x7FF) as u16).to_le_bytes());
+        // Capture Timing: version 1; flags bits 0-5 (counter, sensor timestamp, readout,
+        // exposure, interval, pipe latency); the sensor timestamp field holds exposure / 2
+        // (section 2.8).
+        let timing = [1, 0x3F, h.frame_counter, h.exposure_us / 2, 0, h.exposure_us, h.frame_interval_us, 0];
+        block(&mut out, CAPTURE_TIMING, 40, &words(&timing));
+        // Capture Stats: only the hardware timestamp, flag bit 11 (librealsense
+        // md_capture_stat_attributes::hw_timestamp_attribute).
+        block(&mut out, CAPTURE_STATS, 80, &words(&[1 << 11, h.pts_us]));
+        if h.depth {
+            // Depth Control: version 1, flags gain | exposure | laser power, gain 16 (the
+            // firmware's default), exposure, laser power 150 mW.
+            block(&mut out, DEPTH_CONTROL, DEPTH_CONTROL_SIZE, &words(&[1, 0b111, 16, h.exposure_us, 150]));
+        } else {
+            block(&mut out, RGB_CONTROL, 72, &[]);
+        }
+        // Configuration: version 1, flags width | height | fps (bits 4-6), then hw_type 0
+        // (DS5), sku 0, cookie 0, format (1 = Z16 on depth; not flagged), width, height, fps.
+        let mut cfg = words(&[1, 0b111 << 4]);
+        cfg.extend_from_slice(&[0, 0]);
+        cfg.extend_from_slice(&0u32.to_le_bytes());
+        cfg.extend_from_slice(&u16::from(h.depth).to_le_bytes());
+        for v in [h.width, h.height, h.fps] {
+            cfg.extend_from_slice(&v.to_le_bytes());
+        }
+        block(&mut out, CONFIGURATION, 40, &cfg);
+        out[0] = u8::try_from(out.len()).expect("a UVC header is at most 255 bytes");
+        out
     }
 }
 
@@ -389,8 +554,63 @@ mod tests {
     }
 
     #[test]
+    fn the_payload_header_is_laid_out_as_sections_2_6_and_2_7_say() {
+        let h = payload::Header {
+            fid: true,
+            err: false,
+            pts_us: 0x0102_0304,
+            frame_counter: 7,
+            exposure_us: 8500,
+            frame_interval_us: 33_333,
+            width: 848,
+            height: 480,
+            fps: 30,
+            depth: true,
+        };
+        let b = payload::header(&h);
+        let u32_at = |i: usize| u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+        let u16_at = |i: usize| u16::from_le_bytes([b[i], b[i + 1]]);
+        // The fixed offsets of the depth layout (section 2.7's table).
+        assert_eq!(b.len(), 232);
+        assert_eq!(b[0], 232);
+        assert_eq!(b[1], 0b1000_1111, "FID, EOF, PTS, SCR and EOH");
+        assert_eq!(u32_at(2), 0x0102_0304, "PTS");
+        assert_eq!((u32_at(12), u32_at(16)), (0x8000_0001, 40), "Capture Timing at 12");
+        assert_eq!((u32_at(12 + 16), u32_at(12 + 20), u32_at(12 + 28)), (7, 4250, 8500));
+        assert_eq!((u32_at(52), u32_at(56)), (3, 80), "Capture Stats at 52");
+        assert_eq!((u32_at(52 + 8), u32_at(52 + 12)), (1 << 11, 0x0102_0304));
+        assert_eq!((u32_at(132), u32_at(136)), (0x8000_0000, 60), "Depth Control at 132");
+        assert_eq!((u32_at(132 + 16), u32_at(132 + 20)), (16, 8500), "gain, exposure");
+        assert_eq!((u32_at(192), u32_at(196)), (0x8000_0002, 40), "Configuration at 192");
+        assert_eq!((u16_at(192 + 24), u16_at(192 + 26), u16_at(192 + 28)), (848, 480, 30));
+        // Colour frames: RGB Control (72 bytes) instead of Depth Control, no ERR unless asked.
+        let c = payload::header(&payload::Header { depth: false, err: true, fid: false, ..h });
+        assert_eq!((c.len(), c[0] as usize, c[1]), (244, 244, 0b1100_1110));
+        assert_eq!(u32::from_le_bytes([c[132], c[133], c[134], c[135]]), 0x8000_0005);
+    }
+
+    #[test]
+    fn probe_limits_are_the_fields_smallest_default_and_largest() {
+        use crate::sim::d435_descriptors::{DEPTH_FORMATS, Layout};
+        for usb3 in [true, false] {
+            let layout = Layout { usb3 };
+            let of = |request| probe::limits(request, DEPTH_FORMATS.iter().map(|f| (f.1, layout.frames(f))));
+            let max = of(req::GET_MAX);
+            // Z16 and D16; 8 frames at USB 3, 7 without 848x480 at USB 2; 6 fps; 1280x720 Z16.
+            assert_eq!((max.format_index, max.frame_index), (2, if usb3 { 8 } else { 7 }));
+            assert_eq!((max.frame_interval, max.max_video_frame_size), (1_666_665, 1280 * 720 * 2));
+            let min = of(req::GET_MIN);
+            assert_eq!((min.format_index, min.frame_index, min.frame_interval), (1, 1, 33_333));
+            assert_eq!(min.max_video_frame_size, 256 * 144 * 2);
+            let def = of(req::GET_DEF);
+            assert_eq!((def.format_index, def.frame_index, def.frame_interval), (1, 1, 33_333));
+            assert_eq!(def.max_payload_transfer_size, 256 * 144 * 2 + 255);
+        }
+    }
+
+    #[test]
     fn the_depth_table_is_laid_out_as_section_5_3_says() {
-        let t = crate::advanced::DepthTable {
+        let t = depth_table::Table {
             depth_units: 100,
             depth_clamp_min: 1000,
             depth_clamp_max: 2460,
