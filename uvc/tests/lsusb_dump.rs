@@ -203,7 +203,7 @@ fn the_firmware_layout_is_what_its_descriptors_say() {
                 assert_eq!((f.index as usize, f.guid, f.bits_per_pixel), (k + 1, Guid(fs.0), fs.1));
                 let frames = layout.frames(fs);
                 assert_eq!(f.frames.len(), frames.len(), "interface {} format {}", iface.number(), k + 1);
-                for (j, (fr, &&(w, h, default, intervals))) in f.frames.iter().zip(&frames).enumerate() {
+                for (j, (fr, &(w, h, default, intervals))) in f.frames.iter().zip(&frames).enumerate() {
                     assert_eq!(
                         (fr.index as usize, fr.width, fr.height, fr.default_interval),
                         (j + 1, w, h, default)
@@ -213,4 +213,29 @@ fn the_firmware_layout_is_what_its_descriptors_say() {
             }
         }
     }
+}
+
+/// What users report of a D435 on USB 2 (protocol document sections 2.5 and 9): no 848x480,
+/// 1280x720 at 6 fps only, 640x480 at 30 fps at most.
+#[test]
+fn usb2_offers_the_modes_users_report() {
+    use uvc::sim::d435_descriptors::{self as d, Layout};
+    let usb2 = Layout { usb3: false };
+    for s in &d::STREAMING {
+        for f in s.formats {
+            for (w, h, default, intervals) in usb2.frames(f) {
+                assert_ne!((w, h), (848, 480), "interface {}", s.number);
+                assert!(intervals.contains(&default));
+                let fastest = intervals.iter().min().unwrap();
+                if (w, h) == (1280, 720) {
+                    assert_eq!(intervals, &[1_666_665], "1280x720 on interface {}", s.number);
+                }
+                if (w, h) == (640, 480) {
+                    assert!(*fastest >= 333_333, "640x480 faster than 30 fps on interface {}", s.number);
+                }
+            }
+        }
+    }
+    let z16 = &d::DEPTH_FORMATS[0];
+    assert!(Layout { usb3: true }.frames(z16).iter().any(|f| (f.0, f.1) == (848, 480)));
 }

@@ -8,12 +8,14 @@
 //! and `dwBytesPerLine` are computed as w * h * bpp * fps and w * bpp / 8, the relation every
 //! frame of the dump satisfies (checked against the dump text by `tests/lsusb_dump.rs`).
 //!
-//! The USB 2 variant: only the device descriptor and the configuration header of a D435 on
-//! USB 2 were recovered (`d435_usb2_issue4042.txt`); the rest of [`config_usb2`] is the USB 3
-//! layout at high speed, *(inferred)*: 512-byte bulk packets, no SuperSpeed companions, no vendor
-//! interface (the dump counts 5 interfaces), and no
-//! 848x480 depth or IR frames (librealsense lists profiles from these descriptors and users see
-//! 848x480 disappear on USB 2, `../shared/d435-protocol.md` section 9).
+//! The USB 2 variant: only the device descriptor, the configuration header and the first IAD
+//! of a D435 on USB 2 were recovered (`d435_usb2_issue4042.txt`: wTotalLength 1115, 5
+//! interfaces, 0xC0, 110 mA, its strings); the rest of [`config_usb2`] is the USB 3 layout at
+//! high speed, *(inferred)*: 512-byte bulk packets, no SuperSpeed companions, no vendor
+//! interface (the dump counts 5 interfaces), and the modes users report (no 848x480, 1280x720
+//! at 6 fps only, 640x480 at 30 fps at most: `../shared/d435-protocol.md` sections 2.5 and 9;
+//! librealsense lists profiles from these descriptors). It is still longer than 1115 bytes:
+//! which formats and frames the real one drops beyond those is not known.
 
 //!
 //! The firmware reads its own interfaces from [`Layout`], the same tables these bytes are
@@ -113,11 +115,11 @@ impl Layout {
         STREAMING.iter().find(|s| s.number == number)
     }
 
-    /// The frames a format lists on this link, in frame-index order (index = position + 1):
-    /// USB 2 drops 848x480 (protocol document section 9).
-    pub fn frames(&self, format: &FormatSpec) -> Vec<&'static FrameSpec> {
-        let all: &'static [FrameSpec] = format.2;
-        all.iter().filter(|f| self.usb3 || !(f.0 == 848 && f.1 == 480)).collect()
+    /// The frames a format lists on this link, in frame-index order (index = position + 1).
+    /// At USB 2 (protocol document sections 2.5 and 9, from users' reports): no 848x480,
+    /// 1280x720 only at 6 fps, 640x480 at 30 fps at most.
+    pub fn frames(&self, format: &FormatSpec) -> Vec<FrameSpec> {
+        format.2.iter().filter_map(|&f| if self.usb3 { Some(f) } else { usb2_frame(f) }).collect()
     }
 }
 
@@ -160,6 +162,17 @@ const Y12I_FRAMES: &[FrameSpec] =
     &[(640, 400, 400000, &[400000, 666666]), (1280, 800, 400000, &[400000, 666666])];
 
 const C4: &[u32] = &[166666, 333333, 666666, 1666665];
+const SIX_FPS: &[u32] = &[1666665];
+
+/// A frame as USB 2 offers it, or `None` (see [`Layout::frames`]).
+fn usb2_frame(f: FrameSpec) -> Option<FrameSpec> {
+    match (f.0, f.1) {
+        (848, 480) => None,
+        (1280, 720) => Some((1280, 720, SIX_FPS[0], SIX_FPS)),
+        (640, 480) => Some((640, 480, f.2.max(C3[0]), C3)),
+        _ => Some(f),
+    }
+}
 const C3: &[u32] = &[333333, 666666, 1666665];
 
 /// Colour YUY2 frames (interface 4, format 1).
@@ -368,7 +381,7 @@ impl Builder {
             self.out.extend([28, 0x24, 0x10, index as u8 + 1, frames.len() as u8]);
             self.out.extend(guid);
             self.out.extend([*bpp, 1, 0, 0, 0, 0, 0]);
-            for (fi, &&(w, h, default, intervals)) in frames.iter().enumerate() {
+            for (fi, &(w, h, default, intervals)) in frames.iter().enumerate() {
                 let bits = u32::from(w) * u32::from(h) * u32::from(*bpp);
                 let fps = |i: u32| 10_000_000 / i;
                 let min_rate = bits * intervals.iter().map(|&i| fps(i)).min().unwrap_or(0);

@@ -710,7 +710,7 @@ impl State {
             .checked_sub(1)
             .and_then(|i| vs.formats.get(i))
             .ok_or_else(|| stall(format!("format {}", p.format_index)))?;
-        let &(width, height, _, intervals) = usize::from(p.frame_index)
+        let (width, height, _, intervals) = usize::from(p.frame_index)
             .checked_sub(1)
             .and_then(|i| layout.frames(format).get(i).copied())
             .ok_or_else(|| stall(format!("frame {}", p.frame_index)))?;

@@ -256,19 +256,19 @@ pub mod probe {
     /// these return each negotiable field's default, smallest and largest value; what a D435
     /// puts in the fields it does not negotiate is not in the document, so they stay 0 (the
     /// host copies wKeyFrameRate..wDelay from GET_MAX, section 2.2: zero for these formats).
-    pub fn limits<'a>(
+    pub fn limits(
         request: u8,
-        formats: impl Iterator<Item = (u8, Vec<&'a crate::sim::d435_descriptors::FrameSpec>)>,
+        formats: impl Iterator<Item = (u8, Vec<crate::sim::d435_descriptors::FrameSpec>)>,
     ) -> Negotiated {
         let formats: Vec<_> = formats.collect();
-        let frames = || formats.iter().flat_map(|(bpp, frames)| frames.iter().map(move |f| (*bpp, *f)));
+        let frames = || formats.iter().flat_map(|(bpp, frames)| frames.iter().map(move |f| (*bpp, f)));
         let size = |(bpp, f): (u8, &crate::sim::d435_descriptors::FrameSpec)| sizes(f.0, f.1, bpp);
         match request {
             super::req::GET_DEF => {
                 // Format 1 and its bDefaultFrameIndex (1 for every D435 format), that frame's
                 // default interval.
                 let (bpp, frames) = &formats[0];
-                let (max_video_frame_size, max_payload_transfer_size) = size((*bpp, frames[0]));
+                let (max_video_frame_size, max_payload_transfer_size) = size((*bpp, &frames[0]));
                 Negotiated {
                     format_index: 1,
                     frame_index: 1,
@@ -597,6 +597,7 @@ mod tests {
             let of = |request| probe::limits(request, DEPTH_FORMATS.iter().map(|f| (f.1, layout.frames(f))));
             let max = of(req::GET_MAX);
             // Z16 and D16; 8 frames at USB 3, 7 without 848x480 at USB 2; 6 fps; 1280x720 Z16.
+            // (At USB 2 1280x720 has only 6 fps, so the longest interval is the same.)
             assert_eq!((max.format_index, max.frame_index), (2, if usb3 { 8 } else { 7 }));
             assert_eq!((max.frame_interval, max.max_video_frame_size), (1_666_665, 1280 * 720 * 2));
             let min = of(req::GET_MIN);
