@@ -361,7 +361,8 @@ impl Scenario {
                 s.distance_mm = 160.0;
             }
             "grey-brick" => {
-                // Grey bricks in slightly lighter, slightly warmer grey mortar.
+                // Grey bricks in lighter, slightly warmer grey mortar; the joints' shade darkens
+                // the mortar towards the bricks' grey.
                 s.palette = Palette::Grey;
                 s.bond = Bond::Stack;
                 s.mortar_srgb = [196, 192, 184];
