@@ -297,24 +297,6 @@ impl DepthConfig {
 pub fn write_depth_table(hwm: &HwMonitor, cfg: &DepthConfig) -> Result<DepthTable> {
     cfg.validate().map_err(|e| Error::invalid(e.to_string()))?;
     let current: DepthTable = get(hwm, Query::Current)?;
-    let min: DepthTable = get(hwm, Query::Min)?;
-    let max: DepthTable = get(hwm, Query::Max)?;
-    let check = |name: &str, v: i64, lo: i64, hi: i64| {
-        if v < lo || v > hi {
-            Err(Error::invalid(format!("depth table {name} = {v} outside the device range {lo}..={hi}")))
-        } else {
-            Ok(())
-        }
-    };
-    check("depth_units", cfg.depth_units_um.into(), min.depth_units.into(), max.depth_units.into())?;
-    check("clamp_min", cfg.clamp_min.into(), min.depth_clamp_min.into(), max.depth_clamp_min.into())?;
-    check("clamp_max", cfg.clamp_max.into(), min.depth_clamp_max.into(), max.depth_clamp_max.into())?;
-    check(
-        "disparity_shift",
-        cfg.disparity_shift.into(),
-        min.disparity_shift.into(),
-        max.disparity_shift.into(),
-    )?;
     let wanted = DepthTable {
         depth_units: cfg.depth_units_um,
         depth_clamp_min: cfg.clamp_min,
@@ -322,6 +304,12 @@ pub fn write_depth_table(hwm: &HwMonitor, cfg: &DepthConfig) -> Result<DepthTabl
         disparity_shift: cfg.disparity_shift,
         ..current
     };
+    if let Some(f) = outside_device_range(hwm, &wanted)? {
+        return Err(Error::invalid(format!(
+            "depth table {} = {} outside the device range {}..={}",
+            f.field, f.value, f.min, f.max
+        )));
+    }
     set(hwm, &wanted)?;
     let back: DepthTable = get(hwm, Query::Current)?;
     if back != wanted {
@@ -335,6 +323,38 @@ pub fn write_depth_table(hwm: &HwMonitor, cfg: &DepthConfig) -> Result<DepthTabl
         "depth table written"
     );
     Ok(back)
+}
+
+/// A depth-table field outside the range the device reports (GET_ADV modes 1 and 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OutOfRange {
+    /// The field's name in [`DepthTable`]'s terms: depth_units, clamp_min, clamp_max,
+    /// disparity_mode or disparity_shift.
+    pub field: &'static str,
+    pub value: i64,
+    pub min: i64,
+    pub max: i64,
+}
+
+/// The first field of `t` outside the device's range, asking the device for its minimum and
+/// maximum tables; `None` when every field fits.
+pub fn outside_device_range(hwm: &HwMonitor, t: &DepthTable) -> Result<Option<OutOfRange>> {
+    let min: DepthTable = get(hwm, Query::Min)?;
+    let max: DepthTable = get(hwm, Query::Max)?;
+    let fields = |t: &DepthTable| -> [(&'static str, i64); 5] {
+        [
+            ("depth_units", t.depth_units.into()),
+            ("clamp_min", t.depth_clamp_min.into()),
+            ("clamp_max", t.depth_clamp_max.into()),
+            ("disparity_mode", t.disparity_mode.into()),
+            ("disparity_shift", t.disparity_shift.into()),
+        ]
+    };
+    Ok(fields(t).into_iter().zip(fields(&min)).zip(fields(&max)).find_map(
+        |(((field, value), (_, min)), (_, max))| {
+            (!(min..=max).contains(&value)).then_some(OutOfRange { field, value, min, max })
+        },
+    ))
 }
 
 /// The visual presets brickseg can write (`rs2_rs400_visual_preset`; values from librealsense

@@ -464,33 +464,16 @@ fn check_ranges(hwm: &HwMonitor, xu: &DepthXu, json: &ViewerJson) -> Result<()> 
     if json.groups().contains(&DEPTH_TABLE) {
         let current: advanced::DepthTable = advanced::get(hwm, advanced::Query::Current)?;
         let t = json.depth_table(&current);
-        let min: advanced::DepthTable = advanced::get(hwm, advanced::Query::Min)?;
-        let max: advanced::DepthTable = advanced::get(hwm, advanced::Query::Max)?;
-        outside("param-depthunits", t.depth_units.into(), min.depth_units.into(), max.depth_units.into())?;
-        outside(
-            "param-depthclampmin",
-            t.depth_clamp_min.into(),
-            min.depth_clamp_min.into(),
-            max.depth_clamp_min.into(),
-        )?;
-        outside(
-            "param-depthclampmax",
-            t.depth_clamp_max.into(),
-            min.depth_clamp_max.into(),
-            max.depth_clamp_max.into(),
-        )?;
-        outside(
-            "param-disparitymode",
-            t.disparity_mode.into(),
-            min.disparity_mode.into(),
-            max.disparity_mode.into(),
-        )?;
-        outside(
-            "param-disparityshift",
-            t.disparity_shift.into(),
-            min.disparity_shift.into(),
-            max.disparity_shift.into(),
-        )?;
+        if let Some(f) = advanced::outside_device_range(hwm, &t)? {
+            let key = match f.field {
+                "depth_units" => "param-depthunits",
+                "clamp_min" => "param-depthclampmin",
+                "clamp_max" => "param-depthclampmax",
+                "disparity_mode" => "param-disparitymode",
+                _ => "param-disparityshift",
+            };
+            outside(key, f.value, f.min, f.max)?;
+        }
     }
     for control in &json.controls {
         match *control {
