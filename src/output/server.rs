@@ -229,7 +229,7 @@ impl Server {
                 if unix_path_state(path)? == UnixPathState::StaleSocket {
                     std::fs::remove_file(path)?;
                 }
-                let l = UnixListener::bind(path)?;
+                let l = bind_listening(path)?;
                 l.set_nonblocking(true)?;
                 (Listener::Unix(l), Endpoint::Unix(path.clone()))
             }
@@ -429,6 +429,37 @@ fn unix_path_state(path: &Path) -> io::Result<UnixPathState> {
         ));
     }
     Ok(UnixPathState::StaleSocket)
+}
+
+/// Binds a Unix socket so that `path` appears only once it accepts connections: bind and listen
+/// under a temporary name in the same folder, then rename it into place. `bind` creates the
+/// file before `listen`, and a client that sees the file in between (a controller polling for
+/// the socket, a test on a loaded machine) gets ECONNREFUSED. When the temporary name does not
+/// fit (sun_path is 108 bytes) the socket is bound at `path` directly.
+fn bind_listening(path: &Path) -> io::Result<UnixListener> {
+    let name = format!(".brickseg-{}.sock", std::process::id());
+    let tmp = path.with_file_name(name);
+    if tmp.as_os_str().len() >= 100 {
+        return UnixListener::bind(path);
+    }
+    let _ = std::fs::remove_file(&tmp);
+    let listener = match UnixListener::bind(&tmp) {
+        Ok(l) => l,
+        Err(_) => return UnixListener::bind(path),
+    };
+    // Never rename over something that appeared at `path` meanwhile (bind would refuse it too).
+    if std::fs::symlink_metadata(path).is_ok() {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io::Error::new(
+            io::ErrorKind::AddrInUse,
+            format!("{} appeared while the server was starting", path.display()),
+        ));
+    }
+    if let Err(e) = std::fs::rename(&tmp, path) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
+    Ok(listener)
 }
 
 /// Refused connections are logged on the first and then every this many.
