@@ -671,3 +671,55 @@ fn fan_out(
     // Dropping the senders ends every writer thread.
     drop(clients);
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn a_socket_appears_listening_and_leaves_no_temporary_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.sock");
+        let listener = bind_listening(&path).unwrap();
+        assert_eq!(names(dir.path()), ["r.sock"]);
+        // Listening from the moment the path exists: a connect succeeds before any accept.
+        UnixStream::connect(&path).unwrap();
+        listener.set_nonblocking(true).unwrap();
+        assert!(listener.accept().is_ok());
+    }
+
+    #[test]
+    fn a_path_too_long_for_the_temporary_name_is_bound_directly() {
+        let dir = tempfile::tempdir().unwrap();
+        // Pad the folder so the path fits sun_path but the longer temporary name would not.
+        let base = dir.path().as_os_str().len();
+        let pad = "p".repeat(96usize.saturating_sub(base + 8));
+        let folder = dir.path().join(pad);
+        std::fs::create_dir(&folder).unwrap();
+        let path = folder.join("r.sock");
+        assert!(path.as_os_str().len() < 100);
+        let _listener = bind_listening(&path).unwrap();
+        assert_eq!(names(&folder), ["r.sock"]);
+        UnixStream::connect(&path).unwrap();
+    }
+
+    #[test]
+    fn something_already_at_the_path_is_not_replaced() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.sock");
+        std::fs::write(&path, b"not a socket").unwrap();
+        let err = bind_listening(&path).unwrap_err();
+        assert_eq!(err.kind(), io::ErrorKind::AddrInUse, "{err}");
+        assert_eq!(std::fs::read(&path).unwrap(), b"not a socket");
+        assert_eq!(names(dir.path()), ["r.sock"], "the temporary socket is removed");
+    }
+}

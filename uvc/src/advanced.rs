@@ -307,7 +307,10 @@ pub fn write_depth_table(hwm: &HwMonitor, cfg: &DepthConfig) -> Result<DepthTabl
     if let Some(f) = outside_device_range(hwm, &wanted)? {
         return Err(Error::invalid(format!(
             "depth table {} = {} outside the device range {}..={}",
-            f.field, f.value, f.min, f.max
+            f.field.name(),
+            f.value,
+            f.min,
+            f.max
         )));
     }
     set(hwm, &wanted)?;
@@ -325,12 +328,53 @@ pub fn write_depth_table(hwm: &HwMonitor, cfg: &DepthConfig) -> Result<DepthTabl
     Ok(back)
 }
 
+/// A field of [`DepthTable`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DepthTableField {
+    DepthUnits,
+    ClampMin,
+    ClampMax,
+    DisparityMode,
+    DisparityShift,
+}
+
+impl DepthTableField {
+    /// Every field, in the table's order.
+    pub const ALL: [DepthTableField; 5] = [
+        DepthTableField::DepthUnits,
+        DepthTableField::ClampMin,
+        DepthTableField::ClampMax,
+        DepthTableField::DisparityMode,
+        DepthTableField::DisparityShift,
+    ];
+
+    /// The name brickseg's messages use.
+    pub fn name(self) -> &'static str {
+        match self {
+            DepthTableField::DepthUnits => "depth_units",
+            DepthTableField::ClampMin => "clamp_min",
+            DepthTableField::ClampMax => "clamp_max",
+            DepthTableField::DisparityMode => "disparity_mode",
+            DepthTableField::DisparityShift => "disparity_shift",
+        }
+    }
+
+    /// The field's value in `t`.
+    pub fn of(self, t: &DepthTable) -> i64 {
+        match self {
+            DepthTableField::DepthUnits => t.depth_units.into(),
+            DepthTableField::ClampMin => t.depth_clamp_min.into(),
+            DepthTableField::ClampMax => t.depth_clamp_max.into(),
+            DepthTableField::DisparityMode => t.disparity_mode.into(),
+            DepthTableField::DisparityShift => t.disparity_shift.into(),
+        }
+    }
+}
+
 /// A depth-table field outside the range the device reports (GET_ADV modes 1 and 2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct OutOfRange {
-    /// The field's name in [`DepthTable`]'s terms: depth_units, clamp_min, clamp_max,
-    /// disparity_mode or disparity_shift.
-    pub field: &'static str,
+    pub field: DepthTableField,
     pub value: i64,
     pub min: i64,
     pub max: i64,
@@ -341,20 +385,10 @@ pub struct OutOfRange {
 pub fn outside_device_range(hwm: &HwMonitor, t: &DepthTable) -> Result<Option<OutOfRange>> {
     let min: DepthTable = get(hwm, Query::Min)?;
     let max: DepthTable = get(hwm, Query::Max)?;
-    let fields = |t: &DepthTable| -> [(&'static str, i64); 5] {
-        [
-            ("depth_units", t.depth_units.into()),
-            ("clamp_min", t.depth_clamp_min.into()),
-            ("clamp_max", t.depth_clamp_max.into()),
-            ("disparity_mode", t.disparity_mode.into()),
-            ("disparity_shift", t.disparity_shift.into()),
-        ]
-    };
-    Ok(fields(t).into_iter().zip(fields(&min)).zip(fields(&max)).find_map(
-        |(((field, value), (_, min)), (_, max))| {
-            (!(min..=max).contains(&value)).then_some(OutOfRange { field, value, min, max })
-        },
-    ))
+    Ok(DepthTableField::ALL.into_iter().find_map(|field| {
+        let (value, min, max) = (field.of(t), field.of(&min), field.of(&max));
+        (!(min..=max).contains(&value)).then_some(OutOfRange { field, value, min, max })
+    }))
 }
 
 /// The visual presets brickseg can write (`rs2_rs400_visual_preset`; values from librealsense

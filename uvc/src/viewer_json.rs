@@ -465,12 +465,13 @@ fn check_ranges(hwm: &HwMonitor, xu: &DepthXu, json: &ViewerJson) -> Result<()> 
         let current: advanced::DepthTable = advanced::get(hwm, advanced::Query::Current)?;
         let t = json.depth_table(&current);
         if let Some(f) = advanced::outside_device_range(hwm, &t)? {
+            use advanced::DepthTableField as F;
             let key = match f.field {
-                "depth_units" => "param-depthunits",
-                "clamp_min" => "param-depthclampmin",
-                "clamp_max" => "param-depthclampmax",
-                "disparity_mode" => "param-disparitymode",
-                _ => "param-disparityshift",
+                F::DepthUnits => "param-depthunits",
+                F::ClampMin => "param-depthclampmin",
+                F::ClampMax => "param-depthclampmax",
+                F::DisparityMode => "param-disparitymode",
+                F::DisparityShift => "param-disparityshift",
             };
             outside(key, f.value, f.min, f.max)?;
         }

@@ -33,6 +33,7 @@ tests/unet.rs.
 
 import argparse
 import glob
+import io
 import json
 import os
 import platform
@@ -45,7 +46,7 @@ import onnx
 import onnxruntime as ort
 import torch
 import torch.nn as nn
-from PIL import Image
+from PIL import Image, ImageFilter
 
 # D435 colour stream size used by brickseg (paper: streams at 848x480).
 FULL_W, FULL_H = 848, 480
@@ -264,8 +265,6 @@ def degrade(rng, u8):
     """The camera's and the photo's faults, each a third of the time: Gaussian blur (sigma
     0.3..1.2 working pixels), sensor noise (sigma 1..6 levels), JPEG at quality 30..90
     (u8: 3xHxW)."""
-    from PIL import ImageFilter
-    import io
     img = Image.fromarray(np.ascontiguousarray(u8.transpose(1, 2, 0)))
     if rng.random() < 1 / 3:
         img = img.filter(ImageFilter.GaussianBlur(radius=float(rng.uniform(0.3, 1.2))))

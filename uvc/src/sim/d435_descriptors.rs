@@ -96,13 +96,21 @@ pub struct Layout {
 impl Layout {
     /// Every interface number of the configuration.
     pub fn interfaces(&self) -> impl Iterator<Item = u8> {
-        let video = [0u8, 1, 2, 3, 4].into_iter();
-        video.chain(self.hwm().map(|(i, _, _)| i))
+        self.video_interfaces().chain(self.hwm().map(|(i, _, _)| i))
     }
 
-    /// The interfaces of class 14 (video), which the host's uvcvideo driver binds.
+    /// The interfaces of class 14 (video), which the host's uvcvideo driver binds: the two
+    /// VideoControl interfaces and the streaming ones.
     pub fn video_interfaces(&self) -> impl Iterator<Item = u8> {
-        [0u8, 1, 2, 3, 4].into_iter()
+        let mut v = [
+            DEPTH_CONTROL_INTERFACE,
+            COLOR_CONTROL_INTERFACE,
+            STREAMING[0].number,
+            STREAMING[1].number,
+            STREAMING[2].number,
+        ];
+        v.sort_unstable();
+        v.into_iter()
     }
 
     /// The vendor interface (interface, OUT endpoint, IN endpoint), if this link has one.
