@@ -2,6 +2,8 @@
 //! the fail-safe output while no classifier is wired in, and a prompt stop on SIGTERM.
 
 mod common;
+#[path = "common/golden.rs"]
+mod golden;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -373,28 +375,6 @@ fn sighup_reloads_what_it_can_and_rejects_a_bad_config() {
 
 /// A capture of `frames` frames cycling through the sample capture's two, 100 ms apart, so a
 /// client has time to connect before the first result and a replay takes about a second.
-fn longer_capture(dir: &Path, frames: u64) -> PathBuf {
-    use brickseg::capture::{CaptureReader, CaptureWriter, WriterOptions};
-    let mut reader = CaptureReader::open(Path::new(&format!("{ROOT}/captures/red-clean.bsc"))).unwrap();
-    let desc = reader.description().clone();
-    let mut sample = Vec::new();
-    let mut f = brickseg::frame::Frame::default();
-    while reader.next_frame(&mut f).unwrap() {
-        sample.push(f.clone());
-    }
-    let path = dir.join("ten.bsc");
-    let mut w = CaptureWriter::create(&path, &desc, WriterOptions::default()).unwrap();
-    for i in 0..frames {
-        let mut f = sample[(i % 2) as usize].clone();
-        f.counter = i;
-        f.device_timestamp_us = 1_000_000 + i * 100_000;
-        f.host_timestamp_us = f.device_timestamp_us;
-        w.write_frame(&f).unwrap();
-    }
-    w.finish().unwrap();
-    path
-}
-
 /// The config for replaying `capture` once, at the recorded rate, never dropping.
 fn replay_config(dir: &Path, socket: &Path, capture: &Path) -> PathBuf {
     let config = write_config(dir, &format!("unix://{}", socket.display()), "");
@@ -444,7 +424,7 @@ fn receive(client: &mut ResultClient, last: u64, n: usize) -> Vec<brickseg::outp
 #[test]
 fn clients_receive_the_masks_offline_segment_gives_and_a_client_can_reconnect() {
     let dir = tempfile::tempdir().unwrap();
-    let capture = longer_capture(dir.path(), 10);
+    let capture = common::sample_capture_repeated(dir.path(), 10);
     let socket = dir.path().join("replay.sock");
     let config = replay_config(dir.path(), &socket, &capture);
     let mut child = brickseg().args(["run", "--config"]).arg(&config).stderr(Stdio::piped()).spawn().unwrap();
@@ -487,10 +467,80 @@ fn clients_receive_the_masks_offline_segment_gives_and_a_client_can_reconnect() 
     }
 }
 
+/// A result message with what differs from run to run zeroed: the host arrival time and the
+/// latency (body bytes 16..28) and so the CRC. The rest is what the pipeline decided.
+fn without_run_times(raw: &[u8]) -> Vec<u8> {
+    use brickseg::output::protocol::MESSAGE_HEADER;
+    let mut m = raw.to_vec();
+    m[MESSAGE_HEADER + 16..MESSAGE_HEADER + 28].fill(0);
+    let crc = m.len() - 4;
+    m[crc..].fill(0);
+    m
+}
+
+#[test]
+fn golden_a_replay_sends_the_committed_result_bytes() {
+    // Ten frames replayed through the daemon with the shipped config, every result message
+    // compared byte for byte with tests/golden/replay.results.bin (run times zeroed). The client
+    // may connect after the first frames went out: each message it gets is compared with the
+    // golden one of its sequence number, and it must get the last.
+    use brickseg::output::protocol::{MAX_SERVER_BODY, SERVER_MAGIC, message_len};
+    let dir = tempfile::tempdir().unwrap();
+    let capture = common::sample_capture_repeated(dir.path(), 10);
+    let socket = dir.path().join("golden.sock");
+    let config = replay_config(dir.path(), &socket, &capture);
+    let mut child = brickseg().args(["run", "--config"]).arg(&config).stderr(Stdio::piped()).spawn().unwrap();
+    wait_for_socket(&mut child, &socket);
+    let mut client = ResultClient::connect(&Endpoint::Unix(socket.clone()), 0).unwrap();
+    let mut got: Vec<(u64, Vec<u8>)> = Vec::new();
+    let hello = match client.next_message().unwrap() {
+        Message::Hello { .. } => client.last_raw().to_vec(),
+        other => panic!("the server speaks first with a hello, not {other:?}"),
+    };
+    loop {
+        match client.next_message().unwrap() {
+            Message::Result(r) => {
+                got.push((r.header.sequence, without_run_times(client.last_raw())));
+                if r.header.sequence == 9 {
+                    break;
+                }
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let mut made = hello.clone();
+    if golden::blessing() {
+        assert_eq!(got.len(), 10, "blessing needs every frame's message: run it again");
+        for (_, m) in &got {
+            made.extend_from_slice(m);
+        }
+    }
+    let want = golden::expected("replay.results.bin", &made);
+    let mut messages = Vec::new();
+    let mut at = 0;
+    while at < want.len() {
+        let len = message_len(&want[at..], SERVER_MAGIC, MAX_SERVER_BODY).unwrap().expect("a whole message");
+        messages.push(&want[at..at + len]);
+        at += len;
+    }
+    assert_eq!(messages.len(), 11, "the golden replay: a hello and ten results");
+    assert_eq!(messages[0], &hello[..], "the hello");
+    assert!(!got.is_empty());
+    for (sequence, m) in &got {
+        assert!(
+            messages[1 + *sequence as usize] == &m[..],
+            "the result of frame {sequence} differs from tests/golden/replay.results.bin"
+        );
+    }
+}
+
 #[test]
 fn a_capture_that_ends_mid_frame_delivers_every_whole_frame_then_says_where() {
     let dir = tempfile::tempdir().unwrap();
-    let whole = longer_capture(dir.path(), 6);
+    let whole = common::sample_capture_repeated(dir.path(), 6);
     // Cut the file inside the last frame's record (the footer index goes with it).
     let offsets = {
         let r = brickseg::capture::IndexedReader::open(&whole).unwrap();
@@ -606,7 +656,7 @@ fn a_relative_socket_path_is_taken_from_the_config_folder() {
 #[test]
 fn a_looping_daemon_goes_on_over_a_cut_capture_and_refuses_an_empty_one() {
     let dir = tempfile::tempdir().unwrap();
-    let whole = longer_capture(dir.path(), 4);
+    let whole = common::sample_capture_repeated(dir.path(), 4);
     let bytes = std::fs::read(&whole).unwrap();
     let entries = brickseg::capture::IndexedReader::open(&whole).unwrap().entries().to_vec();
     let cut = dir.path().join("cut.bsc");

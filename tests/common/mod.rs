@@ -138,3 +138,30 @@ pub fn capture_logs() -> LogLines {
     tracing::subscriber::set_global_default(subscriber).expect("one log capture per test binary");
     log
 }
+
+/// The committed sample capture's two frames alternated `frames` times into `dir/ten.bsc`, with
+/// frame counters 0.. and device timestamps 100 ms apart from 1 s: a longer recording for replays
+/// (the daemon's tests, the golden result bytes).
+pub fn sample_capture_repeated(dir: &std::path::Path, frames: u64) -> std::path::PathBuf {
+    use brickseg::capture::{CaptureReader, CaptureWriter, WriterOptions};
+    let root = env!("CARGO_MANIFEST_DIR");
+    let mut reader =
+        CaptureReader::open(std::path::Path::new(&format!("{root}/captures/red-clean.bsc"))).unwrap();
+    let desc = reader.description().clone();
+    let mut sample = Vec::new();
+    let mut f = Frame::default();
+    while reader.next_frame(&mut f).unwrap() {
+        sample.push(f.clone());
+    }
+    let path = dir.join("ten.bsc");
+    let mut w = CaptureWriter::create(&path, &desc, WriterOptions::default()).unwrap();
+    for i in 0..frames {
+        let mut f = sample[(i % 2) as usize].clone();
+        f.counter = i;
+        f.device_timestamp_us = 1_000_000 + i * 100_000;
+        f.host_timestamp_us = f.device_timestamp_us;
+        w.write_frame(&f).unwrap();
+    }
+    w.finish().unwrap();
+    path
+}
