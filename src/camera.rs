@@ -11,8 +11,8 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use uvc::advanced::DepthConfig;
 use uvc::calib::{Distortion, Intrinsics as UvcIntrinsics};
+use uvc::depth_config::DepthConfig;
 use uvc::descriptors::Link;
 use uvc::device::{Camera, HwmPipe};
 use uvc::stream::{HealthEvent, Pairer, StreamKind, StreamOptions, StreamRequest, Streamer, VideoFrame};
@@ -274,7 +274,7 @@ impl FrameSource for CameraSource {
 
 /// What the capture header records as the preset: the named preset and the advanced-mode
 /// JSON written over it, or "unchanged".
-fn preset_label(depth: &uvc::advanced::DepthConfig) -> String {
+fn preset_label(depth: &uvc::depth_config::DepthConfig) -> String {
     let named = depth.preset.map(|p| format!("{p:?}"));
     let json = depth.preset_json.as_ref().map(|p| format!("JSON {}", p.display()));
     match (named, json) {

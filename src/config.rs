@@ -76,7 +76,7 @@ pub struct RawCamera {
     pub usb_transfers: usize,
     /// The depth table written, and read back, at start-up.
     #[serde(default)]
-    pub depth: uvc::advanced::DepthConfig,
+    pub depth: uvc::depth_config::DepthConfig,
 }
 
 fn default_width() -> u16 {

@@ -19,6 +19,18 @@ pub const MASK_MORTAR: u8 = 0;
 /// Mask value of a pixel left out of training and scoring.
 pub const MASK_IGNORE: u8 = 255;
 
+/// Focal length of a photo's nominal intrinsics ([`StreamDescription::photo`]), pixels.
+pub const PHOTO_FOCAL_PX: f32 = 600.0;
+
+/// Result flag: at least one model was disabled or failed and votes brick, or the result is
+/// the fail-safe (all brick). Set by the stages, sent as bit 0 of the result message's flags
+/// (`src/output/PROTOCOL.md`).
+pub const FLAG_DEGRADED: u32 = 1 << 0;
+/// Result flag: a confidence map follows the mask (set by the output layer per client).
+pub const FLAG_CONFIDENCE: u32 = 1 << 1;
+/// Result flag: the wall is outside the working range the disparity shift allows.
+pub const FLAG_OUT_OF_RANGE: u32 = 1 << 2;
+
 /// Largest width or height brickseg accepts for any stream. The D435 tops out at 1920x1080
 /// (colour); the cap keeps a crafted header from asking for gigabytes.
 pub const MAX_DIMENSION: u32 = 4096;
@@ -238,6 +250,22 @@ pub struct StreamDescription {
 }
 
 impl StreamDescription {
+    /// A bare RGB8 description of a `width` x `height` photo (no camera behind it). Its
+    /// intrinsics are nominal: a focal length of [`PHOTO_FOCAL_PX`] and the centre in the middle;
+    /// nothing reads them (photos skip the depth stages and colour models see only pixel
+    /// colours), they only have to be valid.
+    pub fn photo(width: u32, height: u32) -> StreamDescription {
+        let i = Intrinsics::pinhole(
+            width,
+            height,
+            PHOTO_FOCAL_PX,
+            PHOTO_FOCAL_PX,
+            (width as f32 - 1.0) / 2.0,
+            (height as f32 - 1.0) / 2.0,
+        );
+        StreamDescription::bare(i, i, PixelFormat::Rgb8, Extrinsics::IDENTITY, 100.0)
+    }
+
     /// A description of bare streams with no camera behind them (tools, tests, benchmarks):
     /// sizes from the intrinsics, 30 fps, RGB8 or YUYV colour, 50 mm baseline, no device
     /// identity, and brickseg's disparity shift with an open clamp in the depth table.

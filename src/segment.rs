@@ -30,10 +30,10 @@ use crate::classify::bundle::Bundle;
 use crate::classify::stage::ClassifyStage;
 use crate::config::Config;
 use crate::config::UnetConfig;
-use crate::frame::{Extrinsics, Frame, Intrinsics, PixelFormat, StreamDescription};
+use crate::frame::{Frame, StreamDescription};
 use crate::pipeline::{Slot, Stage, StageError};
 use crate::postprocess::PostprocessError;
-use crate::postprocess::fusion::{Fuser, ModelScore, softmax_weights};
+use crate::postprocess::fusion::{Fuser, softmax_weights};
 use crate::postprocess::plausible::{Implausible, PlausibilityConfig};
 use crate::postprocess::regularise::RectangleFill;
 use crate::postprocess::stage::FuseStage;
@@ -41,6 +41,7 @@ use crate::postprocess::step::PostprocessConfig;
 use crate::preprocess::PreprocessError;
 use crate::preprocess::config::PreprocessConfig;
 use crate::preprocess::stage::PreprocessStage;
+use crate::score::ModelScore;
 use crate::unet::UnetError;
 use crate::unet::stage::{ScoreError, UnetStage, training_score};
 
@@ -253,23 +254,6 @@ pub struct Segmenter {
     sequence: u64,
 }
 
-/// Focal length given to a photo's nominal intrinsics, in pixels. Nothing reads it (photos
-/// skip the depth stages and colour models see only pixel colours); it only has to be valid.
-const PHOTO_FOCAL_PX: f32 = 600.0;
-
-/// A bare RGB8 description of a `width` x `height` photo (no camera behind it).
-pub fn photo_description(width: u32, height: u32) -> StreamDescription {
-    let i = Intrinsics::pinhole(
-        width,
-        height,
-        PHOTO_FOCAL_PX,
-        PHOTO_FOCAL_PX,
-        (width as f32 - 1.0) / 2.0,
-        (height as f32 - 1.0) / 2.0,
-    );
-    StreamDescription::bare(i, i, PixelFormat::Rgb8, Extrinsics::IDENTITY, 100.0)
-}
-
 impl Segmenter {
     /// The daemon's stages for frames of `desc` (a capture or camera stream, with depth).
     pub fn new(
@@ -294,7 +278,7 @@ impl Segmenter {
         photo: &str,
     ) -> Result<Segmenter> {
         check_colour_only(bundle.0, bundle.1, photo)?;
-        let desc = photo_description(width, height);
+        let desc = StreamDescription::photo(width, height);
         let stages = DaemonStages::build(settings, Some(bundle), &desc, false)?;
         Ok(Segmenter::from_stages(stages, &desc))
     }

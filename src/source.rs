@@ -8,14 +8,20 @@ use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
-use crate::capture::CaptureError;
 use crate::frame::{Frame, StreamDescription};
 
 /// Why a source could not deliver a frame.
 #[derive(Debug, Error)]
 pub enum SourceError {
-    #[error("capture: {0}")]
-    Capture(#[from] CaptureError),
+    /// A recording could not be read (for capture replay: a `capture::CaptureError`, which
+    /// converts into this). `recoverable` when only one frame was damaged and the next can be
+    /// read.
+    #[error("capture: {source}")]
+    Recording {
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+        recoverable: bool,
+    },
     #[error("the source was not started")]
     NotStarted,
     #[error("camera: {0}")]
@@ -26,7 +32,7 @@ impl SourceError {
     /// True when the source can go on after this error (one damaged frame), false when the
     /// stream has ended for good (truncation, I/O failure).
     pub fn is_recoverable(&self) -> bool {
-        matches!(self, SourceError::Capture(e) if e.is_skippable())
+        matches!(self, SourceError::Recording { recoverable: true, .. })
     }
 }
 

@@ -119,7 +119,7 @@ fn every_offered_depth_and_colour_rate_pairs() {
 fn opening_the_camera_keeps_a_status_request_pending_around_its_commands() {
     let sim = SimD435::new(SimOptions { realtime: true, ..SimOptions::default() });
     let options = CameraOptions {
-        depth: uvc::advanced::DepthConfig {
+        depth: uvc::depth_config::DepthConfig {
             preset: Some(uvc::advanced::Preset::HighAccuracy),
             ..Default::default()
         },

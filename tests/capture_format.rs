@@ -366,7 +366,11 @@ fn a_looping_replay_of_a_cut_capture_loops_over_its_whole_frames() {
     }
     let err = src.next_frame(&mut f).unwrap_err();
     assert!(
-        matches!(err, brickseg::source::SourceError::Capture(CaptureError::Truncated { frame: 3, .. })),
+        matches!(
+            &err,
+            brickseg::source::SourceError::Recording { source, recoverable: false }
+                if matches!(source.downcast_ref(), Some(CaptureError::Truncated { frame: 3, .. }))
+        ),
         "{err}"
     );
 }

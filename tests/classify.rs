@@ -14,8 +14,8 @@ use brickseg::classify::model::{Classifier, ModelKind, PixelModel, TrainParams, 
 use brickseg::classify::train::{FrameAdapter, LabelledFrame, TrainConfig, segment, train_bundle};
 use brickseg::classify::{ClassifyError, FeatureMatrix};
 use brickseg::frame::{Frame, MASK_IGNORE};
-use brickseg::postprocess::metrics::{Confusion, MetricsOptions, confusion};
 use brickseg::preprocess::align::{AlignMode, Aligner};
+use brickseg::score::{Confusion, MetricsOptions, confusion};
 use brickseg::synth::{DEPTH_UNITS_UM, Generator, HEIGHT, Scenario, WIDTH};
 use rand::Rng;
 

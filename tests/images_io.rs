@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use brickseg::capture::images::{
     DESCRIPTION_FILE, DepthImage, ImageIoError, ViewRange, depth_view_rgb, export_frame, frame_stem,
     import_folder, jet, list_photos, read_depth_image, read_npy_f32, read_photo, read_photo_mask,
-    write_depth_image, write_folder_description, write_mask_png, write_rgb_png, yuyv_to_rgb,
+    write_depth_image, write_folder_description, write_mask_png, write_rgb_png,
 };
 use brickseg::frame::{
     CameraSettings, DepthTable, DeviceInfo, DistortionModel, Extrinsics, Frame, Intrinsics, MASK_BRICK,
@@ -174,7 +174,7 @@ fn yuyv_colour_is_exported_as_rgb() {
     let (d, back) = import_folder(dir.path()).unwrap();
     assert_eq!(d.color.format, PixelFormat::Rgb8);
     let mut rgb = vec![0u8; 64 * 48 * 3];
-    yuyv_to_rgb(&f.color, &mut rgb);
+    brickseg::pixel::yuyv_to_rgb(&f.color, 64, 48, &mut rgb).unwrap();
     assert!(back[0].color == rgb);
 }
 

@@ -208,7 +208,7 @@ fn grouped_stages_give_the_same_masks_and_keep_per_stage_statistics() {
 #[test]
 fn a_yuyv_frame_is_converted_once_per_frame_and_again_after_begin_frame() {
     use brickseg::frame::PixelFormat;
-    use brickseg::preprocess::color::yuyv_to_rgb;
+    use brickseg::pixel::yuyv_to_rgb;
     let mut desc = small_description(4, 2);
     desc.color.format = PixelFormat::Yuyv;
     let mut slot = Slot::for_stream(&desc);

@@ -275,9 +275,8 @@ fn steady_state_step_and_fusion_allocate_nothing() {
     let (w, h, input) = mask("mask_a_input.npy");
     let mut step = Postprocessor::new(PostprocessConfig::default()).unwrap();
     let mut outs = vec![vec![0u8; w * h]; 8];
-    let scores: Vec<_> = (0..8)
-        .map(|i| brickseg::postprocess::ModelScore { f1: 0.9 + 0.005 * i as f64, accuracy: 0.93 })
-        .collect();
+    let scores: Vec<_> =
+        (0..8).map(|i| brickseg::score::ModelScore { f1: 0.9 + 0.005 * i as f64, accuracy: 0.93 }).collect();
     let mut fuser = Fuser::from_scores(&scores, 140.0).unwrap();
     let (mut fused, mut conf) = (vec![0u8; w * h], vec![0u8; w * h]);
     let mut frame = |outs: &mut Vec<Vec<u8>>, fused: &mut [u8], conf: &mut [u8]| {

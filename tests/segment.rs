@@ -30,10 +30,10 @@ use brickseg::frame::{Frame, MASK_BRICK, MASK_MORTAR};
 use brickseg::output::protocol::FLAG_DEGRADED;
 use brickseg::pipeline::{Slot, Stage};
 use brickseg::postprocess::fusion::Fuser;
-use brickseg::postprocess::metrics::Confusion;
 use brickseg::postprocess::stage::FuseStage;
 use brickseg::preprocess::normalise::ColourInput;
 use brickseg::preprocess::stage::PreprocessStage;
+use brickseg::score::Confusion;
 use brickseg::segment::{
     OVERLAY_BRICK_AS_MORTAR, OVERLAY_MORTAR_AS_BRICK, Segmenter, StageSettings, error_overlay, fusion_weights,
 };
@@ -100,10 +100,8 @@ fn the_shipped_fusion_calls_mortar_only_where_the_unet_and_most_of_the_bundle_ag
         }
     }
     // Without a share, the paper's softmax over all eight.
-    let scores: Vec<_> = [0.9, 0.95, 0.99]
-        .iter()
-        .map(|&v| brickseg::postprocess::fusion::ModelScore { f1: v, accuracy: v })
-        .collect();
+    let scores: Vec<_> =
+        [0.9, 0.95, 0.99].iter().map(|&v| brickseg::score::ModelScore { f1: v, accuracy: v }).collect();
     let paper = brickseg::postprocess::fusion::softmax_weights(&scores).unwrap();
     assert_eq!(fusion_weights(&scores, None).unwrap(), paper);
     let shared = fusion_weights(&scores, Some(0.25)).unwrap();

@@ -4,11 +4,9 @@
 use brickseg::frame::{Frame, MASK_BRICK, MASK_MORTAR};
 use brickseg::synth::{Generator, PAPER_SCENARIOS, SCENARIOS, Scenario, camera};
 
-use brickseg::capture::{CaptureReader, WriterOptions};
+use brickseg::capture::{CaptureReader, WriterOptions, write_rendered};
 use brickseg::frame::MASK_IGNORE;
-use brickseg::synth::{
-    BASELINE_MM, DEPTH_CLAMP, color_intrinsics, depth_intrinsics, depth_to_color, write_session,
-};
+use brickseg::synth::{BASELINE_MM, DEPTH_CLAMP, color_intrinsics, depth_intrinsics, depth_to_color};
 
 const W: usize = 848;
 const H: usize = 480;
@@ -252,8 +250,13 @@ fn depth_noise_grows_with_distance_squared() {
 #[test]
 fn session_file_is_byte_identical_and_reads_back() {
     let sc = Scenario::by_name("near").unwrap();
-    let (a, bytes) = write_session(&sc, 11, 2, Vec::new(), WriterOptions::default()).unwrap();
-    let (b, _) = write_session(&sc, 11, 2, Vec::new(), WriterOptions::default()).unwrap();
+    let session = || {
+        let mut g = Generator::new(&sc, 11);
+        let desc = g.description().clone();
+        write_rendered(Vec::new(), &desc, WriterOptions::default(), 2, |k, f| g.render(k, f)).unwrap()
+    };
+    let (a, bytes) = session();
+    let (b, _) = session();
     // bytes_written counts header and frames; the index footer follows.
     assert!(bytes > 0 && (bytes as usize) < a.len());
     assert!(a == b, "two runs of the same session differ");

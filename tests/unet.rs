@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use brickseg::capture::IndexedReader;
 use brickseg::frame::{Frame, MASK_IGNORE, PixelFormat};
-use brickseg::preprocess::color::yuyv_to_rgb;
+use brickseg::pixel::yuyv_to_rgb;
 use brickseg::preprocess::normalise::{ColourInput, FrameNormaliser, normalise_reference};
 use brickseg::unet::{MASK_THRESHOLD, Unet, UnetError, quantise};
 

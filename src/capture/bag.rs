@@ -56,7 +56,7 @@
 //! # Colour
 //! Colour is converted to RGB8: `rgb8` is copied, `bgr8`/`rgba8`/`bgra8` reordered, `YUYV`
 //! (librealsense writes that format under its own name) and `yuv422` (ROS's name, which
-//! librealsense uses for UYVY) through [`crate::capture::images::yuyv_to_rgb`] (librealsense's
+//! librealsense uses for UYVY) through [`crate::pixel::yuyv_to_rgb`] (librealsense's
 //! integer BT.601). Any other encoding is [`BagError::UnsupportedEncoding`].
 //!
 //! # Damage
@@ -80,11 +80,11 @@ use std::path::{Path, PathBuf};
 
 use rosbag::{ChunkRecord, IndexRecord, MessageRecord, RosBag};
 
-use crate::capture::images::yuyv_to_rgb;
 use crate::frame::{
     CameraSettings, DepthTable, DeviceInfo, DistortionModel, Extrinsics, Frame, Intrinsics, MAX_DIMENSION,
     PixelFormat, StreamDescription, StreamInfo, UsbSpeed,
 };
+use crate::pixel::yuyv_to_rgb;
 
 /// Everything imported from one `.bag`.
 #[derive(Debug, Clone, PartialEq)]
@@ -706,11 +706,11 @@ fn rgb_from_image(img: &RosImage<'_>) -> std::result::Result<Vec<u8>, &'static s
                     d.copy_from_slice(&[s[2], s[1], s[0]]);
                 }
             }
-            "YUYV" => yuyv_to_rgb(src, dst),
+            "YUYV" => yuyv_to_rgb(src, w, 1, dst).map_err(|_| "4:2:2 colour needs an even width")?,
             _ => {
                 // UYVY: swap each byte pair into YUYV order, then convert.
                 let yuyv: Vec<u8> = src.chunks_exact(2).flat_map(|p| [p[1], p[0]]).collect();
-                yuyv_to_rgb(&yuyv, dst);
+                yuyv_to_rgb(&yuyv, w, 1, dst).map_err(|_| "4:2:2 colour needs an even width")?;
             }
         }
     }

@@ -131,6 +131,13 @@ impl CaptureError {
     }
 }
 
+impl From<CaptureError> for crate::source::SourceError {
+    fn from(e: CaptureError) -> Self {
+        let recoverable = e.is_skippable();
+        crate::source::SourceError::Recording { source: Box::new(e), recoverable }
+    }
+}
+
 /// Result alias for capture operations.
 pub type Result<T, E = CaptureError> = std::result::Result<T, E>;
 

@@ -7,15 +7,15 @@
 //! # Files written by [`export_frame`] (and read back by [`import_folder`])
 //! | file | content |
 //! |---|---|
-//! | `<stem>_color.png` | RGB8; YUYV streams are converted with [`yuyv_to_rgb`] |
+//! | `<stem>_color.png` | RGB8; YUYV streams are converted with [`yuyv_to_rgb`](crate::pixel::yuyv_to_rgb) |
 //! | `<stem>_depth.png` | 16-bit grey, the raw Z16 values (0 = invalid), not rescaled |
 //! | `<stem>_depth_view.png` | RGB8 false colour, for eyes only (see [`ViewRange`]); never imported |
-//! | `<stem>_mask.png` | 8-bit grey, only when the frame has a mask: see [`mask_to_png_value`] |
+//! | `<stem>_mask.png` | 8-bit grey, only when the frame has a mask: see [`mask_to_png_value`](crate::pixel::mask_to_png_value) |
 //!
 //! # Mask mapping
 //! brickseg's mask values (1 brick, 0 mortar, 255 ignore; see [`crate::frame`]) are nearly
 //! invisible in an image viewer, so the PNG uses brick = 255 (white), mortar = 0 (black),
-//! ignore = 128 (grey). [`png_value_to_mask`] inverts it; any other grey level is an error
+//! ignore = 128 (grey). [`png_value_to_mask`](crate::pixel::png_value_to_mask) inverts it; any other grey level is an error
 //! rather than a guess (an anti-aliased edge in a hand-edited mask must not turn into "brick").
 //!
 //! # Depth view
@@ -58,6 +58,7 @@ use crate::frame::{
     CameraSettings, DepthTable, DeviceInfo, DistortionModel, Extrinsics, Frame, Intrinsics, MASK_BRICK,
     MASK_IGNORE, MASK_MORTAR, MAX_DIMENSION, PixelFormat, StreamDescription, StreamInfo, UsbSpeed,
 };
+use crate::pixel::{mask_to_png_value, png_value_to_mask, yuyv_to_rgb};
 
 /// What went wrong reading or writing image files.
 #[derive(Debug, thiserror::Error)]
@@ -108,52 +109,8 @@ pub enum ImageIoError {
 type Result<T> = std::result::Result<T, ImageIoError>;
 
 // ---------------------------------------------------------------------------------------------
-// Pixel conversions.
+// Depth views.
 // ---------------------------------------------------------------------------------------------
-
-fn clamp_u8(v: i32) -> u8 {
-    v.clamp(0, 255) as u8
-}
-
-/// YUYV (YUY2) 4:2:2 to RGB8 with librealsense's integer BT.601 limited-range formula
-/// (src/proc/color-formats-converter.cpp; d435-protocol.md section 8.8):
-/// `c = Y-16, d = U-128, e = V-128`, `R = (298c + 409e + 128) >> 8`,
-/// `G = (298c - 100d - 208e + 128) >> 8`, `B = (298c + 516d + 128) >> 8`, each clamped to 0..255.
-///
-/// Converts `min(src.len() / 4, dst.len() / 6)` pixel pairs: callers pass `2 * n` source bytes
-/// and `3 * n` destination bytes for an even pixel count `n`.
-pub fn yuyv_to_rgb(src: &[u8], dst: &mut [u8]) {
-    for (s, d) in src.chunks_exact(4).zip(dst.chunks_exact_mut(6)) {
-        let (u, v) = (s[1] as i32 - 128, s[3] as i32 - 128);
-        for (k, y) in [s[0], s[2]].into_iter().enumerate() {
-            let c = 298 * (y as i32 - 16);
-            d[3 * k] = clamp_u8((c + 409 * v + 128) >> 8);
-            d[3 * k + 1] = clamp_u8((c - 100 * u - 208 * v + 128) >> 8);
-            d[3 * k + 2] = clamp_u8((c + 516 * u + 128) >> 8);
-        }
-    }
-}
-
-/// Mask value to the grey level written in `<stem>_mask.png`: brick 255, mortar 0, ignore 128.
-/// `None` for a value that is not a brickseg mask value.
-pub fn mask_to_png_value(m: u8) -> Option<u8> {
-    match m {
-        MASK_BRICK => Some(255),
-        MASK_MORTAR => Some(0),
-        MASK_IGNORE => Some(128),
-        _ => None,
-    }
-}
-
-/// Inverse of [`mask_to_png_value`]: grey 255 brick, 0 mortar, 128 ignore; `None` otherwise.
-pub fn png_value_to_mask(g: u8) -> Option<u8> {
-    match g {
-        255 => Some(MASK_BRICK),
-        0 => Some(MASK_MORTAR),
-        128 => Some(MASK_IGNORE),
-        _ => None,
-    }
-}
 
 /// Which depth values span the false-colour map of the depth view.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -379,7 +336,8 @@ pub fn color_as_rgb(desc: &StreamDescription, frame: &Frame) -> Result<Vec<u8>> 
                 return Err(ImageIoError::BadArgument(format!("YUYV width {} is odd", desc.color.width)));
             }
             let mut rgb = vec![0u8; desc.color.pixels() * 3];
-            yuyv_to_rgb(&frame.color, &mut rgb);
+            yuyv_to_rgb(&frame.color, desc.color.width as usize, desc.color.height as usize, &mut rgb)
+                .map_err(|e| ImageIoError::BadArgument(e.to_string()))?;
             Ok(rgb)
         }
         PixelFormat::Z16 => Err(ImageIoError::BadArgument("the colour stream is Z16".to_string())),
@@ -1235,45 +1193,6 @@ pub fn write_rgb_png(path: &Path, rgb: &[u8], width: u32, height: u32) -> Result
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The formula written out in i64 with explicit clamping, the way d435-protocol.md 8.8
-    /// states it, as the reference for the loop in `yuyv_to_rgb`.
-    fn reference_pixel(y: u8, u: u8, v: u8) -> [u8; 3] {
-        let (c, d, e) = (y as i64 - 16, u as i64 - 128, v as i64 - 128);
-        let cl = |x: i64| x.clamp(0, 255) as u8;
-        [
-            cl((298 * c + 409 * e + 128) >> 8),
-            cl((298 * c - 100 * d - 208 * e + 128) >> 8),
-            cl((298 * c + 516 * d + 128) >> 8),
-        ]
-    }
-
-    #[test]
-    fn yuyv_matches_formula_exhaustively_over_y_and_on_a_grid_of_u_v() {
-        for y in 0..=255u8 {
-            for u in (0..=255u8).step_by(5) {
-                for v in (0..=255u8).step_by(3) {
-                    let mut out = [0u8; 6];
-                    yuyv_to_rgb(&[y, u, 255 - y, v], &mut out);
-                    assert_eq!(out[..3], reference_pixel(y, u, v));
-                    assert_eq!(out[3..], reference_pixel(255 - y, u, v));
-                }
-            }
-        }
-        // Known points: black, white and grey in limited range.
-        let mut out = [0u8; 6];
-        yuyv_to_rgb(&[16, 128, 235, 128], &mut out);
-        assert_eq!(out, [0, 0, 0, 255, 255, 255]);
-    }
-
-    #[test]
-    fn mask_mapping_inverts() {
-        for m in [MASK_BRICK, MASK_MORTAR, MASK_IGNORE] {
-            assert_eq!(png_value_to_mask(mask_to_png_value(m).unwrap()), Some(m));
-        }
-        assert_eq!(mask_to_png_value(7), None);
-        assert_eq!(png_value_to_mask(200), None);
-    }
 
     #[test]
     fn jet_ends_and_black() {

@@ -15,7 +15,7 @@ pub mod writer;
 pub use format::{CaptureError, Codec, IndexEntry};
 pub use reader::{CaptureReader, Ending, IndexSource, IndexedReader};
 pub use replay::{CaptureSource, Pacing, ReplayOptions};
-pub use writer::{CaptureWriter, WriterOptions};
+pub use writer::{CaptureWriter, WriterOptions, write_rendered};
 
 /// Reads `bytes` as a capture with both readers, as far as they go, and returns how many
 /// frames each delivered. For the fuzz target (tests/fuzz) and the mutation property test:

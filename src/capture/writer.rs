@@ -159,3 +159,24 @@ impl<W: Write + SyncData> CaptureWriter<W> {
         self.out
     }
 }
+
+/// Writes frames `0..frames`, each made by `render(k, frame)` into one reused frame, as a capture
+/// of `desc` to `out` (header, frames, index); returns `out` and the bytes written before the
+/// index. `brickseg synth` writes its recordings with it, rendering with `synth::Generator`:
+/// the same generator and seed give the same bytes on every machine.
+pub fn write_rendered<W: Write + SyncData>(
+    out: W,
+    desc: &StreamDescription,
+    options: WriterOptions,
+    frames: u32,
+    mut render: impl FnMut(u32, &mut Frame),
+) -> Result<(W, u64)> {
+    let mut writer = CaptureWriter::new(out, desc, options)?;
+    let mut frame = Frame::default();
+    for k in 0..frames {
+        render(k, &mut frame);
+        writer.write_frame(&frame)?;
+    }
+    let bytes = writer.bytes_written();
+    Ok((writer.finish()?, bytes))
+}

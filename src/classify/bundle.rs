@@ -36,8 +36,8 @@ use super::features::FeatureDomain;
 use super::lut::{Lut, LutSpec};
 use super::model::{Classifier, ModelKind, PixelModel, TrainParams};
 use super::{ClassifyError, Result};
-use crate::postprocess::metrics::{Confusion, Metrics};
 use crate::preprocess::normalise::ColourInput;
+use crate::score::{Confusion, Metrics};
 
 /// The `format` field of every bundle.
 pub const BUNDLE_FORMAT: &str = "brickseg-classifier-bundle";

@@ -5,19 +5,15 @@
 //! Everything random takes a seed and uses Xoshiro256++ (rand_xoshiro), whose output is fixed by
 //! its specification, so the same seed gives the same sample on every machine and rand release.
 
+use rand::Rng;
 use rand::seq::SliceRandom;
-use rand::{Rng, SeedableRng};
-use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::features::FeatureMatrix;
 use super::model::TrainingSet;
+/// The generator the sampling functions take (defined with the models, which use it too).
+pub use super::model::rng;
 use super::{ClassifyError, Result};
 use crate::frame::{MASK_BRICK, MASK_IGNORE, MASK_MORTAR};
-
-/// The seeded generator used by the module.
-pub fn rng(seed: u64) -> Xoshiro256PlusPlus {
-    Xoshiro256PlusPlus::seed_from_u64(seed)
-}
 
 /// How many pixels of each class to draw from one image.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -80,6 +80,8 @@ pub enum ClassifyError {
     Photo { path: PathBuf, problem: String },
     #[error(transparent)]
     Image(#[from] crate::capture::images::ImageIoError),
+    #[error("colour: {0}")]
+    Pixel(#[from] crate::pixel::PixelError),
     #[error("bundle {path}: {source}")]
     Io {
         path: PathBuf,

@@ -30,8 +30,8 @@ use super::lut::{ExtraAxis, Lut, LutSpec, MAX_CLASSIFIERS};
 use super::{ClassifyError, Result};
 use crate::frame::{MASK_BRICK, PixelFormat, StreamDescription};
 use crate::pipeline::{Slot, Stage, StageError};
-use crate::postprocess::fusion::ModelScore;
 use crate::preprocess::normalise::{ColourInput, FrameNormaliser};
+use crate::score::ModelScore;
 
 const NAME: &str = "classify";
 

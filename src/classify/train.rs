@@ -21,10 +21,10 @@ use super::model::{Classifier, ModelKind, PixelModel, TrainParams, TrainingSet};
 use super::{ClassifyError, Result};
 use crate::capture::images;
 use crate::frame::{Frame, Intrinsics, MASK_BRICK, MASK_IGNORE, MASK_MORTAR, PixelFormat, StreamDescription};
-use crate::postprocess::metrics::{Confusion, MetricsOptions, confusion};
+use crate::pixel::yuyv_to_rgb;
 use crate::preprocess::align::{AlignMode, Aligner};
-use crate::preprocess::color::yuyv_to_rgb;
 use crate::preprocess::normalise::{ColourInput, FrameNormaliser};
+use crate::score::{Confusion, MetricsOptions, confusion};
 
 /// One labelled frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -416,7 +416,7 @@ pub fn labelled_photos_with_masks(dir: &Path, masks: Option<&Path>) -> Result<Ve
                 (Some(images::read_photo_depth(p, w, h)?), desc.depth_units_um, i)
             }
             _ => {
-                let d = crate::segment::photo_description(w, h);
+                let d = StreamDescription::photo(w, h);
                 (None, d.depth_units_um, d.color_intrinsics)
             }
         };

@@ -13,7 +13,7 @@ use brickseg::capture::{CaptureWriter, WriterOptions};
 use brickseg::frame::Frame;
 use brickseg::source::FrameSource;
 use clap::{Args, Subcommand};
-use uvc::advanced::DepthConfig;
+use uvc::depth_config::DepthConfig;
 use uvc::device::{Camera, HwmPipe};
 use uvc::sim::schedule::ScheduledFault;
 use uvc::sim::{SimD435, SimOptions};

@@ -45,9 +45,9 @@ use brickseg::classify::train::{
 };
 use brickseg::config::Config;
 use brickseg::frame::{Frame, StreamDescription};
-use brickseg::postprocess::metrics::Confusion;
 use brickseg::postprocess::plausible::Implausible;
 use brickseg::preprocess::normalise::{ColourInput, FrameNormaliser};
+use brickseg::score::Confusion;
 use brickseg::segment::{Segmenter, StageSettings, error_overlay};
 use brickseg::synth::{Generator, SCENARIOS, Scenario};
 

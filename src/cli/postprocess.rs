@@ -15,9 +15,10 @@ use clap::{Args, ValueEnum};
 use serde::Deserialize;
 
 use brickseg::postprocess::{
-    Components, ComponentsWorkspace, DEFAULT_THRESHOLD, Fuser, KernelShape, ModelScore, PostprocessConfig,
-    Postprocessor, RectangleFill, fill_rectangles,
+    Components, ComponentsWorkspace, DEFAULT_THRESHOLD, Fuser, KernelShape, PostprocessConfig, Postprocessor,
+    RectangleFill, fill_rectangles,
 };
+use brickseg::score::ModelScore;
 
 /// Kernel shapes on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

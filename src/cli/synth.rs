@@ -9,10 +9,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use brickseg::capture::WriterOptions;
 use brickseg::capture::images::{read_photo, read_photo_mask, write_mask_png, write_rgb_png};
+use brickseg::capture::{WriterOptions, write_rendered};
 use brickseg::synth::photo::{TextureWall, render_view};
-use brickseg::synth::{SCENARIOS, Scenario, write_session};
+use brickseg::synth::{Generator, SCENARIOS, Scenario};
 use clap::Args;
 
 #[derive(Debug, Args)]
@@ -39,8 +39,11 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     let file = File::create(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let out = BufWriter::with_capacity(1 << 20, file);
-    let (_, bytes) = write_session(&scenario, args.seed, args.frames, out, WriterOptions::default())
-        .with_context(|| format!("writing {}", args.out.display()))?;
+    let mut generator = Generator::new(&scenario, args.seed);
+    let desc = generator.description().clone();
+    let (_, bytes) =
+        write_rendered(out, &desc, WriterOptions::default(), args.frames, |k, f| generator.render(k, f))
+            .with_context(|| format!("writing {}", args.out.display()))?;
     let secs = started.elapsed().as_secs_f64();
     println!(
         "{}: {} frames of scenario {} (seed {}), {:.2} MB in {:.1} s ({:.2} s per frame)",

@@ -33,12 +33,8 @@ pub const MSG_RESULT: u16 = 2;
 pub const MSG_SUBSCRIBE: u16 = 0x101;
 pub const MSG_PING: u16 = 0x102;
 
-/// Result flag: at least one model was disabled or failed; the mask is from the others.
-pub const FLAG_DEGRADED: u32 = 1 << 0;
-/// Result flag: a confidence map follows the mask.
-pub const FLAG_CONFIDENCE: u32 = 1 << 1;
-/// Result flag: the wall is outside the working range the disparity shift allows.
-pub const FLAG_OUT_OF_RANGE: u32 = 1 << 2;
+/// The result flags, defined with the frame types the stages set them on.
+pub use crate::frame::{FLAG_CONFIDENCE, FLAG_DEGRADED, FLAG_OUT_OF_RANGE};
 const KNOWN_FLAGS: u32 = FLAG_DEGRADED | FLAG_CONFIDENCE | FLAG_OUT_OF_RANGE;
 
 /// Subscribe option: send the confidence map with every result.

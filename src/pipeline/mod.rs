@@ -92,17 +92,17 @@ impl Slot {
         self.mask.resize(pixels, crate::frame::MASK_BRICK);
         self.confidence.clear();
         self.confidence.resize(pixels, 0);
-        self.flags |= crate::output::protocol::FLAG_DEGRADED;
+        self.flags |= crate::frame::FLAG_DEGRADED;
     }
 
     /// The frame's colour as RGB8: the frame itself for an RGB8 stream; for a YUYV stream
     /// (`yuyv` = its width and height) converted with librealsense's formula on the first call
     /// of the frame and reused by the later stages (classify and UNet both read it).
-    pub fn rgb(&mut self, yuyv: Option<(usize, usize)>) -> Result<&[u8], crate::preprocess::PreprocessError> {
+    pub fn rgb(&mut self, yuyv: Option<(usize, usize)>) -> Result<&[u8], crate::pixel::PixelError> {
         let Some((w, h)) = yuyv else { return Ok(&self.frame.color) };
         if !self.rgb_ready {
             self.rgb.resize(w * h * 3, 0);
-            crate::preprocess::color::yuyv_to_rgb(&self.frame.color, w, h, &mut self.rgb)?;
+            crate::pixel::yuyv_to_rgb(&self.frame.color, w, h, &mut self.rgb)?;
             self.rgb_ready = true;
         }
         Ok(&self.rgb)

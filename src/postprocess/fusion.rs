@@ -25,9 +25,8 @@
 //! reference [`fuse_reference`], so the two agree exactly (checked by a property test). The table
 //! is rebuilt only when the set of available models changes.
 
-use serde::{Deserialize, Serialize};
-
 use super::{PostprocessError, check_binary, check_len};
+use crate::score::ModelScore;
 
 /// The paper's hand-chosen threshold on the 0..255 combined mask.
 pub const DEFAULT_THRESHOLD: f64 = 140.0;
@@ -35,14 +34,6 @@ pub const DEFAULT_THRESHOLD: f64 = 140.0;
 /// Most models one fuser takes: the pattern table has `2^MAX_MODELS` entries (64 Ki at 16).
 /// The paper fuses 8.
 pub const MAX_MODELS: usize = 16;
-
-/// One model's test-set scores, the input of eq. 5.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ModelScore {
-    pub f1: f64,
-    pub accuracy: f64,
-}
 
 /// Eq. 5: `w_i = exp(s_i) / sum_j exp(s_j)`, `s_i = (F1_i + accuracy_i) / 2`.
 ///

@@ -33,7 +33,6 @@
 pub mod components;
 pub mod fusion;
 pub mod margin;
-pub mod metrics;
 pub mod morphology;
 pub mod plausible;
 pub mod regularise;
@@ -45,11 +44,10 @@ pub use components::{
     ComponentStats, Components, ComponentsWorkspace, FilterReport, Target, label_components_reference,
     remove_small_components_reference,
 };
-pub use fusion::{DEFAULT_THRESHOLD, Fuser, FusionOutcome, ModelScore, fuse_reference, softmax_weights};
+pub use fusion::{DEFAULT_THRESHOLD, Fuser, FusionOutcome, fuse_reference, softmax_weights};
 pub use margin::{
     MarginDepth, MarginReport, MarginWorkspace, grow_bricks, grow_bricks_reference, margin_radius_px,
 };
-pub use metrics::{Confusion, Metrics, MetricsOptions, confusion};
 pub use morphology::{KernelShape, MorphWorkspace, StructuringElement, close_reference};
 pub use plausible::{Implausible, PlausibilityCheck, PlausibilityConfig};
 pub use regularise::{RectangleFill, RectangleReport, fill_rectangles, fill_rectangles_reference};

@@ -17,7 +17,7 @@
 //! agreement) goes out as the same fail-safe, with `Slot::implausible` set so the health line
 //! counts it; [`FuseStage::last_verdict`] says why.
 
-use crate::output::protocol::FLAG_DEGRADED;
+use crate::frame::FLAG_DEGRADED;
 use crate::pipeline::{Slot, Stage, StageError};
 use crate::postprocess::PostprocessError;
 use crate::postprocess::components::{Components, ComponentsWorkspace};

@@ -22,31 +22,6 @@ use super::{PreprocessError, Result, check_len};
 /// Largest hue value on brickseg's scale (OpenCV 8-bit: degrees / 2, 0..=179).
 pub const HSV_HUE_MAX: u8 = 179;
 
-#[inline(always)]
-fn clamp_u8(v: i32) -> u8 {
-    v.clamp(0, 255) as u8
-}
-
-/// YUYV (YUY2) -> RGB8. `yuyv` is `width * height * 2` bytes, `rgb` `width * height * 3`.
-pub fn yuyv_to_rgb(yuyv: &[u8], width: usize, height: usize, rgb: &mut [u8]) -> Result<()> {
-    if !width.is_multiple_of(2) {
-        return Err(PreprocessError::Dimensions { what: "YUYV frame", width, height, reason: "odd width" });
-    }
-    check_len("YUYV input", yuyv.len(), width, height, 2)?;
-    check_len("RGB output", rgb.len(), width, height, 3)?;
-    for (src, dst) in yuyv.chunks_exact(4).zip(rgb.chunks_exact_mut(6)) {
-        let d = i32::from(src[1]) - 128;
-        let e = i32::from(src[3]) - 128;
-        for (k, y) in [src[0], src[2]].into_iter().enumerate() {
-            let c = i32::from(y) - 16;
-            dst[3 * k] = clamp_u8((298 * c + 409 * e + 128) >> 8);
-            dst[3 * k + 1] = clamp_u8((298 * c - 100 * d - 208 * e + 128) >> 8);
-            dst[3 * k + 2] = clamp_u8((298 * c + 516 * d + 128) >> 8);
-        }
-    }
-    Ok(())
-}
-
 /// OpenCV's division tables (`saturate_cast<int>` of a double = round half to even).
 fn hsv_tables() -> &'static ([i32; 256], [i32; 256]) {
     static TABLES: std::sync::OnceLock<([i32; 256], [i32; 256])> = std::sync::OnceLock::new();
@@ -172,18 +147,6 @@ pub fn rgb_to_hsv_reference(rgb: &[u8], hsv: &mut [u8]) -> Result<()> {
 mod tests {
     use super::*;
     use proptest::prelude::*;
-
-    #[test]
-    fn yuyv_known_values() {
-        // Y = 16 black, Y = 235 white, U = V = 128 neutral; (81, 90, 240) is BT.601 pure red.
-        let yuyv = [16u8, 128, 235, 128, 81, 90, 81, 240];
-        let mut rgb = [0u8; 12];
-        yuyv_to_rgb(&yuyv, 4, 1, &mut rgb).unwrap();
-        assert_eq!(&rgb[..6], &[0, 0, 0, 255, 255, 255]);
-        assert!(rgb[6] >= 250 && rgb[7] <= 3 && rgb[8] <= 3, "{:?}", &rgb[6..9]);
-        assert!(yuyv_to_rgb(&yuyv, 3, 1, &mut rgb).is_err());
-        assert!(yuyv_to_rgb(&yuyv[..6], 4, 1, &mut rgb).is_err());
-    }
 
     #[test]
     fn hsv_known_values() {

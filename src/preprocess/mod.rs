@@ -60,6 +60,9 @@ pub enum PreprocessError {
     /// Too few valid points for a fit.
     #[error("{what}: {found} valid points, at least {needed} needed")]
     TooFewPoints { what: &'static str, found: usize, needed: usize },
+    /// A colour image that does not fit its size.
+    #[error(transparent)]
+    Pixel(#[from] crate::pixel::PixelError),
 }
 
 /// Result alias of this module.

@@ -11,12 +11,13 @@
 
 use super::align::{AlignMode, Aligner};
 use super::chain::DepthChain;
-use super::color::{rgb_to_hsv, yuyv_to_rgb};
+use super::color::rgb_to_hsv;
 use super::config::PreprocessConfig;
 use super::features::{N_PLANES, TextureFeatures};
 use super::plane::{Plane, PlaneFitter};
 use super::{PreprocessError, Result, check_len, depth_units_m_from_um};
 use crate::frame::{DistortionModel, Intrinsics, PixelFormat, StreamDescription};
+use crate::pixel::yuyv_to_rgb;
 
 /// The result of one frame; buffers are reused from frame to frame.
 #[derive(Debug, Clone, Default)]

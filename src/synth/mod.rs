@@ -727,27 +727,6 @@ pub fn fold_mask(intr: &Intrinsics) -> Vec<bool> {
     out
 }
 
-/// Renders frames `0..frames` of (scenario, seed) as a capture written to `out` (header,
-/// frames, index) and returns `out` and the bytes written. The bytes are the same for the
-/// same arguments on every machine.
-pub fn write_session<W: std::io::Write + crate::capture::writer::SyncData>(
-    scenario: &Scenario,
-    seed: u64,
-    frames: u32,
-    out: W,
-    options: crate::capture::WriterOptions,
-) -> Result<(W, u64), crate::capture::CaptureError> {
-    let mut generator = Generator::new(scenario, seed);
-    let mut writer = crate::capture::CaptureWriter::new(out, &generator.description, options)?;
-    let mut frame = Frame::default();
-    for k in 0..frames {
-        generator.render(k, &mut frame);
-        writer.write_frame(&frame)?;
-    }
-    let bytes = writer.bytes_written();
-    Ok((writer.finish()?, bytes))
-}
-
 /// How far a brick outline wanders past its footprint rectangle (the wall's edge relief), mm.
 const SLOT_MARGIN_MM: f64 = 0.6;
 

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use super::{Unet, UnetError};
 use crate::frame::{PixelFormat, StreamDescription};
 use crate::pipeline::{Slot, Stage, StageError};
-use crate::postprocess::fusion::ModelScore;
+use crate::score::ModelScore;
 
 const NAME: &str = "unet";
 

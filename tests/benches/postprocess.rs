@@ -18,12 +18,12 @@ use brickseg::postprocess::components::remove_small_components_reference;
 
 mod common;
 use brickseg::postprocess::{
-    Components, ComponentsWorkspace, Confusion, Fuser, KernelShape, MarginDepth, MarginWorkspace,
-    MetricsOptions, ModelScore, MorphWorkspace, PostprocessConfig, Postprocessor, RectangleFill,
-    RunWorkspace, StructuringElement, Target, close_reference, confusion, fill_rectangles,
-    fill_rectangles_reference, fuse_reference, grow_bricks, grow_bricks_reference,
-    label_components_reference,
+    Components, ComponentsWorkspace, Fuser, KernelShape, MarginDepth, MarginWorkspace, MorphWorkspace,
+    PostprocessConfig, Postprocessor, RectangleFill, RunWorkspace, StructuringElement, Target,
+    close_reference, fill_rectangles, fill_rectangles_reference, fuse_reference, grow_bricks,
+    grow_bricks_reference, label_components_reference,
 };
+use brickseg::score::{Confusion, MetricsOptions, ModelScore, confusion};
 use common::median_ms;
 
 const W: usize = 848;

@@ -19,9 +19,10 @@
 use std::hint::black_box;
 
 use brickseg::frame::{DistortionModel, Extrinsics, Intrinsics, PixelFormat, StreamDescription};
+use brickseg::pixel::yuyv_to_rgb;
 use brickseg::preprocess::align::{AlignMode, Aligner};
 use brickseg::preprocess::chain::DepthChain;
-use brickseg::preprocess::color::{rgb_to_hsv, rgb_to_hsv_pixel, rgb_to_hsv_reference, yuyv_to_rgb};
+use brickseg::preprocess::color::{rgb_to_hsv, rgb_to_hsv_pixel, rgb_to_hsv_reference};
 use brickseg::preprocess::config::{ChainConfig, PreprocessConfig};
 use brickseg::preprocess::depth_units_m_from_um;
 use brickseg::preprocess::features::{N_PLANES, TextureFeatures};

@@ -17,7 +17,7 @@ use std::time::Instant;
 
 use brickseg::capture::IndexedReader;
 use brickseg::frame::{Frame, PixelFormat};
-use brickseg::preprocess::color::yuyv_to_rgb;
+use brickseg::pixel::yuyv_to_rgb;
 use brickseg::preprocess::tiles::{BilinearResizer, resize_bilinear};
 use brickseg::unet::{MASK_THRESHOLD, Unet, quantise};
 use tract_onnx::prelude::*;

@@ -10,8 +10,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::INTEL_VENDOR_ID;
-use crate::advanced::{self, DepthConfig, DepthTable, Query};
+use crate::advanced::{self, DepthTable, Query};
 use crate::calib::{self, CoefficientsTable, RgbTable};
+use crate::depth_config::{self, DepthConfig};
 use crate::descriptors::{Configuration, DeviceDescriptor, Link, class};
 use crate::error::{Error, ErrorKind, Result};
 use crate::hwm::{FirmwareVersion, HwMonitor, Route};
@@ -69,22 +70,12 @@ pub struct Camera {
     claimed: Vec<(u8, bool)>,
 }
 
-/// The model name for a product id brickseg accepts.
-pub fn model_name(product_id: u16) -> Option<&'static str> {
-    match product_id {
-        product::D435 => Some("Intel RealSense D435"),
-        product::D435I => Some("Intel RealSense D435i"),
-        product::D415 => Some("Intel RealSense D415"),
-        _ => None,
-    }
-}
-
 /// The model name with what the GVD adds: the D435f (a D435 with an IR-pass filter) has the
 /// D435's product id and says so in its GVD's IR-filter flag.
 pub fn model_for(product_id: u16, gvd: &crate::hwm::Gvd) -> Option<&'static str> {
     match (product_id, gvd.ir_filter) {
         (product::D435, Some(true)) => Some("Intel RealSense D435f"),
-        _ => model_name(product_id),
+        _ => crate::product::model_name(product_id),
     }
 }
 
@@ -118,7 +109,7 @@ impl Camera {
         let transport: Arc<dyn Transport> = Arc::from(transport);
         let device = DeviceDescriptor::parse(&transport.device_descriptor()?)
             .map_err(|e| Error::parse("device descriptor", e))?;
-        if device.vendor_id != INTEL_VENDOR_ID || model_name(device.product_id).is_none() {
+        if device.vendor_id != INTEL_VENDOR_ID || crate::product::model_name(device.product_id).is_none() {
             return Err(Error::new(
                 ErrorKind::NotFound,
                 format!("{:04x}:{:04x} is not a D435/D435i/D415", device.vendor_id, device.product_id),
@@ -144,7 +135,7 @@ impl Camera {
                 claimed.push((interface, detached));
                 Route::Bulk { interface, out_ep, in_ep }
             }
-            _ => xu.hwm_route(),
+            _ => Route::through(&xu),
         };
         let hwm = HwMonitor::new(transport.clone(), route);
         Ok(Camera { transport, device, config, link, xu, hwm, claimed })
@@ -224,7 +215,7 @@ impl Camera {
 
     /// Write the depth configuration (preset, then the depth table, verified).
     pub fn configure(&self, cfg: &DepthConfig) -> Result<DepthTable> {
-        advanced::configure(&self.hwm, &self.xu, cfg)
+        depth_config::configure(&self.hwm, &self.xu, cfg)
     }
 
     /// Write an advanced-mode JSON (the RealSense Viewer's): its groups read back and checked,

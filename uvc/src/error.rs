@@ -10,8 +10,6 @@
 
 use std::fmt;
 
-use crate::hwm::HwmStatus;
-
 /// What went wrong, coarse enough to decide what to do about it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ErrorKind {
@@ -267,5 +265,118 @@ impl<'a> Reader<'a> {
 
     pub(crate) fn err(&self, off: usize, problem: ParseProblem) -> ParseError {
         ParseError::new(self.what, self.base + off, problem)
+    }
+}
+
+macro_rules! statuses {
+    ($($name:ident = $code:expr, $text:expr;)*) => {
+        /// A hardware-monitor status code (librealsense `src/ds/d400/d400-private.h`
+        /// `d400_hwmon_response_names`; `../shared/d435-protocol.md` section 4.2).
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        pub enum HwmStatus {
+            $(#[doc = $text] $name,)*
+            /// A code outside the known table.
+            Other(i32),
+        }
+
+        impl HwmStatus {
+            /// The status for a raw code.
+            pub fn from_code(code: i32) -> HwmStatus {
+                match code {
+                    $($code => HwmStatus::$name,)*
+                    other => HwmStatus::Other(other),
+                }
+            }
+
+            /// The raw code.
+            pub fn code(self) -> i32 {
+                match self {
+                    $(HwmStatus::$name => $code,)*
+                    HwmStatus::Other(c) => c,
+                }
+            }
+
+            /// What the code means.
+            pub fn text(self) -> &'static str {
+                match self {
+                    $(HwmStatus::$name => $text,)*
+                    HwmStatus::Other(_) => "unknown status",
+                }
+            }
+        }
+    };
+}
+
+statuses! {
+    Success = 0, "success";
+    WrongCommand = -1, "invalid command";
+    StartNgEndAddr = -2, "start NG end address";
+    AddressSpaceNotAligned = -3, "address space not aligned";
+    AddressSpaceTooSmall = -4, "address space too small";
+    ReadOnly = -5, "read-only";
+    WrongParameter = -6, "invalid parameter";
+    HwNotReady = -7, "hardware not ready";
+    I2cAccessFailed = -8, "I2C access failed";
+    NoExpectedUserAction = -9, "no expected user action";
+    IntegrityError = -10, "integrity error";
+    NullOrZeroSizeString = -11, "null or zero-size string";
+    GpioPinNumberInvalid = -12, "GPIO pin number invalid";
+    GpioPinDirectionInvalid = -13, "GPIO pin direction invalid";
+    IllegalAddress = -14, "illegal address";
+    IllegalSize = -15, "illegal size";
+    ParamsTableNotValid = -16, "params table not valid";
+    ParamsTableIdNotValid = -17, "params table id not valid";
+    ParamsTableWrongExistingSize = -18, "params table wrong existing size";
+    WrongCrc = -19, "invalid CRC";
+    NotAuthorisedFlashWrite = -20, "flash write not authorised";
+    NoDataToReturn = -21, "no data to return";
+    SpiReadFailed = -22, "SPI read failed";
+    SpiWriteFailed = -23, "SPI write failed";
+    SpiEraseSectorFailed = -24, "SPI erase sector failed";
+    TableIsEmpty = -25, "table is empty";
+    I2cSeqDelay = -26, "I2C sequence delay";
+    CommandIsLocked = -27, "command is locked";
+    CalibrationWrongTableId = -28, "calibration: invalid table id";
+    ValueOutOfRange = -29, "value out of range";
+    InvalidDepthFormat = -30, "invalid depth format";
+    DepthFlowError = -31, "depth flow error";
+    Timeout = -32, "timeout";
+    NotSafeCheckFailed = -33, "not-safe check failed";
+    FlashRegionIsLocked = -34, "flash region is locked";
+    SummingEventTimeout = -35, "summing event timeout";
+    SdsCorrupted = -36, "SDS corrupted";
+    SdsVerifyFailed = -37, "SDS verification failed";
+    IllegalHwState = -38, "illegal hardware state";
+    RealtekNotLoaded = -39, "Realtek not loaded";
+    WakeUpDeviceNotSupported = -40, "wake-up device not supported";
+    ResourceBusy = -41, "resource busy";
+    MaxErrorValue = -42, "max error value";
+    PwmNotSupported = -43, "PWM not supported";
+    PwmStereoModuleNotConnected = -44, "PWM stereo module not connected";
+    UvcStreamInvalidStreamRequest = -45, "UVC stream: invalid stream request";
+    UvcControlManualExposureInvalid = -46, "UVC control: manual exposure invalid";
+    UvcControlManualGainInvalid = -47, "UVC control: manual gain invalid";
+    EyesafetyPayloadFailure = -48, "eye-safety payload failure";
+    ProjectorTestFailed = -49, "projector test failed";
+    ThreadModifyFailed = -50, "thread modify failed";
+    HotLaserPwrReduce = -51, "hot laser: power reduced";
+    HotLaserDisable = -52, "hot laser: disabled";
+    FlagBLaserDisable = -53, "flag B: laser disabled";
+    NoStateChange = -54, "no state change";
+    EepromIsLocked = -55, "EEPROM is locked";
+    OemIdWrong = -56, "OEM id invalid";
+    RealtekNotUpdated = -57, "Realtek not updated";
+    FunctionNotSupported = -58, "function not supported";
+    IspNotImplemented = -59, "ISP not implemented";
+    IspNotSupported = -60, "ISP not supported";
+    IspNotPermitted = -61, "ISP not permitted";
+    IspNotExists = -62, "ISP not present";
+    IspFail = -63, "ISP failure";
+    Unknown = -64, "unresolved error";
+}
+
+impl fmt::Display for HwmStatus {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} ({})", self.code(), self.text())
     }
 }

@@ -21,8 +21,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crate::error::{Error, ErrorKind, ParseError, ParseProblem, Reader, Result};
-use crate::transport::{CLASS_INTERFACE_IN, CLASS_INTERFACE_OUT, Setup, Transport};
-use crate::xu;
+use crate::transport::Transport;
+use crate::xu::{self, xu_get, xu_set};
 
 /// The HWM buffer size (librealsense `HW_MONITOR_BUFFER_SIZE`).
 pub const BUFFER_SIZE: usize = 1024;
@@ -60,118 +60,7 @@ pub mod opcode {
     pub const UAMG: u32 = 0x30;
 }
 
-macro_rules! statuses {
-    ($($name:ident = $code:expr, $text:expr;)*) => {
-        /// A hardware-monitor status code (librealsense `src/ds/d400/d400-private.h`
-        /// `d400_hwmon_response_names`; `../shared/d435-protocol.md` section 4.2).
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-        pub enum HwmStatus {
-            $(#[doc = $text] $name,)*
-            /// A code outside the known table.
-            Other(i32),
-        }
-
-        impl HwmStatus {
-            /// The status for a raw code.
-            pub fn from_code(code: i32) -> HwmStatus {
-                match code {
-                    $($code => HwmStatus::$name,)*
-                    other => HwmStatus::Other(other),
-                }
-            }
-
-            /// The raw code.
-            pub fn code(self) -> i32 {
-                match self {
-                    $(HwmStatus::$name => $code,)*
-                    HwmStatus::Other(c) => c,
-                }
-            }
-
-            /// What the code means.
-            pub fn text(self) -> &'static str {
-                match self {
-                    $(HwmStatus::$name => $text,)*
-                    HwmStatus::Other(_) => "unknown status",
-                }
-            }
-        }
-    };
-}
-
-statuses! {
-    Success = 0, "success";
-    WrongCommand = -1, "invalid command";
-    StartNgEndAddr = -2, "start NG end address";
-    AddressSpaceNotAligned = -3, "address space not aligned";
-    AddressSpaceTooSmall = -4, "address space too small";
-    ReadOnly = -5, "read-only";
-    WrongParameter = -6, "invalid parameter";
-    HwNotReady = -7, "hardware not ready";
-    I2cAccessFailed = -8, "I2C access failed";
-    NoExpectedUserAction = -9, "no expected user action";
-    IntegrityError = -10, "integrity error";
-    NullOrZeroSizeString = -11, "null or zero-size string";
-    GpioPinNumberInvalid = -12, "GPIO pin number invalid";
-    GpioPinDirectionInvalid = -13, "GPIO pin direction invalid";
-    IllegalAddress = -14, "illegal address";
-    IllegalSize = -15, "illegal size";
-    ParamsTableNotValid = -16, "params table not valid";
-    ParamsTableIdNotValid = -17, "params table id not valid";
-    ParamsTableWrongExistingSize = -18, "params table wrong existing size";
-    WrongCrc = -19, "invalid CRC";
-    NotAuthorisedFlashWrite = -20, "flash write not authorised";
-    NoDataToReturn = -21, "no data to return";
-    SpiReadFailed = -22, "SPI read failed";
-    SpiWriteFailed = -23, "SPI write failed";
-    SpiEraseSectorFailed = -24, "SPI erase sector failed";
-    TableIsEmpty = -25, "table is empty";
-    I2cSeqDelay = -26, "I2C sequence delay";
-    CommandIsLocked = -27, "command is locked";
-    CalibrationWrongTableId = -28, "calibration: invalid table id";
-    ValueOutOfRange = -29, "value out of range";
-    InvalidDepthFormat = -30, "invalid depth format";
-    DepthFlowError = -31, "depth flow error";
-    Timeout = -32, "timeout";
-    NotSafeCheckFailed = -33, "not-safe check failed";
-    FlashRegionIsLocked = -34, "flash region is locked";
-    SummingEventTimeout = -35, "summing event timeout";
-    SdsCorrupted = -36, "SDS corrupted";
-    SdsVerifyFailed = -37, "SDS verification failed";
-    IllegalHwState = -38, "illegal hardware state";
-    RealtekNotLoaded = -39, "Realtek not loaded";
-    WakeUpDeviceNotSupported = -40, "wake-up device not supported";
-    ResourceBusy = -41, "resource busy";
-    MaxErrorValue = -42, "max error value";
-    PwmNotSupported = -43, "PWM not supported";
-    PwmStereoModuleNotConnected = -44, "PWM stereo module not connected";
-    UvcStreamInvalidStreamRequest = -45, "UVC stream: invalid stream request";
-    UvcControlManualExposureInvalid = -46, "UVC control: manual exposure invalid";
-    UvcControlManualGainInvalid = -47, "UVC control: manual gain invalid";
-    EyesafetyPayloadFailure = -48, "eye-safety payload failure";
-    ProjectorTestFailed = -49, "projector test failed";
-    ThreadModifyFailed = -50, "thread modify failed";
-    HotLaserPwrReduce = -51, "hot laser: power reduced";
-    HotLaserDisable = -52, "hot laser: disabled";
-    FlagBLaserDisable = -53, "flag B: laser disabled";
-    NoStateChange = -54, "no state change";
-    EepromIsLocked = -55, "EEPROM is locked";
-    OemIdWrong = -56, "OEM id invalid";
-    RealtekNotUpdated = -57, "Realtek not updated";
-    FunctionNotSupported = -58, "function not supported";
-    IspNotImplemented = -59, "ISP not implemented";
-    IspNotSupported = -60, "ISP not supported";
-    IspNotPermitted = -61, "ISP not permitted";
-    IspNotExists = -62, "ISP not present";
-    IspFail = -63, "ISP failure";
-    Unknown = -64, "unresolved error";
-}
-
-impl fmt::Display for HwmStatus {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} ({})", self.code(), self.text())
-    }
-}
+pub use crate::error::HwmStatus;
 
 /// A hardware-monitor request.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -378,35 +267,6 @@ impl Gvd {
     }
 }
 
-/// The depth extension unit's projector and ASIC temperatures (XU control 0x09:
-/// u8 projector valid, u8 ASIC valid, i8 projector °C, i8 ASIC °C;
-/// `../shared/d435-protocol.md` section 3). Only valid while streaming.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Temperatures {
-    /// Projector temperature in °C, when the firmware marks it valid.
-    pub projector_c: Option<i8>,
-    /// ASIC temperature in °C, when valid.
-    pub asic_c: Option<i8>,
-}
-
-impl Temperatures {
-    /// Parse the 4-byte control value.
-    pub fn parse(buf: &[u8]) -> Result<Temperatures, ParseError> {
-        let r = Reader::new(buf, "temperature control", 0);
-        r.need(4)?;
-        if buf.len() != 4 {
-            return Err(r.err(
-                0,
-                ParseProblem::BadLength { field: "control length", value: buf.len(), expected: "4".into() },
-            ));
-        }
-        Ok(Temperatures {
-            projector_c: (r.u8(0)? != 0).then_some(r.u8(2)? as i8),
-            asic_c: (r.u8(1)? != 0).then_some(r.u8(3)? as i8),
-        })
-    }
-}
-
 /// Which pipe carries HWM commands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Route {
@@ -428,70 +288,11 @@ pub enum Route {
     },
 }
 
-/// Tries of an XU request that fails, and the pause between them: librealsense wraps every XU
-/// access in up to 100 tries 10 ms apart whatever the failure (`retry_controls_work_around`,
-/// src/platform/uvc-device.h; `../shared/d435-protocol.md` section 2.1). See [`retry`] for the
-/// failures no retry can cure, which fail at once here.
-pub const XU_RETRIES: u32 = 100;
-/// Pause between XU retries.
-pub const XU_RETRY_DELAY: Duration = Duration::from_millis(10);
-/// Timeout of one XU control transfer (librealsense: 100 ms).
-pub const XU_TIMEOUT: Duration = Duration::from_millis(100);
-
-/// Send a class request to an extension unit control, retrying failures (see [`retry`]).
-pub fn xu_set(t: &dyn Transport, interface: u8, unit: u8, selector: u8, data: &[u8]) -> Result<()> {
-    let setup = Setup {
-        request_type: CLASS_INTERFACE_OUT,
-        request: xu::SET_CUR,
-        value: u16::from(selector) << 8,
-        index: (u16::from(unit) << 8) | u16::from(interface),
-    };
-    retry(|| t.control_out(setup, data, XU_TIMEOUT).map(|_| ()))
-}
-
-/// Read an extension unit control with `request` (GET_CUR, GET_MIN, ...), retrying failures (see
-/// [`retry`]).
-pub fn xu_get(
-    t: &dyn Transport,
-    interface: u8,
-    unit: u8,
-    selector: u8,
-    request: u8,
-    buf: &mut [u8],
-) -> Result<usize> {
-    let setup = Setup {
-        request_type: CLASS_INTERFACE_IN,
-        request,
-        value: u16::from(selector) << 8,
-        index: (u16::from(unit) << 8) | u16::from(interface),
-    };
-    retry(|| t.control_in(setup, buf, XU_TIMEOUT))
-}
-
-/// Up to [`XU_RETRIES`] tries, [`XU_RETRY_DELAY`] apart, of an XU transfer, as librealsense
-/// does for any failure (a STALL, a timeout of a slow GET_CUR, an I/O error). Not retried,
-/// where librealsense would spend a second on it: the device gone (the streamer's reconnect
-/// cures that), no permission, no such interface or endpoint, and a request we built wrong.
-fn retry<T>(mut f: impl FnMut() -> Result<T>) -> Result<T> {
-    let mut tries = 0;
-    loop {
-        match f() {
-            Err(e) if retryable(e.kind()) && tries + 1 < XU_RETRIES => {
-                tries += 1;
-                tracing::debug!(tries, error = %e, "XU request failed, retrying");
-                std::thread::sleep(XU_RETRY_DELAY);
-            }
-            other => return other,
-        }
+impl Route {
+    /// The route through the depth extension unit `xu` (its control 1, `DS5_HWMONITOR`).
+    pub fn through(xu: &xu::DepthXu) -> Route {
+        Route::Xu { interface: xu.interface, unit: xu.unit }
     }
-}
-
-/// Whether another try of a failed XU transfer can succeed.
-fn retryable(kind: ErrorKind) -> bool {
-    !matches!(
-        kind,
-        ErrorKind::Disconnected | ErrorKind::Access | ErrorKind::NotFound | ErrorKind::InvalidArgument
-    )
 }
 
 /// The hardware monitor of one camera.

@@ -10,29 +10,36 @@
 //!
 //! | module | owns | depends on |
 //! |---|---|---|
-//! | `error` | `Error` (kind + context + raw code), `ParseError` (what, where, why) | - |
-//! | `transport` | the `Transport`, `Connector` and `BulkInQueue` traits | error |
-//! | `transport::rusb` | real USB over rusb (explicit `Context`, vendored libusb), discovery | transport, descriptors |
-//! | `transport::libusb_queue` | bulk transfers in flight on libusb's asynchronous API | transport |
-//! | `transport::trace` | `--usb-trace`: every transfer logged with its setup packet and data | transport |
-//! | `descriptors` | pure parsers: device/config/IAD/interface/endpoint, UVC VC and VS | error |
-//! | `probe` | UVC probe/commit blocks (26/34/48 bytes) and the negotiation | transport |
+//! | `error` | `Error` (kind + context + raw code), `ParseError` (what, where, why), the hardware monitor's status codes (`HwmStatus`) | - |
+//! | `descriptors` | pure parsers: device/config/IAD/interface/endpoint, UVC VC and VS; the link `Speed` they are read at | error |
+//! | `transport` | the `Transport`, `Connector` and `BulkInQueue` traits | error, descriptors |
+//! | `transport::rusb` | real USB over rusb (explicit `Context`, vendored libusb), discovery | descriptors, error |
+//! | `transport::libusb_queue` | bulk transfers in flight on libusb's asynchronous API | error |
+//! | `transport::trace` | `--usb-trace`: every transfer logged with its setup packet and data | error |
+//! | `xu` | UVC request codes, depth extension unit controls and their transfers (with librealsense's retries), the temperature control | descriptors, error, transport |
+//! | `probe` | UVC probe/commit blocks (26/34/48 bytes) and the negotiation | error, transport, xu |
 //! | `payload` | payload header, RealSense metadata, frame validation | error |
 //! | `status` | UVC status packets from the VideoControl interrupt endpoint | error |
 //! | `pool` | fixed per-stream frame-buffer pool (no allocation per frame) | - |
-//! | `hwm` | hardware-monitor framing, status codes, GVD, both transports | transport, xu |
-//! | `xu` | UVC request codes, depth extension unit controls | hwm, descriptors |
+//! | `hwm` | hardware-monitor framing, GVD, both transports (XU tunnel and bulk) | error, transport, xu |
 //! | `calib` | calibration tables 25/32 with CRC, intrinsics, extrinsics | error |
-//! | `advanced` | advanced mode, groups, presets, the depth table, `DepthConfig` | hwm |
-//! | `device` | `Camera`: descriptors parsed, interfaces claimed, info, configure | all of the above |
-//! | `stream` | profiles, reader threads with transfers in flight, lost-frame counts, watchdog, reconnect, pairing | device, probe, payload |
-//! | `sim` | a simulated D435 implementing `Transport`, with injectable faults; its bulk schedule loses frames no transfer was submitted for | everything it answers for |
+//! | `advanced` | advanced mode, groups, presets, the depth table | error, hwm, transport |
+//! | `viewer_json` | the RealSense Viewer's advanced-mode JSON: parsed, checked, written | advanced, error, hwm, xu |
+//! | `depth_config` | `DepthConfig`, what brickseg writes at start-up: preset, Viewer JSON, then the depth table (disparity shift 86) | advanced, error, hwm, viewer_json, xu |
+//! | `device` | `Camera`: descriptors parsed, interfaces claimed, info, configure | advanced, calib, depth_config, descriptors, error, hwm, transport, viewer_json, xu |
+//! | `stream` | profiles, reader threads with transfers in flight, lost-frame counts, watchdog, reconnect, pairing | depth_config, descriptors, device, error, payload, pool, probe, status, transport, xu |
+//! | `sim` | a simulated D435 implementing `Transport`, with injectable faults, answering from its own implementation of the firmware (`sim::d435_descriptors`, `sim::wire`); its bulk schedule loses frames no transfer was submitted for | descriptors (the link speed), error, transport (the trait it implements) |
+//!
+//! Each row lists the modules its code names (`tests/layers.rs` in brickseg checks it, and
+//! that no circle runs through them); items at the crate root (`product`, `INTEL_VENDOR_ID`)
+//! are for everyone.
 //!
 //! Errors are typed ([`Error`] with an [`ErrorKind`], [`ParseError`] for the byte parsers): see
 //! `error`.
 
 pub mod advanced;
 pub mod calib;
+pub mod depth_config;
 pub mod descriptors;
 pub mod device;
 pub mod error;
@@ -61,6 +68,16 @@ pub mod product {
     pub const D435: u16 = 0x0B07;
     /// RealSense D435i.
     pub const D435I: u16 = 0x0B3A;
+
+    /// The model name for a product id brickseg accepts.
+    pub fn model_name(product_id: u16) -> Option<&'static str> {
+        match product_id {
+            D435 => Some("Intel RealSense D435"),
+            D435I => Some("Intel RealSense D435i"),
+            D415 => Some("Intel RealSense D415"),
+            _ => None,
+        }
+    }
 }
 
 /// The disparity shift brickseg runs with: it moves the D435's valid depth range to about

@@ -26,7 +26,7 @@ use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::advanced::DepthConfig;
+use crate::depth_config::DepthConfig;
 use crate::descriptors::{Configuration, Guid, Link, TransferType};
 use crate::device::{Camera, HwmPipe};
 use crate::error::{Error, ErrorKind, Result};
@@ -218,7 +218,7 @@ pub enum HealthEvent {
         attempts: u32,
     },
     /// Projector and ASIC temperatures, read every [`StreamOptions::temperature_period`].
-    Temperatures(crate::hwm::Temperatures),
+    Temperatures(crate::xu::Temperatures),
     /// A status packet from the VideoControl interrupt endpoint.
     Status(StatusPacket),
     /// Something on the interrupt endpoint that is not a status packet.

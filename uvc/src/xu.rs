@@ -7,9 +7,10 @@
 use std::sync::Arc;
 
 use crate::descriptors::{Configuration, Guid};
-use crate::error::{Error, ErrorKind, Result};
-use crate::hwm::{self, Temperatures};
-use crate::transport::Transport;
+use crate::error::{Error, ErrorKind, ParseError, ParseProblem, Reader, Result};
+use std::time::Duration;
+
+use crate::transport::{CLASS_INTERFACE_IN, CLASS_INTERFACE_OUT, Setup, Transport};
 
 /// SET_CUR (UVC 1.5 table A-8).
 pub const SET_CUR: u8 = 0x01;
@@ -43,6 +44,101 @@ pub const TEMPERATURES: u8 = 0x09;
 /// `DS5_ENABLE_AUTO_EXPOSURE`: u8.
 pub const AUTO_EXPOSURE: u8 = 0x0B;
 
+/// The depth extension unit's projector and ASIC temperatures (XU control 0x09:
+/// u8 projector valid, u8 ASIC valid, i8 projector °C, i8 ASIC °C;
+/// `../shared/d435-protocol.md` section 3). Only valid while streaming.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Temperatures {
+    /// Projector temperature in °C, when the firmware marks it valid.
+    pub projector_c: Option<i8>,
+    /// ASIC temperature in °C, when valid.
+    pub asic_c: Option<i8>,
+}
+
+impl Temperatures {
+    /// Parse the 4-byte control value.
+    pub fn parse(buf: &[u8]) -> Result<Temperatures, ParseError> {
+        let r = Reader::new(buf, "temperature control", 0);
+        r.need(4)?;
+        if buf.len() != 4 {
+            return Err(r.err(
+                0,
+                ParseProblem::BadLength { field: "control length", value: buf.len(), expected: "4".into() },
+            ));
+        }
+        Ok(Temperatures {
+            projector_c: (r.u8(0)? != 0).then_some(r.u8(2)? as i8),
+            asic_c: (r.u8(1)? != 0).then_some(r.u8(3)? as i8),
+        })
+    }
+}
+
+/// Tries of an XU request that fails, and the pause between them: librealsense wraps every XU
+/// access in up to 100 tries 10 ms apart whatever the failure (`retry_controls_work_around`,
+/// src/platform/uvc-device.h; `../shared/d435-protocol.md` section 2.1). See [`retry`] for the
+/// failures no retry can cure, which fail at once here.
+pub const XU_RETRIES: u32 = 100;
+/// Pause between XU retries.
+pub const XU_RETRY_DELAY: Duration = Duration::from_millis(10);
+/// Timeout of one XU control transfer (librealsense: 100 ms).
+pub const XU_TIMEOUT: Duration = Duration::from_millis(100);
+
+/// Send a class request to an extension unit control, retrying failures (see [`retry`]).
+pub fn xu_set(t: &dyn Transport, interface: u8, unit: u8, selector: u8, data: &[u8]) -> Result<()> {
+    let setup = Setup {
+        request_type: CLASS_INTERFACE_OUT,
+        request: SET_CUR,
+        value: u16::from(selector) << 8,
+        index: (u16::from(unit) << 8) | u16::from(interface),
+    };
+    retry(|| t.control_out(setup, data, XU_TIMEOUT).map(|_| ()))
+}
+
+/// Read an extension unit control with `request` (GET_CUR, GET_MIN, ...), retrying failures (see
+/// [`retry`]).
+pub fn xu_get(
+    t: &dyn Transport,
+    interface: u8,
+    unit: u8,
+    selector: u8,
+    request: u8,
+    buf: &mut [u8],
+) -> Result<usize> {
+    let setup = Setup {
+        request_type: CLASS_INTERFACE_IN,
+        request,
+        value: u16::from(selector) << 8,
+        index: (u16::from(unit) << 8) | u16::from(interface),
+    };
+    retry(|| t.control_in(setup, buf, XU_TIMEOUT))
+}
+
+/// Up to [`XU_RETRIES`] tries, [`XU_RETRY_DELAY`] apart, of an XU transfer, as librealsense
+/// does for any failure (a STALL, a timeout of a slow GET_CUR, an I/O error). Not retried,
+/// where librealsense would spend a second on it: the device gone (the streamer's reconnect
+/// cures that), no permission, no such interface or endpoint, and a request we built wrong.
+fn retry<T>(mut f: impl FnMut() -> Result<T>) -> Result<T> {
+    let mut tries = 0;
+    loop {
+        match f() {
+            Err(e) if retryable(e.kind()) && tries + 1 < XU_RETRIES => {
+                tries += 1;
+                tracing::debug!(tries, error = %e, "XU request failed, retrying");
+                std::thread::sleep(XU_RETRY_DELAY);
+            }
+            other => return other,
+        }
+    }
+}
+
+/// Whether another try of a failed XU transfer can succeed.
+fn retryable(kind: ErrorKind) -> bool {
+    !matches!(
+        kind,
+        ErrorKind::Disconnected | ErrorKind::Access | ErrorKind::NotFound | ErrorKind::InvalidArgument
+    )
+}
+
 /// The depth extension unit of one camera, located from its descriptors.
 #[derive(Clone)]
 pub struct DepthXu {
@@ -65,21 +161,16 @@ impl DepthXu {
         Ok(DepthXu { transport, interface: iface.number(), unit: xu.id })
     }
 
-    /// The HWM route through this unit.
-    pub fn hwm_route(&self) -> hwm::Route {
-        hwm::Route::Xu { interface: self.interface, unit: self.unit }
-    }
-
     /// Write a control.
     pub fn set(&self, selector: u8, data: &[u8]) -> Result<()> {
-        hwm::xu_set(&*self.transport, self.interface, self.unit, selector, data)
+        xu_set(&*self.transport, self.interface, self.unit, selector, data)
             .map_err(|e| e.within(&format!("XU control {selector:#04x} SET_CUR")))
     }
 
     /// Read a control (`request` GET_CUR, GET_MIN, GET_MAX, GET_DEF...), exactly `N` bytes.
     pub fn get<const N: usize>(&self, selector: u8, request: u8) -> Result<[u8; N]> {
         let mut buf = [0u8; N];
-        let n = hwm::xu_get(&*self.transport, self.interface, self.unit, selector, request, &mut buf)
+        let n = xu_get(&*self.transport, self.interface, self.unit, selector, request, &mut buf)
             .map_err(|e| e.within(&format!("XU control {selector:#04x} request {request:#04x}")))?;
         if n != N {
             return Err(Error::protocol(format!("XU control {selector:#04x}: {n} bytes, expected {N}")));

@@ -1,11 +1,13 @@
 //! The pure parsers on annotated bytes, with one-field mutations that must be rejected.
 
-use uvc::advanced::{DepthConfig, DepthControl, DepthTable, Group, Preset};
+use uvc::advanced::{DepthControl, DepthTable, Group, Preset};
 use uvc::calib::{self, CoefficientsTable, RgbTable};
-use uvc::hwm::{self, Command, Gvd, HwmStatus, Temperatures};
+use uvc::depth_config::DepthConfig;
+use uvc::hwm::{self, Command, Gvd, HwmStatus};
 use uvc::payload::{self, FrameError, HeaderSpec, PayloadHeader};
 use uvc::probe::{self, ProbeCommit};
 use uvc::stream::{Pairer, StreamKind, VideoFrame, ts_diff};
+use uvc::xu::Temperatures;
 use uvc::{ErrorKind, ParseProblem};
 
 #[test]

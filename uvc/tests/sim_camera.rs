@@ -7,7 +7,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use common::SharedBuf;
-use uvc::advanced::{self, DepthConfig, DepthControl, DepthTable, Preset, Query};
+use uvc::advanced::{self, DepthControl, DepthTable, Preset, Query};
+use uvc::depth_config::DepthConfig;
 use uvc::descriptors::Link;
 use uvc::device::{Camera, HwmPipe};
 use uvc::hwm::{Command, HwMonitor, HwmStatus, Route};
@@ -163,7 +164,7 @@ fn xu_requests_that_time_out_are_retried_like_stalls() {
     assert_eq!(cam.info().unwrap().serial, "012345678901");
     assert!(cam.xu().exposure_us().is_ok());
     // More failures than tries: the error names the timeout.
-    sim.inject(Fault::XuTimeout(uvc::hwm::XU_RETRIES + 5));
+    sim.inject(Fault::XuTimeout(uvc::xu::XU_RETRIES + 5));
     let err = cam.xu().exposure_us().unwrap_err();
     assert_eq!(err.kind(), ErrorKind::Timeout, "{err}");
 }

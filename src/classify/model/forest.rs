@@ -31,7 +31,7 @@ impl Forest {
                 message: "needs at least one tree".into(),
             });
         }
-        let mut rng = crate::classify::data::rng(seed);
+        let mut rng = super::rng(seed);
         let n = set.len();
         let d = set.dim;
         let mut trees = Vec::with_capacity(n_trees);

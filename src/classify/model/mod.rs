@@ -173,6 +173,13 @@ impl Default for TrainParams {
     }
 }
 
+/// The seeded generator of training and sampling (the forest's bootstrap, `data`'s pixel
+/// draws): one algorithm everywhere, so a seed gives the same bundle on every machine.
+pub fn rng(seed: u64) -> rand_xoshiro::Xoshiro256PlusPlus {
+    use rand::SeedableRng;
+    rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed)
+}
+
 /// Labelled rows: `x` is `y.len() x dim` row-major, `y` is 0/1.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TrainingSet {
@@ -446,7 +453,7 @@ pub(crate) mod testdata {
     /// around +2 in every column, unit variance. The Bayes boundary is the hyperplane
     /// sum(x) = 0; its error rate is Phi(-2 sqrt(dim)) (< 0.3 % for dim >= 2).
     pub fn blobs(n: usize, dim: usize, seed: u64) -> TrainingSet {
-        let mut rng = crate::classify::data::rng(seed);
+        let mut rng = super::rng(seed);
         let mut set = TrainingSet::new(dim);
         for i in 0..2 * n {
             let label = (i % 2) as u8;

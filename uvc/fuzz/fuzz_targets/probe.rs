@@ -8,6 +8,6 @@ fuzz_target!(|data: &[u8]| {
     let _ = uvc::advanced::DepthTable::decode(data);
     let _ = uvc::advanced::DepthControl::decode(data);
     if let Ok(s) = std::str::from_utf8(data) {
-        let _ = uvc::advanced::DepthConfig::from_toml(s);
+        let _ = uvc::depth_config::DepthConfig::from_toml(s);
     }
 });

@@ -15,7 +15,6 @@
 pub mod uvc;
 
 use crate::error::{ParseError, ParseProblem, Reader};
-use crate::transport::Speed;
 
 pub use self::uvc::{
     ExtensionUnit, Format, FormatKind, Frame, FrameIntervals, Guid, InputTerminal, OutputTerminal,
@@ -770,3 +769,18 @@ impl Configuration {
 
 #[cfg(test)]
 mod tests;
+
+/// The link speed the device enumerated at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Speed {
+    /// USB 1.x low speed (1.5 Mbit/s).
+    Low,
+    /// USB 1.x full speed (12 Mbit/s).
+    Full,
+    /// USB 2 high speed (480 Mbit/s): the D435 then offers no 848x480 depth.
+    High,
+    /// USB 3 SuperSpeed (5 Gbit/s) or faster.
+    Super,
+    /// The platform could not tell.
+    Unknown,
+}

@@ -67,20 +67,8 @@ impl fmt::Display for Setup {
     }
 }
 
-/// The link speed the device enumerated at.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Speed {
-    /// USB 1.x low speed (1.5 Mbit/s).
-    Low,
-    /// USB 1.x full speed (12 Mbit/s).
-    Full,
-    /// USB 2 high speed (480 Mbit/s): the D435 then offers no 848x480 depth.
-    High,
-    /// USB 3 SuperSpeed (5 Gbit/s) or faster.
-    Super,
-    /// The platform could not tell.
-    Unknown,
-}
+/// The link speed, a property of the descriptors' meaning (defined with their parsers).
+pub use crate::descriptors::Speed;
 
 /// The USB operations the camera code needs. See the module docs.
 ///

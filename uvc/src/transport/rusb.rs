@@ -69,7 +69,7 @@ pub struct CameraInfo {
     pub speed: Speed,
 }
 
-pub use crate::device::model_name;
+pub use crate::product::model_name;
 
 fn speed_of(s: rusb::Speed) -> Speed {
     match s {

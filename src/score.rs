@@ -1,4 +1,7 @@
-//! Pixel scores of a mask against ground truth: the six metrics of the paper's Table 1.
+//! Scores, shared by the layers that make them and those that read them: a model's test score
+//! (the fusion weighs models by it, [`ModelScore`]) and the pixel scores of a mask against ground
+//! truth, the six metrics of the paper's Table 1 ([`confusion`], [`Metrics`]). Depends on
+//! `frame` only, so the classifiers, the UNet, the fusion and the commands all read it.
 //!
 //! Brick is the positive class (paper-method.md): a false negative is a brick pixel called
 //! mortar, the dangerous error, and [`Metrics::fn_fraction`] is the paper's "1.44 % false
@@ -15,11 +18,52 @@
 //!
 //! A ratio whose denominator is 0 is `None` (e.g. precision when nothing is called brick).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
-use super::morphology::{KernelShape, MorphWorkspace, StructuringElement};
-use super::{PostprocessError, check_binary, check_len};
 use crate::frame::{MASK_BRICK, MASK_IGNORE, MASK_MORTAR};
+
+/// One model's test-set scores: what the fusion weighs it by (paper eq. 5,
+/// `postprocess::fusion::softmax_weights`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelScore {
+    pub f1: f64,
+    pub accuracy: f64,
+}
+
+/// Why a mask could not be scored.
+#[derive(Debug, Error, Clone, PartialEq, Eq)]
+pub enum ScoreError {
+    #[error("{what} holds {len} values, {width}x{height} needs {expected}")]
+    BufferSize { what: &'static str, len: usize, width: usize, height: usize, expected: usize },
+    #[error("{what} has value {value} at (x {x}, y {y}); allowed values are {allowed}")]
+    Value { what: &'static str, x: usize, y: usize, value: u8, allowed: &'static str },
+    #[error("boundary tolerance {got} px is more than the maximum {max} px")]
+    Tolerance { got: usize, max: usize },
+}
+
+fn check_len(what: &'static str, len: usize, width: usize, height: usize) -> Result<(), ScoreError> {
+    let expected = width.saturating_mul(height);
+    if len != expected {
+        return Err(ScoreError::BufferSize { what, len, width, height, expected });
+    }
+    Ok(())
+}
+
+/// The first pixel of `values` that `ok` refuses, as the error naming it.
+fn check_values(
+    what: &'static str,
+    width: usize,
+    values: &[u8],
+    allowed: &'static str,
+    ok: impl Fn(u8) -> bool,
+) -> Result<(), ScoreError> {
+    match values.iter().position(|&v| !ok(v)) {
+        Some(i) => Err(ScoreError::Value { what, x: i % width, y: i / width, value: values[i], allowed }),
+        None => Ok(()),
+    }
+}
 
 /// Largest boundary band half-width. Mortar joints are 8-14 px wide at the working distance
 /// (reference scene); a band of 32 px on each side would leave out most of every brick face, so
@@ -116,42 +160,28 @@ pub fn confusion(
     predicted: &[u8],
     truth: &[u8],
     options: &MetricsOptions<'_>,
-) -> Result<Confusion, PostprocessError> {
-    check_binary("predicted mask", width, height, predicted)?;
+) -> Result<Confusion, ScoreError> {
+    check_len("predicted mask", predicted.len(), width, height)?;
+    check_values("predicted mask", width, predicted, "0 (mortar) and 1 (brick)", |v| v <= 1)?;
     check_len("ground truth", truth.len(), width, height)?;
-    if let Some(i) = truth.iter().position(|&v| v != MASK_BRICK && v != MASK_MORTAR && v != MASK_IGNORE) {
-        return Err(PostprocessError::NonBinary {
-            what: "ground truth".to_string(),
-            x: i % width,
-            y: i / width,
-            value: truth[i],
-            allowed: "0 (mortar), 1 (brick) and 255 (ignore)",
-        });
-    }
+    check_values("ground truth", width, truth, "0 (mortar), 1 (brick) and 255 (ignore)", |v| {
+        v == MASK_BRICK || v == MASK_MORTAR || v == MASK_IGNORE
+    })?;
     if let Some(ignore) = options.ignore {
         check_len("ignore mask", ignore.len(), width, height)?;
-        if let Some(i) = ignore.iter().position(|&v| v != 0 && v != MASK_IGNORE) {
-            return Err(PostprocessError::NonBinary {
-                what: "ignore mask".to_string(),
-                x: i % width,
-                y: i / width,
-                value: ignore[i],
-                allowed: "0 (score) and 255 (ignore)",
-            });
-        }
+        check_values("ignore mask", width, ignore, "0 (score) and 255 (ignore)", |v| {
+            v == 0 || v == MASK_IGNORE
+        })?;
     }
     if options.boundary_tolerance_px > MAX_BOUNDARY_TOLERANCE_PX {
-        return Err(PostprocessError::Config {
-            what: "boundary tolerance".to_string(),
-            reason: format!(
-                "{} px is more than the maximum {MAX_BOUNDARY_TOLERANCE_PX} px",
-                options.boundary_tolerance_px
-            ),
+        return Err(ScoreError::Tolerance {
+            got: options.boundary_tolerance_px,
+            max: MAX_BOUNDARY_TOLERANCE_PX,
         });
     }
     let band = match options.boundary_tolerance_px {
         0 => None,
-        n => Some(boundary_band(width, height, truth, n)?),
+        n => Some(boundary_band(width, height, truth, n)),
     };
     let mut c = Confusion::default();
     for i in 0..truth.len() {
@@ -174,15 +204,31 @@ pub fn confusion(
 }
 
 /// 1 where the (2n+1)^2 neighbourhood holds both ground-truth classes.
-fn boundary_band(width: usize, height: usize, truth: &[u8], n: usize) -> Result<Vec<u8>, PostprocessError> {
-    let se = StructuringElement::new(KernelShape::Rect, 2 * n + 1)?;
-    let mut ws = MorphWorkspace::new();
-    let brick: Vec<u8> = truth.iter().map(|&v| (v == MASK_BRICK) as u8).collect();
-    let mortar: Vec<u8> = truth.iter().map(|&v| (v == MASK_MORTAR) as u8).collect();
-    let (mut near_brick, mut near_mortar) = (vec![0u8; truth.len()], vec![0u8; truth.len()]);
-    ws.dilate(&se, width, height, &brick, &mut near_brick)?;
-    ws.dilate(&se, width, height, &mortar, &mut near_mortar)?;
-    Ok(near_brick.iter().zip(&near_mortar).map(|(a, b)| a & b).collect())
+fn boundary_band(width: usize, height: usize, truth: &[u8], n: usize) -> Vec<u8> {
+    let near_brick = near(width, height, truth, n, MASK_BRICK);
+    let near_mortar = near(width, height, truth, n, MASK_MORTAR);
+    near_brick.iter().zip(&near_mortar).map(|(a, b)| a & b).collect()
+}
+
+/// 1 where a pixel equal to `class` lies within Chebyshev distance `n` (the window clipped to
+/// the image): a square dilation done as a row pass, then a column pass, of running maxima.
+fn near(width: usize, height: usize, truth: &[u8], n: usize, class: u8) -> Vec<u8> {
+    let mut rows = vec![0u8; truth.len()];
+    for y in 0..height {
+        let row = &truth[y * width..(y + 1) * width];
+        for x in 0..width {
+            let window = &row[x.saturating_sub(n)..(x + n + 1).min(width)];
+            rows[y * width + x] = u8::from(window.contains(&class));
+        }
+    }
+    let mut out = vec![0u8; truth.len()];
+    for y in 0..height {
+        for x in 0..width {
+            out[y * width + x] =
+                u8::from((y.saturating_sub(n)..(y + n + 1).min(height)).any(|yy| rows[yy * width + x] != 0));
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -238,15 +284,18 @@ mod tests {
         assert_eq!((m.recall, m.precision, m.f1), (None, None, None));
         assert_eq!((m.specificity, m.accuracy), (Some(1.0), Some(1.0)));
         let e = confusion(2, 1, &[0, 0], &[0, 7], &MetricsOptions::default()).unwrap_err();
-        assert!(matches!(e, PostprocessError::NonBinary { x: 1, y: 0, value: 7, .. }), "{e}");
+        assert!(matches!(e, ScoreError::Value { x: 1, y: 0, value: 7, .. }), "{e}");
         let e = confusion(2, 1, &[0, 255], &[0, 1], &MetricsOptions::default()).unwrap_err();
-        assert!(matches!(e, PostprocessError::NonBinary { x: 1, value: 255, .. }), "{e}");
+        assert!(matches!(e, ScoreError::Value { x: 1, value: 255, .. }), "{e}");
         let bad = [0u8, 1];
         let opts = MetricsOptions { ignore: Some(&bad), boundary_tolerance_px: 0 };
         assert!(confusion(2, 1, &[0, 0], &[0, 1], &opts).is_err());
         assert!(confusion(2, 2, &[0, 0], &[0, 1], &MetricsOptions::default()).is_err());
         let wide = MetricsOptions { ignore: None, boundary_tolerance_px: 33 };
-        assert!(matches!(confusion(2, 1, &[0, 0], &[0, 1], &wide), Err(PostprocessError::Config { .. })));
+        assert!(matches!(
+            confusion(2, 1, &[0, 0], &[0, 1], &wide),
+            Err(ScoreError::Tolerance { got: 33, max: 32 })
+        ));
     }
 
     #[test]
