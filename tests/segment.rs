@@ -1,6 +1,6 @@
 //! `brickseg::segment` and `brickseg segment`: the daemon's stages run offline.
 //!
-//! - The segmenter's fused mask equals the three daemon stages run by hand on the sample
+//! - The segmenter's fused mask equals the daemon's four stages (preprocess, classify, UNet, fuse) run by hand on the sample
 //!   capture, frame after frame.
 //! - `brickseg segment` on the capture writes exactly the segmenter's masks; on a folder of
 //!   photos exactly `Segmenter::for_photo`'s.

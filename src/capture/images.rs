@@ -7,15 +7,15 @@
 //! # Files written by [`export_frame`] (and read back by [`import_folder`])
 //! | file | content |
 //! |---|---|
-//! | `<stem>_color.png` | RGB8; YUYV streams are converted with [`yuyv_to_rgb`](crate::pixel::yuyv_to_rgb) |
+//! | `<stem>_color.png` | RGB8; YUYV streams are converted with [`yuyv_to_rgb`] |
 //! | `<stem>_depth.png` | 16-bit grey, the raw Z16 values (0 = invalid), not rescaled |
 //! | `<stem>_depth_view.png` | RGB8 false colour, for eyes only (see [`ViewRange`]); never imported |
-//! | `<stem>_mask.png` | 8-bit grey, only when the frame has a mask: see [`mask_to_png_value`](crate::pixel::mask_to_png_value) |
+//! | `<stem>_mask.png` | 8-bit grey, only when the frame has a mask: see [`mask_to_png_value`] |
 //!
 //! # Mask mapping
 //! brickseg's mask values (1 brick, 0 mortar, 255 ignore; see [`crate::frame`]) are nearly
 //! invisible in an image viewer, so the PNG uses brick = 255 (white), mortar = 0 (black),
-//! ignore = 128 (grey). [`png_value_to_mask`](crate::pixel::png_value_to_mask) inverts it; any other grey level is an error
+//! ignore = 128 (grey). [`png_value_to_mask`] inverts it; any other grey level is an error
 //! rather than a guess (an anti-aliased edge in a hand-edited mask must not turn into "brick").
 //!
 //! # Depth view

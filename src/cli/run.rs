@@ -1,5 +1,5 @@
-//! `brickseg run`: the daemon. Source -> preprocess -> fuse (with the classifiers, once they
-//! land, in between) -> result server, with a health line every few seconds, systemd
+//! `brickseg run`: the daemon. Source -> preprocess -> classify (the bundle's seven) -> UNet ->
+//! fuse -> result server (the stages of `segment::DaemonStages`), with a health line every few seconds, systemd
 //! notifications (READY after the first frame is out, watchdog pings only while frames keep
 //! coming out) and a clean stop on SIGTERM/SIGINT.
 

@@ -6,7 +6,7 @@
 //! ([`step`]), the cleaned masks are fused by a softmax-weighted vote ([`fusion`], eq. 5). Beyond
 //! the paper, near-rectangular brick components of the fused mask can be completed
 //! ([`regularise`], the paper's own future work), and the bricks grown by a safety margin in
-//! millimetres ([`margin`]) so the mill stays off their edges. [`metrics`] scores a mask against
+//! millimetres ([`margin`]) so the mill stays off their edges. [`crate::score`] scores a mask against
 //! ground truth (Table 1's six metrics).
 //!
 //! Order in a frame: `Postprocessor` per model mask -> `Fuser::fuse` -> `fill_rectangles`

@@ -318,7 +318,7 @@ impl Wall {
     }
 
     /// Brick surface z at (x, y) (+inf off the footprint), with local coordinates, the inside
-    /// distance and the chip amount. Coarse relief only; [`Wall::fine_delta`] adds the rest.
+    /// distance and the chip amount. Coarse relief only; [`Wall::fine_relief`] adds the rest.
     #[inline]
     fn brick_height(&self, b: &Brick, x: f64, y: f64) -> (f64, f64, f64, f64, f64) {
         let (lx, ly) = b.local(x, y);

@@ -289,7 +289,7 @@ impl Preset {
     /// Rsm, RauSupportVector, Hdad, ColorCorrection, AE, Census; then ColorControl,
     /// RauColorThresholds, SloColorThresholds, SloPenalty). High Accuracy leaves colour
     /// correction and AE as they are. The depth table is not part of any preset here: it is
-    /// [`DepthConfig`]'s, written afterwards.
+    /// [`DepthConfig`](crate::depth_config::DepthConfig)'s, written afterwards.
     pub fn groups(self) -> Vec<GroupValue> {
         use GroupValue as G;
         match self {

@@ -175,7 +175,7 @@ pub const RECT_RESOLUTIONS: [(u32, u32); 16] = [
 /// The coefficients table (id 25).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CoefficientsTable {
-    /// Header.
+    /// The table header (id, version, size, CRC).
     pub header: TableHeader,
     /// Stereo baseline in mm, as stored (its sign may be negative; use `abs`).
     pub baseline_mm: f32,
@@ -241,7 +241,7 @@ impl CoefficientsTable {
 /// The RGB calibration table (id 32).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RgbTable {
-    /// Header.
+    /// The table header (id, version, size, CRC).
     pub header: TableHeader,
     /// Intrinsic 3x3, normalised to [-1, 1] (indices 0 fx, 4 fy, 2 ppx, 5 ppy).
     pub intrinsic: [f32; 9],

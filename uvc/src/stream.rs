@@ -70,9 +70,9 @@ pub struct StreamProfile {
     pub frame_index: u8,
     /// dwFrameInterval, 100 ns.
     pub interval: u32,
-    /// Width.
+    /// Width in pixels.
     pub width: u16,
-    /// Height.
+    /// Height in pixels.
     pub height: u16,
     /// Bits per pixel.
     pub bits_per_pixel: u8,
@@ -139,9 +139,9 @@ pub fn select_profile(
 pub struct VideoFrame {
     /// Which stream.
     pub kind: StreamKind,
-    /// Width.
+    /// Width in pixels.
     pub width: u16,
-    /// Height.
+    /// Height in pixels.
     pub height: u16,
     /// Device timestamp (payload PTS), µs.
     pub pts_us: u32,
@@ -161,16 +161,16 @@ pub enum HealthEvent {
     Started(StreamProfile),
     /// A transfer was not a usable frame.
     FrameDropped {
-        /// Stream.
+        /// Which stream (depth or colour).
         kind: StreamKind,
-        /// Why.
+        /// What went wrong, in words.
         reason: String,
     },
     /// Frames whose metadata had a block shorter than its known layout (firmware changed the
     /// block sizes): the frames are kept with those fields unset. Reported at the first such
     /// frame of a stream and then every [`SHORT_METADATA_REPORT_EVERY`] frames.
     MetadataShort {
-        /// Stream.
+        /// Which stream (depth or colour).
         kind: StreamKind,
         /// Such frames since the stream started.
         frames: u64,
@@ -178,26 +178,26 @@ pub enum HealthEvent {
     /// The metadata frame counter jumped: frames the device could not send (no transfer in
     /// flight in time, or the camera dropped them).
     FramesLost {
-        /// Stream.
+        /// Which stream (depth or colour).
         kind: StreamKind,
         /// Frames missing between the last two received.
         count: u32,
     },
     /// The endpoint stalled and its halt was cleared.
     Stall {
-        /// Stream.
+        /// Which stream (depth or colour).
         kind: StreamKind,
     },
     /// No frame in 10 periods: halt cleared.
     WatchdogClearHalt {
-        /// Stream.
+        /// Which stream (depth or colour).
         kind: StreamKind,
-        /// Endpoint.
+        /// The endpoint address.
         endpoint: u8,
     },
     /// Still no frame after clearing the halt: probe/commit again.
     WatchdogReopen {
-        /// Stream.
+        /// Which stream (depth or colour).
         kind: StreamKind,
     },
     /// The camera is gone.
@@ -558,11 +558,11 @@ impl Drop for StatusThreads {
 /// Requested stream: kind, size, rate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct StreamRequest {
-    /// Stream.
+    /// Which stream (depth or colour).
     pub kind: StreamKind,
-    /// Width.
+    /// Width in pixels.
     pub width: u16,
-    /// Height.
+    /// Height in pixels.
     pub height: u16,
     /// Frames per second.
     pub fps: u32,

@@ -75,7 +75,7 @@ impl Temperatures {
 
 /// Tries of an XU request that fails, and the pause between them: librealsense wraps every XU
 /// access in up to 100 tries 10 ms apart whatever the failure (`retry_controls_work_around`,
-/// src/platform/uvc-device.h; `../shared/d435-protocol.md` section 2.1). See [`retry`] for the
+/// src/platform/uvc-device.h; `../shared/d435-protocol.md` section 2.1). See `retry` for the
 /// failures no retry can cure, which fail at once here.
 pub const XU_RETRIES: u32 = 100;
 /// Pause between XU retries.
@@ -83,7 +83,7 @@ pub const XU_RETRY_DELAY: Duration = Duration::from_millis(10);
 /// Timeout of one XU control transfer (librealsense: 100 ms).
 pub const XU_TIMEOUT: Duration = Duration::from_millis(100);
 
-/// Send a class request to an extension unit control, retrying failures (see [`retry`]).
+/// Send a class request to an extension unit control, retrying failures (see `retry`).
 pub fn xu_set(t: &dyn Transport, interface: u8, unit: u8, selector: u8, data: &[u8]) -> Result<()> {
     let setup = Setup {
         request_type: CLASS_INTERFACE_OUT,
@@ -95,7 +95,7 @@ pub fn xu_set(t: &dyn Transport, interface: u8, unit: u8, selector: u8, data: &[
 }
 
 /// Read an extension unit control with `request` (GET_CUR, GET_MIN, ...), retrying failures (see
-/// [`retry`]).
+/// `retry`).
 pub fn xu_get(
     t: &dyn Transport,
     interface: u8,

@@ -1,5 +1,5 @@
 //! Property tests: every parser survives arbitrary and mutated bytes (an `Err`, never a panic),
-//! and every codec round-trips. The fuzz targets in `uvc/fuzz` explore the same parsers
+//! and every codec round-trips. The fuzz targets in `uvc/tests/fuzz` explore the same parsers
 //! further; these run in the normal suite.
 
 use proptest::prelude::*;

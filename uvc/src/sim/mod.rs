@@ -19,7 +19,7 @@
 //! - bulk streaming: one transfer per frame, header + RealSense metadata + pixels, Z16 depth of
 //!   a plane at [`SimOptions::wall_mm`] honouring the depth table's units and clamps, YUYV
 //!   colour; optional real-time pacing at the committed frame rate, with frames lost when the
-//!   host has no transfer submitted (the [`bulk`] model, which is what transfers in flight are
+//!   host has no transfer submitted (the `bulk` model, which is what transfers in flight are
 //!   for);
 //! - injected [`Fault`]s, from Rust or from the command line ([`schedule`]).
 //!

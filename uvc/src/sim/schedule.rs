@@ -30,7 +30,7 @@ pub const COLOR_ENDPOINT: u8 = 0x84;
 /// A fault and when to inject it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ScheduledFault {
-    /// What.
+    /// The fault to inject.
     pub fault: Fault,
     /// After the camera is opened.
     pub at: Duration,
