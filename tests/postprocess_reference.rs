@@ -189,13 +189,13 @@ fn cli_postprocess_round_trips_png_and_matches_opencv_chain() {
     let (w2, h2, got) = read_mask_png(&out).unwrap();
     assert_eq!((w2, h2), (w, h));
     assert_eq!(count_diff(&got, &want), 0);
-    // A grey level is refused with its position.
+    // 128 is the ignore value of the one mask-PNG convention: these commands refuse it, naming where.
     let grey = dir.path().join("grey.png");
     let mut px = vec![0u8; 6];
     px[4] = 128;
     image::GrayImage::from_raw(3, 2, px).unwrap().save(&grey).unwrap();
     let e = read_mask_png(&grey).unwrap_err().to_string();
-    assert!(e.contains("value 128 at (x 1, y 1)"), "{e}");
+    assert!(e.contains("(x 1, y 1) ignore") && e.contains("grey.png"), "{e}");
 }
 
 #[test]

@@ -9,6 +9,9 @@
 // printed so the tests read the same literals as the manifest.
 #![allow(clippy::excessive_precision)]
 
+#[path = "common/counting_alloc.rs"]
+mod counting_alloc;
+
 use brickseg::frame::{DistortionModel, Extrinsics, Intrinsics};
 use brickseg::preprocess::align::{AlignMode, Aligner};
 use brickseg::preprocess::chain::DepthChain;
@@ -379,40 +382,6 @@ fn pipeline_aligns_like_the_library_and_exposes_recessed_joints() {
     assert!((0.05..0.4).contains(&recessed), "joints recessed: {recessed}");
 }
 
-/// Counts heap allocations made by the current thread (the other tests of this binary run on
-/// other threads and do not disturb the count).
-struct CountingAlloc;
-
-thread_local! {
-    static ALLOCS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
-}
-
-// SAFETY: forwards every call unchanged to the system allocator; the counter is a const-initialised
-// thread-local `Cell`, whose access neither allocates nor re-enters the allocator.
-unsafe impl std::alloc::GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { std::alloc::System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { std::alloc::System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { std::alloc::System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
-
-fn allocations() -> u64 {
-    ALLOCS.with(|c| c.get())
-}
-
 /// Steady state: once the buffers have grown, a frame through the whole configured pipeline
 /// (author chain, library alignment, HSV, texture, plane fit and heights) allocates nothing.
 #[test]
@@ -426,10 +395,11 @@ fn steady_state_frame_allocates_nothing() {
     for _ in 0..2 {
         p.process(&depth, &colour).unwrap();
     }
-    let before = allocations();
+    // This thread's count: the other tests of this binary run on other threads.
+    let before = counting_alloc::this_thread();
     assert!(before > 0, "the counter sees this thread's allocations (building the stages)");
     let out = p.process(&depth, &colour).unwrap();
-    let after = allocations();
+    let after = counting_alloc::this_thread();
     assert!(out.plane.is_some());
     assert_eq!(after - before, 0, "allocations in a steady-state frame");
 }

@@ -14,6 +14,8 @@ use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use serde::Deserialize;
 
+use brickseg::capture::images;
+use brickseg::frame::MASK_IGNORE;
 use brickseg::postprocess::{
     Components, ComponentsWorkspace, DEFAULT_THRESHOLD, Fuser, KernelShape, PostprocessConfig, Postprocessor,
     RectangleFill, fill_rectangles,
@@ -127,27 +129,26 @@ struct ScoreEntry {
     accuracy: f64,
 }
 
-/// Reads a mask PNG as 0/1: returns (width, height, pixels).
+/// Reads a 0/1 mask from a mask PNG in brickseg's one convention
+/// (`capture::images::read_mask_png`: 0 mortar, 255 or 1 brick); a mask that marks pixels
+/// ignore (128 in the viewable form, 255 beside 1s) is refused, as these commands decide every
+/// pixel.
 pub fn read_mask_png(path: &Path) -> anyhow::Result<(usize, usize, Vec<u8>)> {
-    let img = image::open(path).with_context(|| format!("reading mask {}", path.display()))?.into_luma8();
-    let (w, h) = (img.width() as usize, img.height() as usize);
-    let mut px = img.into_raw();
-    for (i, v) in px.iter_mut().enumerate() {
-        *v = match *v {
-            0 => 0,
-            1 | 255 => 1,
-            other => bail!(
-                "mask {} has value {other} at (x {}, y {}): a mask holds 0 (mortar) and 1 or 255 (brick)",
-                path.display(),
-                i % w,
-                i / w
-            ),
-        };
+    let (w, h, mask) =
+        images::read_mask_png(path).with_context(|| format!("reading mask {}", path.display()))?;
+    if let Some(i) = mask.iter().position(|&v| v == MASK_IGNORE) {
+        bail!(
+            "mask {} marks (x {}, y {}) ignore: these commands take masks of mortar (0) and brick (1 or 255) only",
+            path.display(),
+            i % w as usize,
+            i / w as usize
+        );
     }
-    Ok((w, h, px))
+    Ok((w as usize, h as usize, mask))
 }
 
-/// Writes a 0/1 mask as an 8-bit grey PNG with brick = `brick_value`.
+/// Writes a 0/1 mask as an 8-bit grey PNG with brick = `brick_value`: 255 is the viewable form
+/// (`capture::images::write_mask_png`), 1 the raw values; both read back with [`read_mask_png`].
 pub fn write_mask_png(
     path: &Path,
     width: usize,
@@ -155,17 +156,12 @@ pub fn write_mask_png(
     mask: &[u8],
     brick_value: BrickValue,
 ) -> anyhow::Result<()> {
-    let scale = match brick_value {
-        BrickValue::Full => 255,
-        BrickValue::One => 1,
-    };
-    write_grey_png(path, width, height, mask.iter().map(|&v| v * scale).collect())
-}
-
-fn write_grey_png(path: &Path, width: usize, height: usize, px: Vec<u8>) -> anyhow::Result<()> {
-    let img = image::GrayImage::from_raw(width as u32, height as u32, px)
-        .context("image buffer does not match its size")?;
-    img.save_with_format(path, image::ImageFormat::Png).with_context(|| format!("writing {}", path.display()))
+    let (w, h) = (width as u32, height as u32);
+    match brick_value {
+        BrickValue::Full => images::write_mask_png(path, mask, w, h),
+        BrickValue::One => images::write_grey_png(path, mask, w, h),
+    }
+    .with_context(|| format!("writing {}", path.display()))
 }
 
 /// Runs `brickseg postprocess`.
@@ -259,7 +255,8 @@ pub fn run_fuse(args: FuseArgs) -> anyhow::Result<()> {
     }
     write_mask_png(&args.out, w, h, &out, args.brick_value)?;
     if let Some(p) = &args.confidence_out {
-        write_grey_png(p, w, h, conf)?;
+        images::write_grey_png(p, &conf, w as u32, h as u32)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     let total: f64 = fuser.weights().iter().sum();
     let weights: Vec<String> = fuser.weights().iter().map(|x| format!("{:.4}", x / total)).collect();

@@ -12,6 +12,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
+use brickseg::capture::images::{DepthImage, read_depth_image, write_depth_image};
 use brickseg::capture::{CaptureReader, CaptureWriter, WriterOptions};
 use brickseg::frame::{Extrinsics, Frame, Intrinsics, PixelFormat};
 use brickseg::preprocess::chain::DepthChain;
@@ -56,14 +57,14 @@ pub fn run(args: &PreprocessArgs) -> anyhow::Result<()> {
         }
         None => PreprocessConfig::author_default(),
     };
-    match image_kind(&args.input) {
-        Some(_) => {
-            if image_kind(&args.output).is_none() {
+    match is_depth_image(&args.input) {
+        true => {
+            if !is_depth_image(&args.output) {
                 bail!("an image input needs an image output (.npy or .png), got {}", args.output.display());
             }
             preprocess_image(&config, args)
         }
-        None => {
+        false => {
             let n = preprocess_capture(&config, &args.input, &args.output, args.features.as_deref())?;
             tracing::info!(frames = n, out = %args.output.display(), "preprocessed capture");
             Ok(())
@@ -71,61 +72,13 @@ pub fn run(args: &PreprocessArgs) -> anyhow::Result<()> {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum ImageKind {
-    Npy,
-    Png,
-}
-
-fn image_kind(p: &Path) -> Option<ImageKind> {
-    match p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
-        Some("npy") => Some(ImageKind::Npy),
-        Some("png") => Some(ImageKind::Png),
-        _ => None,
-    }
-}
-
-/// Reads a 2-D u16 depth image: `(width, height, values)`.
-pub fn read_depth_image(p: &Path) -> anyhow::Result<(usize, usize, Vec<u16>)> {
-    match image_kind(p) {
-        Some(ImageKind::Npy) => {
-            let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
-            let npy =
-                npyz::NpyFile::new(&bytes[..]).with_context(|| format!("{} is not .npy", p.display()))?;
-            let shape = npy.shape().to_vec();
-            let [h, w] = shape[..] else {
-                bail!("{}: shape {shape:?}, expected (height, width)", p.display())
-            };
-            let data: Vec<u16> =
-                npy.into_vec().with_context(|| format!("{}: expected uint16 data", p.display()))?;
-            Ok((w as usize, h as usize, data))
-        }
-        Some(ImageKind::Png) => {
-            let img = image::open(p).with_context(|| format!("reading {}", p.display()))?;
-            let image::DynamicImage::ImageLuma16(g) = img else {
-                bail!("{}: expected a 16-bit greyscale PNG", p.display())
-            };
-            Ok((g.width() as usize, g.height() as usize, g.into_raw()))
-        }
-        None => bail!("{}: not a .npy or .png", p.display()),
-    }
-}
-
-/// Writes a 2-D u16 depth image.
-pub fn write_depth_image(p: &Path, width: usize, height: usize, data: &[u16]) -> anyhow::Result<()> {
-    match image_kind(p) {
-        Some(ImageKind::Npy) => write_npy(p, &[height as u64, width as u64], data),
-        Some(ImageKind::Png) => {
-            let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(
-                width as u32,
-                height as u32,
-                data.to_vec(),
-            )
-            .context("image size")?;
-            img.save(p).with_context(|| format!("writing {}", p.display()))
-        }
-        None => bail!("{}: not a .npy or .png", p.display()),
-    }
+/// Whether `p` names one depth image (by extension, as `capture::images::read_depth_image`
+/// reads them) rather than a capture.
+fn is_depth_image(p: &Path) -> bool {
+    matches!(
+        p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref(),
+        Some("npy" | "png")
+    )
 }
 
 fn write_npy<T: npyz::AutoSerialize + Copy>(p: &Path, shape: &[u64], data: &[T]) -> anyhow::Result<()> {
@@ -139,13 +92,16 @@ fn write_npy<T: npyz::AutoSerialize + Copy>(p: &Path, shape: &[u64], data: &[T])
 }
 
 fn preprocess_image(config: &PreprocessConfig, args: &PreprocessArgs) -> anyhow::Result<()> {
-    let (w, h, depth) = read_depth_image(&args.input)?;
+    let DepthImage { width, height, data: depth } =
+        read_depth_image(&args.input).with_context(|| format!("--in {}", args.input.display()))?;
+    let (w, h) = (width as usize, height as usize);
     let intr = Intrinsics::pinhole(w as u32, h as u32, args.fx, args.fx, w as f32 / 2.0, h as f32 / 2.0);
     let units = depth_units_m_from_um(args.units_um);
     let mut chain =
         DepthChain::new(&config.chain, &intr, units, args.baseline_mm).context("building the depth chain")?;
     let out = chain.process(&depth)?;
-    write_depth_image(&args.output, out.width, out.height, out.depth)
+    let img = DepthImage { width: out.width as u32, height: out.height as u32, data: out.depth.to_vec() };
+    write_depth_image(&args.output, &img).with_context(|| format!("--out {}", args.output.display()))
 }
 
 /// Preprocesses every frame of `input` into the capture `output`; returns the frame count.
@@ -301,17 +257,5 @@ mod tests {
     fn read_seq(name: &str) -> Vec<u16> {
         let bytes = std::fs::read(format!("{REF}/{name}")).unwrap();
         npyz::NpyFile::new(&bytes[..]).unwrap().into_vec().unwrap()
-    }
-
-    #[test]
-    fn depth_image_round_trip_npy_and_png() {
-        let dir = tempfile::tempdir().unwrap();
-        let data: Vec<u16> = (0..12).map(|i| 1000 + i).collect();
-        for ext in ["npy", "png"] {
-            let p = dir.path().join(format!("d.{ext}"));
-            write_depth_image(&p, 4, 3, &data).unwrap();
-            assert_eq!(read_depth_image(&p).unwrap(), (4, 3, data.clone()));
-        }
-        assert!(read_depth_image(&dir.path().join("d.txt")).is_err());
     }
 }
