@@ -16,6 +16,8 @@ use crate::pipeline::PipelineConfig;
 use crate::postprocess::regularise::RectangleFill;
 use crate::postprocess::step::PostprocessConfig;
 use crate::preprocess::config::PreprocessConfig;
+use crate::stages::StageSettings;
+use crate::unet::stage::UnetConfig;
 
 /// A config problem, naming the file and the key.
 #[derive(Debug, Error)]
@@ -247,17 +249,6 @@ fn one_thread() -> usize {
     1
 }
 
-/// The UNet's files, checked to exist, its threads and its share of the fusion weight.
-#[derive(Debug, Clone, PartialEq)]
-pub struct UnetConfig {
-    pub model: PathBuf,
-    pub training_log: PathBuf,
-    pub threads: usize,
-    /// `fusion_share`: the UNet's weight in fusion, the bundle's models sharing `1 - share`;
-    /// `None`: softmax over all models' test scores (paper eq. 5).
-    pub fusion_share: Option<f64>,
-}
-
 fn default_pipeline() -> RawPipeline {
     RawPipeline { queue_capacity: two(), lossless: false, workers: 0 }
 }
@@ -313,6 +304,18 @@ pub struct Config {
 }
 
 impl Config {
+    /// What of this config the daemon's stages are built from.
+    pub fn stage_settings(&self) -> StageSettings {
+        StageSettings {
+            preprocess: self.preprocess.clone(),
+            postprocess: self.postprocess.clone(),
+            threshold: self.threshold,
+            rectangles: self.rectangles,
+            plausibility: self.plausibility,
+            unet: self.unet.clone(),
+        }
+    }
+
     /// Reads and validates a config file.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let text = std::fs::read_to_string(path)

@@ -221,6 +221,19 @@ pub struct DepthTable {
     pub disparity_shift: u32,
 }
 
+impl DepthTable {
+    /// The depths the camera reports with this table, millimetres: its clamp in depth units
+    /// (nearer and farther come as holes). brickseg's table (`[camera.depth]`, 1000..2460 at
+    /// 100 um, with the disparity shift of 86 that moves the stereo range to about 99.8..246.1
+    /// mm) gives 100..246 mm; the output flags a wall outside it, and the raw-depth models'
+    /// lookup table spans it.
+    pub fn working_range_mm(&self) -> (f32, f32) {
+        // In f64, so whole millimetres come out whole (1000 steps of 100 um: 100.0, not 99.99999).
+        let mm = |steps: i32| (f64::from(steps) * f64::from(self.depth_units_um) / 1000.0) as f32;
+        (mm(self.depth_clamp_min), mm(self.depth_clamp_max))
+    }
+}
+
 /// Camera settings in force while a session was recorded.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CameraSettings {

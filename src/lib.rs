@@ -17,5 +17,6 @@ pub mod preprocess;
 pub mod score;
 pub mod segment;
 pub mod source;
+pub mod stages;
 pub mod synth;
 pub mod unet;

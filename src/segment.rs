@@ -1,20 +1,20 @@
-//! Offline segmentation exactly as the daemon does it: the daemon's stages, built from the
-//! daemon's config the daemon's way, run in sequence on one [`Slot`] per frame, with no threads
-//! or queues in between (issue 4, `brickseg segment`).
+//! Offline segmentation exactly as the daemon does it: the daemon's stage list
+//! ([`crate::stages`]), built from the daemon's config the daemon's way, run in sequence on one
+//! [`Slot`] per frame, with no threads or queues in between (`brickseg segment`, `eval`).
 //!
 //! Why it shares the daemon's code instead of calling the classifiers directly: the fused mask
-//! a client receives is the output of `PreprocessStage -> ClassifyStage -> FuseStage` (the LUT,
-//! not the exact models; closing and component cleaning per mask; softmax-weighted fusion;
-//! rectangle completion). [`DaemonStages::build`] is the one place those stages are made from a
-//! [`Config`] and a bundle, so `segment`'s fused mask is byte-identical to the daemon's for the
-//! same capture frame. The pipeline adds nothing to a slot beyond what [`Segmenter::process`]
-//! resets (sequence, flags, model bits), and its stages see frames in source order, as here.
+//! a client receives is the output of the stages (the LUT, not the exact models; closing and
+//! component cleaning per mask; weighted fusion; rectangle completion; plausibility).
+//! [`DaemonStages::build`] is the one place those stages are made and ordered, so `segment`'s
+//! fused mask is byte-identical to the daemon's for the same capture frame. The pipeline adds
+//! nothing to a slot beyond what [`Slot::begin_frame`] resets, and its stages see frames in
+//! source order, as here.
 //! Stages may keep state from frame to frame (the preprocess chain's temporal filter), so a
 //! [`Segmenter`] must see a capture's frames in order from the first, as the daemon's
 //! lossless replay does.
 //!
-//! Photos (PNG/JPG, no depth) skip the preprocess stage, which needs a depth frame; the bundle
-//! must then be colour-only ([`Segmenter::for_photo`] names the model that is not). The UNet
+//! Photos (PNG/JPG, no depth) are built without the preprocess stage, which needs a depth
+//! frame; the bundle must then be colour-only ([`Segmenter::for_photo`] names the model that is not). The UNet
 //! runs on photos as on frames.
 //!
 //! Per frame the output ([`Segmented`]) holds each model's mask as the classify stage wrote it
@@ -25,41 +25,17 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::classify::ClassifyError;
 use crate::classify::bundle::Bundle;
-use crate::classify::stage::ClassifyStage;
-use crate::config::Config;
-use crate::config::UnetConfig;
 use crate::frame::{Frame, StreamDescription};
-use crate::pipeline::{Slot, Stage, StageError};
-use crate::postprocess::PostprocessError;
-use crate::postprocess::fusion::{Fuser, softmax_weights};
-use crate::postprocess::plausible::{Implausible, PlausibilityConfig};
-use crate::postprocess::regularise::RectangleFill;
-use crate::postprocess::stage::FuseStage;
-use crate::postprocess::step::PostprocessConfig;
-use crate::preprocess::PreprocessError;
-use crate::preprocess::config::PreprocessConfig;
-use crate::preprocess::stage::PreprocessStage;
-use crate::score::ModelScore;
-use crate::unet::UnetError;
-use crate::unet::stage::{ScoreError, UnetStage, training_score};
+use crate::pipeline::{Slot, StageError};
+use crate::postprocess::plausible::Implausible;
+use crate::stages::{BuildError, DaemonStages, FrameProducts, StageSettings};
 
 /// Errors of building or running the stages.
 #[derive(Debug, Error)]
 pub enum SegmentError {
-    #[error("[preprocess]: {0}")]
-    Preprocess(#[from] PreprocessError),
-    #[error("classifiers: {0}")]
-    Classify(#[from] ClassifyError),
-    #[error("{0}")]
-    Unet(#[from] UnetError),
-    #[error("{0}")]
-    UnetScore(#[from] ScoreError),
-    #[error("fusion weights: {0}")]
-    Fusion(PostprocessError),
-    #[error("[postprocess]: {0}")]
-    Postprocess(PostprocessError),
+    #[error(transparent)]
+    Build(#[from] BuildError),
     #[error("bundle {bundle}: model {model} uses the {domain} domain, which needs depth; {input} has none")]
     NeedsDepth { bundle: PathBuf, model: String, domain: String, input: String },
     #[error("frame {index}: {source}")]
@@ -73,154 +49,6 @@ pub enum SegmentError {
 }
 
 pub type Result<T> = std::result::Result<T, SegmentError>;
-
-/// What of the daemon's config the stages are built from.
-#[derive(Debug, Clone)]
-pub struct StageSettings {
-    pub preprocess: PreprocessConfig,
-    pub postprocess: PostprocessConfig,
-    /// `[fusion] threshold`.
-    pub threshold: f64,
-    /// `[fusion] rectangle_fill`.
-    pub rectangles: RectangleFill,
-    /// `[fusion.plausibility]`.
-    pub plausibility: PlausibilityConfig,
-    /// `[unet]`: the eighth classifier, after the bundle's models.
-    pub unet: Option<UnetConfig>,
-}
-
-impl StageSettings {
-    /// The settings of a loaded daemon config.
-    pub fn from_config(config: &Config) -> StageSettings {
-        StageSettings {
-            preprocess: config.preprocess.clone(),
-            postprocess: config.postprocess.clone(),
-            threshold: config.threshold,
-            rectangles: config.rectangles,
-            plausibility: config.plausibility,
-            unet: config.unet.clone(),
-        }
-    }
-}
-
-/// The daemon's processing stages, in their order.
-pub struct DaemonStages {
-    /// Depth filters and alignment; `None` for photos (no depth).
-    pub preprocess: Option<PreprocessStage>,
-    /// `None` without a bundle.
-    pub classify: Option<ClassifyStage>,
-    /// `None` without `[unet]`. With neither classifier, the fuse stage emits its all-brick
-    /// fail-safe.
-    pub unet: Option<UnetStage>,
-    pub fuse: FuseStage,
-    /// The bundle's model names, then `unet`, in mask order.
-    pub model_names: Vec<String>,
-    /// The fusion weight of each model (softmax of the bundle's test scores, paper eq. 5).
-    pub weights: Vec<f64>,
-}
-
-impl DaemonStages {
-    /// Builds the stages for frames of `desc`: the preprocess stage when `with_depth`, the
-    /// classify stage from `bundle` (read from `bundle_path`, which names it in errors), and
-    /// the fuse stage with the bundle's fusion weights.
-    pub fn build(
-        settings: &StageSettings,
-        bundle: Option<(&Bundle, &Path)>,
-        desc: &StreamDescription,
-        with_depth: bool,
-    ) -> Result<DaemonStages> {
-        let preprocess =
-            if with_depth { Some(PreprocessStage::new(&settings.preprocess, desc)?) } else { None };
-        let (classify, mut scores, mut model_names) = match bundle {
-            Some((bundle, path)) => {
-                let (stage, names, scores) = ClassifyStage::new(bundle, path, desc)?;
-                if with_depth && stage.needs_plane_height() && !settings.preprocess.features.plane_height {
-                    return Err(SegmentError::Preprocess(PreprocessError::Config(format!(
-                        "the bundle {} has plane-relative depth models: set [features] plane_height = true",
-                        path.display()
-                    ))));
-                }
-                (Some(stage), scores, names)
-            }
-            None => (None, Vec::new(), Vec::new()),
-        };
-        let unet = match &settings.unet {
-            Some(u) => {
-                let score = training_score(&u.training_log)?;
-                let stage = UnetStage::new(&u.model, u.threads, desc, model_names.len())?;
-                scores.push(score);
-                model_names.push("unet".to_string());
-                Some(stage)
-            }
-            None => None,
-        };
-        let share = settings.unet.as_ref().and_then(|u| u.fusion_share).filter(|_| unet.is_some());
-        let fuser = if scores.is_empty() {
-            None
-        } else {
-            let weights = fusion_weights(&scores, share).map_err(SegmentError::Fusion)?;
-            Some(Fuser::from_weights(&weights, settings.threshold).map_err(SegmentError::Fusion)?)
-        };
-        let weights = fuser.as_ref().map_or_else(Vec::new, |f| f.weights().to_vec());
-        let (width, height) = (desc.color.width as usize, desc.color.height as usize);
-        let fuse = FuseStage::new(
-            width,
-            height,
-            fuser,
-            settings.postprocess.clone(),
-            settings.rectangles,
-            settings.plausibility,
-        )
-        .map_err(SegmentError::Postprocess)?;
-        Ok(DaemonStages { preprocess, classify, unet, fuse, model_names, weights })
-    }
-
-    /// The daemon's stages for frames with depth, as `config` says, its bundle loaded from
-    /// `config.models` (none: the fail-safe chain). `brickseg run` and `brickseg bench` use it.
-    pub fn from_config(config: &Config, desc: &StreamDescription) -> Result<DaemonStages> {
-        let bundle = match &config.models {
-            Some(path) => Some((Bundle::load(path)?, path.as_path())),
-            None => None,
-        };
-        let bundle = bundle.as_ref().map(|(b, p)| (b, *p));
-        DaemonStages::build(&StageSettings::from_config(config), bundle, desc, true)
-    }
-
-    /// The stages as the pipeline takes them.
-    pub fn into_stages(self) -> Vec<Box<dyn Stage>> {
-        let mut stages: Vec<Box<dyn Stage>> = Vec::new();
-        if let Some(p) = self.preprocess {
-            stages.push(Box::new(p));
-        }
-        if let Some(c) = self.classify {
-            stages.push(Box::new(c));
-        }
-        if let Some(u) = self.unet {
-            stages.push(Box::new(u));
-        }
-        stages.push(Box::new(self.fuse));
-        stages
-    }
-}
-
-/// The fusion weight of each model from its test score (`scores`, the UNet's last): the paper's
-/// softmax over all of them (eq. 5), or, with `unet_share`, the UNet's weight `unet_share` and the
-/// others' softmax weights scaled to share `1 - unet_share`.
-///
-/// Why a share: the seven models of a bundle all judge a pixel by its colour, and err together
-/// where a wall's colours are unlike their training walls; the UNet judges the joint network
-/// around the pixel. Softmax of test scores of 0.95-0.99 weighs all eight about equally, so the
-/// one vote that reads structure is outvoted seven to one (the README, "On real walls").
-pub fn fusion_weights(
-    scores: &[ModelScore],
-    unet_share: Option<f64>,
-) -> std::result::Result<Vec<f64>, PostprocessError> {
-    let Some(share) = unet_share.filter(|_| scores.len() > 1) else { return softmax_weights(scores) };
-    let (others, _) = scores.split_at(scores.len() - 1);
-    let mut weights: Vec<f64> = softmax_weights(others)?.iter().map(|w| w * (1.0 - share)).collect();
-    weights.push(share);
-    Ok(weights)
-}
 
 /// One frame's result; borrowed from the [`Segmenter`] until its next frame.
 #[derive(Debug, Clone, Copy)]
@@ -249,8 +77,7 @@ pub struct Segmented<'a> {
 pub struct Segmenter {
     stages: DaemonStages,
     desc: StreamDescription,
-    slot: Slot,
-    raw: Vec<Vec<u8>>,
+    slot: Slot<FrameProducts>,
     sequence: u64,
 }
 
@@ -284,7 +111,9 @@ impl Segmenter {
     }
 
     fn from_stages(stages: DaemonStages, desc: &StreamDescription) -> Segmenter {
-        Segmenter { stages, desc: desc.clone(), slot: Slot::for_stream(desc), raw: Vec::new(), sequence: 0 }
+        let mut slot = Slot::<FrameProducts>::for_stream(desc);
+        slot.products.raw_votes = Some(Vec::new());
+        Segmenter { stages, desc: desc.clone(), slot, sequence: 0 }
     }
 
     /// The bundle's model names, in mask order.
@@ -302,8 +131,7 @@ impl Segmenter {
         (self.desc.color.width as usize, self.desc.color.height as usize)
     }
 
-    /// Runs the stages on `frame` (the next frame of the stream, in order). The preprocess
-    /// stage runs when the frame has depth.
+    /// Runs the stages on `frame` (the next frame of the stream, in order).
     pub fn process(&mut self, frame: &Frame) -> Result<Segmented<'_>> {
         let index = self.sequence;
         let want = self.desc.color.frame_bytes();
@@ -320,35 +148,19 @@ impl Segmenter {
         // As the pipeline's source thread does for every frame it hands on.
         slot.begin_frame(index);
         self.sequence += 1;
-        let stage_err = |source| SegmentError::Stage { index, source };
-        match (&mut self.stages.preprocess, frame.depth.is_empty()) {
-            (Some(p), false) => p.process(slot).map_err(stage_err)?,
-            _ => {
-                slot.aligned_depth.clear();
-                slot.wall_distance_mm = 0.0;
-            }
-        }
-        if let Some(c) = &mut self.stages.classify {
-            c.process(slot).map_err(stage_err)?;
-        }
-        if let Some(u) = &mut self.stages.unet {
-            u.process(slot).map_err(stage_err)?;
-        }
-        self.raw.resize_with(slot.model_masks.len(), Vec::new);
-        for (r, m) in self.raw.iter_mut().zip(&slot.model_masks) {
-            r.clone_from(m);
-        }
-        self.stages.fuse.process(slot).map_err(stage_err)?;
+        self.stages.run_in_sequence(slot).map_err(|source| SegmentError::Stage { index, source })?;
         let n = self.stages.model_names.len();
+        let p = &slot.products;
+        let raw = p.raw_votes.as_deref().unwrap_or_default();
         Ok(Segmented {
-            model_masks: &self.raw[..n.min(self.raw.len())],
-            cleaned_masks: &slot.model_masks[..n.min(slot.model_masks.len())],
-            fused: &slot.mask,
-            confidence: &slot.confidence,
-            flags: slot.flags,
-            failed_models: slot.failed_models,
-            wall_distance_mm: slot.wall_distance_mm,
-            implausible: self.stages.fuse.last_verdict(),
+            model_masks: &raw[..n.min(raw.len())],
+            cleaned_masks: &p.votes.masks[..n.min(p.votes.masks.len())],
+            fused: &p.fused.mask,
+            confidence: &p.fused.confidence,
+            flags: p.fused.flags,
+            failed_models: p.fused.failed_models,
+            wall_distance_mm: p.pre.wall_distance_mm,
+            implausible: self.stages.last_verdict(),
         })
     }
 }
@@ -412,6 +224,10 @@ mod tests {
     use super::*;
     use crate::classify::features::{DepthFeature, FeatureDomain};
     use crate::frame::{MASK_BRICK, MASK_MORTAR};
+    use crate::postprocess::plausible::PlausibilityConfig;
+    use crate::postprocess::regularise::RectangleFill;
+    use crate::postprocess::step::PostprocessConfig;
+    use crate::preprocess::config::PreprocessConfig;
 
     const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/models-color.json");
 

@@ -4,8 +4,14 @@
 use std::sync::Arc;
 
 use brickseg::camera::{CameraOptions, CameraSource};
+use brickseg::classify::stage::raw_depth_axis;
+use brickseg::config::{Config, RawConfig};
 use brickseg::frame::{Frame, PixelFormat, UsbSpeed};
+use brickseg::output::server::{Server, ServerConfig};
+use brickseg::output::sink::OutputSink;
+use brickseg::pipeline::{Products, Slot};
 use brickseg::source::{FrameSource, SourceError};
+use brickseg::stages::FrameProducts;
 use uvc::descriptors::Link;
 use uvc::sim::{SimD435, SimOptions};
 
@@ -129,4 +135,47 @@ fn opening_the_camera_keeps_a_status_request_pending_around_its_commands() {
     // At most a stray one in the moment between two requests (uvc's sim_camera test says why).
     assert!(sim.hwm_commands_unpowered() <= 2, "{}", sim.hwm_commands_unpowered());
     drop(src);
+}
+
+/// `[camera.depth]` decides the working range (issue 15 item 5): the table the daemon writes is
+/// read back into the stream description, and the output's out-of-range flag and the raw-depth
+/// models' table axis follow it. A wall at 260 mm is out of range with the shipped table
+/// (100..246 mm) and in range with one reaching 300 mm.
+#[test]
+fn the_configured_depth_table_decides_the_working_range() {
+    let shipped = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/config/brickseg.toml"));
+    let text = std::fs::read_to_string(shipped).unwrap();
+    let farther = text.replace("clamp_max = 2460", "clamp_max = 3000");
+    assert_ne!(farther, text);
+    for (config_text, range, hi, flagged) in
+        [(text, (100.0, 246.0), 250.0, 1), (farther, (100.0, 300.0), 300.0, 0)]
+    {
+        let raw: RawConfig = toml::from_str(&config_text).unwrap();
+        let config = Config::from_raw(raw, shipped).unwrap();
+        let sim = SimD435::new(SimOptions::default());
+        let src = CameraSource::open(
+            Box::new(sim.open().unwrap()),
+            Arc::new(sim.connector()),
+            config.camera.clone(),
+        )
+        .unwrap();
+        let desc = src.description();
+        assert_eq!(desc.settings.depth_table.working_range_mm(), range);
+        assert_eq!(raw_depth_axis(range).hi, hi);
+
+        let server = Server::start(&ServerConfig::loopback(0), desc.color.width, desc.color.height).unwrap();
+        let (mut sink, stats) = OutputSink::new(
+            server.publisher(),
+            desc,
+            config.threshold,
+            config.low_confidence_band,
+            Arc::new(|| 0),
+        );
+        assert_eq!(stats.working_range_mm, range);
+        let mut slot = Slot::<FrameProducts>::for_stream(desc);
+        slot.products.fail_safe(desc.color.pixels());
+        slot.products.pre.wall_distance_mm = 260.0;
+        brickseg::pipeline::Sink::consume(&mut sink, &slot);
+        assert_eq!(stats.out_of_range.load(std::sync::atomic::Ordering::Relaxed), flagged, "{range:?}");
+    }
 }

@@ -14,44 +14,42 @@ use brickseg::classify::data::{self, ClassBalance, SampleOptions};
 use brickseg::classify::features::{DepthFeature, FeatureDomain, extract};
 use brickseg::classify::model::PixelModel;
 use brickseg::classify::model::{Classifier, ModelKind, TrainParams, TrainingSet};
-use brickseg::classify::stage::ClassifyStage;
+use brickseg::classify::stage::{ClassifyStage, Votes};
 use brickseg::classify::train::{LabelledFrame, aligned_grid, score, segment};
 use brickseg::frame::{Frame, MASK_BRICK, PixelFormat};
-use brickseg::pipeline::{Slot, Stage};
 use brickseg::preprocess::config::PreprocessConfig;
-use brickseg::preprocess::stage::PreprocessStage;
+use brickseg::preprocess::stage::{PreprocessStage, Preprocessed};
 use brickseg::synth::{Generator, Scenario};
 
 const DEPTH_BUNDLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/models-depth.json");
 
 /// A synthetic frame through the daemon's preprocess stage, and the same frame as the exact
-/// models see it (its aligned depth taken from the slot).
+/// models see it (its aligned depth taken from the stage's product).
 fn preprocessed(
     scenario: &str,
     seed: u64,
     index: u32,
-) -> (Slot, LabelledFrame, brickseg::frame::StreamDescription) {
+) -> (Frame, Preprocessed, LabelledFrame, brickseg::frame::StreamDescription) {
     let mut g = Generator::new(&Scenario::by_name(scenario).unwrap(), seed);
     let desc = g.description();
     assert_eq!(desc.color.format, PixelFormat::Rgb8);
     let mut frame = Frame::default();
     g.render(index, &mut frame);
-    let mut slot = Slot::for_stream(&desc);
-    slot.frame = frame;
+    let mut out = Preprocessed::for_stream(&desc);
     let mut pre = PreprocessStage::new(&PreprocessConfig::author_default(), &desc).unwrap();
-    pre.process(&mut slot).unwrap();
+    pre.run(&frame, &mut out).unwrap();
     let labelled = LabelledFrame {
         recording: format!("{scenario}:{seed}"),
         name: format!("{scenario}-{seed}-{index}"),
         width: desc.color.width as usize,
         height: desc.color.height as usize,
-        color: slot.frame.color.clone(),
-        mask: slot.frame.mask.clone().unwrap(),
-        depth: Some(slot.aligned_depth.clone()),
+        color: frame.color.clone(),
+        mask: frame.mask.clone().unwrap(),
+        depth: Some(out.aligned_depth.clone()),
         depth_units_um: desc.depth_units_um,
         intrinsics: aligned_grid(&desc.color_intrinsics),
     };
-    (slot, labelled, desc)
+    (frame, out, labelled, desc)
 }
 
 /// Every `STRIDE`-th pixel is compared with the exact model (the exact kNN and SVM take
@@ -91,13 +89,14 @@ fn the_shipped_depth_bundle_runs_in_the_stage_as_it_does_exactly() {
         bundle.entries.iter().any(|e| e.classifier.domain.needs_depth()),
         "the depth bundle must hold a depth model"
     );
-    let (mut slot, labelled, desc) = preprocessed("red-clean", 5, 45);
+    let (frame, pre, labelled, desc) = preprocessed("red-clean", 5, 45);
     let (mut stage, names, _) = ClassifyStage::new(&bundle, path, &desc).unwrap();
     assert!(stage.needs_depth());
-    stage.process(&mut slot).unwrap();
-    assert_eq!(slot.models_ok.count_ones() as usize, bundle.entries.len());
+    let mut votes = Votes::default();
+    stage.run(&frame, &pre, &mut votes).unwrap();
+    assert_eq!(votes.ok.count_ones() as usize, bundle.entries.len());
     for (i, (e, name)) in bundle.entries.iter().zip(&names).enumerate() {
-        let share = agreement(name, &e.classifier, &labelled, &slot.model_masks[i]);
+        let share = agreement(name, &e.classifier, &labelled, &votes.masks[i]);
         // kNN's decision boundary is the most fragmented of the seven, so more of its 6-bit
         // colour cells straddle it: 98.99 % on this frame for the bundle trained on thirteen
         // walls, 99.78-99.98 % for the others.
@@ -109,9 +108,9 @@ fn the_shipped_depth_bundle_runs_in_the_stage_as_it_does_exactly() {
 #[test]
 fn a_plane_relative_model_reads_the_height_plane_of_the_preprocess_stage() {
     // Train naive Bayes on HSV-D (plane) from one frame, score it on another.
-    let (_, train, _) = preprocessed("dirty-mortar", 2, 0);
-    let (mut slot, test, desc) = preprocessed("dirty-mortar", 2, 60);
-    assert!(slot.height_mm.iter().filter(|h| h.is_finite()).count() > slot.height_mm.len() / 2);
+    let (_, _, train, _) = preprocessed("dirty-mortar", 2, 0);
+    let (frame, mut pre, test, desc) = preprocessed("dirty-mortar", 2, 60);
+    assert!(pre.height_mm.iter().filter(|h| h.is_finite()).count() > pre.height_mm.len() / 2);
     let domain = FeatureDomain::HsvD(DepthFeature::PlaneRelative);
     let feats = extract(domain, train.width, train.height, &train.color, train_depth(&train)).unwrap();
     let mut set = TrainingSet::new(domain.dim());
@@ -131,15 +130,16 @@ fn a_plane_relative_model_reads_the_height_plane_of_the_preprocess_stage() {
     let path = Path::new("test-bundle.json");
     let (mut stage, names, _) = ClassifyStage::new(&bundle, path, &desc).unwrap();
     assert!(stage.needs_plane_height());
-    stage.process(&mut slot).unwrap();
+    let mut votes = Votes::default();
+    stage.run(&frame, &pre, &mut votes).unwrap();
     let last = names.len() - 1;
 
-    let share = agreement(&names[last], &bundle.entries[last].classifier, &test, &slot.model_masks[last]);
+    let share = agreement(&names[last], &bundle.entries[last].classifier, &test, &votes.masks[last]);
     assert!(share >= 0.995, "{share}");
 
     // Without the height plane (a preprocess stage with plane_height off) the stage says why.
-    slot.height_mm.clear();
-    let err = stage.process(&mut slot).unwrap_err().to_string();
+    pre.height_mm.clear();
+    let err = stage.run(&frame, &pre, &mut votes).unwrap_err().to_string();
     assert!(err.contains("plane height") && err.contains("preprocess"), "{err}");
 }
 

@@ -23,7 +23,8 @@ use brickseg::capture::images::{color_as_rgb, write_grey_png};
 use brickseg::classify::bundle::Bundle;
 use brickseg::config::Config;
 use brickseg::frame::Frame;
-use brickseg::segment::{Segmented, Segmenter, StageSettings};
+use brickseg::segment::{Segmented, Segmenter};
+use brickseg::stages::StageSettings;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
@@ -98,7 +99,7 @@ fn check_stack(stem: &str, index: usize, size: (usize, usize), labels: &[String]
 }
 
 fn settings() -> StageSettings {
-    StageSettings::from_config(&Config::load(&path("config/brickseg.toml")).unwrap())
+    Config::load(&path("config/brickseg.toml")).unwrap().stage_settings()
 }
 
 #[test]

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use brickseg::capture::{CaptureSource, CaptureWriter, Pacing, ReplayOptions, WriterOptions};
 use brickseg::pipeline::{Pipeline, PipelineConfig, Sink, Slot, Stage, StageError};
-use common::{small_description, test_frame};
+use common::{MaskProducts, small_description, test_frame};
 
 fn write_capture(dir: &tempfile::TempDir, frames: u64) -> PathBuf {
     let desc = small_description(32, 24);
@@ -27,11 +27,11 @@ fn write_capture(dir: &tempfile::TempDir, frames: u64) -> PathBuf {
 /// (bricks stand proud of the mortar). Deterministic and allocation-free.
 struct DepthSplit;
 
-impl Stage for DepthSplit {
+impl Stage<MaskProducts> for DepthSplit {
     fn name(&self) -> &'static str {
         "depth-split"
     }
-    fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
+    fn process(&mut self, slot: &mut Slot<MaskProducts>) -> Result<(), StageError> {
         let d = &slot.frame.depth;
         let (sum, n) =
             d.iter().filter(|&&v| v != 0).fold((0u64, 0u64), |(s, n), &v| (s + u64::from(v), n + 1));
@@ -39,8 +39,8 @@ impl Stage for DepthSplit {
             return Err(StageError { stage: "depth-split", message: "no valid depth".into() });
         }
         let mean = (sum / n) as u16;
-        slot.mask.clear();
-        slot.mask.extend(d.iter().map(|&v| u8::from(v != 0 && v < mean)));
+        slot.products.mask.clear();
+        slot.products.mask.extend(d.iter().map(|&v| u8::from(v != 0 && v < mean)));
         Ok(())
     }
 }
@@ -48,11 +48,11 @@ impl Stage for DepthSplit {
 /// Sleeps in every frame: a stage that cannot keep up.
 struct Slow(Duration);
 
-impl Stage for Slow {
+impl Stage<MaskProducts> for Slow {
     fn name(&self) -> &'static str {
         "slow"
     }
-    fn process(&mut self, _slot: &mut Slot) -> Result<(), StageError> {
+    fn process(&mut self, _slot: &mut Slot<MaskProducts>) -> Result<(), StageError> {
         std::thread::sleep(self.0);
         Ok(())
     }
@@ -61,11 +61,11 @@ impl Stage for Slow {
 /// Fails on every frame whose sequence is a multiple of 5.
 struct FailsSometimes;
 
-impl Stage for FailsSometimes {
+impl Stage<MaskProducts> for FailsSometimes {
     fn name(&self) -> &'static str {
         "fails"
     }
-    fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
+    fn process(&mut self, slot: &mut Slot<MaskProducts>) -> Result<(), StageError> {
         if slot.sequence.is_multiple_of(5) {
             return Err(StageError { stage: "fails", message: format!("refusing frame {}", slot.sequence) });
         }
@@ -79,15 +79,15 @@ type Outputs = Vec<(u64, Vec<u8>)>;
 #[derive(Clone, Default)]
 struct Collect(Arc<Mutex<Outputs>>);
 
-impl Sink for Collect {
-    fn consume(&mut self, slot: &Slot) {
-        self.0.lock().unwrap().push((slot.sequence, slot.mask.clone()));
+impl Sink<MaskProducts> for Collect {
+    fn consume(&mut self, slot: &Slot<MaskProducts>) {
+        self.0.lock().unwrap().push((slot.sequence, slot.products.mask.clone()));
     }
 }
 
 fn run(
     path: &Path,
-    stages: Vec<Box<dyn Stage>>,
+    stages: Vec<Box<dyn Stage<MaskProducts>>>,
     config: PipelineConfig,
     pacing: Pacing,
 ) -> (Vec<(u64, Vec<u8>)>, u64, u64) {
@@ -173,7 +173,7 @@ fn grouped_stages_give_the_same_masks_and_keep_per_stage_statistics() {
 
     let dir = tempfile::tempdir().unwrap();
     let path = write_capture(&dir, 20);
-    let stages = || -> Vec<Box<dyn Stage>> {
+    let stages = || -> Vec<Box<dyn Stage<MaskProducts>>> {
         vec![Box::new(FailsSometimes), Box::new(DepthSplit), Box::new(Slow(Duration::from_millis(1)))]
     };
     let mut results = Vec::new();
@@ -205,43 +205,14 @@ fn grouped_stages_give_the_same_masks_and_keep_per_stage_statistics() {
     assert!(results.iter().all(|r| *r == results[0]), "grouping must not change the output");
 }
 
-#[test]
-fn a_yuyv_frame_is_converted_once_per_frame_and_again_after_begin_frame() {
-    use brickseg::frame::PixelFormat;
-    use brickseg::pixel::yuyv_to_rgb;
-    let mut desc = small_description(4, 2);
-    desc.color.format = PixelFormat::Yuyv;
-    let mut slot = Slot::for_stream(&desc);
-    let first: Vec<u8> = (0..16).map(|i| (i * 13) as u8).collect();
-    let mut expected = vec![0u8; 24];
-    yuyv_to_rgb(&first, 4, 2, &mut expected).unwrap();
-    slot.frame.color = first;
-    slot.begin_frame(0);
-    assert_eq!(slot.rgb(Some((4, 2))).unwrap(), &expected[..]);
-    // Within the frame the conversion is reused: a later stage reads the same RGB.
-    slot.frame.color.iter_mut().for_each(|v| *v = 200);
-    assert_eq!(slot.rgb(Some((4, 2))).unwrap(), &expected[..]);
-    // The next frame is converted afresh; an RGB8 stream is the frame itself.
-    slot.begin_frame(1);
-    let mut second = vec![0u8; 24];
-    yuyv_to_rgb(&slot.frame.color, 4, 2, &mut second).unwrap();
-    assert_eq!(slot.rgb(Some((4, 2))).unwrap(), &second[..]);
-    let raw = slot.frame.color.clone();
-    assert_eq!(slot.rgb(None).unwrap(), &raw[..]);
-    // A short YUYV frame is an error, not a panic.
-    slot.begin_frame(2);
-    slot.frame.color.truncate(10);
-    assert!(slot.rgb(Some((4, 2))).is_err());
-}
-
 /// Fails on every frame.
 struct AlwaysFails;
 
-impl Stage for AlwaysFails {
+impl Stage<MaskProducts> for AlwaysFails {
     fn name(&self) -> &'static str {
         "always-fails"
     }
-    fn process(&mut self, _slot: &mut Slot) -> Result<(), StageError> {
+    fn process(&mut self, _slot: &mut Slot<MaskProducts>) -> Result<(), StageError> {
         Err(StageError { stage: "always-fails", message: "this frame is refused".into() })
     }
 }
@@ -252,9 +223,14 @@ type FailSafe = (u64, u32, Vec<u8>, Option<&'static str>);
 #[derive(Clone, Default)]
 struct CollectFailSafes(Arc<Mutex<Vec<FailSafe>>>);
 
-impl Sink for CollectFailSafes {
-    fn consume(&mut self, slot: &Slot) {
-        self.0.lock().unwrap().push((slot.sequence, slot.flags, slot.mask.clone(), slot.failed_stage));
+impl Sink<MaskProducts> for CollectFailSafes {
+    fn consume(&mut self, slot: &Slot<MaskProducts>) {
+        self.0.lock().unwrap().push((
+            slot.sequence,
+            slot.products.flags,
+            slot.products.mask.clone(),
+            slot.failed_stage,
+        ));
     }
 }
 
@@ -273,7 +249,7 @@ fn frames_a_stage_fails_on_go_out_as_the_fail_safe_with_one_warning() {
             CaptureSource::open(&path, ReplayOptions { pacing: Pacing::AsFastAsPossible, looping: false })
                 .unwrap();
         let sink = CollectFailSafes::default();
-        let stages: Vec<Box<dyn Stage>> = vec![Box::new(AlwaysFails), Box::new(DepthSplit)];
+        let stages: Vec<Box<dyn Stage<MaskProducts>>> = vec![Box::new(AlwaysFails), Box::new(DepthSplit)];
         let p = Pipeline::start(Box::new(source), stages, Box::new(sink.clone()), config).unwrap();
         let stats = p.stats().clone();
         p.finish().unwrap();

@@ -15,7 +15,7 @@ use std::sync::{Arc, Mutex};
 
 use brickseg::capture::{CaptureSource, CaptureWriter, Pacing, ReplayOptions, WriterOptions};
 use brickseg::pipeline::{Pipeline, PipelineConfig, Sink, Slot, Stage, StageError};
-use common::{small_description, test_frame};
+use common::{MaskProducts, small_description, test_frame};
 
 #[path = "common/counting_alloc.rs"]
 mod counting_alloc;
@@ -23,13 +23,13 @@ mod counting_alloc;
 /// Writes the mask from depth, in place.
 struct Threshold;
 
-impl Stage for Threshold {
+impl Stage<MaskProducts> for Threshold {
     fn name(&self) -> &'static str {
         "threshold"
     }
-    fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
-        slot.mask.clear();
-        slot.mask.extend(slot.frame.depth.iter().map(|&d| u8::from(d > 1850)));
+    fn process(&mut self, slot: &mut Slot<MaskProducts>) -> Result<(), StageError> {
+        slot.products.mask.clear();
+        slot.products.mask.extend(slot.frame.depth.iter().map(|&d| u8::from(d > 1850)));
         Ok(())
     }
 }
@@ -37,8 +37,8 @@ impl Stage for Threshold {
 /// Notes the allocation counter as each frame leaves.
 struct Probe(Arc<Mutex<Vec<u64>>>);
 
-impl Sink for Probe {
-    fn consume(&mut self, _slot: &Slot) {
+impl Sink<MaskProducts> for Probe {
+    fn consume(&mut self, _slot: &Slot<MaskProducts>) {
         let now = counting_alloc::allocations();
         // The Vec was sized up front; pushing does not allocate.
         self.0.lock().unwrap().push(now);

@@ -1,7 +1,7 @@
 //! `brickseg::segment` and `brickseg segment`: the daemon's stages run offline.
 //!
-//! - The segmenter's fused mask equals the daemon's four stages (preprocess, classify, UNet, fuse) run by hand on the sample
-//!   capture, frame after frame.
+//! - The segmenter's results equal the daemon pipeline's, the same stage list on its threads, on
+//!   the sample capture, frame after frame.
 //! - `brickseg segment` on the capture writes exactly the segmenter's masks; on a folder of
 //!   photos exactly `Segmenter::for_photo`'s.
 //! - `train --images` / `eval --images --overlays` on a folder of photo + mask pairs made from
@@ -18,27 +18,23 @@ use std::process::Command;
 #[path = "common/broken_onnx.rs"]
 mod broken_onnx;
 
-use brickseg::capture::CaptureReader;
 use brickseg::capture::images::{read_photo, read_photo_mask, write_grey_png, write_mask_png, write_rgb_png};
+use brickseg::capture::{CaptureReader, CaptureSource, Pacing, ReplayOptions};
 use brickseg::classify::bundle::{Bundle, BundleEntry, LutOrigin, Scores, TrainingMeta};
 use brickseg::classify::features::{DepthFeature, FeatureDomain};
 use brickseg::classify::lut::LutSpec;
 use brickseg::classify::model::{Classifier, ModelKind, TrainParams, TrainingSet};
-use brickseg::classify::stage::{ClassifyStage, DAEMON_RGB_BITS};
+use brickseg::classify::stage::DAEMON_RGB_BITS;
 use brickseg::config::Config;
 use brickseg::frame::{Frame, MASK_BRICK, MASK_MORTAR};
 use brickseg::output::protocol::FLAG_DEGRADED;
-use brickseg::pipeline::{Slot, Stage};
+use brickseg::pipeline::{Pipeline, PipelineConfig, Sink, Slot};
 use brickseg::postprocess::fusion::Fuser;
-use brickseg::postprocess::stage::FuseStage;
 use brickseg::preprocess::normalise::ColourInput;
-use brickseg::preprocess::stage::PreprocessStage;
 use brickseg::score::Confusion;
-use brickseg::segment::{
-    OVERLAY_BRICK_AS_MORTAR, OVERLAY_MORTAR_AS_BRICK, Segmenter, StageSettings, error_overlay, fusion_weights,
-};
+use brickseg::segment::{OVERLAY_BRICK_AS_MORTAR, OVERLAY_MORTAR_AS_BRICK, Segmenter, error_overlay};
+use brickseg::stages::{DaemonStages, FrameProducts, StageSettings, fusion_weights};
 use brickseg::synth::{Generator, Scenario, WIDTH};
-use brickseg::unet::stage::{UnetStage, training_score};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
@@ -70,7 +66,7 @@ fn run_err(c: &mut Command) -> String {
 }
 
 fn settings() -> StageSettings {
-    StageSettings::from_config(&Config::load(&path("config/brickseg.toml")).unwrap())
+    Config::load(&path("config/brickseg.toml")).unwrap().stage_settings()
 }
 
 #[test]
@@ -116,8 +112,24 @@ fn read_mask(p: &Path, w: u32, h: u32) -> Vec<u8> {
     read_photo_mask(p, w, h).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
+/// What the pipeline's sink saw of one frame: fused mask, confidence, flags, failed models and
+/// the cleaned votes.
+type SinkFrame = (Vec<u8>, Vec<u8>, u32, u32, Vec<Vec<u8>>);
+
+#[derive(Clone, Default)]
+struct Collect(std::sync::Arc<std::sync::Mutex<Vec<SinkFrame>>>);
+
+impl Sink<FrameProducts> for Collect {
+    fn consume(&mut self, slot: &Slot<FrameProducts>) {
+        let p = &slot.products;
+        let f = &p.fused;
+        let frame = (f.mask.clone(), f.confidence.clone(), f.flags, f.failed_models, p.votes.masks.clone());
+        self.0.lock().unwrap().push(frame);
+    }
+}
+
 #[test]
-fn segmenter_equals_the_daemon_stages_by_hand_and_the_cli_writes_it() {
+fn segmenter_equals_the_daemon_pipeline_and_the_cli_writes_it() {
     let capture = path("captures/red-clean.bsc");
     let bundle_path = path("config/models-color.json");
     let bundle = Bundle::load(&bundle_path).unwrap();
@@ -126,39 +138,42 @@ fn segmenter_equals_the_daemon_stages_by_hand_and_the_cli_writes_it() {
     let desc = reader.description().clone();
     let (w, h) = (desc.color.width as usize, desc.color.height as usize);
 
-    // The stages as src/cli/run.rs builds them.
-    let mut pre = PreprocessStage::new(&s.preprocess, &desc).unwrap();
-    let (mut classify, mut names, mut scores) = ClassifyStage::new(&bundle, &bundle_path, &desc).unwrap();
+    // The one stage list, on the daemon's threads (one per stage, lossless replay) ...
+    let stages = DaemonStages::build(&s, Some((&bundle, &bundle_path)), &desc, true).unwrap();
+    let mut names: Vec<String> = bundle.entries.iter().map(|e| e.name.clone()).collect();
     // The shipped config's UNet, the eighth model, after the bundle's seven.
-    let u = s.unet.as_ref().expect("the shipped config has a [unet] section");
-    let mut unet = UnetStage::new(&u.model, u.threads, &desc, names.len()).unwrap();
-    scores.push(training_score(&u.training_log).unwrap());
+    assert!(s.unet.is_some(), "the shipped config has a [unet] section");
     names.push("unet".into());
-    let fuser = Fuser::from_weights(&fusion_weights(&scores, u.fusion_share).unwrap(), s.threshold).unwrap();
-    let mut fuse =
-        FuseStage::new(w, h, Some(fuser), s.postprocess.clone(), s.rectangles, s.plausibility).unwrap();
+    assert_eq!(stages.model_names, names);
+    assert_eq!(stages.len(), 4, "preprocess, classify, unet, fuse");
+    let sink = Collect::default();
+    let options = ReplayOptions { pacing: Pacing::AsFastAsPossible, looping: false };
+    let config = PipelineConfig { queue_capacity: 2, lossless: true, workers: 0 };
+    let source = CaptureSource::open(&capture, options).unwrap();
+    Pipeline::start(Box::new(source), stages.into_stages(), Box::new(sink.clone()), config)
+        .unwrap()
+        .finish()
+        .unwrap();
+    let daemon = sink.0.lock().unwrap().clone();
+
+    // ... and in sequence, offline.
     let mut seg = Segmenter::new(&s, Some((&bundle, &bundle_path)), &desc).unwrap();
     assert_eq!(seg.model_names(), &names[..]);
-
     let mut frame = Frame::default();
     let mut fused = Vec::new();
     let mut confidences = Vec::new();
     let mut models = Vec::new();
     while reader.next_frame(&mut frame).unwrap() {
-        let mut slot = Slot::for_stream(&desc);
-        slot.frame = frame.clone();
-        pre.process(&mut slot).unwrap();
-        classify.process(&mut slot).unwrap();
-        unet.process(&mut slot).unwrap();
-        assert_eq!(slot.models_ok, 0xff, "all eight ran");
-        let raw = slot.model_masks.clone();
-        fuse.process(&mut slot).unwrap();
         let r = seg.process(&frame).unwrap();
-        assert_eq!(r.fused, &slot.mask[..], "fused mask of frame {}", fused.len());
-        assert_eq!(r.confidence, &slot.confidence[..]);
-        assert_eq!(r.model_masks, &raw[..]);
-        assert_eq!(r.cleaned_masks, &slot.model_masks[..]);
-        assert_eq!(r.flags, slot.flags);
+        let i = fused.len();
+        let (mask, confidence, flags, failed, cleaned) = &daemon[i];
+        assert_eq!(r.fused, &mask[..], "fused mask of frame {i}");
+        assert_eq!(r.confidence, &confidence[..]);
+        assert_eq!((r.flags, r.failed_models), (*flags, *failed));
+        assert_eq!(r.failed_models, 0, "all eight ran");
+        assert_eq!(r.cleaned_masks, &cleaned[..]);
+        assert_eq!(r.model_masks.len(), 8);
+        assert_ne!(r.model_masks, r.cleaned_masks, "the raw votes are kept from before the cleaning");
         assert!(r.wall_distance_mm > 100.0 && r.wall_distance_mm < 250.0, "{}", r.wall_distance_mm);
         // Not a trivial mask: both classes, mostly right.
         let truth = frame.mask.as_ref().unwrap();
@@ -168,6 +183,7 @@ fn segmenter_equals_the_daemon_stages_by_hand_and_the_cli_writes_it() {
         confidences.push(r.confidence.to_vec());
         models.push(r.model_masks.to_vec());
     }
+    assert_eq!(daemon.len(), 2);
     assert_eq!(fused.len(), 2);
 
     let out = tempfile::tempdir().unwrap();

@@ -1,6 +1,7 @@
 //! The classifiers as a pipeline stage: every model of a bundle compiled once, at start-up,
 //! into lookup tables (see [`super::lut`]), so a frame costs one table read per pixel and table
-//! for all of them. The stage writes one mask per model into the slot; the fuse stage
+//! for all of them. The stage reads the frame's colour and the preprocess stage's depth planes
+//! ([`Preprocessed`]) and casts one mask per model into the frame's [`Votes`]; the fuse stage
 //! post-processes and fuses them with the bundle's test scores (paper eq. 5).
 //!
 //! **Tables.** One table holds the models that share an extra feature column: one for the
@@ -9,9 +10,9 @@
 //! forest on HSV-D) needs two. Colour models are kept out of the depth tables although they
 //! would fit: there they would be compiled once per depth cell (32 times the work for kNN and
 //! the SVM, whose exact predictions are the slow part of start-up), to save a 0.3 ms pass.
-//! The extra planes come from the slot: raw depth from `aligned_depth` (times the depth unit),
-//! plane-relative depth from `height_mm`, which the preprocess stage writes. Colour + texture
-//! models are refused: their texture plane is not in the slot (they remain for `eval`).
+//! The extra planes come from [`Preprocessed`]: raw depth from `aligned_depth` (times the depth
+//! unit), plane-relative depth from `height_mm`. Colour + texture models are refused: the
+//! preprocess stage does not make their texture plane (they remain for `eval`).
 //!
 //! **Frame-relative colour.** A bundle trained on frame-normalised colour
 //! (`preprocess::normalise`) has the frame's colour normalised once per frame before the tables
@@ -28,31 +29,58 @@ use super::bundle::Bundle;
 use super::features::ExtraKind;
 use super::lut::{ExtraAxis, Lut, LutSpec, MAX_CLASSIFIERS};
 use super::{ClassifyError, Result};
-use crate::frame::{MASK_BRICK, PixelFormat, StreamDescription};
-use crate::pipeline::{Slot, Stage, StageError};
+use crate::frame::{Frame, MASK_BRICK, StreamDescription};
+use crate::pipeline::StageError;
 use crate::preprocess::normalise::{ColourInput, FrameNormaliser};
+use crate::preprocess::stage::Preprocessed;
 use crate::score::ModelScore;
 
-const NAME: &str = "classify";
+/// Name in logs and statistics.
+pub const NAME: &str = "classify";
+
+/// The classifiers' masks of one frame: what the classify and UNet stages cast and the fuse
+/// stage fuses (cleaning each mask in place first).
+#[derive(Debug, Default)]
+pub struct Votes {
+    /// One mask per configured model (1 brick, 0 mortar, colour resolution), in the order of
+    /// the stages' model names (the bundle's, then the UNet).
+    pub masks: Vec<Vec<u8>>,
+    /// Bit i: model i wrote a valid mask for this frame.
+    pub ok: u32,
+}
+
+impl Votes {
+    /// Forgets which models voted on the previous frame (their masks are overwritten).
+    pub fn begin_frame(&mut self) {
+        self.ok = 0;
+    }
+}
 
 /// Bits per colour channel of the daemon's tables: 6 agreed with the exact models on
 /// 99.81-99.99 % of held-out pixels (tests/classify.rs) in a 256 KiB colour table.
 pub const DAEMON_RGB_BITS: u8 = 6;
 
-/// The raw-depth axis in mm: the working range the disparity shift of 86 gives (about 100 to
-/// 246 mm, config/brickseg.toml `[camera.depth]`), widened a little, in 32 cells of 5 mm.
-/// Depth outside falls into the end cells.
-pub const RAW_DEPTH_AXIS: ExtraAxis = ExtraAxis { lo: 90.0, hi: 250.0, bits: 5 };
+/// The raw-depth axis in mm for the working range of the depth table in force
+/// (`frame::DepthTable::working_range_mm`): the range widened to whole centimetres, with one
+/// more below, in 32 cells. brickseg's table (`[camera.depth]`, 100..246 mm) gives 90..250 mm in
+/// cells of 5 mm, which the shipped bundles' cached tables were compiled for; a daemon with
+/// another table compiles its own at start-up. Depth outside falls into the end cells.
+pub fn raw_depth_axis((near_mm, far_mm): (f32, f32)) -> ExtraAxis {
+    let lo = ((near_mm / 10.0).floor() * 10.0 - 10.0).max(0.0);
+    let hi = ((far_mm / 10.0).ceil() * 10.0).max(lo + 10.0);
+    ExtraAxis { lo, hi, bits: 5 }
+}
 
 /// The plane-relative axis in mm: from the deepest joints (the synthetic walls recess mortar
 /// 2-10 mm; paper: 5-15 mm of raking) to a brick face standing 4 mm proud, in 32 cells of 0.5 mm.
 pub const PLANE_HEIGHT_AXIS: ExtraAxis = ExtraAxis { lo: -12.0, hi: 4.0, bits: 5 };
 
-/// The table geometry the daemon uses for models whose extra column is `extra`.
-pub fn daemon_spec(extra: ExtraKind) -> Option<LutSpec> {
+/// The table geometry the daemon uses for models whose extra column is `extra`, with a depth
+/// table whose working range is `working_range_mm`.
+pub fn daemon_spec(extra: ExtraKind, working_range_mm: (f32, f32)) -> Option<LutSpec> {
     let axis = match extra {
         ExtraKind::None => None,
-        ExtraKind::DepthRaw => Some(RAW_DEPTH_AXIS),
+        ExtraKind::DepthRaw => Some(raw_depth_axis(working_range_mm)),
         ExtraKind::DepthPlane => Some(PLANE_HEIGHT_AXIS),
         ExtraKind::Texture => return None,
     };
@@ -83,12 +111,17 @@ pub fn table_plan(bundle: &Bundle, path: &Path) -> Result<Vec<(ExtraKind, Vec<us
     Ok(plan)
 }
 
-/// Compiles the daemon's tables ([`table_plan`], [`daemon_spec`]) into the bundle's cache, so
-/// the daemon and `segment` start without compiling them; returns (models, cells) per table.
-pub fn cache_daemon_tables(bundle: &mut Bundle, path: &Path) -> Result<Vec<(Vec<String>, usize)>> {
+/// Compiles the daemon's tables ([`table_plan`], [`daemon_spec`]) for a depth table whose working
+/// range is `working_range_mm` into the bundle's cache, so the daemon and `segment` start
+/// without compiling them; returns (models, cells) per table.
+pub fn cache_daemon_tables(
+    bundle: &mut Bundle,
+    path: &Path,
+    working_range_mm: (f32, f32),
+) -> Result<Vec<(Vec<String>, usize)>> {
     let mut cached = Vec::new();
     for (extra, models) in table_plan(bundle, path)? {
-        let spec = daemon_spec(extra).expect("table_plan refuses texture");
+        let spec = daemon_spec(extra, working_range_mm).expect("table_plan refuses texture");
         let names: Vec<String> = models.iter().map(|&i| bundle.entries[i].name.clone()).collect();
         let refs: Vec<&str> = names.iter().map(String::as_str).collect();
         bundle.cache_lut(spec, &refs, path)?;
@@ -101,7 +134,7 @@ pub fn cache_daemon_tables(bundle: &mut Bundle, path: &Path) -> Result<Vec<(Vec<
 struct Table {
     extra: ExtraKind,
     lut: Lut,
-    /// Bundle index (= slot mask index) of bit i.
+    /// Bundle index (= index in [`Votes::masks`]) of bit i.
     models: Vec<usize>,
 }
 
@@ -109,8 +142,8 @@ struct Table {
 pub struct ClassifyStage {
     tables: Vec<Table>,
     models: usize,
-    /// Width and height of a YUYV colour stream to convert, None for RGB8.
-    yuyv: Option<(usize, usize)>,
+    /// Bytes of an RGB8 colour frame.
+    rgb_bytes: usize,
     /// Millimetres per Z16 step.
     depth_mm: f32,
     packed: Vec<u8>,
@@ -143,8 +176,9 @@ impl ClassifyStage {
             scores.push(ModelScore { f1, accuracy });
         }
         let mut tables = Vec::new();
+        let range = desc.settings.depth_table.working_range_mm();
         for (extra, models) in table_plan(bundle, path)? {
-            let spec = daemon_spec(extra).expect("table_plan refuses texture");
+            let spec = daemon_spec(extra, range).expect("table_plan refuses texture");
             let names: Vec<&str> = models.iter().map(|&i| bundle.entries[i].name.as_str()).collect();
             // The bundle's cached table when it matches these models, else compiled now.
             let lut = bundle.lut(spec, &names, path)?;
@@ -154,8 +188,7 @@ impl ClassifyStage {
         let stage = ClassifyStage {
             tables,
             models: bundle.entries.len(),
-            yuyv: (desc.color.format == PixelFormat::Yuyv)
-                .then_some((desc.color.width as usize, desc.color.height as usize)),
+            rgb_bytes: pixels * 3,
             depth_mm: desc.depth_units_um * 1e-3,
             packed: vec![0; pixels],
             extra: vec![0.0; pixels],
@@ -169,7 +202,7 @@ impl ClassifyStage {
         Ok((stage, bundle.entries.iter().map(|e| e.name.clone()).collect(), scores))
     }
 
-    /// Whether some model reads the plane-relative height (`slot.height_mm`), so the preprocess
+    /// Whether some model reads the plane-relative height ([`Preprocessed::height_mm`]), so the preprocess
     /// stage must compute it.
     pub fn needs_plane_height(&self) -> bool {
         self.tables.iter().any(|t| t.extra == ExtraKind::DepthPlane)
@@ -181,10 +214,10 @@ impl ClassifyStage {
     }
 }
 
-/// Fills `extra` with the table's extra plane from the slot, NaN where undefined.
+/// Fills `extra` with the table's extra plane from the depth planes, NaN where undefined.
 fn extra_plane(
     kind: ExtraKind,
-    slot: &Slot,
+    pre: &Preprocessed,
     depth_mm: f32,
     extra: &mut [f32],
 ) -> std::result::Result<(), String> {
@@ -201,47 +234,56 @@ fn extra_plane(
     match kind {
         ExtraKind::None | ExtraKind::Texture => {}
         ExtraKind::DepthRaw => {
-            check("the aligned depth", slot.aligned_depth.len())?;
-            for (e, &d) in extra.iter_mut().zip(&slot.aligned_depth) {
+            check("the aligned depth", pre.aligned_depth.len())?;
+            for (e, &d) in extra.iter_mut().zip(&pre.aligned_depth) {
                 *e = if d == 0 { f32::NAN } else { f32::from(d) * depth_mm };
             }
         }
         ExtraKind::DepthPlane => {
-            check("the plane height", slot.height_mm.len())?;
-            extra.copy_from_slice(&slot.height_mm);
+            check("the plane height", pre.height_mm.len())?;
+            extra.copy_from_slice(&pre.height_mm);
         }
     }
     Ok(())
 }
 
-impl Stage for ClassifyStage {
-    fn name(&self) -> &'static str {
-        NAME
-    }
-
-    fn process(&mut self, slot: &mut Slot) -> std::result::Result<(), StageError> {
+impl ClassifyStage {
+    /// Casts every model's vote on `frame`, reading its colour and depth planes from `pre`.
+    pub fn run(
+        &mut self,
+        frame: &Frame,
+        pre: &Preprocessed,
+        votes: &mut Votes,
+    ) -> std::result::Result<(), StageError> {
         let err = |message: String| StageError { stage: NAME, message };
-        slot.model_masks.resize_with(self.models, Vec::new);
+        let rgb = pre.rgb(frame);
+        if rgb.len() != self.rgb_bytes {
+            return Err(err(format!(
+                "the colour has {} bytes, an RGB8 frame {} (a YUYV frame the preprocess stage did not convert?)",
+                rgb.len(),
+                self.rgb_bytes
+            )));
+        }
+        votes.masks.resize_with(votes.masks.len().max(self.models), Vec::new);
         if let Some(n) = &mut self.normaliser {
-            let color = slot.rgb(self.yuyv).map_err(|e| err(e.to_string()))?;
-            self.normalised.resize(color.len(), 0);
-            n.normalise(color, &mut self.normalised).map_err(|e| err(e.to_string()))?;
+            self.normalised.resize(rgb.len(), 0);
+            n.normalise(rgb, &mut self.normalised).map_err(|e| err(e.to_string()))?;
         }
         for t in &self.tables {
             let extra = match t.extra {
                 ExtraKind::None => None,
                 kind => {
-                    extra_plane(kind, slot, self.depth_mm, &mut self.extra).map_err(err)?;
+                    extra_plane(kind, pre, self.depth_mm, &mut self.extra).map_err(err)?;
                     Some(&self.extra[..])
                 }
             };
             let color = match self.normaliser {
                 Some(_) => &self.normalised[..],
-                None => slot.rgb(self.yuyv).map_err(|e| err(e.to_string()))?,
+                None => rgb,
             };
             t.lut.classify(color, extra, &mut self.packed).map_err(|e| err(e.to_string()))?;
             for (bit, &m) in t.models.iter().enumerate() {
-                let mask = &mut slot.model_masks[m];
+                let mask = &mut votes.masks[m];
                 mask.resize(self.packed.len(), 0);
                 let colour_only = t.lut.domains[bit].extra() == ExtraKind::None;
                 match extra {
@@ -254,7 +296,7 @@ impl Stage for ClassifyStage {
                 }
             }
         }
-        slot.models_ok |= (1u32 << self.models) - 1;
+        votes.ok |= (1u32 << self.models) - 1;
         Ok(())
     }
 }
@@ -263,7 +305,7 @@ impl Stage for ClassifyStage {
 mod tests {
     use super::*;
     use crate::classify::features::{DepthFeature, FeatureDomain};
-    use crate::frame::{Extrinsics, Intrinsics};
+    use crate::frame::{Extrinsics, Intrinsics, PixelFormat};
 
     const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/models-color.json");
 
@@ -314,23 +356,67 @@ mod tests {
     }
 
     #[test]
-    fn every_model_writes_a_mask_and_yuyv_is_converted() {
+    fn every_model_votes_on_a_yuyv_frame_the_preprocess_stage_converted() {
+        use crate::preprocess::config::PreprocessConfig;
+        use crate::preprocess::stage::PreprocessStage;
         let path = Path::new(SHIPPED);
         let bundle = Bundle::load(path).unwrap();
         let mut d = desc();
         d.color.format = PixelFormat::Yuyv;
         let (mut stage, _, _) = ClassifyStage::new(&bundle, path, &d).unwrap();
-        let mut slot = Slot::for_stream(&d);
         // Brick-red in the left half, mortar-grey in the right, as YUYV (Y0 U Y1 V).
-        slot.frame.color = (0..16 * 8 / 2)
+        let color = (0..16 * 8 / 2)
             .flat_map(|p| if p % 8 < 4 { [95u8, 100, 95, 190] } else { [180, 128, 180, 128] })
             .collect();
-        stage.process(&mut slot).unwrap();
-        assert_eq!(slot.models_ok, 0b111_1111);
-        assert_eq!(slot.model_masks.len(), 7);
-        for mask in &slot.model_masks {
+        let frame = Frame { depth: vec![1800; 128], color, ..Frame::default() };
+        let mut pre = Preprocessed::for_stream(&d);
+        let mut votes = Votes::default();
+        // Not converted: refused, not misread as RGB.
+        let e = stage.run(&frame, &pre, &mut votes).unwrap_err().to_string();
+        assert!(e.contains("YUYV") && e.contains("256 bytes"), "{e}");
+        PreprocessStage::new(&PreprocessConfig::author_default(), &d).unwrap().run(&frame, &mut pre).unwrap();
+        stage.run(&frame, &pre, &mut votes).unwrap();
+        assert_eq!(votes.ok, 0b111_1111);
+        assert_eq!(votes.masks.len(), 7);
+        for mask in &votes.masks {
             assert_eq!(mask.len(), 128);
             assert!(mask[0] == 1 && mask[15] == 0, "left brick, right mortar: {mask:?}");
         }
+    }
+
+    #[test]
+    fn the_raw_depth_axis_follows_the_depth_table_in_force() {
+        use crate::frame::DepthTable;
+        let shipped = DepthTable {
+            depth_units_um: 100,
+            depth_clamp_min: 1000,
+            depth_clamp_max: 2460,
+            disparity_shift: 86,
+        };
+        assert_eq!(shipped.working_range_mm(), (100.0, 246.0));
+        assert_eq!(raw_depth_axis(shipped.working_range_mm()), ExtraAxis { lo: 90.0, hi: 250.0, bits: 5 });
+        // A table reaching farther, in coarser units: the axis follows it.
+        let farther =
+            DepthTable { depth_units_um: 1000, depth_clamp_min: 150, depth_clamp_max: 300, ..shipped };
+        assert_eq!(farther.working_range_mm(), (150.0, 300.0));
+        assert_eq!(
+            daemon_spec(ExtraKind::DepthRaw, farther.working_range_mm()).unwrap().extra,
+            Some(ExtraAxis { lo: 140.0, hi: 300.0, bits: 5 })
+        );
+        // The shipped depth bundle's cached raw-depth table is the one the shipped table asks
+        // for, so the daemon starts without compiling it.
+        let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/config/models-depth.json"));
+        let bundle = Bundle::load(path).unwrap();
+        let (plan, want) =
+            (table_plan(&bundle, path).unwrap(), daemon_spec(ExtraKind::DepthRaw, (100.0, 246.0)));
+        assert!(
+            plan.iter().any(|(k, _)| *k == ExtraKind::DepthRaw),
+            "the shipped depth bundle has a raw-depth model"
+        );
+        assert!(
+            bundle.luts.iter().any(|c| Some(c.spec) == want),
+            "{:?}",
+            bundle.luts.iter().map(|c| c.spec).collect::<Vec<_>>()
+        );
     }
 }

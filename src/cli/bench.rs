@@ -9,7 +9,7 @@
 //!
 //! Per stage it prints the busy time (p50/p99/max), and for each run the peak resident memory
 //! of the process (VmHWM, reset before each run through /proc/self/clear_refs where the kernel
-//! allows it). The same config and builder as `brickseg run` (`brickseg::segment::DaemonStages::from_config`).
+//! allows it). The same config and builder as `brickseg run` (`brickseg::stages::DaemonStages::load`).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -101,7 +101,8 @@ fn one_run(
     let source = CaptureSource::open(capture, ReplayOptions { pacing, looping: true })
         .with_context(|| format!("opening {}", capture.display()))?;
     let desc = source.description().clone();
-    let built = brickseg::segment::DaemonStages::from_config(config, &desc)?;
+    let built =
+        brickseg::stages::DaemonStages::load(&config.stage_settings(), config.models.as_deref(), &desc)?;
     let mut output = config.output.clone();
     output.endpoint = Endpoint::Tcp(std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
     let server = Server::start(&output, desc.color.width, desc.color.height)

@@ -48,7 +48,8 @@ use brickseg::frame::{Frame, StreamDescription};
 use brickseg::postprocess::plausible::Implausible;
 use brickseg::preprocess::normalise::{ColourInput, FrameNormaliser};
 use brickseg::score::Confusion;
-use brickseg::segment::{Segmenter, StageSettings, error_overlay};
+use brickseg::segment::{Segmenter, error_overlay};
+use brickseg::stages::StageSettings;
 use brickseg::synth::{Generator, SCENARIOS, Scenario};
 
 /// Frames between two synthetic training frames (one second of session: the rig has moved
@@ -362,11 +363,19 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
 }
 
 /// Compiles the daemon's tables (`classify::stage::table_plan`: one for the colour models, one
-/// per depth column) into the bundle's cache. A bundle the daemon cannot serve (colour +
-/// texture models) is left without a cache, and says so.
+/// per depth column) into the bundle's cache, for the default depth table (`[camera.depth]` as
+/// shipped; a daemon with another compiles its raw-depth table at start-up). A bundle the daemon
+/// cannot serve (colour + texture models) is left without a cache, and says so.
 fn cache_daemon_lut(bundle: &mut Bundle, path: &std::path::Path) -> anyhow::Result<()> {
     let t = Instant::now();
-    match cache_daemon_tables(bundle, path) {
+    let d = uvc::depth_config::DepthConfig::default();
+    let table = brickseg::frame::DepthTable {
+        depth_units_um: d.depth_units_um,
+        depth_clamp_min: d.clamp_min,
+        depth_clamp_max: d.clamp_max,
+        disparity_shift: d.disparity_shift.max(0) as u32,
+    };
+    match cache_daemon_tables(bundle, path, table.working_range_mm()) {
         Ok(tables) => {
             let bytes: usize = bundle.luts.iter().map(|c| c.table_lz4_base64.len()).sum();
             for (names, cells) in &tables {
@@ -663,7 +672,7 @@ fn eval_fusion(
 ) -> anyhow::Result<Option<Scores>> {
     let config = Config::load(&args.config)
         .with_context(|| format!("the fusion's settings come from --config {}", args.config.display()))?;
-    let settings = StageSettings::from_config(&config);
+    let settings = config.stage_settings();
     if bundle.entries.iter().any(|e| e.classifier.domain.extra() != ExtraKind::None) {
         return eval_fusion_with_depth(args, bundle, &settings, synth).map(Some);
     }

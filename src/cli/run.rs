@@ -1,5 +1,5 @@
 //! `brickseg run`: the daemon. Source -> preprocess -> classify (the bundle's seven) -> UNet ->
-//! fuse -> result server (the stages of `segment::DaemonStages`), with a health line every few seconds, systemd
+//! fuse -> result server (the stages of `stages::DaemonStages`), with a health line every few seconds, systemd
 //! notifications (READY after the first frame is out, watchdog pings only while frames keep
 //! coming out) and a clean stop on SIGTERM/SIGINT.
 
@@ -12,9 +12,10 @@ use anyhow::Context;
 use brickseg::capture::CaptureSource;
 use brickseg::config::{Config, SourceConfig};
 use brickseg::output::server::Server;
-use brickseg::output::sink::{OutputSink, OutputStats, WORKING_RANGE_MM};
+use brickseg::output::sink::{OutputSink, OutputStats};
 use brickseg::pipeline::{Pipeline, PipelineStats, Slot, Stage};
 use brickseg::source::FrameSource;
+use brickseg::stages::FrameProducts;
 use clap::Args;
 
 #[derive(Debug, Args)]
@@ -74,7 +75,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         open_source(&source_config, &config.camera, args.usb_trace.as_deref(), &args.simulated_faults)?;
     let desc = source.description().clone();
     let (width, height) = (desc.color.width as usize, desc.color.height as usize);
-    let built = brickseg::segment::DaemonStages::from_config(&config, &desc)?;
+    let built =
+        brickseg::stages::DaemonStages::load(&config.stage_settings(), config.models.as_deref(), &desc)?;
     if built.model_names.is_empty() {
         tracing::warn!("no model bundle configured: every frame goes out as the all-brick fail-safe");
     } else {
@@ -195,10 +197,13 @@ fn open_source(
 /// Reads the source's first frame and runs it through every stage, as `run` would: a source
 /// whose frames every stage chain refuses (a capture of another size, say) fails the config
 /// check instead of sending only fail-safes.
-fn first_frame_through(source: &mut dyn FrameSource, stages: &mut [Box<dyn Stage>]) -> anyhow::Result<()> {
+fn first_frame_through(
+    source: &mut dyn FrameSource,
+    stages: &mut [Box<dyn Stage<FrameProducts>>],
+) -> anyhow::Result<()> {
     /// Damaged frames (a camera's, a capture's) stepped over before giving up.
     const TRIES: usize = 30;
-    let mut slot = Slot::for_stream(source.description());
+    let mut slot = Slot::<FrameProducts>::for_stream(source.description());
     source.start()?;
     let mut got = false;
     for _ in 0..TRIES {
@@ -295,13 +300,13 @@ impl HealthClock {
         }
     }
 
-    fn maybe_report(&mut self, pipeline: &Pipeline, out: &OutputStats, server: &Server) {
+    fn maybe_report(&mut self, pipeline: &Pipeline<FrameProducts>, out: &OutputStats, server: &Server) {
         if self.last.elapsed() >= self.interval {
             self.report(pipeline, out, server);
         }
     }
 
-    fn report(&mut self, pipeline: &Pipeline, out: &OutputStats, server: &Server) {
+    fn report(&mut self, pipeline: &Pipeline<FrameProducts>, out: &OutputStats, server: &Server) {
         let stats = pipeline.stats();
         let queues: Vec<String> = pipeline.queue_depths().map(|d| d.to_string()).collect();
         let secs = self.last.elapsed().as_secs_f64().max(1e-6);
@@ -344,12 +349,11 @@ impl HealthClock {
             s.client_drops.load(Ordering::Relaxed),
             s.refused.load(Ordering::Relaxed),
         );
-        if wall > 0.0 && !(WORKING_RANGE_MM.0..=WORKING_RANGE_MM.1).contains(&wall) {
+        let (near, far) = out.working_range_mm;
+        if wall > 0.0 && !(near..=far).contains(&wall) {
             tracing::warn!(
                 wall_mm = wall,
-                "the wall is outside the {:.0}..{:.0} mm the disparity shift allows: depth will be missing",
-                WORKING_RANGE_MM.0,
-                WORKING_RANGE_MM.1
+                "the wall is outside the {near:.0}..{far:.0} mm of the depth table in force: depth will be missing"
             );
         }
         self.last = Instant::now();
@@ -367,11 +371,11 @@ mod tests {
     /// Refuses every frame, naming it.
     struct Refuses;
 
-    impl Stage for Refuses {
+    impl Stage<FrameProducts> for Refuses {
         fn name(&self) -> &'static str {
             "refuses"
         }
-        fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
+        fn process(&mut self, slot: &mut Slot<FrameProducts>) -> Result<(), StageError> {
             Err(StageError { stage: "refuses", message: format!("frame {} is refused", slot.frame.counter) })
         }
     }
@@ -379,11 +383,11 @@ mod tests {
     /// Remembers the counter of each frame it sees.
     struct Sees(std::sync::Arc<std::sync::Mutex<Vec<u64>>>);
 
-    impl Stage for Sees {
+    impl Stage<FrameProducts> for Sees {
         fn name(&self) -> &'static str {
             "sees"
         }
-        fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
+        fn process(&mut self, slot: &mut Slot<FrameProducts>) -> Result<(), StageError> {
             self.0.lock().unwrap().push(slot.frame.counter);
             Ok(())
         }
@@ -399,12 +403,13 @@ mod tests {
         brickseg::capture::CaptureReader::open(capture).unwrap().next_frame(&mut first).unwrap();
         let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
         let mut source = CaptureSource::open(capture, options).unwrap();
-        let mut stages: Vec<Box<dyn Stage>> =
+        let mut stages: Vec<Box<dyn Stage<FrameProducts>>> =
             vec![Box::new(Sees(seen.clone())), Box::new(Sees(seen.clone()))];
         first_frame_through(&mut source, &mut stages).unwrap();
         assert_eq!(*seen.lock().unwrap(), vec![first.counter; 2]);
         let mut source = CaptureSource::open(capture, options).unwrap();
-        let mut stages: Vec<Box<dyn Stage>> = vec![Box::new(Sees(seen.clone())), Box::new(Refuses)];
+        let mut stages: Vec<Box<dyn Stage<FrameProducts>>> =
+            vec![Box::new(Sees(seen.clone())), Box::new(Refuses)];
         let err = first_frame_through(&mut source, &mut stages).unwrap_err().to_string();
         assert!(err.contains("refuses") && err.contains(&format!("frame {}", first.counter)), "{err}");
     }

@@ -23,7 +23,8 @@ use brickseg::capture::{CaptureReader, IndexedReader};
 use brickseg::classify::bundle::Bundle;
 use brickseg::config::Config;
 use brickseg::frame::Frame;
-use brickseg::segment::{Segmented, Segmenter, StageSettings};
+use brickseg::segment::{Segmented, Segmenter};
+use brickseg::stages::StageSettings;
 
 use super::classify::progress_bar;
 
@@ -72,7 +73,7 @@ fn write_outputs(
 
 pub fn run(args: &SegmentArgs) -> anyhow::Result<()> {
     let config = Config::load(&args.config)?;
-    let settings = StageSettings::from_config(&config);
+    let settings = config.stage_settings();
     let bundle_path = match (&args.models, &config.models) {
         (Some(p), _) | (None, Some(p)) => p.clone(),
         (None, None) => bail!("no model bundle: give --models or set `models` in {}", config.path.display()),

@@ -9,6 +9,7 @@ use super::protocol::{FLAG_DEGRADED, FLAG_OUT_OF_RANGE, ResultHeader};
 use super::server::Publisher;
 use crate::frame::{Intrinsics, StreamDescription};
 use crate::pipeline::{Sink, Slot};
+use crate::stages::FrameProducts;
 
 /// Output figures, shared with the health reporter.
 #[derive(Debug, Default)]
@@ -29,6 +30,9 @@ pub struct OutputStats {
     pub implausible: AtomicU64,
     /// Of those, frames a stage failed on (preprocess, classify, fuse), sent as the fail-safe.
     pub stage_failed: AtomicU64,
+    /// The working range of the depth table in force, millimetres
+    /// ([`crate::frame::DepthTable::working_range_mm`]): a wall outside it is flagged.
+    pub working_range_mm: (f32, f32),
 }
 
 impl OutputStats {
@@ -36,10 +40,6 @@ impl OutputStats {
         f32::from_bits(self.wall_distance_mm_bits.load(Ordering::Relaxed))
     }
 }
-
-/// The D435's working range with disparity shift 86 (paper-method.md, "Camera": about
-/// 99.83..246.08 mm). A wall outside it gives holes instead of depth.
-pub const WORKING_RANGE_MM: (f32, f32) = (99.8, 246.1);
 
 /// Publishes results.
 pub struct OutputSink {
@@ -54,7 +54,8 @@ pub struct OutputSink {
 }
 
 impl OutputSink {
-    /// `dropped` reads the pipeline's total drop count (for the per-message "dropped since").
+    /// A sink for frames of `desc`, whose depth table gives the working range; `dropped` reads
+    /// the pipeline's total drop count (for the per-message "dropped since").
     pub fn new(
         publisher: Publisher,
         desc: &StreamDescription,
@@ -62,7 +63,8 @@ impl OutputSink {
         low_band: u8,
         dropped: Arc<dyn Fn() -> u64 + Send + Sync>,
     ) -> (Self, Arc<OutputStats>) {
-        let stats = Arc::new(OutputStats::default());
+        let working_range_mm = desc.settings.depth_table.working_range_mm();
+        let stats = Arc::new(OutputStats { working_range_mm, ..OutputStats::default() });
         let sink = OutputSink {
             publisher,
             intrinsics: desc.color_intrinsics,
@@ -77,18 +79,19 @@ impl OutputSink {
     }
 }
 
-impl Sink for OutputSink {
-    fn consume(&mut self, slot: &Slot) {
-        let wall = slot.wall_distance_mm;
-        let mut flags = slot.flags;
-        if wall > 0.0 && !(WORKING_RANGE_MM.0..=WORKING_RANGE_MM.1).contains(&wall) {
+impl Sink<FrameProducts> for OutputSink {
+    fn consume(&mut self, slot: &Slot<FrameProducts>) {
+        let (wall, fused) = (slot.products.pre.wall_distance_mm, &slot.products.fused);
+        let mut flags = fused.flags;
+        let (near, far) = self.stats.working_range_mm;
+        if wall > 0.0 && !(near..=far).contains(&wall) {
             flags |= FLAG_OUT_OF_RANGE;
             self.stats.out_of_range.fetch_add(1, Ordering::Relaxed);
         }
         if flags & FLAG_DEGRADED != 0 {
             self.stats.degraded.fetch_add(1, Ordering::Relaxed);
         }
-        if slot.implausible {
+        if fused.implausible {
             self.stats.implausible.fetch_add(1, Ordering::Relaxed);
         }
         if slot.failed_stage.is_some() {
@@ -106,20 +109,20 @@ impl Sink for OutputSink {
             latency_us,
             flags,
             dropped: dropped.min(u64::from(u32::MAX)) as u32,
-            failed_models: slot.failed_models,
+            failed_models: fused.failed_models,
             intrinsics: self.intrinsics,
             depth_units_um: self.depth_units_um,
             wall_distance_mm: wall,
         };
-        if self.publisher.publish(&header, &slot.mask, &slot.confidence) {
+        if self.publisher.publish(&header, &fused.mask, &fused.confidence) {
             self.stats.published.fetch_add(1, Ordering::Relaxed);
         } else {
             self.stats.not_published.fetch_add(1, Ordering::Relaxed);
         }
         let (lo, hi) =
             (self.threshold.saturating_sub(self.low_band), self.threshold.saturating_add(self.low_band));
-        let low = slot.confidence.iter().filter(|&&c| c > lo && c < hi).count() as u64;
-        let bp = (low * 10_000).checked_div(slot.confidence.len() as u64).unwrap_or(0);
+        let low = fused.confidence.iter().filter(|&&c| c > lo && c < hi).count() as u64;
+        let bp = (low * 10_000).checked_div(fused.confidence.len() as u64).unwrap_or(0);
         self.stats.low_confidence_bp.store(bp as u32, Ordering::Relaxed);
         self.stats.wall_distance_mm_bits.store(wall.to_bits(), Ordering::Relaxed);
     }

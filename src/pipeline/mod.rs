@@ -30,106 +30,62 @@ use crate::frame::{Frame, StreamDescription};
 use crate::source::{FrameSource, SourceError};
 pub use stats::{LatencyRecorder, LatencySummary, PipelineStats, StageStats};
 
-/// One frame in flight with every buffer the stages write.
+/// What a slot carries besides the frame: the products its stages make, each owned by the
+/// layer that makes it (the daemon's are `stages::FrameProducts`). The pipeline only makes
+/// them, resets them when a new frame arrives and turns them into the fail-safe when a stage
+/// fails; what each stage reads and writes of them is in that stage's signature.
+pub trait Products: Send + 'static {
+    /// Products with every buffer sized for frames of `desc`, so the first frames do not
+    /// allocate either.
+    fn for_stream(desc: &StreamDescription) -> Self;
+    /// Forgets what belonged to the previous frame, once a new one is in the slot.
+    fn begin_frame(&mut self);
+    /// Makes this frame's result the fail-safe for frames of `pixels` colour pixels: what goes
+    /// out when a stage failed and brickseg cannot tell (all brick, flagged degraded).
+    fn fail_safe(&mut self, pixels: usize);
+}
+
+/// One frame in flight: the frame, where it stands in the stream, and the products `P` the
+/// stages write.
 #[derive(Debug, Default)]
-pub struct Slot {
+pub struct Slot<P> {
     /// The pipeline's own sequence number (counts every frame the source delivered).
     pub sequence: u64,
     /// When the source delivered the frame.
     pub arrived: Option<Instant>,
+    /// The frame as the source delivered it; the stages only read it.
     pub frame: Frame,
-    /// Depth aligned to the colour frame (Z16, colour resolution).
-    pub aligned_depth: Vec<u16>,
-    /// Height above the fitted wall plane per colour pixel in mm (mortar negative; NaN where
-    /// there is no depth or no plane), written by the preprocess stage when its config asks
-    /// for it (the plane-relative depth models need it); empty otherwise.
-    pub height_mm: Vec<f32>,
-    /// The output mask, one byte per colour pixel: 1 brick, 0 mortar.
-    pub mask: Vec<u8>,
-    /// Fused brick confidence 0..255 per colour pixel.
-    pub confidence: Vec<u8>,
-    /// One mask per configured model (1 brick, 0 mortar, colour resolution), written by the
-    /// classifier stages.
-    pub model_masks: Vec<Vec<u8>>,
-    /// Bit i: model i wrote a valid mask for this frame.
-    pub models_ok: u32,
-    /// Bit i: model i was configured but disabled or failed for this frame.
-    pub failed_models: u32,
-    /// Output flags (see `output::protocol`).
-    pub flags: u32,
-    /// The fuse stage found the fused result implausible for a brick wall and sent the
-    /// fail-safe (all brick, degraded) instead (`postprocess::plausible`).
-    pub implausible: bool,
-    /// The wall distance measured on this frame, millimetres (0 when unknown).
-    pub wall_distance_mm: f32,
-    /// The stage that failed on this frame: the frame skipped the stages after it and goes
-    /// out as the fail-safe ([`Slot::fail_safe`]).
+    /// The stage that failed on this frame: the frame skipped the stages after it and its
+    /// products are the fail-safe ([`Products::fail_safe`]).
     pub failed_stage: Option<&'static str>,
-    /// The colour frame as RGB8 when the stream is YUYV, converted once per frame by the first
-    /// stage that asks ([`Slot::rgb`]); unused for RGB8 streams.
-    rgb: Vec<u8>,
-    /// Whether `rgb` holds this frame's conversion.
-    rgb_ready: bool,
+    /// What the stages made of the frame.
+    pub products: P,
 }
 
-impl Slot {
+impl<P: Products> Slot<P> {
+    /// A slot with the frame's and the products' buffers sized for `desc`.
+    pub fn for_stream(desc: &StreamDescription) -> Slot<P> {
+        Slot {
+            sequence: 0,
+            arrived: None,
+            frame: Frame {
+                depth: Vec::with_capacity(desc.depth.pixels()),
+                color: Vec::with_capacity(desc.color.frame_bytes()),
+                mask: Some(Vec::with_capacity(desc.color.pixels())),
+                metadata: Some(Vec::with_capacity(1024)),
+                ..Frame::default()
+            },
+            failed_stage: None,
+            products: P::for_stream(desc),
+        }
+    }
+
     /// Resets what belongs to the previous frame once a new one is in `frame`: the pipeline's
     /// source thread and `segment::Segmenter` both call it, so the stages see the same slot.
     pub fn begin_frame(&mut self, sequence: u64) {
         self.sequence = sequence;
-        self.failed_models = 0;
-        self.models_ok = 0;
-        self.flags = 0;
-        self.implausible = false;
         self.failed_stage = None;
-        self.rgb_ready = false;
-    }
-
-    /// Makes this frame's result the fail-safe: `pixels` of brick, confidence 0, flagged
-    /// degraded. What goes out when brickseg cannot tell.
-    pub fn fail_safe(&mut self, pixels: usize) {
-        self.mask.clear();
-        self.mask.resize(pixels, crate::frame::MASK_BRICK);
-        self.confidence.clear();
-        self.confidence.resize(pixels, 0);
-        self.flags |= crate::frame::FLAG_DEGRADED;
-    }
-
-    /// The frame's colour as RGB8: the frame itself for an RGB8 stream; for a YUYV stream
-    /// (`yuyv` = its width and height) converted with librealsense's formula on the first call
-    /// of the frame and reused by the later stages (classify and UNet both read it).
-    pub fn rgb(&mut self, yuyv: Option<(usize, usize)>) -> Result<&[u8], crate::pixel::PixelError> {
-        let Some((w, h)) = yuyv else { return Ok(&self.frame.color) };
-        if !self.rgb_ready {
-            self.rgb.resize(w * h * 3, 0);
-            crate::pixel::yuyv_to_rgb(&self.frame.color, w, h, &mut self.rgb)?;
-            self.rgb_ready = true;
-        }
-        Ok(&self.rgb)
-    }
-
-    /// A slot with every buffer sized for `desc`, so the first frames do not allocate either.
-    pub fn for_stream(desc: &StreamDescription) -> Slot {
-        let color_pixels = desc.color.pixels();
-        Slot {
-            frame: Frame {
-                depth: Vec::with_capacity(desc.depth.pixels()),
-                color: Vec::with_capacity(desc.color.frame_bytes()),
-                mask: Some(Vec::with_capacity(color_pixels)),
-                metadata: Some(Vec::with_capacity(1024)),
-                ..Frame::default()
-            },
-            aligned_depth: Vec::with_capacity(color_pixels),
-            height_mm: Vec::with_capacity(color_pixels),
-            mask: Vec::with_capacity(color_pixels),
-            confidence: Vec::with_capacity(color_pixels),
-            rgb: if desc.color.format == crate::frame::PixelFormat::Yuyv {
-                Vec::with_capacity(color_pixels * 3)
-            } else {
-                Vec::new()
-            },
-            ..Slot::default()
-        }
+        self.products.begin_frame();
     }
 }
 
@@ -143,18 +99,19 @@ pub struct StageError {
 
 /// One step of the pipeline. Lifecycle: built from config, `process` per frame on the
 /// stage's own thread, dropped at stop.
-pub trait Stage: Send {
+pub trait Stage<P>: Send {
     /// A short name for logs and statistics.
     fn name(&self) -> &'static str;
     /// Processes one frame in place. On an error the frame skips the later stages and goes
     /// out as the fail-safe (counted, logged at a limited rate); the pipeline goes on with the
     /// next.
-    fn process(&mut self, slot: &mut Slot) -> Result<(), StageError>;
+    fn process(&mut self, slot: &mut Slot<P>) -> Result<(), StageError>;
 }
 
 /// Where finished frames go (the result server, a recorder, a test's collector).
-pub trait Sink: Send {
-    fn consume(&mut self, slot: &Slot);
+pub trait Sink<P>: Send {
+    /// Takes one finished frame; the slot goes back to the pool when it returns.
+    fn consume(&mut self, slot: &Slot<P>);
 }
 
 /// Pipeline sizing, from the `[pipeline]` config section.
@@ -197,9 +154,9 @@ const ERROR_LOG_EVERY: u64 = 1000;
 const POLL: std::time::Duration = std::time::Duration::from_millis(20);
 
 /// A running pipeline.
-pub struct Pipeline {
+pub struct Pipeline<P> {
     /// A receiver of every queue (into each stage, then into the sink), to read their depths.
-    queues: Vec<Receiver<Box<Slot>>>,
+    queues: Vec<Receiver<Box<Slot<P>>>>,
     stop: Arc<AtomicBool>,
     /// Stops the source only: the frames already in go on to the sink ([`Pipeline::drain`]).
     source_stop: Arc<AtomicBool>,
@@ -208,14 +165,14 @@ pub struct Pipeline {
     source_thread: Option<JoinHandle<Result<(), SourceError>>>,
 }
 
-impl Pipeline {
+impl<P: Products> Pipeline<P> {
     /// Starts the source, one thread per stage and the sink. Returns at once.
     pub fn start(
         mut source: Box<dyn FrameSource>,
-        stages: Vec<Box<dyn Stage>>,
-        mut sink: Box<dyn Sink>,
+        stages: Vec<Box<dyn Stage<P>>>,
+        mut sink: Box<dyn Sink<P>>,
         config: PipelineConfig,
-    ) -> Result<Pipeline, SourceError> {
+    ) -> Result<Pipeline<P>, SourceError> {
         let desc = source.description().clone();
         let pixels = desc.color.pixels();
         let cap = config.queue_capacity.max(1);
@@ -223,23 +180,23 @@ impl Pipeline {
         // Enough slots that the source always finds one: every queue full, every stage thread
         // and the sink holding one, and one being filled.
         let pool_size = cap * (sizes.len() + 1) + sizes.len() + 2;
-        let (free_tx, free_rx) = bounded::<Box<Slot>>(pool_size);
+        let (free_tx, free_rx) = bounded::<Box<Slot<P>>>(pool_size);
         for _ in 0..pool_size {
-            free_tx.send(Box::new(Slot::for_stream(&desc))).expect("pool has room");
+            free_tx.send(Box::new(Slot::<P>::for_stream(&desc))).expect("pool has room");
         }
         let names: Vec<&'static str> = stages.iter().map(|s| s.name()).collect();
         let stats = Arc::new(PipelineStats::new(&names, pool_size));
         let stop = Arc::new(AtomicBool::new(false));
         let mut links = Vec::new();
         for _ in 0..=sizes.len() {
-            links.push(bounded::<Box<Slot>>(cap));
+            links.push(bounded::<Box<Slot<P>>>(cap));
         }
         let mut threads = Vec::new();
         source.start()?;
         let mut stages = stages.into_iter();
         let mut first = 0;
         for (g, &size) in sizes.iter().enumerate() {
-            let mut group: Vec<Box<dyn Stage>> = stages.by_ref().take(size).collect();
+            let mut group: Vec<Box<dyn Stage<P>>> = stages.by_ref().take(size).collect();
             let input = links[g].1.clone();
             let (out_tx, out_rx) = (links[g + 1].0.clone(), links[g + 1].1.clone());
             let (free_tx, stats, stop) = (free_tx.clone(), stats.clone(), stop.clone());
@@ -270,7 +227,7 @@ impl Pipeline {
                                     );
                                 }
                                 slot.failed_stage = Some(stage.name());
-                                slot.fail_safe(pixels);
+                                slot.products.fail_safe(pixels);
                             }
                         }
                         let link = Link { tx: &out_tx, rx: &out_rx, free: &free_tx, stop: &stop };
@@ -342,7 +299,9 @@ impl Pipeline {
         let queues = links.iter().map(|(_, rx)| rx.clone()).collect();
         Ok(Pipeline { queues, stop, source_stop, stats, threads, source_thread: Some(source_thread) })
     }
+}
 
+impl<P> Pipeline<P> {
     /// Live statistics.
     pub fn stats(&self) -> &Arc<PipelineStats> {
         &self.stats
@@ -403,14 +362,14 @@ impl Pipeline {
     }
 }
 
-impl Drop for Pipeline {
+impl<P> Drop for Pipeline<P> {
     fn drop(&mut self) {
         let _ = self.shutdown();
     }
 }
 
 /// Receives, waking up to look at the stop flag; `None` when stopping.
-fn recv(rx: &Receiver<Box<Slot>>, stop: &AtomicBool) -> Option<Box<Slot>> {
+fn recv<T>(rx: &Receiver<T>, stop: &AtomicBool) -> Option<T> {
     loop {
         match rx.recv_timeout(POLL) {
             Ok(slot) => return Some(slot),
@@ -421,18 +380,18 @@ fn recv(rx: &Receiver<Box<Slot>>, stop: &AtomicBool) -> Option<Box<Slot>> {
 }
 
 /// The queue into the next stage, with what a producer needs to drop from it.
-struct Link<'a> {
-    tx: &'a Sender<Box<Slot>>,
+struct Link<'a, T> {
+    tx: &'a Sender<T>,
     /// The queue's own receiver, to take the oldest frame out when it is full.
-    rx: &'a Receiver<Box<Slot>>,
-    free: &'a Sender<Box<Slot>>,
+    rx: &'a Receiver<T>,
+    free: &'a Sender<T>,
     stop: &'a AtomicBool,
 }
 
-impl Link<'_> {
+impl<T> Link<'_, T> {
     /// Queues `slot`. When the queue is full: in lossless mode wait (until stopped); otherwise
     /// take the oldest frame out, return it to the pool, count it, and queue the new one.
-    fn forward(&self, mut slot: Box<Slot>, dropped: &AtomicU64, lossless: bool) {
+    fn forward(&self, mut slot: T, dropped: &AtomicU64, lossless: bool) {
         loop {
             if lossless {
                 match self.tx.send_timeout(slot, POLL) {

@@ -1,4 +1,4 @@
-//! The pipeline stage that turns the per-model masks of a slot into the output mask:
+//! The pipeline stage that turns the classifiers' [`Votes`] into the output, a [`Fused`]:
 //! closing and component cleaning per mask (paper step 4), weighted fusion and the threshold
 //! (step 5), then the rectangle completion.
 //!
@@ -14,11 +14,12 @@
 //! than they could with it present.
 //!
 //! A fused result that is no brick wall (`postprocess::plausible`: mortar share, joint network,
-//! agreement) goes out as the same fail-safe, with `Slot::implausible` set so the health line
+//! agreement) goes out as the same fail-safe, with [`Fused::implausible`] set so the health line
 //! counts it; [`FuseStage::last_verdict`] says why.
 
-use crate::frame::FLAG_DEGRADED;
-use crate::pipeline::{Slot, Stage, StageError};
+use crate::classify::stage::Votes;
+use crate::frame::{FLAG_DEGRADED, MASK_BRICK};
+use crate::pipeline::StageError;
 use crate::postprocess::PostprocessError;
 use crate::postprocess::components::{Components, ComponentsWorkspace};
 use crate::postprocess::fusion::Fuser;
@@ -27,7 +28,48 @@ use crate::postprocess::plausible::{Implausible, PlausibilityCheck, Plausibility
 use crate::postprocess::regularise::{RectangleFill, fill_rectangles};
 use crate::postprocess::step::{PostprocessConfig, Postprocessor};
 
-const NAME: &str = "fuse";
+/// Name in logs and statistics.
+pub const NAME: &str = "fuse";
+
+/// The fused result of one frame: what goes to the controller.
+#[derive(Debug, Default)]
+pub struct Fused {
+    /// The output mask, one byte per colour pixel: 1 brick, 0 mortar.
+    pub mask: Vec<u8>,
+    /// Fused brick confidence 0..=255 per colour pixel.
+    pub confidence: Vec<u8>,
+    /// Output flags (`frame::FLAG_*`, e.g. degraded).
+    pub flags: u32,
+    /// Bit i: model i was configured but disabled or failed for this frame.
+    pub failed_models: u32,
+    /// The fused result was implausible for a brick wall and the fail-safe went out instead
+    /// (`postprocess::plausible`).
+    pub implausible: bool,
+}
+
+impl Fused {
+    /// A result with its buffers sized for `pixels` colour pixels.
+    pub fn with_pixels(pixels: usize) -> Fused {
+        Fused { mask: Vec::with_capacity(pixels), confidence: Vec::with_capacity(pixels), ..Fused::default() }
+    }
+
+    /// Forgets the previous frame's flags and verdict (the buffers are overwritten).
+    pub fn begin_frame(&mut self) {
+        self.flags = 0;
+        self.failed_models = 0;
+        self.implausible = false;
+    }
+
+    /// Makes this the fail-safe: `pixels` of brick, confidence 0, flagged degraded. What goes
+    /// out when brickseg cannot tell.
+    pub fn fail_safe(&mut self, pixels: usize) {
+        self.mask.clear();
+        self.mask.resize(pixels, MASK_BRICK);
+        self.confidence.clear();
+        self.confidence.resize(pixels, 0);
+        self.flags |= FLAG_DEGRADED;
+    }
+}
 
 /// Post-processes each model's mask and fuses them.
 pub struct FuseStage {
@@ -80,59 +122,57 @@ impl FuseStage {
     }
 }
 
-impl Stage for FuseStage {
-    fn name(&self) -> &'static str {
-        NAME
-    }
-
-    fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
+impl FuseStage {
+    /// Cleans each model's mask of `votes` in place, fuses them into `out` and judges the
+    /// result; `sequence` names the frame in the log.
+    pub fn run(&mut self, votes: &mut Votes, out: &mut Fused, sequence: u64) -> Result<(), StageError> {
         let err = |e: PostprocessError| StageError { stage: NAME, message: e.to_string() };
         let pixels = self.width * self.height;
-        slot.mask.resize(pixels, 0);
-        slot.confidence.resize(pixels, 0);
+        out.mask.resize(pixels, 0);
+        out.confidence.resize(pixels, 0);
         let all_models = if self.models == 0 { 0 } else { (1u32 << self.models) - 1 };
-        let present = all_models & slot.models_ok;
-        slot.failed_models = all_models & !present;
+        let present = all_models & votes.ok;
+        out.failed_models = all_models & !present;
         self.last_verdict = None;
         let Some(fuser) = self.fuser.as_mut().filter(|_| present != 0) else {
-            slot.fail_safe(pixels);
+            out.fail_safe(pixels);
             return Ok(());
         };
-        if slot.model_masks.len() < self.models {
-            slot.model_masks.resize_with(self.models, Vec::new);
+        if votes.masks.len() < self.models {
+            votes.masks.resize_with(self.models, Vec::new);
         }
-        for (i, mask) in slot.model_masks.iter_mut().enumerate().take(self.models) {
+        for (i, mask) in votes.masks.iter_mut().enumerate().take(self.models) {
             if present & (1 << i) != 0 {
                 self.post.process_in_place(self.width, self.height, mask).map_err(err)?;
             } else {
                 // A failed model votes brick everywhere.
                 mask.clear();
-                mask.resize(pixels, crate::frame::MASK_BRICK);
+                mask.resize(pixels, MASK_BRICK);
             }
         }
         let mut inputs: [Option<&[u8]>; MAX_MODELS] = [None; MAX_MODELS];
         for (i, input) in inputs.iter_mut().enumerate().take(self.models) {
-            *input = Some(&slot.model_masks[i]);
+            *input = Some(&votes.masks[i]);
         }
         fuser
-            .fuse(self.width, self.height, &inputs[..self.models], &mut slot.mask, Some(&mut slot.confidence))
+            .fuse(self.width, self.height, &inputs[..self.models], &mut out.mask, Some(&mut out.confidence))
             .map_err(err)?;
-        if slot.failed_models != 0 {
-            slot.flags |= FLAG_DEGRADED;
+        if out.failed_models != 0 {
+            out.flags |= FLAG_DEGRADED;
         }
         if self.rectangles.enabled {
             let (ws, comps) = (&mut self.components_ws, &mut self.components);
-            fill_rectangles(self.width, self.height, &mut slot.mask, &self.rectangles, ws, comps)
+            fill_rectangles(self.width, self.height, &mut out.mask, &self.rectangles, ws, comps)
                 .map_err(err)?;
         }
         let verdict = self
             .plausibility
-            .check(self.width, self.height, &slot.mask, Some(&slot.confidence), fuser.threshold())
+            .check(self.width, self.height, &out.mask, Some(&out.confidence), fuser.threshold())
             .map_err(err)?;
         if let Some(v) = verdict {
-            tracing::debug!(sequence = slot.sequence, reason = %v, "implausible result: sent as the fail-safe");
-            slot.fail_safe(pixels);
-            slot.implausible = true;
+            tracing::debug!(sequence, reason = %v, "implausible result: sent as the fail-safe");
+            out.fail_safe(pixels);
+            out.implausible = true;
             self.last_verdict = Some(v);
         }
         Ok(())
@@ -142,7 +182,7 @@ impl Stage for FuseStage {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::frame::{MASK_BRICK, MASK_MORTAR};
+    use crate::frame::MASK_MORTAR;
 
     const W: usize = 120;
     const H: usize = 80;
@@ -170,19 +210,18 @@ mod tests {
         FuseStage::new(W, H, Some(fuser), post, rect, plausibility).unwrap()
     }
 
-    fn slot(masks: &[Vec<u8>], ok: u32) -> Slot {
-        let mut s = Slot::default();
-        s.begin_frame(0);
-        s.model_masks = masks.to_vec();
-        s.models_ok = ok;
-        s
+    /// Runs `f` on one frame of `masks`, of which those in `ok` voted.
+    fn fuse(f: &mut FuseStage, masks: &[Vec<u8>], ok: u32) -> Fused {
+        let mut votes = Votes { masks: masks.to_vec(), ok };
+        let mut out = Fused::default();
+        f.run(&mut votes, &mut out, 0).unwrap();
+        out
     }
 
     #[test]
     fn a_plausible_wall_goes_out_as_fused() {
         let mut f = stage(2, PlausibilityConfig::default());
-        let mut s = slot(&[wall(), wall()], 0b11);
-        f.process(&mut s).unwrap();
+        let s = fuse(&mut f, &[wall(), wall()], 0b11);
         assert_eq!(s.mask, wall());
         assert_eq!(s.flags & FLAG_DEGRADED, 0);
         assert!(!s.implausible && f.last_verdict().is_none());
@@ -192,16 +231,14 @@ mod tests {
     fn an_all_mortar_frame_goes_out_as_all_brick_flagged() {
         let mut f = stage(2, PlausibilityConfig::default());
         let mortar = vec![MASK_MORTAR; W * H];
-        let mut s = slot(&[mortar.clone(), mortar], 0b11);
-        f.process(&mut s).unwrap();
+        let s = fuse(&mut f, &[mortar.clone(), mortar], 0b11);
         assert!(s.mask.iter().all(|&m| m == MASK_BRICK));
         assert!(s.confidence.iter().all(|&c| c == 0));
         assert_ne!(s.flags & FLAG_DEGRADED, 0);
         assert!(s.implausible);
         assert!(matches!(f.last_verdict(), Some(Implausible::MortarShare { share, .. }) if share == 1.0));
         // The next, plausible frame is judged afresh.
-        let mut s2 = slot(&[wall(), wall()], 0b11);
-        f.process(&mut s2).unwrap();
+        let s2 = fuse(&mut f, &[wall(), wall()], 0b11);
         assert_eq!(s2.mask, wall());
         assert!(!s2.implausible && f.last_verdict().is_none());
     }
@@ -210,8 +247,7 @@ mod tests {
     fn with_the_check_off_an_all_mortar_frame_goes_out_as_it_is() {
         let off = PlausibilityConfig { enabled: false, ..PlausibilityConfig::default() };
         let mut f = stage(1, off);
-        let mut s = slot(&[vec![MASK_MORTAR; W * H]], 0b1);
-        f.process(&mut s).unwrap();
+        let s = fuse(&mut f, &[vec![MASK_MORTAR; W * H]], 0b1);
         assert!(s.mask.iter().all(|&m| m == MASK_MORTAR));
         assert!(!s.implausible);
     }
@@ -227,8 +263,7 @@ mod tests {
         // 140 on every pixel: all brick.
         let fuser = Fuser::from_weights(&[1.0, 2.0], 140.0).unwrap();
         let mut f = FuseStage::new(W, H, Some(fuser), post.clone(), rect, off).unwrap();
-        let mut s = slot(&[wall(), Vec::new()], 0b01);
-        f.process(&mut s).unwrap();
+        let s = fuse(&mut f, &[wall(), Vec::new()], 0b01);
         assert_eq!(s.failed_models, 0b10);
         assert_ne!(s.flags & FLAG_DEGRADED, 0);
         assert!(s.mask.iter().all(|&m| m == MASK_BRICK));
@@ -240,8 +275,7 @@ mod tests {
         // (85 < 140), and the confidence shows that vote.
         let fuser = Fuser::from_weights(&[1.0, 1.0, 1.0], 140.0).unwrap();
         let mut f3 = FuseStage::new(W, H, Some(fuser), post, rect, off).unwrap();
-        let mut s3 = slot(&[wall(), wall(), Vec::new()], 0b011);
-        f3.process(&mut s3).unwrap();
+        let s3 = fuse(&mut f3, &[wall(), wall(), Vec::new()], 0b011);
         assert_eq!(s3.mask, wall());
         assert_eq!(s3.failed_models, 0b100);
         for (&m, &c) in s3.mask.iter().zip(&s3.confidence) {
@@ -252,8 +286,7 @@ mod tests {
     #[test]
     fn no_model_at_all_is_the_fail_safe() {
         let mut f = stage(2, PlausibilityConfig::default());
-        let mut s = slot(&[Vec::new(), Vec::new()], 0);
-        f.process(&mut s).unwrap();
+        let s = fuse(&mut f, &[Vec::new(), Vec::new()], 0);
         assert_eq!(s.mask.len(), W * H);
         assert!(s.mask.iter().all(|&m| m == MASK_BRICK));
         assert_eq!(s.failed_models, 0b11);

@@ -1,6 +1,7 @@
 //! The UNet as a pipeline stage, the eighth classifier beside the seven of the classify stage:
-//! it writes its mask into `slot.model_masks[index]` (after the seven) and sets its bit of
-//! `slot.models_ok`, so the fuse stage weighs it like the others. Its fusion score (paper eq. 5:
+//! it reads the frame's colour ([`Preprocessed::rgb`]), casts its mask into
+//! `Votes::masks[index]` (after the seven) and sets its bit of `Votes::ok`, so the fuse stage
+//! weighs it like the others. Its fusion score (paper eq. 5:
 //! the mean of test F1 and accuracy) comes from the training log the script wrote next to the
 //! model (`final_test.full_frame`), measured on held-out frames as the bundle's
 //! scores are.
@@ -8,11 +9,14 @@
 use std::path::{Path, PathBuf};
 
 use super::{Unet, UnetError};
-use crate::frame::{PixelFormat, StreamDescription};
-use crate::pipeline::{Slot, Stage, StageError};
+use crate::classify::stage::Votes;
+use crate::frame::{Frame, StreamDescription};
+use crate::pipeline::StageError;
+use crate::preprocess::stage::Preprocessed;
 use crate::score::ModelScore;
 
-const NAME: &str = "unet";
+/// Name in logs and statistics.
+pub const NAME: &str = "unet";
 
 /// Why the UNet's fusion score could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -46,12 +50,22 @@ pub fn training_score(path: &Path) -> Result<ModelScore, ScoreError> {
     Ok(ModelScore { f1: get("f1")?, accuracy: get("accuracy")? })
 }
 
+/// `[unet]` of the daemon's config: the UNet's files, checked to exist, its threads and its share of the fusion weight.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnetConfig {
+    pub model: PathBuf,
+    pub training_log: PathBuf,
+    pub threads: usize,
+    /// `fusion_share`: the UNet's weight in fusion, the bundle's models sharing `1 - share`;
+    /// `None`: softmax over all models' test scores (paper eq. 5).
+    pub fusion_share: Option<f64>,
+}
+
 /// Runs the UNet on every frame.
 pub struct UnetStage {
     unet: Unet,
-    /// The slot's model-mask index of the UNet's mask.
+    /// The index of the UNet's mask in [`Votes::masks`].
     index: usize,
-    yuyv: Option<(usize, usize)>,
     prob: Vec<u8>,
     /// Frames the network failed on; the first and every 1000th are logged.
     failures: u64,
@@ -71,13 +85,7 @@ impl UnetStage {
         if threads > 1 {
             unet = unet.with_threads(threads);
         }
-        Ok(UnetStage {
-            unet,
-            index,
-            yuyv: (desc.color.format == PixelFormat::Yuyv).then_some((w, h)),
-            prob: vec![0; w * h],
-            failures: 0,
-        })
+        Ok(UnetStage { unet, index, prob: vec![0; w * h], failures: 0 })
     }
 
     /// The fused 0..255 brick probability of the last frame, at frame size.
@@ -86,37 +94,29 @@ impl UnetStage {
     }
 }
 
-impl Stage for UnetStage {
-    fn name(&self) -> &'static str {
-        NAME
-    }
-
-    fn process(&mut self, slot: &mut Slot) -> Result<(), StageError> {
-        let err = |message: String| StageError { stage: NAME, message };
-        if slot.model_masks.len() <= self.index {
-            slot.model_masks.resize_with(self.index + 1, Vec::new);
+impl UnetStage {
+    /// Casts the UNet's vote on `frame` (its colour from `pre`) into `votes`. A failed run
+    /// loses the UNet for this frame only: its bit stays clear, the fuse stage fuses the others
+    /// and flags the frame degraded. `sequence` names the frame in the log.
+    pub fn run(
+        &mut self,
+        frame: &Frame,
+        pre: &Preprocessed,
+        votes: &mut Votes,
+        sequence: u64,
+    ) -> Result<(), StageError> {
+        if votes.masks.len() <= self.index {
+            votes.masks.resize_with(self.index + 1, Vec::new);
         }
-        // The mask is taken out while the colour is borrowed from the same slot.
-        let mut mask = std::mem::take(&mut slot.model_masks[self.index]);
+        let mask = &mut votes.masks[self.index];
         mask.resize(self.prob.len(), 0);
-        let rgb = match slot.rgb(self.yuyv) {
-            Ok(rgb) => rgb,
-            Err(e) => {
-                slot.model_masks[self.index] = mask;
-                return Err(err(e.to_string()));
-            }
-        };
-        // A failed run loses the UNet for this frame only: its bit stays clear, the fuse stage
-        // fuses the others and flags the frame degraded.
-        let result = self.unet.infer(rgb, &mut self.prob, &mut mask);
-        slot.model_masks[self.index] = mask;
-        match result {
-            Ok(()) => slot.models_ok |= 1 << self.index,
+        match self.unet.infer(pre.rgb(frame), &mut self.prob, mask) {
+            Ok(()) => votes.ok |= 1 << self.index,
             Err(e) => {
                 self.failures += 1;
                 if self.failures == 1 || self.failures.is_multiple_of(1000) {
                     tracing::warn!(
-                        sequence = slot.sequence,
+                        sequence,
                         failures = self.failures,
                         error = %e,
                         "UNet failed on this frame: it votes brick (the first and every 1000th failure are logged; the health line counts degraded frames)"

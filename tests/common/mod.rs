@@ -3,6 +3,31 @@
 #![allow(dead_code)]
 
 use brickseg::frame::*;
+use brickseg::pipeline::Products;
+
+/// What the pipeline tests' own stages make of a frame: one mask and the flags; the fail-safe
+/// is all brick, flagged degraded, as the daemon's.
+#[derive(Debug, Default)]
+pub struct MaskProducts {
+    pub mask: Vec<u8>,
+    pub flags: u32,
+}
+
+impl Products for MaskProducts {
+    fn for_stream(desc: &StreamDescription) -> MaskProducts {
+        MaskProducts { mask: Vec::with_capacity(desc.color.pixels()), flags: 0 }
+    }
+
+    fn begin_frame(&mut self) {
+        self.flags = 0;
+    }
+
+    fn fail_safe(&mut self, pixels: usize) {
+        self.mask.clear();
+        self.mask.resize(pixels, MASK_BRICK);
+        self.flags |= FLAG_DEGRADED;
+    }
+}
 
 /// A D435-like description at a small size, so tests that touch every byte stay fast.
 pub fn small_description(width: u32, height: u32) -> StreamDescription {
