@@ -11,7 +11,6 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use uvc::calib::{Distortion, Intrinsics as UvcIntrinsics};
 use uvc::depth_config::DepthConfig;
 use uvc::descriptors::Link;
 use uvc::device::{Camera, HwmPipe};
@@ -19,8 +18,8 @@ use uvc::stream::{HealthEvent, Pairer, StreamKind, StreamOptions, StreamRequest,
 use uvc::{Connector, Transport};
 
 use crate::frame::{
-    CameraSettings, DepthTable, DeviceInfo, DistortionModel, Extrinsics, Frame, Intrinsics, PixelFormat,
-    StreamDescription, StreamInfo, UsbSpeed,
+    CameraSettings, DepthTable, DeviceInfo, Extrinsics, Frame, PixelFormat, StreamDescription, StreamInfo,
+    UsbSpeed,
 };
 use crate::source::{CameraState, CameraStatus, FrameSource, SourceError};
 
@@ -67,22 +66,6 @@ pub fn pair_tolerance_us(depth_fps: u32, color_fps: u32) -> u32 {
 
 fn camera_err(what: &str, e: impl std::fmt::Display) -> SourceError {
     SourceError::Camera(format!("{what}: {e}"))
-}
-
-fn intrinsics(i: &UvcIntrinsics) -> Intrinsics {
-    Intrinsics {
-        width: i.width,
-        height: i.height,
-        fx: i.fx,
-        fy: i.fy,
-        ppx: i.ppx,
-        ppy: i.ppy,
-        model: match i.model {
-            Distortion::BrownConrady => DistortionModel::BrownConrady,
-            Distortion::InverseBrownConrady => DistortionModel::InverseBrownConrady,
-        },
-        coeffs: i.coeffs,
-    }
 }
 
 /// A D435 streaming into the pipeline.
@@ -135,8 +118,8 @@ impl CameraSource {
             depth: StreamInfo { width: w, height: h, format: PixelFormat::Z16, fps: options.fps },
             color: StreamInfo { width: w, height: h, format: PixelFormat::Yuyv, fps: options.color_fps },
             depth_units_um: table.depth_units as f32,
-            depth_intrinsics: intrinsics(&coeffs.depth_intrinsics(w, h)),
-            color_intrinsics: intrinsics(&rgb.color_intrinsics(w, h)),
+            depth_intrinsics: coeffs.depth_intrinsics(w, h),
+            color_intrinsics: rgb.color_intrinsics(w, h),
             depth_to_color: Extrinsics { rotation: e.rotation, translation: e.translation },
             baseline_mm: coeffs.baseline_mm.abs(),
             settings: CameraSettings {

@@ -98,43 +98,9 @@ impl StreamInfo {
     }
 }
 
-/// Lens distortion models, as librealsense names them (`rs2_distortion`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DistortionModel {
-    /// Rectilinear: the coefficients are ignored.
-    None,
-    /// Brown-Conrady: distorts projected points (k1, k2, p1, p2, k3).
-    BrownConrady,
-    /// librealsense's "modified" Brown-Conrady (tangential terms on the radially distorted point).
-    ModifiedBrownConrady,
-    /// The inverse model: undistorts deprojected points. The D435 colour stream reports this one.
-    InverseBrownConrady,
-}
-
-/// Pinhole intrinsics of one stream, with a distortion model and its five coefficients.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Intrinsics {
-    pub width: u32,
-    pub height: u32,
-    /// Focal lengths in pixels.
-    pub fx: f32,
-    pub fy: f32,
-    /// Principal point in pixels (from the top-left corner of the top-left pixel... as in
-    /// librealsense, pixel centres are at integer coordinates).
-    pub ppx: f32,
-    pub ppy: f32,
-    pub model: DistortionModel,
-    /// k1, k2, p1, p2, k3.
-    pub coeffs: [f32; 5],
-}
-
-impl Intrinsics {
-    /// A distortion-free pinhole.
-    pub fn pinhole(width: u32, height: u32, fx: f32, fy: f32, ppx: f32, ppy: f32) -> Self {
-        Intrinsics { width, height, fx, fy, ppx, ppy, model: DistortionModel::None, coeffs: [0.0; 5] }
-    }
-}
+/// A stream's intrinsics and distortion model: the camera layer's own types (`uvc::calib`), so
+/// what the calibration tables give is what a frame carries, without a conversion.
+pub use uvc::calib::{DistortionModel, Intrinsics};
 
 /// A rigid transform from one stream's 3-D frame to another's: `p_to = R * p_from + t`.
 ///
@@ -311,7 +277,7 @@ impl StreamDescription {
                     depth_units_um: depth_units_um.round() as u32,
                     depth_clamp_min: 0,
                     depth_clamp_max: 65535,
-                    disparity_shift: 86,
+                    disparity_shift: uvc::DISPARITY_SHIFT,
                 },
                 laser_power_mw: None,
             },

@@ -87,14 +87,15 @@ pub const HEIGHT: u32 = 480;
 pub const FPS: u32 = 30;
 /// Stereo baseline in mm (paper: b = 50.27 mm).
 pub const BASELINE_MM: f64 = 50.27;
-/// Depth units in micrometres per Z16 step (the author's setting, paper-method.md).
-pub const DEPTH_UNITS_UM: u32 = 100;
+/// Depth units in micrometres per Z16 step: brickseg's depth table (the author's setting,
+/// paper-method.md), as the camera layer configures it.
+pub const DEPTH_UNITS_UM: u32 = uvc::depth_config::DEPTH_UNITS_UM;
 /// Disparity shift (the author's setting; moves the valid range to about 100-246 mm).
-pub const DISPARITY_SHIFT: u32 = 86;
+pub const DISPARITY_SHIFT: u32 = uvc::DISPARITY_SHIFT;
 /// Number of disparities the D4 ASIC searches (paper: MinZ = f b / (126 + shift)).
 pub const DISPARITY_SEARCH: u32 = 126;
 /// Depth clamp in Z16 units (the author's setting: 100..246 mm at 100 um).
-pub const DEPTH_CLAMP: (i32, i32) = (1000, 2460);
+pub const DEPTH_CLAMP: (i32, i32) = uvc::depth_config::CLAMP;
 
 /// Errors of the generator.
 #[derive(Debug, Error, PartialEq)]

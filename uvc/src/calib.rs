@@ -13,6 +13,8 @@
 //! This crate has its own small intrinsics/extrinsics structs so it depends on nothing above
 //! it; brickseg converts them into its frame types.
 
+use serde::{Deserialize, Serialize};
+
 use crate::error::{ParseError, ParseProblem, Reader};
 
 /// Table id of the coefficients (depth) table.
@@ -81,17 +83,26 @@ pub fn seal_table(version: u16, table_type: u16, body: &[u8]) -> Vec<u8> {
     out
 }
 
-/// Lens distortion model, as librealsense names them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Distortion {
-    /// Brown-Conrady (depth: rectified, all coefficients zero).
+/// Lens distortion models, as librealsense names them (`rs2_distortion`). brickseg's frames and
+/// capture files use this type too (`brickseg::frame` re-exports it; the snake-case names are
+/// those of a capture's description).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DistortionModel {
+    /// Rectilinear: the coefficients are ignored.
+    None,
+    /// Brown-Conrady: distorts projected points (k1, k2, p1, p2, k3). The D435's depth stream
+    /// reports it, rectified, with all coefficients zero.
     BrownConrady,
-    /// Inverse Brown-Conrady (the D435 colour stream).
+    /// librealsense's "modified" Brown-Conrady (tangential terms on the radially distorted point).
+    ModifiedBrownConrady,
+    /// The inverse model: undistorts deprojected points. The D435 colour stream reports this one.
     InverseBrownConrady,
 }
 
-/// Pinhole intrinsics of one stream at one resolution.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Pinhole intrinsics of one stream at one resolution, with a distortion model and its five
+/// coefficients: what the calibration tables give, and what brickseg's frames carry.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Intrinsics {
     /// Width in pixels.
     pub width: u32,
@@ -101,14 +112,22 @@ pub struct Intrinsics {
     pub fx: f32,
     /// Focal length y, pixels.
     pub fy: f32,
-    /// Principal point x, pixels.
+    /// Principal point x, pixels (as in librealsense, pixel centres are at integer
+    /// coordinates).
     pub ppx: f32,
     /// Principal point y, pixels.
     pub ppy: f32,
     /// Distortion model.
-    pub model: Distortion,
+    pub model: DistortionModel,
     /// Coefficients k1, k2, p1, p2, k3.
     pub coeffs: [f32; 5],
+}
+
+impl Intrinsics {
+    /// A distortion-free pinhole.
+    pub fn pinhole(width: u32, height: u32, fx: f32, fy: f32, ppx: f32, ppy: f32) -> Self {
+        Intrinsics { width, height, fx, fy, ppx, ppy, model: DistortionModel::None, coeffs: [0.0; 5] }
+    }
 }
 
 /// A rigid transform `p' = R p + t`, R stored column-major as librealsense's `rs2_extrinsics`
@@ -221,7 +240,7 @@ impl CoefficientsTable {
             fy: p[1],
             ppx: p[2],
             ppy: p[3],
-            model: Distortion::BrownConrady,
+            model: DistortionModel::BrownConrady,
             coeffs: [0.0; 5],
         };
         if let Some(i) = RECT_RESOLUTIONS.iter().position(|&r| r == (width, height) && r != (0, 0)) {
@@ -316,7 +335,7 @@ impl RgbTable {
             fy: m[4] * h / 2.0,
             ppx: (1.0 + m[2]) * w / 2.0,
             ppy: (1.0 + m[5]) * h / 2.0,
-            model: Distortion::InverseBrownConrady,
+            model: DistortionModel::InverseBrownConrady,
             coeffs: self.distortion,
         }
     }

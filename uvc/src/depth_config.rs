@@ -53,14 +53,21 @@ pub enum ConfigError {
     },
 }
 
+/// brickseg's depth unit: 100 um (0.1 mm) per Z16 step (paper-method.md "Camera").
+pub const DEPTH_UNITS_UM: u32 = 100;
+/// brickseg's depth clamp in depth units: 100..246 mm at [`DEPTH_UNITS_UM`], the range the
+/// disparity shift ([`crate::DISPARITY_SHIFT`]) gives.
+pub const CLAMP: (i32, i32) = (1000, 2460);
+
 impl Default for DepthConfig {
-    /// brickseg's working values (paper-method.md "Camera"; issue 8).
+    /// brickseg's working values (paper-method.md "Camera"; issue 8): [`DEPTH_UNITS_UM`],
+    /// [`CLAMP`], [`crate::DISPARITY_SHIFT`]. `config/brickseg.toml` writes them out.
     fn default() -> Self {
         DepthConfig {
-            depth_units_um: 100,
-            clamp_min: 1000,
-            clamp_max: 2460,
-            disparity_shift: 86,
+            depth_units_um: DEPTH_UNITS_UM,
+            clamp_min: CLAMP.0,
+            clamp_max: CLAMP.1,
+            disparity_shift: crate::DISPARITY_SHIFT as i32,
             preset: None,
             preset_json: None,
             viewer_json: None,

@@ -22,7 +22,7 @@
 //! | `status` | UVC status packets from the VideoControl interrupt endpoint | error |
 //! | `pool` | fixed per-stream frame-buffer pool (no allocation per frame) | - |
 //! | `hwm` | hardware-monitor framing, GVD, both transports (XU tunnel and bulk) | error, transport, xu |
-//! | `calib` | calibration tables 25/32 with CRC, intrinsics, extrinsics | error |
+//! | `calib` | calibration tables 25/32 with CRC, intrinsics (the type brickseg's frames carry), extrinsics | error |
 //! | `advanced` | advanced mode, groups, presets, the depth table | error, hwm, transport |
 //! | `viewer_json` | the RealSense Viewer's advanced-mode JSON: parsed, checked, written | advanced, error, hwm, xu |
 //! | `depth_config` | `DepthConfig`, what brickseg writes at start-up: preset, Viewer JSON, then the depth table (disparity shift 86) | advanced, error, hwm, viewer_json, xu |
