@@ -1,16 +1,16 @@
 //! The daemon's stages in one place: what each one reads and writes of a frame, the order they
-//! run in, and how they are built from the config and a model bundle. `brickseg run` and
-//! `brickseg bench` hand the list to the pipeline (a thread per stage or group of stages);
-//! `segment::Segmenter` (`brickseg segment`, the fusion row of `eval`) runs the same list in
-//! sequence on one slot. There is no other copy of the order.
+//! run in, and how they are built from the stage settings (`Config::stage_settings`) and a model
+//! bundle. `brickseg run` and `brickseg bench` hand the list to the pipeline (a thread per stage
+//! or group of stages); `segment::Segmenter` (`brickseg segment`, the fusion row of `eval`) runs
+//! the same list in sequence on one slot. There is no other copy of the order.
 //!
 //! A frame's products ([`FrameProducts`]) are one per layer, each made by one stage:
 //!
 //! | stage | reads | writes |
 //! |---|---|---|
 //! | preprocess | the frame (depth, colour) | [`Preprocessed`]: aligned depth, plane height, wall distance, RGB |
-//! | classify | the frame's colour, [`Preprocessed`] | [`Votes`]: the bundle's masks and bits |
-//! | UNet | the frame's colour | [`Votes`]: its mask after the bundle's, its bit |
+//! | classify | the frame's colour (RGB) and depth planes, both from [`Preprocessed`] | [`Votes`]: the bundle's masks and bits |
+//! | UNet | the frame's colour (RGB from [`Preprocessed`]) | [`Votes`]: its mask after the bundle's, its bit |
 //! | fuse | [`Votes`] (each mask cleaned in place) | [`Fused`]: mask, confidence, flags, failed models |
 //!
 //! The `match` in [`DaemonStage::process`] is where those signatures meet; a stage's own
