@@ -178,10 +178,15 @@ pub fn set<G: Group>(hwm: &HwMonitor, value: &G) -> Result<()> {
 /// A field of [`DepthTable`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DepthTableField {
+    /// `depthUnits`: micrometres per Z16 step.
     DepthUnits,
+    /// `depthClampMin`: the nearest depth reported, in depth units.
     ClampMin,
+    /// `depthClampMax`: the farthest depth reported, in depth units.
     ClampMax,
+    /// `disparityMode`: 0 depth, 1 disparity in the Z16 stream.
     DisparityMode,
+    /// `disparityShift`: pixels added to every disparity (moves the range nearer).
     DisparityShift,
 }
 
@@ -221,9 +226,13 @@ impl DepthTableField {
 /// A depth-table field outside the range the device reports (GET_ADV modes 1 and 2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct OutOfRange {
+    /// Which field.
     pub field: DepthTableField,
+    /// The value asked for.
     pub value: i64,
+    /// The device's minimum for the field (GET_ADV mode 1).
     pub min: i64,
+    /// The device's maximum for the field (GET_ADV mode 2).
     pub max: i64,
 }
 

@@ -148,17 +148,51 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum ParseProblem {
     /// The buffer ends before the structure does.
-    Truncated { needed: usize, available: usize },
+    Truncated {
+        /// Bytes the structure needs, from the start of the buffer.
+        needed: usize,
+        /// Bytes the buffer has.
+        available: usize,
+    },
     /// A length field disagrees with the structure or the buffer.
-    BadLength { field: &'static str, value: usize, expected: String },
+    BadLength {
+        /// The length field, by its protocol name.
+        field: &'static str,
+        /// What it holds.
+        value: usize,
+        /// What it should hold, in words (`"24"`, `">= 9"`).
+        expected: String,
+    },
     /// A type/subtype/magic field holds the wrong value.
-    BadType { field: &'static str, value: u32, expected: String },
+    BadType {
+        /// The field, by its protocol name.
+        field: &'static str,
+        /// What it holds.
+        value: u32,
+        /// What it should hold, in words.
+        expected: String,
+    },
     /// A field holds a value outside what the protocol allows.
-    BadValue { field: &'static str, value: i64, reason: &'static str },
+    BadValue {
+        /// The field, by its protocol name.
+        field: &'static str,
+        /// What it holds.
+        value: i64,
+        /// Why that is refused.
+        reason: &'static str,
+    },
     /// The CRC stored in the structure does not match its contents.
-    BadCrc { stored: u32, computed: u32 },
+    BadCrc {
+        /// The CRC the structure carries.
+        stored: u32,
+        /// The CRC of its contents.
+        computed: u32,
+    },
     /// A structure refers to something that is not there (a frame index past the list, ...).
-    Missing { what: String },
+    Missing {
+        /// What is missing, in words.
+        what: String,
+    },
 }
 
 impl fmt::Display for ParseProblem {

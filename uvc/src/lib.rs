@@ -37,6 +37,10 @@
 //! Errors are typed ([`Error`] with an [`ErrorKind`], [`ParseError`] for the byte parsers): see
 //! `error`.
 
+// Every public item says what it is: the crate is the one place the D435's protocol is
+// written down in code, and its users (brickseg, the simulator's tests) read it from the docs.
+#![warn(missing_docs)]
+
 pub mod advanced;
 pub mod calib;
 pub mod depth_config;

@@ -443,7 +443,12 @@ pub enum VcUnit {
     /// Extension unit.
     ExtensionUnit(ExtensionUnit),
     /// A selector or encoding unit, kept raw (the D435 has none).
-    Other { subtype: u8, bytes: Vec<u8> },
+    Other {
+        /// `bDescriptorSubtype`.
+        subtype: u8,
+        /// The whole descriptor, from `bLength` on.
+        bytes: Vec<u8>,
+    },
 }
 
 impl VcUnit {
@@ -632,8 +637,15 @@ pub enum FormatKind {
 pub enum FrameIntervals {
     /// `bFrameIntervalType` n > 0: the listed intervals.
     Discrete(Vec<u32>),
-    /// `bFrameIntervalType` 0: min, max, step.
-    Continuous { min: u32, max: u32, step: u32 },
+    /// `bFrameIntervalType` 0: every interval from `min` to `max` in steps of `step`.
+    Continuous {
+        /// `dwMinFrameInterval`.
+        min: u32,
+        /// `dwMaxFrameInterval`.
+        max: u32,
+        /// `dwFrameIntervalStep`.
+        step: u32,
+    },
 }
 
 /// A frame descriptor (uncompressed: Uncompressed Payload 1.5 table 3-3; frame based: Frame

@@ -72,10 +72,13 @@ pub const BCD_UVC: u16 = 0x0150;
 /// A VideoStreaming interface as the firmware knows it.
 #[derive(Debug, Clone, Copy)]
 pub struct StreamingInterface {
+    /// `bInterfaceNumber`.
     pub number: u8,
+    /// The bulk IN endpoint its frames come on.
     pub endpoint: u8,
     /// The output terminal it streams from.
     pub terminal: u8,
+    /// The formats and frames it offers, in descriptor order.
     pub formats: &'static [FormatSpec],
 }
 
@@ -90,6 +93,7 @@ pub const STREAMING: [StreamingInterface; 3] = [
 /// lists there.
 #[derive(Debug, Clone, Copy)]
 pub struct Layout {
+    /// SuperSpeed (USB 3) rather than high speed (USB 2).
     pub usb3: bool,
 }
 
@@ -219,8 +223,9 @@ fn le16(v: u16) -> [u8; 2] {
     v.to_le_bytes()
 }
 
-/// Intel's vendor id and the D435's product id (both dumps).
+/// Intel's vendor id (both dumps).
 pub const VENDOR_ID: u16 = 0x8086;
+/// The D435's product id.
 pub const PRODUCT_ID: u16 = 0x0b07;
 
 /// The device descriptor at USB 3.2 (dump lines "Device Descriptor").

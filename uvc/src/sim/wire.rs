@@ -24,11 +24,17 @@ pub mod op {
 
 /// UVC class requests (bRequest; section 2.1 and the UVC 1.5 specification, table A-8).
 pub mod req {
+    /// Sets the current value.
     pub const SET_CUR: u8 = 0x01;
+    /// Reads the current value.
     pub const GET_CUR: u8 = 0x81;
+    /// Reads the minimum.
     pub const GET_MIN: u8 = 0x82;
+    /// Reads the maximum.
     pub const GET_MAX: u8 = 0x83;
+    /// Reads the resolution (step).
     pub const GET_RES: u8 = 0x84;
+    /// Reads the default.
     pub const GET_DEF: u8 = 0x87;
 }
 
@@ -78,8 +84,11 @@ pub mod status {
 /// A request as the firmware reads it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Request {
+    /// The HWM command (`GET_ADV`, `SET_ADV`, `GVD`, ...).
     pub opcode: u32,
+    /// Its four parameters, in order.
     pub params: [u32; 4],
+    /// The data after the parameters (a `SET_ADV` table, say).
     pub data: Vec<u8>,
 }
 
@@ -233,11 +242,15 @@ pub mod probe {
     /// What the firmware negotiated for one stream.
     #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
     pub struct Negotiated {
+        /// `bFormatIndex`, 1-based.
         pub format_index: u8,
+        /// `bFrameIndex`, 1-based.
         pub frame_index: u8,
         /// 100 ns units.
         pub frame_interval: u32,
+        /// `dwMaxVideoFrameSize`, bytes.
         pub max_video_frame_size: u32,
+        /// `dwMaxPayloadTransferSize`, bytes.
         pub max_payload_transfer_size: u32,
     }
 
@@ -343,6 +356,7 @@ pub mod depth_table {
         pub depth_units: u32,
         /// In depth units.
         pub depth_clamp_min: i32,
+        /// In depth units.
         pub depth_clamp_max: i32,
         /// 0 depth, 1 disparity in the Z16 stream.
         pub disparity_mode: u32,
@@ -382,19 +396,28 @@ pub mod depth_table {
 /// fixed offsets: UVC header 12, Capture Timing 40, Capture Stats 80, Depth Control 60 (RGB
 /// Control 72 on colour frames), Configuration 40.
 pub mod payload {
-    /// bmHeaderInfo bits (UVC 1.5 section 2.4.3.3).
+    /// bmHeaderInfo bits (UVC 1.5 section 2.4.3.3). Frame id, toggled per frame.
     pub const FID: u8 = 1 << 0;
+    /// End of frame.
     pub const EOF: u8 = 1 << 1;
+    /// A presentation timestamp follows.
     pub const PTS: u8 = 1 << 2;
+    /// A source clock reference follows.
     pub const SCR: u8 = 1 << 3;
+    /// The device reports an error on this frame.
     pub const ERR: u8 = 1 << 6;
+    /// End of header (always set).
     pub const EOH: u8 = 1 << 7;
 
-    /// Metadata block ids.
+    /// Metadata block ids. Depth Control: exposure, gain, laser, preset (depth frames).
     pub const DEPTH_CONTROL: u32 = 0x8000_0000;
+    /// Capture Timing: frame counter, timestamps.
     pub const CAPTURE_TIMING: u32 = 0x8000_0001;
+    /// Configuration: the stream's format and size.
     pub const CONFIGURATION: u32 = 0x8000_0002;
+    /// RGB Control (colour frames).
     pub const RGB_CONTROL: u32 = 0x8000_0005;
+    /// Capture Stats: exposure time and frame interval.
     pub const CAPTURE_STATS: u32 = 0x0000_0003;
 
     /// Offset of the Depth Control block in a depth frame's header.
@@ -405,15 +428,23 @@ pub mod payload {
     /// What one frame's header says.
     #[derive(Debug, Clone, Copy)]
     pub struct Header {
+        /// Frame id: toggles from frame to frame.
         pub fid: bool,
+        /// The UVC error bit.
         pub err: bool,
         /// Device clock at the frame, µs (PTS, SCR and the hardware timestamp).
         pub pts_us: u32,
+        /// The stream's frame counter.
         pub frame_counter: u32,
+        /// Exposure time, µs.
         pub exposure_us: u32,
+        /// Frame interval, µs.
         pub frame_interval_us: u32,
+        /// Frame width in pixels.
         pub width: u16,
+        /// Frame height in pixels.
         pub height: u16,
+        /// Frame rate.
         pub fps: u16,
         /// Depth frame (Depth Control) or colour (RGB Control).
         pub depth: bool,
