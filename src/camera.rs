@@ -120,7 +120,8 @@ impl CameraSource {
             depth_units_um: table.depth_units as f32,
             depth_intrinsics: coeffs.depth_intrinsics(w, h),
             color_intrinsics: rgb.color_intrinsics(w, h),
-            depth_to_color: Extrinsics { rotation: e.rotation, translation: e.translation },
+            // uvc keeps librealsense's column-major rotation, a frame's is row-major.
+            depth_to_color: Extrinsics::from_rs2_column_major(e.rotation, e.translation),
             baseline_mm: coeffs.baseline_mm.abs(),
             settings: CameraSettings {
                 preset: preset_label(&options.depth),

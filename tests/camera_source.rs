@@ -179,3 +179,25 @@ fn the_configured_depth_table_decides_the_working_range() {
         assert_eq!(stats.out_of_range.load(std::sync::atomic::Ordering::Relaxed), flagged, "{range:?}");
     }
 }
+
+/// The depth-to-colour extrinsics in the description move a point as the calibration table's do
+/// (uvc keeps librealsense's column-major rotation, a frame row-major: copied as they are, the
+/// simulated D435's 0.5 degree about y would turn the other way, some 10 px at 180 mm).
+#[test]
+fn the_description_moves_points_as_the_calibration_does() {
+    let sim = SimD435::new(SimOptions::default());
+    let (_, rgb) = uvc::device::Camera::open(Box::new(sim.open().unwrap()), uvc::device::HwmPipe::Xu)
+        .unwrap()
+        .calibration()
+        .unwrap();
+    let d2c = rgb.depth_to_color();
+    assert!(d2c.rotation[2].abs() > 1e-3, "the simulated D435 is rotated: {:?}", d2c.rotation);
+    let src = open(SimOptions::default()).unwrap();
+    let e = src.description().depth_to_color;
+    for p in [[0.05, -0.03, 0.18], [-0.08, 0.04, 0.24], [0.0, 0.0, 0.1]] {
+        let (want, got) = (d2c.transform(p), e.transform(p));
+        for k in 0..3 {
+            assert!((want[k] - got[k]).abs() < 1e-6, "{p:?}: calibration {want:?}, description {got:?}");
+        }
+    }
+}
