@@ -120,7 +120,10 @@ impl Stage<FrameProducts> for DaemonStage {
         match self {
             DaemonStage::Preprocess(s) => s.run(frame, &mut p.pre),
             DaemonStage::Classify(s) => s.run(frame, &p.pre, &mut p.votes),
-            DaemonStage::Unet(s) => s.run(frame, &p.pre, &mut p.votes, *sequence),
+            DaemonStage::Unet(s) => {
+                s.run(frame, &p.pre, &mut p.votes, *sequence);
+                Ok(())
+            }
             DaemonStage::Fuse(s) => {
                 if let Some(raw) = &mut p.raw_votes {
                     raw.resize_with(p.votes.masks.len(), Vec::new);
@@ -235,16 +238,6 @@ impl DaemonStages {
         };
         let bundle = bundle.as_ref().map(|(b, p)| (b, *p));
         DaemonStages::build(settings, bundle, desc, true)
-    }
-
-    /// How many stages there are.
-    pub fn len(&self) -> usize {
-        self.list.len()
-    }
-
-    /// Never: the fuse stage is always there.
-    pub fn is_empty(&self) -> bool {
-        self.list.is_empty()
     }
 
     /// Runs every stage on `slot` in order, without threads: what the pipeline does to a frame

@@ -447,28 +447,9 @@ fn bench_measures_the_daemons_pipeline_on_the_sample_capture() {
 /// Four sample frames (the sample capture's two, alternating): with frame 1's record damaged,
 /// and undamaged but cut inside frame 3's record.
 fn damaged_captures(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    use brickseg::capture::IndexedReader;
     use brickseg::capture::format::RECORD_PREFIX;
-    use brickseg::capture::{CaptureReader, IndexedReader};
-    let mut reader = CaptureReader::open(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/captures/red-clean.bsc"
-    )))
-    .unwrap();
-    let desc = reader.description().clone();
-    let mut sample = Vec::new();
-    let mut f = brickseg::frame::Frame::default();
-    while reader.next_frame(&mut f).unwrap() {
-        sample.push(f.clone());
-    }
-    let whole = dir.join("whole.bsc");
-    let mut w = CaptureWriter::create(&whole, &desc, WriterOptions::default()).unwrap();
-    for i in 0..4u64 {
-        let mut f = sample[(i % 2) as usize].clone();
-        f.counter = i;
-        f.device_timestamp_us = 1_000_000 + i * 33_333;
-        w.write_frame(&f).unwrap();
-    }
-    w.finish().unwrap();
+    let whole = common::sample_capture_repeated(dir, 4);
     let entries = IndexedReader::open(&whole).unwrap().entries().to_vec();
     let whole = std::fs::read(&whole).unwrap();
     let mut bytes = whole.clone();

@@ -145,15 +145,14 @@ fn segmenter_equals_the_daemon_pipeline_and_the_cli_writes_it() {
     assert!(s.unet.is_some(), "the shipped config has a [unet] section");
     names.push("unet".into());
     assert_eq!(stages.model_names, names);
-    assert_eq!(stages.len(), 4, "preprocess, classify, unet, fuse");
+    let stages = stages.into_stages();
+    let order: Vec<&str> = stages.iter().map(|s| s.name()).collect();
+    assert_eq!(order, ["preprocess", "classify", "unet", "fuse"]);
     let sink = Collect::default();
     let options = ReplayOptions { pacing: Pacing::AsFastAsPossible, looping: false };
     let config = PipelineConfig { queue_capacity: 2, lossless: true, workers: 0 };
     let source = CaptureSource::open(&capture, options).unwrap();
-    Pipeline::start(Box::new(source), stages.into_stages(), Box::new(sink.clone()), config)
-        .unwrap()
-        .finish()
-        .unwrap();
+    Pipeline::start(Box::new(source), stages, Box::new(sink.clone()), config).unwrap().finish().unwrap();
     let daemon = sink.0.lock().unwrap().clone();
 
     // ... and in sequence, offline.

@@ -403,6 +403,13 @@ mod tests {
             daemon_spec(ExtraKind::DepthRaw, farther.working_range_mm()).unwrap().extra,
             Some(ExtraAxis { lo: 140.0, hi: 300.0, bits: 5 })
         );
+        // A table from a damaged header (clamps crossed, no unit) still gives an axis that runs
+        // forwards, not a panic or an empty table.
+        let crossed = DepthTable { depth_clamp_min: 2460, depth_clamp_max: 1000, ..shipped };
+        let a = raw_depth_axis(crossed.working_range_mm());
+        assert!(a.hi > a.lo && a.lo >= 0.0, "{a:?}");
+        let a = raw_depth_axis(DepthTable { depth_units_um: 0, ..shipped }.working_range_mm());
+        assert_eq!((a.lo, a.hi), (0.0, 10.0));
         // The shipped depth bundle's cached raw-depth table is the one the shipped table asks
         // for, so the daemon starts without compiling it.
         let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/config/models-depth.json"));

@@ -47,7 +47,7 @@ pub trait Products: Send + 'static {
 
 /// One frame in flight: the frame, where it stands in the stream, and the products `P` the
 /// stages write.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Slot<P> {
     /// The pipeline's own sequence number (counts every frame the source delivered).
     pub sequence: u64,

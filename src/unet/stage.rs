@@ -11,7 +11,6 @@ use std::path::{Path, PathBuf};
 use super::{Unet, UnetError};
 use crate::classify::stage::Votes;
 use crate::frame::{Frame, StreamDescription};
-use crate::pipeline::StageError;
 use crate::preprocess::stage::Preprocessed;
 use crate::score::ModelScore;
 
@@ -97,14 +96,9 @@ impl UnetStage {
 impl UnetStage {
     /// Casts the UNet's vote on `frame` (its colour from `pre`) into `votes`. A failed run
     /// loses the UNet for this frame only: its bit stays clear, the fuse stage fuses the others
-    /// and flags the frame degraded. `sequence` names the frame in the log.
-    pub fn run(
-        &mut self,
-        frame: &Frame,
-        pre: &Preprocessed,
-        votes: &mut Votes,
-        sequence: u64,
-    ) -> Result<(), StageError> {
+    /// and flags the frame degraded, so the stage itself never fails. `sequence` names the frame
+    /// in the log.
+    pub fn run(&mut self, frame: &Frame, pre: &Preprocessed, votes: &mut Votes, sequence: u64) {
         if votes.masks.len() <= self.index {
             votes.masks.resize_with(self.index + 1, Vec::new);
         }
@@ -124,6 +118,5 @@ impl UnetStage {
                 }
             }
         }
-        Ok(())
     }
 }

@@ -401,7 +401,7 @@ pub fn import_folder(dir: &Path) -> Result<(StreamDescription, Vec<Frame>)> {
         check(&depth_path, "the depth size in the TOML", w, h, &desc.depth)?;
         let mask = match files.mask {
             Some(p) => {
-                let (w, h, m) = read_mask(&p)?;
+                let (w, h, m) = read_mask_png(&p)?;
                 check(&p, "masks are in the colour frame", w, h, &desc.color)?;
                 Some(m)
             }

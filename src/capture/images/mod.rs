@@ -285,29 +285,6 @@ fn read_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>)> {
     }
 }
 
-fn read_mask(path: &Path) -> Result<(u32, u32, Vec<u8>)> {
-    let img = decode(path)?;
-    let (w, h) = (img.width(), img.height());
-    let DynamicImage::ImageLuma8(buf) = img else {
-        return Err(ImageIoError::WrongFormat {
-            path: path.to_path_buf(),
-            found: color_name(img.color()),
-            expected: "8-bit grey mask (255 brick, 0 mortar, 128 ignore)",
-        });
-    };
-    let mut raw = buf.into_raw();
-    for (i, g) in raw.iter_mut().enumerate() {
-        *g = png_value_to_mask(*g).ok_or_else(|| ImageIoError::MaskValue {
-            source_name: path.display().to_string(),
-            x: (i % w as usize) as u32,
-            y: (i / w as usize) as u32,
-            value: *g,
-            allowed: "a mask PNG holds only 255 (brick), 0 (mortar) and 128 (ignore)",
-        })?;
-    }
-    Ok((w, h, raw))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
