@@ -63,12 +63,11 @@ fn two_clients_get_every_frame_and_options_are_per_client() {
     std::thread::sleep(Duration::from_millis(50));
     let mut publisher = server.publisher();
     let confidence = vec![200u8; (W * H) as usize];
+    // In lockstep: each result is read by both clients before the next is published. Publishing
+    // never blocks and drops what the fan-out thread has no room for (a_stuck_client_loses_frames_alone
+    // covers that); paced by a clock instead, a loaded machine let the fan-out thread fall behind.
     for seq in 0..20 {
-        assert!(publisher.publish(&header(seq), &mask(seq), &confidence));
-        // Pace at a camera-like rate so no queue fills.
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    for seq in 0..20 {
+        assert!(publisher.publish(&header(seq), &mask(seq), &confidence), "frame {seq}");
         let a = expect_result(&mut plain);
         let b = expect_result(&mut rich);
         assert_eq!((a.header.sequence, b.header.sequence), (seq, seq));
