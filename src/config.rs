@@ -10,6 +10,7 @@ use std::time::Duration;
 use serde::Deserialize;
 use thiserror::Error;
 
+use crate::adaptive::AdaptiveConfig;
 use crate::capture::{Pacing, ReplayOptions};
 use crate::output::server::{Endpoint, ServerConfig};
 use crate::pipeline::PipelineConfig;
@@ -218,6 +219,8 @@ pub struct RawConfig {
     pub models: Option<PathBuf>,
     /// The UNet, the eighth classifier; none: the seven of the bundle only.
     pub unet: Option<RawUnet>,
+    /// The per-frame adaptive vote (`crate::adaptive`); none: not run.
+    pub adaptive: Option<AdaptiveConfig>,
     #[serde(default)]
     pub postprocess: PostprocessConfig,
     #[serde(default = "default_fusion")]
@@ -293,6 +296,8 @@ pub struct Config {
     pub preprocess: PreprocessConfig,
     pub models: Option<PathBuf>,
     pub unet: Option<UnetConfig>,
+    /// `[adaptive]`: the per-frame adaptive vote, after the UNet.
+    pub adaptive: Option<AdaptiveConfig>,
     pub postprocess: PostprocessConfig,
     pub threshold: f64,
     pub rectangles: RectangleFill,
@@ -313,6 +318,7 @@ impl Config {
             rectangles: self.rectangles,
             plausibility: self.plausibility,
             unet: self.unet.clone(),
+            adaptive: self.adaptive,
         }
     }
 
@@ -481,6 +487,9 @@ impl Config {
             }
             None => None,
         };
+        if let Some(a) = &raw.adaptive {
+            a.validate().map_err(|e| invalid("adaptive", e.to_string()))?;
+        }
         raw.postprocess.validate().map_err(|e| invalid("postprocess", e.to_string()))?;
         if !(0.0..255.0).contains(&raw.fusion.threshold) {
             return Err(invalid("fusion.threshold", format!("{} is not in 0..255", raw.fusion.threshold)));
@@ -532,6 +541,7 @@ impl Config {
             preprocess,
             models,
             unet,
+            adaptive: raw.adaptive,
             postprocess: raw.postprocess,
             threshold: raw.fusion.threshold,
             rectangles,

@@ -4,6 +4,7 @@
 //! arguments and wires stages together. The module map, with what each depends on, is in the
 //! README. Libraries log through the `tracing` facade; only the binary installs a subscriber.
 
+pub mod adaptive;
 pub mod camera;
 pub mod capture;
 pub mod classify;

@@ -239,6 +239,7 @@ mod tests {
             rectangles: RectangleFill::default(),
             plausibility: PlausibilityConfig::default(),
             unet: None,
+            adaptive: None,
         }
     }
 

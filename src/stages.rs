@@ -11,6 +11,7 @@
 //! | preprocess | the frame (depth, colour) | [`Preprocessed`]: aligned depth, plane height, wall distance, RGB |
 //! | classify | the frame's colour (RGB) and depth planes, both from [`Preprocessed`] | [`Votes`]: the bundle's masks and bits |
 //! | UNet | the frame's colour (RGB from [`Preprocessed`]) | [`Votes`]: its mask after the bundle's, its bit |
+//! | adaptive | the frame's colour (RGB from [`Preprocessed`]) | [`Votes`]: its mask last and its bit, or its abstention bit |
 //! | fuse | [`Votes`] (each mask cleaned in place) | [`Fused`]: mask, confidence, flags, failed models |
 //!
 //! The `match` in [`DaemonStage::process`] is where those signatures meet; a stage's own
@@ -20,6 +21,8 @@ use std::path::Path;
 
 use thiserror::Error;
 
+use crate::adaptive::AdaptiveConfig;
+use crate::adaptive::stage::AdaptiveStage;
 use crate::classify::ClassifyError;
 use crate::classify::bundle::Bundle;
 use crate::classify::stage::{ClassifyStage, Votes};
@@ -101,6 +104,8 @@ pub enum DaemonStage {
     Classify(ClassifyStage),
     /// The eighth classifier.
     Unet(UnetStage),
+    /// The per-frame adaptive vote.
+    Adaptive(AdaptiveStage),
     /// Cleaning, fusion, plausibility, the fail-safe.
     Fuse(FuseStage),
 }
@@ -111,6 +116,7 @@ impl Stage<FrameProducts> for DaemonStage {
             DaemonStage::Preprocess(_) => crate::preprocess::stage::NAME,
             DaemonStage::Classify(_) => crate::classify::stage::NAME,
             DaemonStage::Unet(_) => crate::unet::stage::NAME,
+            DaemonStage::Adaptive(_) => crate::adaptive::stage::NAME,
             DaemonStage::Fuse(_) => crate::postprocess::stage::NAME,
         }
     }
@@ -122,6 +128,10 @@ impl Stage<FrameProducts> for DaemonStage {
             DaemonStage::Classify(s) => s.run(frame, &p.pre, &mut p.votes),
             DaemonStage::Unet(s) => {
                 s.run(frame, &p.pre, &mut p.votes, *sequence);
+                Ok(())
+            }
+            DaemonStage::Adaptive(s) => {
+                s.run(frame, &p.pre, &mut p.votes);
                 Ok(())
             }
             DaemonStage::Fuse(s) => {
@@ -150,14 +160,17 @@ pub struct StageSettings {
     pub plausibility: PlausibilityConfig,
     /// `[unet]`: the eighth classifier, after the bundle's models.
     pub unet: Option<UnetConfig>,
+    /// `[adaptive]`: the per-frame adaptive vote, after the UNet.
+    pub adaptive: Option<AdaptiveConfig>,
 }
 
 /// The daemon's processing stages, in their order: preprocess (frames with depth), classify
-/// (with a bundle), UNet (with `[unet]`), fuse (always, last). With neither classifier the fuse
+/// (with a bundle), UNet (with `[unet]`), adaptive (with `[adaptive]` and some other model),
+/// fuse (always, last). With neither classifier the fuse
 /// stage emits its all-brick fail-safe.
 pub struct DaemonStages {
     list: Vec<DaemonStage>,
-    /// The bundle's model names, then `unet`, in [`Votes::masks`] order.
+    /// The bundle's model names, then `unet`, then `adaptive`, in [`Votes::masks`] order.
     pub model_names: Vec<String>,
     /// The fusion weight of each model (softmax of the bundle's test scores, paper eq. 5).
     pub weights: Vec<f64>,
@@ -199,10 +212,22 @@ impl DaemonStages {
             None => None,
         };
         let share = settings.unet.as_ref().and_then(|u| u.fusion_share).filter(|_| unet.is_some());
+        // The adaptive vote only ever joins other models: alone it would be the only judge of
+        // the frame it also judges plausible.
+        let adaptive = match settings.adaptive.filter(|_| !scores.is_empty()) {
+            Some(a) => Some(AdaptiveStage::new(a, desc, model_names.len()).map_err(BuildError::Fusion)?),
+            None => None,
+        };
         let fuser = if scores.is_empty() {
             None
         } else {
-            let weights = fusion_weights(&scores, share).map_err(BuildError::Fusion)?;
+            let mut weights = fusion_weights(&scores, share).map_err(BuildError::Fusion)?;
+            if let Some(a) = &settings.adaptive {
+                let a = a.fusion_share;
+                weights.iter_mut().for_each(|w| *w *= 1.0 - a);
+                weights.push(a);
+                model_names.push(crate::adaptive::stage::NAME.to_string());
+            }
             Some(Fuser::from_weights(&weights, settings.threshold).map_err(BuildError::Fusion)?)
         };
         let weights = fuser.as_ref().map_or_else(Vec::new, |f| f.weights().to_vec());
@@ -220,6 +245,7 @@ impl DaemonStages {
         list.extend(preprocess.map(DaemonStage::Preprocess));
         list.extend(classify.map(DaemonStage::Classify));
         list.extend(unet.map(DaemonStage::Unet));
+        list.extend(adaptive.map(DaemonStage::Adaptive));
         list.push(DaemonStage::Fuse(fuse));
         Ok(DaemonStages { list, model_names, weights })
     }

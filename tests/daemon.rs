@@ -57,7 +57,12 @@ fn bad_configs_name_the_key() {
     let dir = tempfile::tempdir().unwrap();
     let cases = [
         ("[bogus]\nx = 1\n", "unknown field"),
-        ("", ""), // the valid baseline
+        ("[adaptive]\nclusters = 7\n", "adaptive.clusters"),
+        ("[adaptive]\nfusion_share = 1.0\n", "adaptive.fusion_share"),
+        ("[adaptive]\nmin_bed_share = nan\n", "adaptive.min_bed_share"),
+        ("[adaptive]\nclusterz = 3\n", "unknown field"),
+        ("[adaptive]\n", ""), // the adaptive vote with its defaults
+        ("", ""),             // the valid baseline
     ];
     for (extra, want) in cases {
         let path = write_config(dir.path(), "127.0.0.1:0", extra);

@@ -18,6 +18,7 @@ use std::process::Command;
 #[path = "common/broken_onnx.rs"]
 mod broken_onnx;
 
+use brickseg::adaptive::AdaptiveConfig;
 use brickseg::capture::images::{read_photo, read_photo_mask, write_grey_png, write_mask_png, write_rgb_png};
 use brickseg::capture::{CaptureReader, CaptureSource, Pacing, ReplayOptions};
 use brickseg::classify::bundle::{Bundle, BundleEntry, LutOrigin, Scores, TrainingMeta};
@@ -472,6 +473,41 @@ fn segment_reads_the_real_photos() {
         assert_eq!(m.len(), (w * h) as usize);
         assert!(out.join(format!("{stem}.confidence.png")).exists());
     }
+}
+
+#[test]
+fn the_adaptive_vote_joins_last_and_an_abstention_changes_nothing() {
+    let mut s = settings();
+    let share = 0.25;
+    s.adaptive = Some(AdaptiveConfig { fusion_share: share, ..AdaptiveConfig::default() });
+    let bundle_path = path("config/models-color.json");
+    let bundle = Bundle::load(&bundle_path).unwrap();
+    // A photo of one material with a faint gradient: no joint network, so the vote abstains.
+    let (w, h) = (160u32, 120u32);
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    for (i, px) in rgb.chunks_exact_mut(3).enumerate() {
+        let x = (i as u32 % w) as u8;
+        px.copy_from_slice(&[150 + x / 8, 90, 70]);
+    }
+    let frame = Frame { color: rgb, ..Frame::default() };
+    let mut with = Segmenter::for_photo(&s, (&bundle, &bundle_path), w, h, "flat").unwrap();
+    let names = with.model_names().to_vec();
+    assert_eq!(names.len(), 9, "{names:?}");
+    assert_eq!(names[7..], ["unet".to_string(), "adaptive".to_string()]);
+    let weights = with.weights().to_vec();
+    assert!(
+        (weights[8] - share).abs() < 1e-12 && (weights[7] - 0.4 * (1.0 - share)).abs() < 1e-12,
+        "{weights:?}"
+    );
+    assert!((weights.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    let mut without = Segmenter::for_photo(&settings(), (&bundle, &bundle_path), w, h, "flat").unwrap();
+    let a = with.process(&frame).unwrap();
+    let (mask, confidence, flags) = (a.fused.to_vec(), a.confidence.to_vec(), a.flags);
+    assert!(a.model_masks[8].iter().all(|&m| m == MASK_BRICK), "an abstaining vote claims no mortar");
+    let b = without.process(&frame).unwrap();
+    assert_eq!(mask, b.fused);
+    assert_eq!(confidence, b.confidence);
+    assert_eq!(flags, b.flags);
 }
 
 /// A 320x200 scan folder `dir/NAME/` (color.png, mask.png): bricks of `brick` colour 60x24 px,

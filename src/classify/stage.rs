@@ -47,12 +47,16 @@ pub struct Votes {
     pub masks: Vec<Vec<u8>>,
     /// Bit i: model i wrote a valid mask for this frame.
     pub ok: u32,
+    /// Bit i: model i had no opinion on this frame (the adaptive vote found no joint network):
+    /// the fusion weighs the others as if it were not configured, and the frame is not degraded.
+    pub abstained: u32,
 }
 
 impl Votes {
     /// Forgets which models voted on the previous frame (their masks are overwritten).
     pub fn begin_frame(&mut self) {
         self.ok = 0;
+        self.abstained = 0;
     }
 }
 

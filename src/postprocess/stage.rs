@@ -13,6 +13,10 @@
 //! pixels count as brick, never as mortar, and the other models cannot outvote that more easily
 //! than they could with it present.
 //!
+//! A model that abstained (the adaptive vote, `crate::adaptive`, when it finds no joint network)
+//! is left out of the fusion, the others' weights renormalised, and does not degrade the frame:
+//! it had no opinion, which is not a failure.
+//!
 //! A fused result that is no brick wall (`postprocess::plausible`: mortar share, joint network,
 //! agreement) goes out as the same fail-safe, with [`Fused::implausible`] set so the health line
 //! counts it; [`FuseStage::last_verdict`] says why.
@@ -132,7 +136,8 @@ impl FuseStage {
         out.confidence.resize(pixels, 0);
         let all_models = if self.models == 0 { 0 } else { (1u32 << self.models) - 1 };
         let present = all_models & votes.ok;
-        out.failed_models = all_models & !present;
+        let abstained = all_models & votes.abstained & !present;
+        out.failed_models = all_models & !present & !abstained;
         self.last_verdict = None;
         let Some(fuser) = self.fuser.as_mut().filter(|_| present != 0) else {
             out.fail_safe(pixels);
@@ -142,6 +147,9 @@ impl FuseStage {
             votes.masks.resize_with(self.models, Vec::new);
         }
         for (i, mask) in votes.masks.iter_mut().enumerate().take(self.models) {
+            if abstained & (1 << i) != 0 {
+                continue;
+            }
             if present & (1 << i) != 0 {
                 self.post.process_in_place(self.width, self.height, mask).map_err(err)?;
             } else {
@@ -152,7 +160,9 @@ impl FuseStage {
         }
         let mut inputs: [Option<&[u8]>; MAX_MODELS] = [None; MAX_MODELS];
         for (i, input) in inputs.iter_mut().enumerate().take(self.models) {
-            *input = Some(&votes.masks[i]);
+            if abstained & (1 << i) == 0 {
+                *input = Some(&votes.masks[i]);
+            }
         }
         fuser
             .fuse(self.width, self.height, &inputs[..self.models], &mut out.mask, Some(&mut out.confidence))
@@ -212,7 +222,7 @@ mod tests {
 
     /// Runs `f` on one frame of `masks`, of which those in `ok` voted.
     fn fuse(f: &mut FuseStage, masks: &[Vec<u8>], ok: u32) -> Fused {
-        let mut votes = Votes { masks: masks.to_vec(), ok };
+        let mut votes = Votes { masks: masks.to_vec(), ok, abstained: 0 };
         let mut out = Fused::default();
         f.run(&mut votes, &mut out, 0).unwrap();
         out
@@ -281,6 +291,34 @@ mod tests {
         for (&m, &c) in s3.mask.iter().zip(&s3.confidence) {
             assert_eq!(c, if m == MASK_BRICK { 255 } else { 85 });
         }
+    }
+
+    #[test]
+    fn an_abstaining_model_is_left_out_and_the_frame_is_not_degraded() {
+        let off = PlausibilityConfig { enabled: false, ..PlausibilityConfig::default() };
+        let post =
+            PostprocessConfig { kernel_size: 1, min_island_area: 0, min_hole_area: 0, ..Default::default() };
+        let rect = RectangleFill { enabled: false, ..RectangleFill::default() };
+        // Weights 1/3 and 2/3; the heavier model abstained (the adaptive vote found no joint
+        // network). Left out, the weights renormalise over the first, whose mortar goes out as
+        // mortar; had it failed instead, its brick vote (170 > 140) would cover every pixel.
+        let fuser = Fuser::from_weights(&[1.0, 2.0], 140.0).unwrap();
+        let mut f = FuseStage::new(W, H, Some(fuser), post, rect, off).unwrap();
+        let mut votes = Votes { masks: vec![wall(), vec![MASK_BRICK; W * H]], ok: 0b01, abstained: 0b10 };
+        let mut out = Fused::default();
+        f.run(&mut votes, &mut out, 0).unwrap();
+        assert_eq!(out.mask, wall());
+        assert_eq!(out.failed_models, 0);
+        assert_eq!(out.flags & FLAG_DEGRADED, 0);
+        for (&m, &c) in out.mask.iter().zip(&out.confidence) {
+            assert_eq!(c, if m == MASK_BRICK { 255 } else { 0 });
+        }
+        // Abstaining with nobody else voting is no vote at all: the fail-safe, degraded.
+        let mut votes = Votes { masks: vec![Vec::new(), vec![MASK_BRICK; W * H]], ok: 0, abstained: 0b10 };
+        f.run(&mut votes, &mut out, 1).unwrap();
+        assert!(out.mask.iter().all(|&m| m == MASK_BRICK));
+        assert_eq!(out.failed_models, 0b01);
+        assert_ne!(out.flags & FLAG_DEGRADED, 0);
     }
 
     #[test]
