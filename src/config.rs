@@ -140,6 +140,9 @@ pub struct RawFusion {
     /// fail-safe.
     #[serde(default)]
     pub plausibility: crate::postprocess::PlausibilityConfig,
+    /// Mortar within this many millimetres of brick goes out as brick (0: none).
+    #[serde(default)]
+    pub safety_margin_mm: f32,
 }
 
 fn default_threshold() -> f64 {
@@ -261,6 +264,7 @@ fn default_fusion() -> RawFusion {
         threshold: default_threshold(),
         rectangle_fill: true,
         plausibility: crate::postprocess::PlausibilityConfig::default(),
+        safety_margin_mm: 0.0,
     }
 }
 
@@ -303,6 +307,8 @@ pub struct Config {
     pub rectangles: RectangleFill,
     /// `[fusion.plausibility]`.
     pub plausibility: crate::postprocess::PlausibilityConfig,
+    /// `[fusion] safety_margin_mm`.
+    pub safety_margin_mm: f32,
     pub output: ServerConfig,
     pub health_interval: Duration,
     pub low_confidence_band: u8,
@@ -319,6 +325,7 @@ impl Config {
             plausibility: self.plausibility,
             unet: self.unet.clone(),
             adaptive: self.adaptive,
+            safety_margin_mm: self.safety_margin_mm,
         }
     }
 
@@ -496,6 +503,14 @@ impl Config {
         }
         let rectangles = RectangleFill { enabled: raw.fusion.rectangle_fill, ..RectangleFill::default() };
         raw.fusion.plausibility.validate().map_err(|e| invalid("fusion.plausibility", e.to_string()))?;
+        let margin = raw.fusion.safety_margin_mm;
+        let max_margin = crate::postprocess::margin::MAX_MARGIN_MM;
+        if !(margin.is_finite() && (0.0..=max_margin).contains(&margin)) {
+            return Err(invalid(
+                "fusion.safety_margin_mm",
+                format!("{margin} is not in 0..={max_margin} mm"),
+            ));
+        }
         let endpoint = match raw.output.endpoint.parse().map_err(|e: String| invalid("output.endpoint", e))? {
             // Like every other path here, a relative socket path is taken from the config's
             // folder, not from wherever the daemon was started.
@@ -546,6 +561,7 @@ impl Config {
             threshold: raw.fusion.threshold,
             rectangles,
             plausibility: raw.fusion.plausibility,
+            safety_margin_mm: margin,
             output: ServerConfig {
                 endpoint,
                 client_queue: raw.output.client_queue,

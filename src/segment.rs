@@ -240,6 +240,7 @@ mod tests {
             plausibility: PlausibilityConfig::default(),
             unet: None,
             adaptive: None,
+            safety_margin_mm: 0.0,
         }
     }
 

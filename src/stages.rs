@@ -12,7 +12,7 @@
 //! | classify | the frame's colour (RGB) and depth planes, both from [`Preprocessed`] | [`Votes`]: the bundle's masks and bits |
 //! | UNet | the frame's colour (RGB from [`Preprocessed`]) | [`Votes`]: its mask after the bundle's, its bit |
 //! | adaptive | the frame's colour (RGB from [`Preprocessed`]) | [`Votes`]: its mask last and its bit, or its abstention bit |
-//! | fuse | [`Votes`] (each mask cleaned in place) | [`Fused`]: mask, confidence, flags, failed models |
+//! | fuse | [`Votes`] (each mask cleaned in place), the wall distance from [`Preprocessed`] (for the safety margin) | [`Fused`]: mask, confidence, flags, failed models |
 //!
 //! The `match` in [`DaemonStage::process`] is where those signatures meet; a stage's own
 //! `run` takes only what the table says.
@@ -32,7 +32,7 @@ use crate::postprocess::PostprocessError;
 use crate::postprocess::fusion::{Fuser, softmax_weights};
 use crate::postprocess::plausible::{Implausible, PlausibilityConfig};
 use crate::postprocess::regularise::RectangleFill;
-use crate::postprocess::stage::{FuseStage, Fused};
+use crate::postprocess::stage::{FuseStage, Fused, SafetyMargin};
 use crate::postprocess::step::PostprocessConfig;
 use crate::preprocess::PreprocessError;
 use crate::preprocess::config::PreprocessConfig;
@@ -141,7 +141,7 @@ impl Stage<FrameProducts> for DaemonStage {
                         r.clone_from(m);
                     }
                 }
-                s.run(&mut p.votes, &mut p.fused, *sequence)
+                s.run(&mut p.votes, p.pre.wall_distance_mm, &mut p.fused, *sequence)
             }
         }
     }
@@ -158,6 +158,8 @@ pub struct StageSettings {
     pub rectangles: RectangleFill,
     /// `[fusion.plausibility]`.
     pub plausibility: PlausibilityConfig,
+    /// `[fusion] safety_margin_mm` (0: none). Frames with depth only: a photo has no scale.
+    pub safety_margin_mm: f32,
     /// `[unet]`: the eighth classifier, after the bundle's models.
     pub unet: Option<UnetConfig>,
     /// `[adaptive]`: the per-frame adaptive vote, after the UNet.
@@ -241,6 +243,16 @@ impl DaemonStages {
             settings.plausibility,
         )
         .map_err(BuildError::Postprocess)?;
+        let fuse = if with_depth {
+            let margin = SafetyMargin {
+                mm: settings.safety_margin_mm,
+                intrinsics: desc.color_intrinsics,
+                near_mm: desc.settings.depth_table.working_range_mm().0,
+            };
+            fuse.with_safety_margin(margin).map_err(BuildError::Postprocess)?
+        } else {
+            fuse
+        };
         let mut list = Vec::new();
         list.extend(preprocess.map(DaemonStage::Preprocess));
         list.extend(classify.map(DaemonStage::Classify));

@@ -94,6 +94,9 @@ fn bad_configs_name_the_key() {
         ("min_mortar_share = 0.02 ", "min_mortar_share = 0.7 ", "fusion.plausibility.min_mortar_share"),
         ("joint_span = 0.5 ", "joint_span = -1.0 ", "fusion.plausibility.joint_span"),
         ("uncertain_band = 40", "uncertain_band = 400", "uncertain_band"),
+        ("safety_margin_mm = 0.5 ", "safety_margin_mm = 28.0 ", "fusion.safety_margin_mm"),
+        ("safety_margin_mm = 0.5 ", "safety_margin_mm = -0.5 ", "fusion.safety_margin_mm"),
+        ("safety_margin_mm = 0.5 ", "safety_margin_mm = nan ", "fusion.safety_margin_mm"),
     ];
     for (from, to, key) in edits {
         let path = write_config(dir.path(), "127.0.0.1:0", "");

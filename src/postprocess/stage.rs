@@ -17,17 +17,22 @@
 //! is left out of the fusion, the others' weights renormalised, and does not degrade the frame:
 //! it had no opinion, which is not a failure.
 //!
+//! **Safety margin.** With `[fusion] safety_margin_mm` ([`SafetyMargin`]) mortar within that
+//! distance of brick on the wall goes out as brick, after the plausibility check; the confidence
+//! map stays the fusion's.
+//!
 //! A fused result that is no brick wall (`postprocess::plausible`: mortar share, joint network,
 //! agreement) goes out as the same fail-safe, with [`Fused::implausible`] set so the health line
 //! counts it; [`FuseStage::last_verdict`] says why.
 
 use crate::classify::stage::Votes;
-use crate::frame::{FLAG_DEGRADED, MASK_BRICK};
+use crate::frame::{FLAG_DEGRADED, Intrinsics, MASK_BRICK};
 use crate::pipeline::StageError;
 use crate::postprocess::PostprocessError;
 use crate::postprocess::components::{Components, ComponentsWorkspace};
 use crate::postprocess::fusion::Fuser;
 use crate::postprocess::fusion::MAX_MODELS;
+use crate::postprocess::margin::{MarginDepth, MarginWorkspace};
 use crate::postprocess::plausible::{Implausible, PlausibilityCheck, PlausibilityConfig};
 use crate::postprocess::regularise::{RectangleFill, fill_rectangles};
 use crate::postprocess::step::{PostprocessConfig, Postprocessor};
@@ -75,6 +80,18 @@ impl Fused {
     }
 }
 
+/// `[fusion] safety_margin_mm` as the fuse stage applies it: mortar within `mm` of brick on the
+/// wall goes out as brick (`postprocess::margin`), millimetres turned into pixels with the colour
+/// camera's `intrinsics` at the frame's measured wall distance, or at `near_mm` (the near end of
+/// the depth table's working range, where a millimetre spans the most pixels) on a frame whose
+/// wall distance is unknown.
+#[derive(Debug, Clone, Copy)]
+pub struct SafetyMargin {
+    pub mm: f32,
+    pub intrinsics: Intrinsics,
+    pub near_mm: f32,
+}
+
 /// Post-processes each model's mask and fuses them.
 pub struct FuseStage {
     width: usize,
@@ -88,6 +105,9 @@ pub struct FuseStage {
     components: Components,
     plausibility: PlausibilityCheck,
     last_verdict: Option<Implausible>,
+    margin: Option<SafetyMargin>,
+    margin_ws: MarginWorkspace,
+    unmargined: Vec<u8>,
 }
 
 impl FuseStage {
@@ -117,7 +137,31 @@ impl FuseStage {
             components: Components::default(),
             plausibility: PlausibilityCheck::new(plausibility)?,
             last_verdict: None,
+            margin: None,
+            margin_ws: MarginWorkspace::new(),
+            unmargined: Vec::new(),
         })
+    }
+
+    /// The stage with `margin` applied to every result that goes out as fused (a margin of 0 mm
+    /// changes nothing and is dropped). Errors for a margin outside
+    /// 0..=[`crate::postprocess::margin::MAX_MARGIN_MM`] or a distance that is not positive.
+    pub fn with_safety_margin(mut self, margin: SafetyMargin) -> Result<Self, PostprocessError> {
+        let max = crate::postprocess::margin::MAX_MARGIN_MM;
+        if !(margin.mm.is_finite() && (0.0..=max).contains(&margin.mm)) {
+            return Err(PostprocessError::Config {
+                what: "fusion.safety_margin_mm".into(),
+                reason: format!("{} is not in 0..={max} mm", margin.mm),
+            });
+        }
+        if !(margin.near_mm.is_finite() && margin.near_mm > 0.0) {
+            return Err(PostprocessError::Config {
+                what: "safety margin distance".into(),
+                reason: format!("{} mm is not a positive distance", margin.near_mm),
+            });
+        }
+        self.margin = Some(margin).filter(|m| m.mm > 0.0);
+        Ok(self)
     }
 
     /// Why the last frame's fused result was sent as the fail-safe, when it was implausible.
@@ -127,9 +171,16 @@ impl FuseStage {
 }
 
 impl FuseStage {
-    /// Cleans each model's mask of `votes` in place, fuses them into `out` and judges the
-    /// result; `sequence` names the frame in the log.
-    pub fn run(&mut self, votes: &mut Votes, out: &mut Fused, sequence: u64) -> Result<(), StageError> {
+    /// Cleans each model's mask of `votes` in place, fuses them into `out`, judges the result and
+    /// applies the safety margin at `wall_distance_mm` (0: unknown); `sequence` names the frame
+    /// in the log.
+    pub fn run(
+        &mut self,
+        votes: &mut Votes,
+        wall_distance_mm: f32,
+        out: &mut Fused,
+        sequence: u64,
+    ) -> Result<(), StageError> {
         let err = |e: PostprocessError| StageError { stage: NAME, message: e.to_string() };
         let pixels = self.width * self.height;
         out.mask.resize(pixels, 0);
@@ -184,6 +235,28 @@ impl FuseStage {
             out.fail_safe(pixels);
             out.implausible = true;
             self.last_verdict = Some(v);
+            return Ok(());
+        }
+        // The margin comes after the judgement: the check reads what the models saw, the margin
+        // is what the mill is allowed near.
+        if let Some(m) = &self.margin {
+            let z_mm = if wall_distance_mm.is_finite() && wall_distance_mm > 0.0 {
+                wall_distance_mm
+            } else {
+                m.near_mm
+            };
+            self.unmargined.clone_from(&out.mask);
+            self.margin_ws
+                .grow_bricks(
+                    self.width,
+                    self.height,
+                    &self.unmargined,
+                    &mut out.mask,
+                    m.mm,
+                    &m.intrinsics,
+                    MarginDepth::Constant { z_mm },
+                )
+                .map_err(err)?;
         }
         Ok(())
     }
@@ -224,7 +297,7 @@ mod tests {
     fn fuse(f: &mut FuseStage, masks: &[Vec<u8>], ok: u32) -> Fused {
         let mut votes = Votes { masks: masks.to_vec(), ok, abstained: 0 };
         let mut out = Fused::default();
-        f.run(&mut votes, &mut out, 0).unwrap();
+        f.run(&mut votes, 0.0, &mut out, 0).unwrap();
         out
     }
 
@@ -306,7 +379,7 @@ mod tests {
         let mut f = FuseStage::new(W, H, Some(fuser), post, rect, off).unwrap();
         let mut votes = Votes { masks: vec![wall(), vec![MASK_BRICK; W * H]], ok: 0b01, abstained: 0b10 };
         let mut out = Fused::default();
-        f.run(&mut votes, &mut out, 0).unwrap();
+        f.run(&mut votes, 0.0, &mut out, 0).unwrap();
         assert_eq!(out.mask, wall());
         assert_eq!(out.failed_models, 0);
         assert_eq!(out.flags & FLAG_DEGRADED, 0);
@@ -315,10 +388,75 @@ mod tests {
         }
         // Abstaining with nobody else voting is no vote at all: the fail-safe, degraded.
         let mut votes = Votes { masks: vec![Vec::new(), vec![MASK_BRICK; W * H]], ok: 0, abstained: 0b10 };
-        f.run(&mut votes, &mut out, 1).unwrap();
+        f.run(&mut votes, 0.0, &mut out, 1).unwrap();
         assert!(out.mask.iter().all(|&m| m == MASK_BRICK));
         assert_eq!(out.failed_models, 0b01);
         assert_ne!(out.flags & FLAG_DEGRADED, 0);
+    }
+
+    #[test]
+    fn the_safety_margin_grows_the_bricks_at_the_wall_distance_or_the_near_end() {
+        use crate::postprocess::margin::grow_bricks;
+        let off = PlausibilityConfig { enabled: false, ..PlausibilityConfig::default() };
+        let post =
+            PostprocessConfig { kernel_size: 1, min_island_area: 0, min_hole_area: 0, ..Default::default() };
+        let rect = RectangleFill { enabled: false, ..RectangleFill::default() };
+        let intrinsics = Intrinsics::pinhole(W as u32, H as u32, 600.0, 600.0, 59.5, 39.5);
+        let margin = SafetyMargin { mm: 0.3, intrinsics, near_mm: 100.0 };
+        let fuser = Fuser::from_weights(&[1.0], 140.0).unwrap();
+        let mut f =
+            FuseStage::new(W, H, Some(fuser), post, rect, off).unwrap().with_safety_margin(margin).unwrap();
+        // 4 px joints; 0.3 mm is 1 px at 180 mm, 1.8 px at 100 mm and 0.75 px at 240 mm.
+        for (distance, z) in [(180.0, 180.0), (0.0, 100.0), (f32::NAN, 100.0)] {
+            let mut votes = Votes { masks: vec![wall()], ok: 0b1, abstained: 0 };
+            let mut out = Fused::default();
+            f.run(&mut votes, distance, &mut out, 0).unwrap();
+            let mut want = vec![0; W * H];
+            grow_bricks(W, H, &wall(), &mut want, 0.3, &intrinsics, MarginDepth::Constant { z_mm: z })
+                .unwrap();
+            assert_eq!(out.mask, want, "wall distance {distance}");
+            let mortar = |m: &[u8]| m.iter().filter(|&&v| v == MASK_MORTAR).count();
+            assert!(mortar(&out.mask) > 0 && mortar(&out.mask) < mortar(&wall()), "wall distance {distance}");
+            assert_eq!(out.flags & FLAG_DEGRADED, 0);
+        }
+        // The nearer the wall, the more pixels the same millimetres span.
+        let mortar_at = |f: &mut FuseStage, d: f32| {
+            let mut votes = Votes { masks: vec![wall()], ok: 0b1, abstained: 0 };
+            let mut out = Fused::default();
+            f.run(&mut votes, d, &mut out, 0).unwrap();
+            out.mask.iter().filter(|&&v| v == MASK_MORTAR).count()
+        };
+        assert!(mortar_at(&mut f, 100.0) < mortar_at(&mut f, 240.0));
+        let bad = |mm: f32, near_mm: f32| {
+            let fuser = Fuser::from_weights(&[1.0], 140.0).unwrap();
+            FuseStage::new(W, H, Some(fuser), PostprocessConfig::default(), rect, off)
+                .unwrap()
+                .with_safety_margin(SafetyMargin { mm, intrinsics, near_mm })
+                .err()
+                .map(|e| e.to_string())
+        };
+        assert!(bad(30.0, 100.0).unwrap().contains("fusion.safety_margin_mm"));
+        assert!(bad(f32::NAN, 100.0).unwrap().contains("fusion.safety_margin_mm"));
+        assert!(bad(-1.0, 100.0).unwrap().contains("fusion.safety_margin_mm"));
+        assert!(bad(1.0, 0.0).is_some());
+        assert!(bad(0.0, 100.0).is_none());
+    }
+
+    #[test]
+    fn an_implausible_frame_gets_the_fail_safe_not_a_margin() {
+        let post =
+            PostprocessConfig { kernel_size: 1, min_island_area: 0, min_hole_area: 0, ..Default::default() };
+        let rect = RectangleFill { enabled: false, ..RectangleFill::default() };
+        let intrinsics = Intrinsics::pinhole(W as u32, H as u32, 600.0, 600.0, 59.5, 39.5);
+        let fuser = Fuser::from_weights(&[1.0], 140.0).unwrap();
+        let mut f = FuseStage::new(W, H, Some(fuser), post, rect, PlausibilityConfig::default())
+            .unwrap()
+            .with_safety_margin(SafetyMargin { mm: 1.0, intrinsics, near_mm: 100.0 })
+            .unwrap();
+        let mut votes = Votes { masks: vec![vec![MASK_MORTAR; W * H]], ok: 0b1, abstained: 0 };
+        let mut out = Fused::default();
+        f.run(&mut votes, 180.0, &mut out, 0).unwrap();
+        assert!(out.implausible && out.mask.iter().all(|&m| m == MASK_BRICK));
     }
 
     #[test]
