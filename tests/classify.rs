@@ -11,7 +11,9 @@ use brickseg::classify::data::{self, ClassBalance, SampleOptions};
 use brickseg::classify::features::{DepthFeature, DepthInput, FeatureDomain, extract};
 use brickseg::classify::lut::{ExtraAxis, Lut, LutSpec};
 use brickseg::classify::model::{Classifier, ModelKind, PixelModel, TrainParams, TrainingSet};
-use brickseg::classify::train::{FrameAdapter, LabelledFrame, TrainConfig, segment, train_bundle};
+use brickseg::classify::train::{
+    FrameAdapter, LabelledFrame, TrainConfig, segment, test_block_start, train_bundle,
+};
 use brickseg::classify::{ClassifyError, FeatureMatrix};
 use brickseg::frame::{Frame, MASK_IGNORE};
 use brickseg::preprocess::align::{AlignMode, Aligner};
@@ -407,6 +409,40 @@ fn train_bundle_splits_trains_and_scores_all_seven() {
         Err(ClassifyError::OneClass { class: "brick", .. })
     ));
     assert!(matches!(train_bundle(&[], &cfg, vec![]), Err(ClassifyError::EmptyTrainingSet)));
+}
+
+#[test]
+fn one_labelled_frame_is_split_into_a_training_and_a_test_block() {
+    // One photo of a wall (issue 13): no frame to spare, so the right fifth is the test side.
+    let s = setup();
+    let d = aligned_depth(&s.train_frame);
+    let frame = crop(&s.train_frame, &d, "one photo", 200, 100, 240, 180);
+    let mut cfg = TrainConfig::paper(true);
+    cfg.sample.max_per_image = 400;
+    cfg.max_rows = 2000;
+    let bundle = train_bundle(std::slice::from_ref(&frame), &cfg, vec!["one crop".into()]).unwrap();
+    assert_eq!((bundle.training.train_frames, bundle.training.test_frames), (1, 1));
+    assert!(bundle.training.sampling.contains("right fifth"), "{}", bundle.training.sampling);
+    let start = test_block_start(frame.width);
+    assert_eq!(start, 240 - 48);
+    let in_block = (0..frame.height)
+        .flat_map(|y| (start..frame.width).map(move |x| (x, y)))
+        .filter(|&(x, y)| frame.mask[y * frame.width + x] != MASK_IGNORE)
+        .count();
+    assert!(in_block > 0);
+    for e in &bundle.entries {
+        let sc = e.test_scores.unwrap_or_else(|| panic!("{} has no test scores", e.name));
+        // Scored on the block's labelled pixels and nothing else (a depth model leaves out the
+        // pixels without depth).
+        let scored = sc.confusion().scored();
+        if e.classifier.domain.needs_depth() {
+            assert!(scored <= in_block as u64 && scored > in_block as u64 * 9 / 10, "{}: {scored}", e.name);
+        } else {
+            assert_eq!(scored, in_block as u64, "{}", e.name);
+        }
+        assert!(sc.f1.unwrap() > 0.85, "{}: {:?}", e.name, sc);
+    }
+    assert_eq!((test_block_start(5), test_block_start(1), test_block_start(0)), (4, 1, 0));
 }
 
 #[test]

@@ -168,7 +168,18 @@ pub fn train_bundle_with_progress(
         }
     }
     let names: Vec<&str> = frames.iter().map(|f| f.recording.as_str()).collect();
-    let (train_idx, test_idx) = data::split_per_recording(&names, cfg.seed);
+    let (train_idx, mut test_idx) = data::split_per_recording(&names, cfg.seed);
+    // With no frame to spare for testing (every recording a single frame: one labelled photo of
+    // a wall), every frame lends its right fifth to the test side instead: a block, not random
+    // pixels, which would sit beside training pixels and score them twice.
+    let blocks = test_idx.is_empty();
+    if blocks {
+        test_idx.clone_from(&train_idx);
+        tracing::info!(
+            frames = frames.len(),
+            "no recording has a frame to spare for testing: the right fifth of each frame is held out"
+        );
+    }
     let mut normaliser = FrameNormaliser::new();
     let mut colour = |f: &mut LabelledFrame| -> Result<()> {
         if cfg.colour == ColourInput::FrameNormalised {
@@ -185,6 +196,10 @@ pub fn train_bundle_with_progress(
         let augs = if cfg.augment { data::default_augmentations(i, cfg.seed) } else { vec![None] };
         for aug in augs {
             let mut f = frames[i].clone();
+            if blocks {
+                // Before augmenting, so a flipped copy leaves out the same pixels.
+                hold_out_block(&mut f, true);
+            }
             if let Some(a) = aug {
                 data::augment(a, f.width, f.height, &mut f.color, &mut f.mask, f.depth.as_deref_mut())?;
             }
@@ -195,6 +210,9 @@ pub fn train_bundle_with_progress(
     let mut test_frames = Vec::with_capacity(test_idx.len());
     for &i in &test_idx {
         let mut f = frames[i].clone();
+        if blocks {
+            hold_out_block(&mut f, false);
+        }
         colour(&mut f)?;
         test_frames.push(f);
     }
@@ -261,11 +279,12 @@ pub fn train_bundle_with_progress(
             seed: cfg.seed,
             params: cfg.params,
             sampling: format!(
-                "{:?}, at most {} pixels per frame, {} rows per model, augmentation {}",
+                "{:?}, at most {} pixels per frame, {} rows per model, augmentation {}{}",
                 cfg.sample.balance,
                 cfg.sample.max_per_image,
                 cfg.max_rows,
-                if cfg.augment { "on (flip, contrast, brightness)" } else { "off" }
+                if cfg.augment { "on (flip, contrast, brightness)" } else { "off" },
+                if blocks { "; tested on the right fifth of each frame, trained on the rest" } else { "" }
             ),
             train_frames: train_idx.len(),
             test_frames: test_idx.len(),
@@ -275,6 +294,22 @@ pub fn train_bundle_with_progress(
     );
     bundle.colour = cfg.colour;
     Ok(bundle)
+}
+
+/// Where a frame is split into a training and a test block: the first column of the test block,
+/// the right fifth of the frame (at least one column, none of a one-column frame).
+pub fn test_block_start(width: usize) -> usize {
+    width - (width / 5).max(1).min(width.saturating_sub(1))
+}
+
+/// Leaves out (as ignore) the test block of `f` when `train`, everything else when not.
+fn hold_out_block(f: &mut LabelledFrame, train: bool) {
+    let start = test_block_start(f.width);
+    for row in f.mask.chunks_exact_mut(f.width) {
+        let (left, right) = row.split_at_mut(start);
+        let out = if train { right } else { left };
+        out.fill(MASK_IGNORE);
+    }
 }
 
 /// The intrinsics of depth aligned in library mode: the colour grid without its distortion,
