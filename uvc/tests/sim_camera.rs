@@ -659,8 +659,13 @@ fn a_frame_with_a_short_metadata_block_is_kept_and_counted() {
     sim.inject(Fault::ShortMetadata(0x82));
     sim.inject(Fault::ShortMetadata(0x82));
     let seen = wait_for(&s, "short metadata", |e| matches!(e, HealthEvent::MetadataShort { frames: 1, .. }));
+    // The frame with the short block must not be dropped for it. While this thread waits it
+    // reads no frames, so on a loaded machine the consumer queue fills and frames are dropped
+    // for that; those say so and are not the frame's fault.
     assert!(
-        !seen.iter().any(|e| matches!(e, HealthEvent::FrameDropped { .. })),
+        !seen.iter().any(
+            |e| matches!(e, HealthEvent::FrameDropped { reason, .. } if reason != "consumer queue full")
+        ),
         "a short block drops no frame: {seen:?}"
     );
     // Frames go on, and the one with the short block came through with its counter.
