@@ -525,6 +525,29 @@ fn photo_folders_read_both_mask_conventions_and_depth_with_its_camera() {
     assert!(e.contains("\"p\"") && e.contains("more than one"), "{e}");
 }
 
+/// A folder still being labelled: photos without a mask are refused by default and, asked to,
+/// left out and named; a folder with no mask at all is refused either way.
+#[test]
+fn a_folder_being_labelled_trains_on_its_labelled_photos_only_when_asked() {
+    use brickseg::capture::images::{write_mask_png, write_rgb_png};
+    use brickseg::classify::train::{labelled_photos, labelled_photos_in};
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h) = (6u32, 4u32);
+    let color = vec![120u8; (w * h * 3) as usize];
+    for name in ["a", "b", "c"] {
+        write_rgb_png(&dir.path().join(format!("{name}.png")), &color, w, h).unwrap();
+    }
+    let e = labelled_photos(dir.path()).unwrap_err().to_string();
+    assert!(e.contains("a.png") && e.contains("no mask"), "{e}");
+    let e = labelled_photos_in(dir.path(), None, true).unwrap_err().to_string();
+    assert!(e.contains("3 photos") && e.contains("none has"), "{e}");
+    write_mask_png(&dir.path().join("b.mask.png"), &[0u8; 24], w, h).unwrap();
+    let (frames, skipped) = labelled_photos_in(dir.path(), None, true).unwrap();
+    assert_eq!(frames.iter().map(|f| f.name.as_str()).collect::<Vec<_>>(), ["b"]);
+    assert_eq!(skipped, ["a", "c"]);
+    assert!(labelled_photos(dir.path()).is_err(), "the default still refuses a photo without a mask");
+}
+
 /// The shipped bundle carries the daemon's table, current for its models; a model changed
 /// after training makes the cache stale, and the table is compiled afresh from the new model.
 #[test]

@@ -407,17 +407,45 @@ pub fn labelled_photos(dir: &Path) -> Result<Vec<LabelledFrame>> {
 /// it when given (a read-only photo set whose labels live elsewhere, as `../shared/real-photos`
 /// and its `labels/`). A photo without a mask there is an error naming the file looked for.
 pub fn labelled_photos_with_masks(dir: &Path, masks: Option<&Path>) -> Result<Vec<LabelledFrame>> {
+    Ok(labelled_photos_in(dir, masks, false)?.0)
+}
+
+/// [`labelled_photos_with_masks`]; with `skip_unlabelled`, a photo without a mask is left out
+/// (a folder being labelled with `brickseg label`: the frames labelled so far) and named in the
+/// second list, and only a folder with no mask at all is an error.
+pub fn labelled_photos_in(
+    dir: &Path,
+    masks: Option<&Path>,
+    skip_unlabelled: bool,
+) -> Result<(Vec<LabelledFrame>, Vec<String>)> {
     let mut files = images::list_photos(dir)?;
+    let mut skipped = Vec::new();
     if let Some(masks) = masks {
         for f in &mut files {
             let m = masks.join(format!("{}{}", f.stem, images::PHOTO_MASK_SUFFIX));
-            if !m.is_file() {
+            if m.is_file() {
+                f.mask = Some(m);
+            } else if !skip_unlabelled {
                 return Err(ClassifyError::Photo {
                     path: f.photo.clone(),
                     problem: format!("has no mask in the masks folder: expected {}", m.display()),
                 });
             }
-            f.mask = Some(m);
+        }
+    }
+    if skip_unlabelled {
+        let before = files.len();
+        files.retain(|f| {
+            if f.mask.is_none() {
+                skipped.push(f.stem.clone());
+            }
+            f.mask.is_some()
+        });
+        if files.is_empty() && before > 0 {
+            return Err(ClassifyError::Photo {
+                path: dir.to_path_buf(),
+                problem: format!("has {before} photos and none has a <name>.mask.png yet"),
+            });
         }
     }
     if files.is_empty() {
@@ -467,7 +495,7 @@ pub fn labelled_photos_with_masks(dir: &Path, masks: Option<&Path>) -> Result<Ve
             intrinsics,
         });
     }
-    Ok(frames)
+    Ok((frames, skipped))
 }
 
 fn photo_camera(dir: &Path) -> Result<StreamDescription> {

@@ -40,8 +40,8 @@ use brickseg::classify::bundle::{Bundle, Scores};
 use brickseg::classify::features::ExtraKind;
 use brickseg::classify::stage::cache_daemon_tables;
 use brickseg::classify::train::{
-    FrameAdapter, LabelledFrame, TrainConfig, labelled_photos_with_masks, require_depth, score_with_band,
-    segment, train_bundle_with_progress,
+    FrameAdapter, LabelledFrame, TrainConfig, labelled_photos_in, require_depth, score_with_band, segment,
+    train_bundle_with_progress,
 };
 use brickseg::config::Config;
 use brickseg::frame::{Frame, StreamDescription};
@@ -72,6 +72,10 @@ pub struct Sources {
     /// photos (a read-only photo set with its labels elsewhere, e.g. ../shared/real-photos/labels).
     #[arg(long = "masks-from", value_name = "DIR")]
     pub masks_from: Option<PathBuf>,
+    /// Of --images folders: leave out photos without a mask (a folder still being labelled
+    /// with `brickseg label`) instead of refusing them; each one left out is listed.
+    #[arg(long)]
+    pub labelled_only: bool,
 }
 
 /// `brickseg train`: train the seven classifiers and write a scored bundle.
@@ -266,8 +270,20 @@ fn load(
         bar.set_message(dir.display().to_string());
         bar.inc(1);
         let before = frames.len();
-        frames.extend(labelled_photos_with_masks(dir, sources.masks_from.as_deref())?);
-        bar.suspend(|| println!("{}: {} labelled photos", dir.display(), frames.len() - before));
+        let (photos, skipped) =
+            labelled_photos_in(dir, sources.masks_from.as_deref(), sources.labelled_only)?;
+        frames.extend(photos);
+        bar.suspend(|| {
+            println!("{}: {} labelled photos", dir.display(), frames.len() - before);
+            if !skipped.is_empty() {
+                println!(
+                    "{}: {} photos without a mask left out: {}",
+                    dir.display(),
+                    skipped.len(),
+                    skipped.join(", ")
+                );
+            }
+        });
         names.push(format!("photos {}", dir.display()));
     }
     bar.finish_and_clear();

@@ -6,6 +6,7 @@ mod camera;
 mod capture;
 mod classify;
 mod client;
+mod label;
 mod postprocess;
 mod preprocess;
 mod run;
@@ -73,6 +74,10 @@ pub enum Command {
     /// Segment a capture, a photo or a folder of photos as the daemon does: each model's mask,
     /// the fused mask and its confidence, as PNGs.
     Segment(segment::SegmentArgs),
+    /// Label photos or a capture's frames in a web page served on 127.0.0.1: brush and polygon
+    /// for brick, mortar and ignore, the current bundle's prediction to accept or correct,
+    /// saved as NAME.mask.png for `train --images`.
+    Label(label::LabelArgs),
 }
 
 impl Command {
@@ -82,7 +87,11 @@ impl Command {
     /// closed peer there is an error to handle, and must not kill the process.
     pub fn only_prints(&self) -> bool {
         match self {
-            Command::Run(_) | Command::Bench(_) | Command::Client(_) | Command::Record(_) => false,
+            Command::Run(_)
+            | Command::Bench(_)
+            | Command::Client(_)
+            | Command::Record(_)
+            | Command::Label(_) => false,
             Command::Devices(_)
             | Command::Camera(_)
             | Command::Capture(_)
@@ -116,5 +125,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Fuse(args) => postprocess::run_fuse(args),
         Command::Preprocess(args) => preprocess::run(&args),
         Command::Segment(args) => segment::run(&args),
+        Command::Label(args) => label::run(&args),
     }
 }

@@ -85,7 +85,20 @@ fn fit_class(set: &TrainingSet, label: u8, name: &'static str) -> Result<QdaClas
             cov[(j, i)] = v;
         }
     }
-    let l = cov.cholesky().ok_or(ClassifyError::SingularCovariance { class: name })?.l();
+    let l = match cov.clone().cholesky() {
+        Some(c) => c.l(),
+        None => {
+            // A class of one colour (a flat test pattern, a clipped patch): its covariance has
+            // rank < d. Shrunk toward the identity, as scikit-learn's `reg_param` does, by a
+            // thousandth of its mean variance plus a floor far below 8-bit colour's step.
+            let lambda = 1e-3 * cov.trace() / d as f64 + 1e-8;
+            for i in 0..d {
+                cov[(i, i)] += lambda;
+            }
+            tracing::warn!(class = name, lambda, "QDA: singular covariance, regularised");
+            cov.cholesky().ok_or(ClassifyError::SingularCovariance { class: name })?.l()
+        }
+    };
     let mut chol = vec![0.0; d * d];
     let mut log_det = 0.0;
     for i in 0..d {
@@ -190,13 +203,33 @@ mod tests {
     }
 
     #[test]
-    fn singular_covariance_is_an_error() {
-        // Brick points on a line: rank-1 covariance.
+    fn a_singular_covariance_is_regularised_and_too_few_rows_are_an_error() {
+        // Brick points on a line: rank-1 covariance, shrunk toward the identity; the fit still
+        // tells its own points apart.
         let set = TrainingSet {
             dim: 2,
             x: vec![0.0, 0.0, 1.0, 1.0, 2.0, 2.0, 5.0, 1.0, 6.0, 3.0, 7.0, 2.0],
             y: vec![1, 1, 1, 0, 0, 0],
         };
-        assert!(matches!(Qda::fit(&set), Err(ClassifyError::SingularCovariance { class: "brick" })));
+        let q = Qda::fit(&set).unwrap();
+        assert!(q.classes.iter().all(|c| c.log_det.is_finite()));
+        for (row, &y) in set.x.chunks_exact(2).zip(&set.y) {
+            let brick = q.classes[1].score(row) > q.classes[0].score(row);
+            assert_eq!(brick, y == 1, "{row:?}");
+        }
+        // One colour only: regularised too.
+        let flat = TrainingSet {
+            dim: 2,
+            x: vec![1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 5.0, 1.0, 6.0, 3.0, 7.0, 2.0],
+            y: set.y.clone(),
+        };
+        assert!(Qda::fit(&flat).is_ok());
+        // Rows no more than the dimension: no covariance to speak of.
+        let few = TrainingSet {
+            dim: 2,
+            x: vec![0.0, 0.0, 1.0, 1.0, 5.0, 1.0, 6.0, 3.0, 7.0, 2.0],
+            y: vec![1, 1, 0, 0, 0],
+        };
+        assert!(matches!(Qda::fit(&few), Err(ClassifyError::SingularCovariance { class: "brick" })));
     }
 }
