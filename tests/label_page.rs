@@ -428,3 +428,62 @@ fn a_person_labels_photos_in_a_real_browser() {
     assert_eq!(b.js("return window.labeller.labels()[2 * 40 + 10]"), json!(0));
     b.cmd("DELETE", "", json!({}));
 }
+
+fn get_bytes(url: &str) -> Vec<u8> {
+    let r = ureq::get(url).call().unwrap_or_else(|e| panic!("GET {url}: {e}"));
+    let mut v = Vec::new();
+    std::io::Read::read_to_end(&mut r.into_reader(), &mut v).unwrap();
+    v
+}
+
+/// A capture's frame exported for labelling, with the labels proposed from its depth accepted
+/// as the starting point and saved.
+#[test]
+fn a_capture_frame_starts_from_the_depth_proposal() {
+    let (Some(chromium), Some(chromedriver)) = (
+        tool("BRICKSEG_CHROMIUM", "/usr/bin/chromium"),
+        tool("BRICKSEG_CHROMEDRIVER", "/usr/bin/chromedriver"),
+    ) else {
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI must run the browser test");
+        eprintln!("skipped: no /usr/bin/chromium and /usr/bin/chromedriver");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut server = Command::new(env!("CARGO_BIN_EXE_brickseg"))
+        .current_dir(root)
+        .args(["label", "--listen", "127.0.0.1:0", "--no-prediction", "--every", "1", "--frames", "2"])
+        .args(["--in", "captures/red-clean.bsc", "--out"])
+        .arg(dir.path())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("brickseg label starts");
+    let stdout = server.stdout.take().unwrap();
+    let _server = Killed(server);
+    let mut lines = BufReader::new(stdout).lines();
+    let url = loop {
+        let line = lines.next().expect("brickseg label prints its address").unwrap();
+        if let Some(u) = line.split_whitespace().find(|w| w.starts_with("http://")) {
+            break u.to_string();
+        }
+    };
+    assert!(dir.path().join("frame-000000.png").is_file() && dir.path().join("frame-000001.png").is_file());
+    let proposal = get_bytes(&format!("{url}api/frames/1/proposal"));
+    let count = |v: u8| proposal.iter().filter(|&&p| p == v).count();
+    assert_eq!(proposal.len(), 848 * 480);
+    assert!(count(0) > 1000 && count(255) > 100_000 && count(128) > 1000, "a real proposal");
+
+    let b = Browser::start(&chromium, &chromedriver);
+    b.go(&format!("{url}?frame=1"));
+    b.key("d");
+    b.key("f");
+    wait_for("the proposal to be taken", Duration::from_secs(30), || {
+        b.status().1.contains("the depth proposal is now the labels").then_some(())
+    });
+    let (kind, text) = b.save();
+    assert_eq!(kind, "ok", "{text}");
+    let m = read_mask_png(&dir.path().join("frame-000001.mask.png")).unwrap();
+    let want: Vec<u8> = proposal.iter().map(|&v| brickseg::pixel::png_value_to_mask(v).unwrap()).collect();
+    assert_eq!(m.2, want);
+    b.cmd("DELETE", "", json!({}));
+}

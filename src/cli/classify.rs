@@ -109,6 +109,8 @@ pub struct TrainArgs {
     /// held-out frames, so the table compares all eight (it is not stored in the bundle).
     #[arg(long, value_name = "FILE")]
     pub unet: Option<PathBuf>,
+    #[command(flatten)]
+    pub auto: super::autolabel::AutoLabelArgs,
 }
 
 /// `brickseg eval`: score a bundle's classifiers on labelled frames (the paper's Table 1).
@@ -331,7 +333,20 @@ fn parse_colour(s: &str) -> Result<ColourInput, String> {
 }
 
 pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
-    let (frames, names) = load(&args.sources, None)?;
+    let s = &args.sources;
+    let only_auto = s.captures.is_empty()
+        && s.synth.is_empty()
+        && s.images.is_empty()
+        && !args.auto.auto_label.is_empty();
+    let (mut frames, mut names) = if only_auto { (Vec::new(), Vec::new()) } else { load(s, None)? };
+    if !args.auto.auto_label.is_empty() {
+        let (f, n) = super::autolabel::load(&args.auto)?;
+        if args.auto.proposals_only {
+            return Ok(());
+        }
+        frames.extend(f);
+        names.extend(n);
+    }
     let no_depth = args.no_depth || frames.iter().all(|f| f.depth.is_none());
     if no_depth && !args.no_depth {
         println!("no frame has depth: training colour-only models (as --no-depth)");

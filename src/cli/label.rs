@@ -11,9 +11,10 @@ use brickseg::capture::images::is_photo;
 use brickseg::classify::bundle::Bundle;
 use brickseg::config::Config;
 use brickseg::label::LabelFolder;
-use brickseg::label::export::{Selection, export_capture};
-use brickseg::label::predict::PhotoPredictor;
-use brickseg::label::server::{LabelState, Predict, serve};
+use brickseg::label::export::{Selection, export_capture, frame_name};
+use brickseg::label::predict::{PhotoPredictor, Precomputed};
+use brickseg::label::proposal::{ProposalConfig, propose_capture};
+use brickseg::label::server::{LabelState, Predict, Prediction, serve};
 
 /// `brickseg label`.
 #[derive(Debug, Clone, Args)]
@@ -54,10 +55,13 @@ pub fn run(args: &LabelArgs) -> anyhow::Result<()> {
             args.listen
         );
     }
+    let capture = !args.input.is_dir() && !is_photo(&args.input);
+    // A capture's depth proposal runs the config's preprocess stage, so a capture always needs it.
+    let config = if args.no_prediction && !capture { None } else { Some(Config::load(&args.config)?) };
     let bundle = if args.no_prediction {
         None
     } else {
-        let config = Config::load(&args.config)?;
+        let config = config.as_ref().expect("loaded above");
         let path = match (&args.models, &config.models) {
             (Some(p), _) | (None, Some(p)) => p.clone(),
             (None, None) => bail!(
@@ -68,6 +72,7 @@ pub fn run(args: &LabelArgs) -> anyhow::Result<()> {
         let bundle = Bundle::load(&path)?;
         Some((config.stage_settings(), bundle, path))
     };
+    let mut proposer: Option<Box<dyn Predict>> = None;
     let (dir, predictor): (PathBuf, Option<Box<dyn Predict>>) = if args.input.is_dir() {
         let predictor = bundle.map(|(settings, bundle, path)| {
             Box::new(PhotoPredictor::new(settings, bundle, &path)) as Box<dyn Predict>
@@ -81,6 +86,18 @@ pub fn run(args: &LabelArgs) -> anyhow::Result<()> {
         let predict = bundle.as_ref().map(|(s, b, p)| (s, b, p.as_path()));
         let (names, pre) = export_capture(&args.input, &dir, sel, predict)?;
         println!("{}: {} frames exported into {}", args.input.display(), names.len(), dir.display());
+        let settings = config.as_ref().expect("a capture loads the config").stage_settings();
+        let cfg = ProposalConfig::default();
+        let proposed = propose_capture(&args.input, &settings.preprocess, &cfg, args.every, args.frames)?;
+        let masks = proposed
+            .into_iter()
+            .map(|p| (frame_name(p.index), Prediction { mask: p.labels, note: None }))
+            .collect();
+        let what = format!(
+            "depth proposal: behind the wall plane by {} mm or more mortar, within {} mm brick, {} px from any other label",
+            cfg.recess_mm, cfg.face_mm, cfg.margin_px
+        );
+        proposer = Some(Box::new(Precomputed { what, masks }));
         (dir, pre.map(|p| Box::new(p) as Box<dyn Predict>))
     };
     let folder = LabelFolder::open(&dir)?;
@@ -88,7 +105,7 @@ pub fn run(args: &LabelArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("cannot serve the labelling page on {}: {e}", args.listen))?;
     let addr = server.server_addr().to_ip().context("the server has no IP address")?;
     let frames = folder.frames.len();
-    let mut state = LabelState { folder, predictor };
+    let mut state = LabelState { folder, predictor, proposer };
     println!("labelling {frames} frames of {} at http://{addr}/ (Ctrl+C stops)", dir.display());
     serve(&server, &mut state);
     Ok(())

@@ -1,6 +1,7 @@
 //! Command-line interface: `brickseg <command>`. Each command group lives in its own file with
 //! its clap `Args` and a `run` function; this file only lists them.
 
+mod autolabel;
 mod bench;
 mod camera;
 mod capture;

@@ -19,6 +19,7 @@
 
 pub mod export;
 pub mod predict;
+pub mod proposal;
 pub mod server;
 
 use std::path::{Path, PathBuf};

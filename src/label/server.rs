@@ -13,7 +13,9 @@
 //!   for a body of the wrong size or values, 500 when the write failed;
 //! - `GET /api/frames/N/prediction`: the current bundle's fused mask (255 brick, 0 mortar), or
 //!   404 with why there is none; `X-Prediction-Note` says when the stages sent the frame as
-//!   the fail-safe, and why.
+//!   the fail-safe, and why;
+//! - `GET /api/frames/N/proposal`: labels proposed from depth (a capture's frames: 255 brick,
+//!   0 mortar, 128 unlabelled), or 404 with why there are none.
 
 use std::io::{Cursor, Read};
 
@@ -42,6 +44,8 @@ pub struct Prediction {
 pub struct LabelState {
     pub folder: LabelFolder,
     pub predictor: Option<Box<dyn Predict>>,
+    /// Labels proposed from depth (a capture's frames), 255 brick, 0 mortar, 128 unlabelled.
+    pub proposer: Option<Box<dyn Predict>>,
 }
 
 type Reply = Response<Cursor<Vec<u8>>>;
@@ -101,7 +105,8 @@ fn handle(state: &mut LabelState, request: &mut Request) -> Reply {
                 (Method::Get, "photo") => photo(state, index),
                 (Method::Get, "label") => label(state, index),
                 (Method::Put, "label") => save(state, index, request),
-                (Method::Get, "prediction") => prediction(state, index),
+                (Method::Get, "prediction") => overlay(state, index, Overlay::Prediction),
+                (Method::Get, "proposal") => overlay(state, index, Overlay::Proposal),
                 _ => text(405, format!("{method} {url}: not a route of the labelling page")),
             }
         }
@@ -128,10 +133,15 @@ fn frame_list(state: &LabelState) -> Reply {
         || "no prediction overlay: brickseg label was started without a bundle".to_string(),
         |p| p.describe(),
     );
+    let proposal = state.proposer.as_ref().map_or_else(
+        || "no depth proposal: only a capture's frames have the depth it needs".to_string(),
+        |p| p.describe(),
+    );
     let body = format!(
-        "{{\"folder\":{},\"prediction\":{},\"frames\":[{}]}}",
+        "{{\"folder\":{},\"prediction\":{},\"proposal\":{},\"frames\":[{}]}}",
         json_string(&state.folder.dir.display().to_string()),
         json_string(&prediction),
+        json_string(&proposal),
         frames.join(",")
     );
     bytes(body.into_bytes(), "application/json")
@@ -195,12 +205,26 @@ fn save(state: &LabelState, index: usize, request: &mut Request) -> Reply {
     }
 }
 
-fn prediction(state: &mut LabelState, index: usize) -> Reply {
+#[derive(Debug, Clone, Copy)]
+enum Overlay {
+    Prediction,
+    Proposal,
+}
+
+fn overlay(state: &mut LabelState, index: usize, which: Overlay) -> Reply {
     if let Err(err) = state.folder.frame(index) {
         return text(status_of(&err), err.to_string());
     }
-    let Some(p) = state.predictor.as_mut() else {
-        return text(404, "no prediction overlay: brickseg label was started without a bundle");
+    let (source, missing) = match which {
+        Overlay::Prediction => {
+            (state.predictor.as_mut(), "no prediction overlay: brickseg label was started without a bundle")
+        }
+        Overlay::Proposal => {
+            (state.proposer.as_mut(), "no depth proposal: only a capture's frames have depth")
+        }
+    };
+    let Some(p) = source else {
+        return text(404, missing);
     };
     match p.predict(&state.folder, index) {
         Ok(p) => {
