@@ -84,8 +84,8 @@ pub struct TrainArgs {
     #[command(flatten)]
     pub sources: Sources,
     /// Output bundle (JSON).
-    #[arg(long, value_name = "FILE")]
-    pub out: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "proposals_only")]
+    pub out: Option<PathBuf>,
     /// Colour-only models (HSV instead of HSV-D), for photos without depth.
     #[arg(long)]
     pub no_depth: bool,
@@ -387,9 +387,10 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
         rows.push(("unet".into(), "rgb".into(), eval_unet(path, &held_out, &labels, None, 0)?));
     }
     print_table(&rows);
-    cache_daemon_lut(&mut bundle, &args.out)?;
-    bundle.save(&args.out)?;
-    println!("wrote {}", args.out.display());
+    let out = args.out.as_ref().context("train needs --out")?;
+    cache_daemon_lut(&mut bundle, out)?;
+    bundle.save(out)?;
+    println!("wrote {}", out.display());
     Ok(())
 }
 
