@@ -381,6 +381,89 @@ fn sighup_reloads_what_it_can_and_rejects_a_bad_config() {
     assert!(log.contains("does not validate; nothing changed") && log.contains("bogus"), "{log}");
 }
 
+/// SIGHUP with a new bundle: loaded beside the running one and swapped in between two frames,
+/// the client staying connected and losing nothing; every frame before the swap is what
+/// offline `segment` gives with the old bundle, every one from it what it gives with the new
+/// one (the preprocess stage's temporal state runs on). A bundle that does not load first:
+/// the running one stays and says why.
+#[test]
+fn sighup_swaps_in_a_new_bundle_between_two_frames_and_keeps_the_old_one_when_the_new_is_bad() {
+    let dir = tempfile::tempdir().unwrap();
+    let capture = common::sample_capture_repeated(dir.path(), 30);
+    let socket = dir.path().join("swap.sock");
+    let config = replay_config(dir.path(), &socket, &capture);
+    let old_config = dir.path().join("old.toml");
+    std::fs::copy(&config, &old_config).unwrap();
+    let text = std::fs::read_to_string(&config).unwrap();
+    let depth_bundle = format!("{:?}", format!("{ROOT}/config/models-depth.json"));
+    assert!(text.contains(&depth_bundle));
+    let with_models = |path: &str| text.replace(&depth_bundle, &format!("{path:?}"));
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, "{ not a bundle").unwrap();
+    let new_config = dir.path().join("new.toml");
+    std::fs::write(&new_config, with_models(&format!("{ROOT}/config/models-color.json"))).unwrap();
+
+    let mut child = brickseg().args(["run", "--config"]).arg(&config).stderr(Stdio::piped()).spawn().unwrap();
+    wait_for_socket(&mut child, &socket);
+    let mut client = ResultClient::connect(&Endpoint::Unix(socket.clone()), 0).unwrap();
+    let mut results = receive(&mut client, 29, 3);
+    let hup = || {
+        assert!(Command::new("kill").args(["-HUP", &child.id().to_string()]).status().unwrap().success());
+        std::thread::sleep(Duration::from_millis(400));
+    };
+    std::fs::write(&config, with_models(&bad.display().to_string())).unwrap();
+    hup();
+    std::fs::copy(&new_config, &config).unwrap();
+    hup();
+    results.extend(receive(&mut client, 29, 1000));
+    let out = child.wait_with_output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("did not load; the running ones stay") && log.contains("bad.json"), "{log}");
+    let from: u64 = log
+        .split("from_frame=")
+        .nth(1)
+        .and_then(|rest| rest.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no swap in the log: {log}"));
+    assert!((4..29).contains(&from), "the swap came mid-replay: from {from}");
+    let seqs: Vec<u64> = results.iter().map(|r| r.header.sequence).collect();
+    assert_eq!(seqs, (seqs[0]..30).collect::<Vec<_>>(), "the client stayed connected and lost nothing");
+
+    let offline = |config: &Path, out: &str| -> PathBuf {
+        let seg = dir.path().join(out);
+        let o = brickseg()
+            .args(["segment", "--config"])
+            .arg(config)
+            .arg("--in")
+            .arg(&capture)
+            .arg("--out")
+            .arg(&seg)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        seg
+    };
+    let (old, new) = (offline(&old_config, "old"), offline(&new_config, "new"));
+    let mask = |seg: &Path, seq: u64| -> Vec<u8> {
+        let png = seg.join(format!("frame-{seq:06}.fused.png"));
+        let m = image::open(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display())).to_luma8();
+        m.into_raw().into_iter().map(|v| u8::from(v != 0)).collect()
+    };
+    let mut differ = 0;
+    for r in &results {
+        let seq = r.header.sequence;
+        let want = mask(if seq < from { &old } else { &new }, seq);
+        assert!(
+            r.mask == want,
+            "frame {seq} (swap from {from}) is not the {} bundle's",
+            if seq < from { "old" } else { "new" }
+        );
+        differ += usize::from(seq >= from && mask(&old, seq) != want);
+    }
+    assert!(differ > 0, "the two bundles give the same masks: the test tells nothing");
+}
+
 /// A capture of `frames` frames cycling through the sample capture's two, 100 ms apart, so a
 /// client has time to connect before the first result and a replay takes about a second.
 /// The config for replaying `capture` once, at the recorded rate, never dropping.

@@ -273,3 +273,68 @@ fn frames_a_stage_fails_on_go_out_as_the_fail_safe_with_one_warning() {
     let warnings = text.lines().filter(|l| l.contains("always-fails")).count();
     assert_eq!(warnings, 2, "one warning per run of 50 failures: {text}");
 }
+
+/// Writes its version into one byte of the mask: which stages a frame went through.
+struct Mark {
+    name: &'static str,
+    byte: usize,
+    version: u8,
+}
+
+impl Stage<MaskProducts> for Mark {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+    fn process(&mut self, slot: &mut Slot<MaskProducts>) -> Result<(), StageError> {
+        slot.products.mask.resize(2, 0);
+        slot.products.mask[self.byte] = self.version;
+        std::thread::sleep(Duration::from_millis(2));
+        Ok(())
+    }
+}
+
+#[test]
+fn replaced_stages_take_over_between_two_frames_and_no_frame_sees_a_mix() {
+    use std::sync::atomic::Ordering;
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_capture(&dir, 80);
+    let marks = |v: u8| -> Vec<Box<dyn Stage<MaskProducts>>> {
+        vec![
+            Box::new(Mark { name: "first", byte: 0, version: v }),
+            Box::new(Slow(Duration::from_millis(1))),
+            Box::new(Mark { name: "second", byte: 1, version: v }),
+        ]
+    };
+    for workers in [0, 2] {
+        let config = PipelineConfig { queue_capacity: 2, lossless: true, workers };
+        let source =
+            CaptureSource::open(&path, ReplayOptions { pacing: Pacing::AsFastAsPossible, looping: false })
+                .unwrap();
+        let sink = Collect::default();
+        let p = Pipeline::start(Box::new(source), marks(1), Box::new(sink.clone()), config).unwrap();
+        while p.stats().frames_out.load(Ordering::SeqCst) < 10 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // A list that does not match is refused and changes nothing.
+        let short: Vec<Option<Box<dyn Stage<MaskProducts>>>> = vec![None, None];
+        assert_eq!(
+            p.replace_stages(short).unwrap_err().to_string(),
+            "the replacement has 2 stages, the pipeline runs 3"
+        );
+        let renamed: Vec<Option<Box<dyn Stage<MaskProducts>>>> =
+            vec![None, None, Some(Box::new(Mark { name: "other", byte: 1, version: 9 }))];
+        assert!(p.replace_stages(renamed).unwrap_err().to_string().contains("stage 2 is second"));
+        // The slow stage is kept (None), the two marks replaced.
+        let new: Vec<Option<Box<dyn Stage<MaskProducts>>>> =
+            marks(2).into_iter().map(|s| if s.name() == "slow" { None } else { Some(s) }).collect();
+        let from = p.replace_stages(new).unwrap();
+        p.finish().unwrap();
+        let out = sink.0.lock().unwrap().clone();
+        assert_eq!(out.len(), 80, "workers {workers}");
+        assert!((11..70).contains(&from), "the swap came mid-stream: from {from}, workers {workers}");
+        for (sequence, mask) in &out {
+            let want = if *sequence < from { 1 } else { 2 };
+            assert_eq!(mask[..], [want, want], "frame {sequence}, swap from {from}, workers {workers}");
+        }
+    }
+}

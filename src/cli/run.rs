@@ -15,7 +15,7 @@ use brickseg::output::server::Server;
 use brickseg::output::sink::{OutputSink, OutputStats};
 use brickseg::pipeline::{Pipeline, PipelineStats, Slot, Stage};
 use brickseg::source::FrameSource;
-use brickseg::stages::FrameProducts;
+use brickseg::stages::{BuildError, DaemonStages, FrameProducts};
 use clap::Args;
 
 #[derive(Debug, Args)]
@@ -75,8 +75,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         open_source(&source_config, &config.camera, args.usb_trace.as_deref(), &args.simulated_faults)?;
     let desc = source.description().clone();
     let (width, height) = (desc.color.width as usize, desc.color.height as usize);
-    let built =
-        brickseg::stages::DaemonStages::load(&config.stage_settings(), config.models.as_deref(), &desc)?;
+    let built = DaemonStages::load(&config.stage_settings(), config.models.as_deref(), &desc)?;
     if built.model_names.is_empty() {
         tracing::warn!("no model bundle configured: every frame goes out as the all-brick fail-safe");
     } else {
@@ -121,6 +120,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let mut out_at_ping = 0;
     let mut last_ping = Instant::now();
     let mut health = HealthClock::new(config.health_interval, &stats, camera_status);
+    // The classifiers a SIGHUP is loading, beside the running ones.
+    let mut rebuild: Option<std::thread::JoinHandle<Result<DaemonStages, BuildError>>> = None;
     loop {
         std::thread::sleep(TICK);
         let out = stats.frames_out.load(Ordering::SeqCst);
@@ -139,13 +140,21 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             out_at_ping = out;
         }
         health.maybe_report(&pipeline, &out_stats, &server);
-        if hangup.swap(false, Ordering::SeqCst) {
+        // One reload at a time: a SIGHUP during one waits for it to finish.
+        if rebuild.is_none() && hangup.swap(false, Ordering::SeqCst) {
             // systemd 253+ wants the reload's start time with it (sd_notify(3)).
             match sd_notify::NotifyState::monotonic_usec_now() {
                 Ok(now) => notify(&[sd_notify::NotifyState::Reloading, now]),
                 Err(_) => notify(&[sd_notify::NotifyState::Reloading]),
             }
-            reload(&config, &mut health);
+            rebuild = reload(&config, &mut health, &desc);
+            if rebuild.is_none() {
+                notify(&[sd_notify::NotifyState::Ready]);
+            }
+        }
+        if rebuild.as_ref().is_some_and(|h| h.is_finished()) {
+            let handle = rebuild.take().expect("looked at");
+            swap_in(handle.join(), &pipeline);
             notify(&[sd_notify::NotifyState::Ready]);
         }
         if stop.load(Ordering::SeqCst) {
@@ -226,15 +235,23 @@ fn first_frame_through(
     Ok(())
 }
 
-/// SIGHUP: re-reads the config file. What a running pipeline can take safely (the health
-/// interval) is applied; a change anywhere else is named in the log as needing a restart; a
-/// config that no longer validates is rejected and the daemon goes on as it was.
-fn reload(running: &Config, health: &mut HealthClock) {
+/// SIGHUP: re-reads the config file. The health interval is applied at once; the classifiers
+/// (`models`, `[unet]`, `[adaptive]`, their files re-read even when the config names the same
+/// ones: a calibration writes a new bundle in place) are loaded and checked on a thread of
+/// their own, beside the running ones, with the running config's other settings, and
+/// [`swap_in`] puts them in between two frames. A change anywhere else is named in the log as
+/// needing a restart; a config that no longer validates is rejected and the daemon goes on as
+/// it was (`None`).
+fn reload(
+    running: &Config,
+    health: &mut HealthClock,
+    desc: &brickseg::frame::StreamDescription,
+) -> Option<std::thread::JoinHandle<Result<DaemonStages, BuildError>>> {
     let new = match Config::load(&running.path) {
         Ok(c) => c,
         Err(e) => {
             tracing::warn!(error = %e, "SIGHUP: the config does not validate; nothing changed");
-            return;
+            return None;
         }
     };
     health.interval = new.health_interval;
@@ -264,8 +281,62 @@ fn reload(running: &Config, health: &mut HealthClock) {
         tracing::warn!(
             health_interval_s = new.health_interval.as_secs_f64(),
             needs_restart = %restart.join(", "),
-            "SIGHUP: config reloaded; the health interval is applied, the other changes need a restart"
+            "SIGHUP: config reloaded; the health interval and the classifiers are applied, the other changes need a restart"
         );
+    }
+    // The running settings, but for the classifiers.
+    let mut settings = running.stage_settings();
+    let fresh = new.stage_settings();
+    settings.unet = fresh.unet;
+    settings.adaptive = fresh.adaptive;
+    let (models, desc) = (new.models.clone(), desc.clone());
+    tracing::info!(models = ?models, "SIGHUP: loading the classifiers beside the running ones");
+    let spawned = std::thread::Builder::new()
+        .name("reload".into())
+        .spawn(move || DaemonStages::load(&settings, models.as_deref(), &desc));
+    match spawned {
+        Ok(h) => Some(h),
+        Err(e) => {
+            tracing::warn!(error = %e, "SIGHUP: cannot start loading the classifiers; the running ones stay");
+            None
+        }
+    }
+}
+
+/// Puts the classifiers a reload loaded into the running pipeline between two frames (the
+/// preprocess stage and its temporal state stay), or says why the running ones stay.
+fn swap_in(
+    loaded: std::thread::Result<Result<DaemonStages, BuildError>>,
+    pipeline: &Pipeline<FrameProducts>,
+) {
+    let built = match loaded {
+        Ok(Ok(built)) => built,
+        Ok(Err(e)) => {
+            tracing::warn!(error = %e, "SIGHUP: the new classifiers did not load; the running ones stay");
+            return;
+        }
+        Err(_) => {
+            tracing::warn!("SIGHUP: loading the new classifiers panicked; the running ones stay");
+            return;
+        }
+    };
+    let (models, weights) = (built.model_names.join(", "), built.weights.clone());
+    let list = built
+        .into_stages()
+        .into_iter()
+        .map(|s| if s.name() == brickseg::preprocess::stage::NAME { None } else { Some(s) })
+        .collect();
+    match pipeline.replace_stages(list) {
+        Ok(from) => tracing::info!(
+            from_frame = from,
+            models = %models,
+            weights = ?weights,
+            "SIGHUP: new classifiers in from frame {from}; clients stay connected"
+        ),
+        Err(e) => tracing::warn!(
+            error = %e,
+            "SIGHUP: the new classifiers change the stage list, which needs a restart; the running ones stay"
+        ),
     }
 }
 

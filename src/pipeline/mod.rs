@@ -13,6 +13,9 @@
 //! - **Deterministic.** Stages see frames in source order (one thread per stage), so the same
 //!   capture gives byte-identical masks on every run, whatever the timing; only which frames
 //!   are dropped depends on timing, and replay with `lossless` never drops.
+//! - **Stages replaced between two frames.** [`Pipeline::replace_stages`] hands each stage
+//!   thread its new stages with the first sequence number they take: a frame goes through the
+//!   old stages only or the new ones only, never a mix (the daemon's SIGHUP bundle swap).
 //! - **Telemetry without locks per frame.** Counters are atomics; each stage thread records its
 //!   latencies in its own histogram and publishes a copy once per health interval.
 
@@ -23,7 +26,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::Instant;
 
-use crossbeam_channel::{Receiver, RecvTimeoutError, SendTimeoutError, Sender, TrySendError, bounded};
+use crossbeam_channel::{
+    Receiver, RecvTimeoutError, SendTimeoutError, Sender, TrySendError, bounded, unbounded,
+};
 use thiserror::Error;
 
 use crate::frame::{Frame, StreamDescription};
@@ -153,8 +158,29 @@ const ERROR_LOG_EVERY: u64 = 1000;
 /// How often blocked threads look at the stop flag.
 const POLL: std::time::Duration = std::time::Duration::from_millis(20);
 
+/// New stages for one stage thread, from one frame on (`None` keeps the running stage).
+struct Swap<P> {
+    from_sequence: u64,
+    stages: Vec<Option<Box<dyn Stage<P>>>>,
+}
+
+/// Why [`Pipeline::replace_stages`] refused a replacement.
+#[derive(Debug, Error, PartialEq, Eq)]
+pub enum ReplaceError {
+    #[error("the replacement has {got} stages, the pipeline runs {running}")]
+    Count { got: usize, running: usize },
+    #[error("stage {index} is {running}, the replacement for it is {got}")]
+    Name { index: usize, running: &'static str, got: &'static str },
+    #[error("the pipeline has stopped")]
+    Stopped,
+}
+
 /// A running pipeline.
 pub struct Pipeline<P> {
+    /// Per stage thread: how many stages it runs, and where its replacements go.
+    swaps: Vec<(usize, Sender<Swap<P>>)>,
+    /// The stages' names, in order.
+    names: Vec<&'static str>,
     /// A receiver of every queue (into each stage, then into the sink), to read their depths.
     queues: Vec<Receiver<Box<Slot<P>>>>,
     stop: Arc<AtomicBool>,
@@ -192,6 +218,7 @@ impl<P: Products> Pipeline<P> {
             links.push(bounded::<Box<Slot<P>>>(cap));
         }
         let mut threads = Vec::new();
+        let mut swaps = Vec::new();
         source.start()?;
         let mut stages = stages.into_iter();
         let mut first = 0;
@@ -200,13 +227,26 @@ impl<P: Products> Pipeline<P> {
             let input = links[g].1.clone();
             let (out_tx, out_rx) = (links[g + 1].0.clone(), links[g + 1].1.clone());
             let (free_tx, stats, stop) = (free_tx.clone(), stats.clone(), stop.clone());
+            let (swap_tx, swap_rx) = unbounded::<Swap<P>>();
+            swaps.push((size, swap_tx));
             let thread_name = group.iter().map(|s| s.name()).collect::<Vec<_>>().join("+");
             let handle = std::thread::Builder::new()
                 .name(format!("stage-{thread_name}"))
                 .spawn(move || {
                     let st = &stats.stages[first..first + size];
                     let mut busy: Vec<LatencyRecorder> = st.iter().map(|s| LatencyRecorder::new(&s.busy)).collect();
+                    let mut pending: std::collections::VecDeque<Swap<P>> = std::collections::VecDeque::new();
                     while let Some(mut slot) = recv(&input, &stop) {
+                        pending.extend(swap_rx.try_iter());
+                        while pending.front().is_some_and(|s| s.from_sequence <= slot.sequence) {
+                            let swap = pending.pop_front().expect("looked at");
+                            for (old, new) in group.iter_mut().zip(swap.stages) {
+                                if let Some(new) = new {
+                                    // The old stage is dropped here, on its own thread.
+                                    *old = new;
+                                }
+                            }
+                        }
                         for (k, stage) in group.iter_mut().enumerate() {
                             if slot.failed_stage.is_some() {
                                 break;
@@ -297,7 +337,43 @@ impl<P: Products> Pipeline<P> {
             })
             .map_err(|e| SourceError::Camera(format!("spawning the source thread: {e}")))?;
         let queues = links.iter().map(|(_, rx)| rx.clone()).collect();
-        Ok(Pipeline { queues, stop, source_stop, stats, threads, source_thread: Some(source_thread) })
+        Ok(Pipeline {
+            swaps,
+            names,
+            queues,
+            stop,
+            source_stop,
+            stats,
+            threads,
+            source_thread: Some(source_thread),
+        })
+    }
+
+    /// Replaces stages between two frames: `new` has an entry per stage in order, `Some` with
+    /// a stage of the same name to replace it, `None` to keep the running one (and its state,
+    /// e.g. the temporal filter's). Every frame the source has not yet begun goes through the
+    /// new stages, every frame it has through the old ones only; returns the first sequence
+    /// number of the new ones. Nothing is replaced when the list does not match.
+    pub fn replace_stages(&self, new: Vec<Option<Box<dyn Stage<P>>>>) -> Result<u64, ReplaceError> {
+        if new.len() != self.names.len() {
+            return Err(ReplaceError::Count { got: new.len(), running: self.names.len() });
+        }
+        for (index, (n, &running)) in new.iter().zip(&self.names).enumerate() {
+            if let Some(s) = n
+                && s.name() != running
+            {
+                return Err(ReplaceError::Name { index, running, got: s.name() });
+            }
+        }
+        // The source begins frame `frames_in` at most before counting it: the next one up is
+        // the first no stage can have seen.
+        let from_sequence = self.stats.frames_in.load(Ordering::SeqCst) + 1;
+        let mut new = new.into_iter();
+        for (size, tx) in &self.swaps {
+            let stages: Vec<_> = new.by_ref().take(*size).collect();
+            tx.send(Swap { from_sequence, stages }).map_err(|_| ReplaceError::Stopped)?;
+        }
+        Ok(from_sequence)
     }
 }
 
