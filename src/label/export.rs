@@ -32,6 +32,25 @@ pub fn frame_name(index: u64) -> String {
     format!("frame-{index:06}")
 }
 
+/// The next frame of `reader` that reads whole, damaged records stepped over with a warning;
+/// its place in the file, or `None` at the end.
+pub(super) fn next_readable(
+    reader: &mut CaptureReader<std::io::BufReader<std::fs::File>>,
+    frame: &mut Frame,
+    capture: &Path,
+) -> Result<Option<u64>> {
+    loop {
+        match reader.next_frame(frame) {
+            Ok(true) => return Ok(Some(reader.frames_read() - 1)),
+            Ok(false) => return Ok(None),
+            Err(err) if err.is_skippable() => {
+                tracing::warn!(file = %capture.display(), %err, "damaged frame skipped");
+            }
+            Err(source) => return Err(LabelError::Capture { path: capture.to_path_buf(), source }),
+        }
+    }
+}
+
 /// Exports the selected frames of `capture` into `dir` (created if missing); with `predict`
 /// (the stage settings and a bundle), also their predictions. Returns the names written, in
 /// order, and the predictions.
@@ -63,16 +82,7 @@ pub fn export_capture(
     let mut masks = HashMap::new();
     let mut frame = Frame::default();
     while (names.len() as u64) < sel.frames {
-        match reader.next_frame(&mut frame) {
-            Ok(true) => {}
-            Ok(false) => break,
-            Err(err) if err.is_skippable() => {
-                tracing::warn!(file = %capture.display(), %err, "damaged frame skipped");
-                continue;
-            }
-            Err(err) => return Err(open_err(err)),
-        }
-        let index = reader.frames_read() - 1;
+        let Some(index) = next_readable(&mut reader, &mut frame, capture)? else { break };
         let wanted = index % sel.every == 0;
         let predicted = match seg.as_mut() {
             Some(s) => Some(viewable(&s.process(&frame)?)),

@@ -12,6 +12,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::export::next_readable;
 use super::{LabelError, Result};
 use crate::capture::CaptureReader;
 use crate::capture::images::color_as_rgb;
@@ -263,16 +264,7 @@ pub fn propose_capture(
     let mut frame = Frame::default();
     let mut out = Vec::new();
     while (out.len() as u64) < max {
-        match reader.next_frame(&mut frame) {
-            Ok(true) => {}
-            Ok(false) => break,
-            Err(err) if err.is_skippable() => {
-                tracing::warn!(file = %capture.display(), %err, "damaged frame skipped");
-                continue;
-            }
-            Err(err) => return Err(open_err(err)),
-        }
-        let index = reader.frames_read() - 1;
+        let Some(index) = next_readable(&mut reader, &mut frame, capture)? else { break };
         products.begin_frame();
         stage.run(&frame, &mut products).map_err(|e| LabelError::Selection(format!("frame {index}: {e}")))?;
         if index % every != 0 {

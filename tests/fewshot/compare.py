@@ -1,0 +1,152 @@
+#!/usr/bin/env python3
+"""One labelled frame per wall: brickseg against scikit-learn's random forest on the same labels.
+
+For each photo (default: the 24 real patches of ../shared/real-photos with their masks in
+labels/), the left four fifths of its mask train and the right fifth scores, as `brickseg train`
+splits a single labelled frame (classify::train::test_block_start):
+
+- brickseg: `train --images` on the photo and its mask, then `segment` with a copy of the
+  daemon's config (fusion, cleaning, plausibility) and the new bundle; its fused mask is scored;
+- scikit-learn: RandomForestClassifier(n_estimators=10, max_depth=10) on the HSV of the same
+  training pixels (Pillow's HSV), predicting the test block; run only when scikit-learn is
+  installed (`pip install scikit-learn numpy pillow`), and the table says when it was not.
+
+Scored on the test block's labelled pixels (the mask's 128 left out): F1 with brick positive,
+and brick called mortar as a share of those pixels. The photos are GPL-3.0: this measures on
+them; nothing trained here is kept.
+
+    python3 tests/fewshot/compare.py --brickseg target/release/brickseg
+"""
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+try:
+    import numpy as np
+    from PIL import Image
+except ImportError:
+    sys.exit("tests/fewshot/compare.py scores masks with numpy and Pillow: pip install numpy pillow")
+
+try:
+    from sklearn.ensemble import RandomForestClassifier
+except ImportError:
+    RandomForestClassifier = None
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def test_block_start(width):
+    """The first column of the test block: brickseg's classify::train::test_block_start."""
+    return width - min(max(width // 5, 1), max(width - 1, 0))
+
+
+def scores(pred_brick, truth):
+    """F1 (brick positive) and brick-called-mortar share over the labelled pixels."""
+    lab = truth != 128
+    t = truth[lab] == 255
+    p = pred_brick[lab]
+    tp = np.sum(p & t)
+    fp = np.sum(p & ~t)
+    fn = np.sum(~p & t)
+    f1 = 2 * tp / max(2 * tp + fp + fn, 1)
+    return f1, fn / max(lab.sum(), 1), int(lab.sum())
+
+
+def brickseg_run(exe, config, photo, mask, work, train_args):
+    folder = os.path.join(work, "wall")
+    os.makedirs(folder)
+    name = os.path.splitext(os.path.basename(photo))[0]
+    shutil.copy(photo, os.path.join(folder, name + ".png"))
+    shutil.copy(mask, os.path.join(folder, name + ".mask.png"))
+    bundle = os.path.join(work, "wall.json")
+    t0 = time.monotonic()
+    subprocess.run(
+        [exe, "train", "--images", folder, "--no-depth", "--colour", "frame-normalised",
+         "--seed", "1", "--out", bundle] + train_args,
+        check=True, capture_output=True, cwd=ROOT)
+    seconds = time.monotonic() - t0
+    out = os.path.join(work, "seg")
+    r = subprocess.run(
+        [exe, "segment", "--in", os.path.join(folder, name + ".png"), "--models", bundle,
+         "--config", config, "--out", out],
+        check=True, capture_output=True, text=True, cwd=ROOT)
+    fused = np.array(Image.open(os.path.join(out, name + ".fused.png")).convert("L")) != 0
+    return fused, seconds, "fail-safe" in r.stdout
+
+
+def sklearn_run(photo_rgb, truth, start):
+    hsv = np.array(Image.fromarray(photo_rgb).convert("HSV"), dtype=np.float32) / 255.0
+    train = truth.copy()
+    train[:, start:] = 128
+    lab = train != 128
+    forest = RandomForestClassifier(n_estimators=10, max_depth=10, random_state=1)
+    forest.fit(hsv[lab], train[lab] == 255)
+    pred = forest.predict(hsv[:, start:].reshape(-1, 3)).reshape(truth.shape[0], -1)
+    return pred.astype(bool)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--brickseg", default=os.path.join(ROOT, "target/release/brickseg"))
+    ap.add_argument("--photos", default=os.path.join(ROOT, "../shared/real-photos"))
+    ap.add_argument("--masks", default=None, help="default: PHOTOS/labels")
+    ap.add_argument("--config", default="config/brickseg.toml",
+                    help="the daemon config segment runs with (from the repository root)")
+    ap.add_argument("--only", action="append", help="photo stems (repeatable)")
+    ap.add_argument("--json", help="also write the rows as JSON")
+    ap.add_argument("--train-arg", action="append", default=[],
+                    help="one more argument for brickseg train (repeatable), e.g. --train-arg=--per-frame=8000")
+    args = ap.parse_args()
+    masks = args.masks or os.path.join(args.photos, "labels")
+    stems = args.only or sorted(
+        f[:-9] for f in os.listdir(masks) if f.endswith(".mask.png"))
+    if RandomForestClassifier is None:
+        print("scikit-learn is not installed: its column is left empty (pip install scikit-learn)")
+    rows = []
+    print(f"{'photo':>14} {'brickseg F1':>11} {'b->m':>7} {'train s':>7} {'sklearn F1':>10} {'b->m':>7} {'test px':>8}")
+    for stem in stems:
+        photo = os.path.join(args.photos, stem + ".png")
+        mask = os.path.join(masks, stem + ".mask.png")
+        rgb = np.array(Image.open(photo).convert("RGB"))
+        truth = np.array(Image.open(mask).convert("L"))
+        start = test_block_start(truth.shape[1])
+        with tempfile.TemporaryDirectory() as work:
+            try:
+                fused, seconds, failsafe = brickseg_run(
+                    args.brickseg, args.config, photo, mask, work, args.train_arg)
+            except subprocess.CalledProcessError as e:
+                why = (e.stderr or b"").decode(errors="replace").strip().splitlines()[-1:]
+                print(f"{stem:>14} brickseg {e.cmd[1]} failed: {' '.join(why)}")
+                continue
+        ours = scores(fused[:, start:], truth[:, start:])
+        row = {"photo": stem, "brickseg_f1": ours[0], "brickseg_brick_as_mortar": ours[1],
+               "train_seconds": seconds, "fail_safe": failsafe, "test_pixels": ours[2]}
+        theirs = None
+        if RandomForestClassifier is not None:
+            theirs = scores(sklearn_run(rgb, truth, start), truth[:, start:])
+            row.update({"sklearn_f1": theirs[0], "sklearn_brick_as_mortar": theirs[1]})
+        rows.append(row)
+        sk = f"{theirs[0]:>10.4f} {100 * theirs[1]:>6.2f}%" if theirs else f"{'-':>10} {'-':>7}"
+        flag = " (sent as the fail-safe)" if failsafe else ""
+        print(f"{stem:>14} {ours[0]:>11.4f} {100 * ours[1]:>6.2f}% {seconds:>7.1f} {sk} {ours[2]:>8}{flag}")
+    n = len(rows)
+    if n:
+        mean = lambda k: sum(r[k] for r in rows) / n
+        line = f"{'mean':>14} {mean('brickseg_f1'):>11.4f} {100 * mean('brickseg_brick_as_mortar'):>6.2f}% {mean('train_seconds'):>7.1f}"
+        if RandomForestClassifier is not None:
+            ahead = sum(r["brickseg_f1"] > r["sklearn_f1"] for r in rows)
+            line += f" {mean('sklearn_f1'):>10.4f} {100 * mean('sklearn_brick_as_mortar'):>6.2f}%   brickseg ahead on {ahead} of {n}"
+        print(line)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
