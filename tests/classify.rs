@@ -12,7 +12,8 @@ use brickseg::classify::features::{DepthFeature, DepthInput, FeatureDomain, extr
 use brickseg::classify::lut::{ExtraAxis, Lut, LutSpec};
 use brickseg::classify::model::{Classifier, ModelKind, PixelModel, TrainParams, TrainingSet};
 use brickseg::classify::train::{
-    FrameAdapter, LabelledFrame, TrainConfig, segment, test_block_start, train_bundle,
+    FrameAdapter, LabelledFrame, TrainConfig, labelled_test_block_start, segment, test_block_start,
+    train_bundle,
 };
 use brickseg::classify::{ClassifyError, FeatureMatrix};
 use brickseg::frame::{Frame, MASK_IGNORE};
@@ -443,6 +444,22 @@ fn one_labelled_frame_is_split_into_a_training_and_a_test_block() {
         assert!(sc.f1.unwrap() > 0.85, "{}: {:?}", e.name, sc);
     }
     assert_eq!((test_block_start(5), test_block_start(1), test_block_start(0)), (4, 1, 0));
+
+    // Labels in columns 20..=60 only (scribbles, a frame labelled in part): the test block is
+    // the right fifth of those columns, so every model still gets test scores.
+    let mut part = frame.clone();
+    for (i, m) in part.mask.iter_mut().enumerate() {
+        if !(20..=60).contains(&(i % part.width)) {
+            *m = MASK_IGNORE;
+        }
+    }
+    assert_eq!(labelled_test_block_start(&part.mask, part.width), 20 + test_block_start(41));
+    assert_eq!(labelled_test_block_start(&frame.mask, frame.width), start, "a full frame: its right fifth");
+    let bundle = train_bundle(std::slice::from_ref(&part), &cfg, vec!["one crop".into()]).unwrap();
+    for e in &bundle.entries {
+        let sc = e.test_scores.unwrap_or_else(|| panic!("{} has no test scores", e.name));
+        assert!(sc.confusion().scored() > 0, "{}", e.name);
+    }
 }
 
 #[test]

@@ -177,7 +177,7 @@ pub fn train_bundle_with_progress(
         test_idx.clone_from(&train_idx);
         tracing::info!(
             frames = frames.len(),
-            "no recording has a frame to spare for testing: the right fifth of each frame is held out"
+            "no recording has a frame to spare for testing: the right fifth of each frame's labelled columns is held out"
         );
     }
     let mut normaliser = FrameNormaliser::new();
@@ -284,7 +284,11 @@ pub fn train_bundle_with_progress(
                 cfg.sample.max_per_image,
                 cfg.max_rows,
                 if cfg.augment { "on (flip, contrast, brightness)" } else { "off" },
-                if blocks { "; tested on the right fifth of each frame, trained on the rest" } else { "" }
+                if blocks {
+                    "; tested on the right fifth of each frame's labelled columns, trained on the rest"
+                } else {
+                    ""
+                }
             ),
             train_frames: train_idx.len(),
             test_frames: test_idx.len(),
@@ -302,9 +306,28 @@ pub fn test_block_start(width: usize) -> usize {
     width - (width / 5).max(1).min(width.saturating_sub(1))
 }
 
+/// The first column of a single labelled frame's test block: the right fifth
+/// ([`test_block_start`]) of the columns its labels span, so scribbles or a partly labelled
+/// frame (all labels in the left half, say) still leave labels on both sides. A fully labelled
+/// frame's block is the frame's right fifth.
+pub fn labelled_test_block_start(mask: &[u8], width: usize) -> usize {
+    let mut span: Option<(usize, usize)> = None;
+    for row in mask.chunks_exact(width.max(1)) {
+        if let (Some(a), Some(b)) =
+            (row.iter().position(|&m| m != MASK_IGNORE), row.iter().rposition(|&m| m != MASK_IGNORE))
+        {
+            span = Some(span.map_or((a, b), |(x0, x1)| (x0.min(a), x1.max(b))));
+        }
+    }
+    match span {
+        Some((x0, x1)) => x0 + test_block_start(x1 - x0 + 1),
+        None => test_block_start(width),
+    }
+}
+
 /// Leaves out (as ignore) the test block of `f` when `train`, everything else when not.
 fn hold_out_block(f: &mut LabelledFrame, train: bool) {
-    let start = test_block_start(f.width);
+    let start = labelled_test_block_start(&f.mask, f.width);
     for row in f.mask.chunks_exact_mut(f.width) {
         let (left, right) = row.split_at_mut(start);
         let out = if train { right } else { left };

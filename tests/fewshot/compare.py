@@ -2,8 +2,8 @@
 """One labelled frame per wall: brickseg against scikit-learn's random forest on the same labels.
 
 For each photo (default: the 24 real patches of ../shared/real-photos with their masks in
-labels/), the left four fifths of its mask train and the right fifth scores, as `brickseg train`
-splits a single labelled frame (classify::train::test_block_start):
+labels/), the left four fifths of its mask's labelled columns train and the right fifth scores, as `brickseg train`
+splits a single labelled frame (classify::train::labelled_test_block_start):
 
 - brickseg: `train --images` on the photo and its mask, then `segment` with a copy of the
   daemon's config (fusion, cleaning, plausibility) and the new bundle; its fused mask is scored;
@@ -42,8 +42,16 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def test_block_start(width):
-    """The first column of the test block: brickseg's classify::train::test_block_start."""
+    """classify::train::test_block_start: the right fifth of `width` columns."""
     return width - min(max(width // 5, 1), max(width - 1, 0))
+
+
+def labelled_test_block_start(mask):
+    """classify::train::labelled_test_block_start: the right fifth of the labelled columns."""
+    cols = np.nonzero((mask != 128).any(axis=0))[0]
+    if len(cols) == 0:
+        return test_block_start(mask.shape[1])
+    return int(cols[0]) + test_block_start(int(cols[-1] - cols[0] + 1))
 
 
 def scores(pred_brick, truth):
@@ -115,7 +123,7 @@ def main():
         mask = os.path.join(masks, stem + ".mask.png")
         rgb = np.array(Image.open(photo).convert("RGB"))
         truth = np.array(Image.open(mask).convert("L"))
-        start = test_block_start(truth.shape[1])
+        start = labelled_test_block_start(truth)
         with tempfile.TemporaryDirectory() as work:
             try:
                 fused, seconds, failsafe = brickseg_run(
