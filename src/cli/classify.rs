@@ -37,6 +37,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use brickseg::capture::CaptureReader;
 use brickseg::capture::images::write_rgb_png;
 use brickseg::classify::bundle::{Bundle, Scores};
+use brickseg::classify::data::ClassBalance;
 use brickseg::classify::features::ExtraKind;
 use brickseg::classify::stage::cache_daemon_tables;
 use brickseg::classify::train::{
@@ -96,9 +97,13 @@ pub struct TrainArgs {
     /// (each channel by the frame's own median and spread: colour relative to the wall in view).
     #[arg(long, value_name = "MODE", default_value = "absolute", value_parser = parse_colour)]
     pub colour: ColourInput,
-    /// Pixels drawn per training frame (half brick, half mortar).
+    /// Pixels drawn per training frame.
     #[arg(long, default_value_t = 2000)]
     pub per_frame: usize,
+    /// How they are drawn: `equal` (half brick, half mortar: the paper) or `natural` (uniformly
+    /// over the labelled pixels, each class at its share of the wall).
+    #[arg(long, value_name = "MODE", default_value = "equal", value_parser = parse_balance)]
+    pub balance: ClassBalance,
     /// Most training rows per model (the SVM's kernel matrix is rows^2).
     #[arg(long, default_value_t = 3000)]
     pub max_rows: usize,
@@ -325,6 +330,14 @@ fn print_table(rows: &[(String, String, Scores)]) {
     }
 }
 
+fn parse_balance(s: &str) -> Result<ClassBalance, String> {
+    match s {
+        "equal" => Ok(ClassBalance::Equal),
+        "natural" => Ok(ClassBalance::Natural),
+        _ => Err(format!("{s:?} is not a class balance: equal or natural")),
+    }
+}
+
 fn parse_colour(s: &str) -> Result<ColourInput, String> {
     ColourInput::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| {
         let names: Vec<&str> = ColourInput::ALL.iter().map(|c| c.name()).collect();
@@ -355,6 +368,7 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
     cfg.augment = !args.no_augment;
     cfg.colour = args.colour;
     cfg.sample.max_per_image = args.per_frame;
+    cfg.sample.balance = args.balance;
     cfg.max_rows = args.max_rows;
     if let Some(s) = args.seed {
         cfg.seed = s;
