@@ -261,6 +261,7 @@ fn a_person_labels_photos_in_a_real_browser() {
     std::fs::copy(views.path().join("acg_Bricks101-000.png"), d.join("a.png")).unwrap();
     photo(d, "b", 40, 30);
     photo(d, "c", 32, 32);
+    photo(d, "d", 20, 20);
     // b has a mask of another size; c has a folder where its mask would go.
     write_mask_png(&d.join("b.mask.png"), &[MORTAR; 100], 10, 10).unwrap();
     std::fs::create_dir(d.join("c.mask.png")).unwrap();
@@ -426,6 +427,19 @@ fn a_person_labels_photos_in_a_real_browser() {
         (b.js("return window.labeller.ready && window.labeller.index") == json!(1)).then_some(())
     });
     assert_eq!(b.js("return window.labeller.labels()[2 * 40 + 10]"), json!(0));
+
+    // A photo deleted while the page runs: opening it says so, and the page goes on.
+    std::fs::remove_file(d.join("d.png")).unwrap();
+    b.keys(&[("", "n"), ("", "n")]);
+    let text = wait_for("the missing photo's message", Duration::from_secs(20), || {
+        let (kind, text) = b.status();
+        (kind == "error" && text.contains("did not load")).then_some(text)
+    });
+    assert!(text.starts_with("d: "), "{text}");
+    b.key("p");
+    wait_for("frame c again", Duration::from_secs(20), || {
+        (b.js("return window.labeller.ready && window.labeller.index") == json!(2)).then_some(())
+    });
     b.cmd("DELETE", "", json!({}));
 }
 
