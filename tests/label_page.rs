@@ -482,6 +482,23 @@ fn a_capture_frame_starts_from_the_depth_proposal() {
         }
     };
     assert!(dir.path().join("frame-000000.png").is_file() && dir.path().join("frame-000001.png").is_file());
+    // Requests the page never makes are refused, saying why, and nothing is written.
+    let refused = |r: Result<ureq::Response, ureq::Error>| match r {
+        Err(ureq::Error::Status(code, resp)) => (code, resp.into_string().unwrap()),
+        other => panic!("not refused: {:?}", other.map(|r| r.status())),
+    };
+    let put = |url: &str| ureq::put(url).set("Content-Type", "application/octet-stream");
+    let (code, text) = refused(put(&format!("{url}api/frames/1/label")).send_bytes(&[128u8; 16]));
+    assert!(code == 400 && text.contains("X-Label-Base"), "{code} {text}");
+    let (code, text) = refused(
+        put(&format!("{url}api/frames/1/label")).set("X-Label-Base", "none").send_bytes(&[128u8; 16]),
+    );
+    assert!(code == 400 && text.contains("16 bytes") && text.contains("848x480"), "{code} {text}");
+    let (code, text) = refused(ureq::get(&format!("{url}api/frames/7/photo")).call());
+    assert!(code == 404 && text.contains("no frame 7"), "{code} {text}");
+    let (code, _) = refused(ureq::get(&format!("{url}api/frames/1/prediction")).call());
+    assert_eq!(code, 404, "started with --no-prediction");
+    assert!(!dir.path().join("frame-000001.mask.png").exists());
     let proposal = get_bytes(&format!("{url}api/frames/1/proposal"));
     let count = |v: u8| proposal.iter().filter(|&&p| p == v).count();
     assert_eq!(proposal.len(), 848 * 480);

@@ -11,7 +11,7 @@ use brickseg::capture::images::{write_mask_png, write_rgb_png};
 use brickseg::classify::train::LabelledFrame;
 use brickseg::config::Config;
 use brickseg::frame::StreamDescription;
-use brickseg::label::export::frame_name;
+use brickseg::label::export::{Selection, frame_name};
 use brickseg::label::proposal::{ProposalConfig, ProposalScore, Proposed, propose_capture};
 use brickseg::pixel::png_value_to_mask;
 
@@ -76,8 +76,13 @@ pub fn load(args: &AutoLabelArgs) -> anyhow::Result<(Vec<LabelledFrame>, Vec<Str
     let mut pooled = ProposalScore::default();
     let mut with_truth = 0;
     for path in &args.auto_label {
-        let proposed = propose_capture(path, &settings.preprocess, &cfg, args.auto_every, args.auto_frames)
-            .with_context(|| format!("--auto-label {}", path.display()))?;
+        let proposed = propose_capture(
+            path,
+            &settings.preprocess,
+            &cfg,
+            Selection { every: args.auto_every, frames: args.auto_frames },
+        )
+        .with_context(|| format!("--auto-label {}", path.display()))?;
         report(path, &proposed, &mut pooled, &mut with_truth);
         if let Some(dir) = &args.proposals_out {
             write_folder(dir, &proposed)?;

@@ -351,7 +351,9 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
         && s.synth.is_empty()
         && s.images.is_empty()
         && !args.auto.auto_label.is_empty();
-    let (mut frames, mut names) = if only_auto { (Vec::new(), Vec::new()) } else { load(s, None)? };
+    // Proposals only: nothing is trained, so the other sources are not loaded.
+    let skip_sources = only_auto || args.auto.proposals_only;
+    let (mut frames, mut names) = if skip_sources { (Vec::new(), Vec::new()) } else { load(s, None)? };
     if !args.auto.auto_label.is_empty() {
         let (f, n) = super::autolabel::load(&args.auto)?;
         if args.auto.proposals_only {

@@ -88,7 +88,7 @@ pub fn run(args: &LabelArgs) -> anyhow::Result<()> {
         println!("{}: {} frames exported into {}", args.input.display(), names.len(), dir.display());
         let settings = config.as_ref().expect("a capture loads the config").stage_settings();
         let cfg = ProposalConfig::default();
-        let proposed = propose_capture(&args.input, &settings.preprocess, &cfg, args.every, args.frames)?;
+        let proposed = propose_capture(&args.input, &settings.preprocess, &cfg, sel)?;
         let masks = proposed
             .into_iter()
             .map(|p| (frame_name(p.index), Prediction { mask: p.labels, note: None }))

@@ -27,6 +27,23 @@ pub struct Selection {
     pub frames: u64,
 }
 
+impl Selection {
+    pub fn validate(&self) -> Result<()> {
+        if self.every == 0 || self.frames == 0 {
+            return Err(LabelError::Selection(format!(
+                "every {} frames, at most {}: both must be at least 1",
+                self.every, self.frames
+            )));
+        }
+        Ok(())
+    }
+
+    /// Whether capture frame `index` (file order) is one of the selected.
+    pub fn wants(&self, index: u64) -> bool {
+        index.is_multiple_of(self.every)
+    }
+}
+
 /// The stem of capture frame `index` (file order): `frame-000030`.
 pub fn frame_name(index: u64) -> String {
     format!("frame-{index:06}")
@@ -60,12 +77,7 @@ pub fn export_capture(
     sel: Selection,
     predict: Option<(&StageSettings, &Bundle, &Path)>,
 ) -> Result<(Vec<String>, Option<Precomputed>)> {
-    if sel.every == 0 || sel.frames == 0 {
-        return Err(LabelError::Selection(format!(
-            "every {} frames, at most {}: both must be at least 1",
-            sel.every, sel.frames
-        )));
-    }
+    sel.validate()?;
     let open_err = |source| LabelError::Capture { path: capture.to_path_buf(), source };
     let mut reader = CaptureReader::open(capture).map_err(open_err)?;
     let desc = reader.description().clone();
@@ -83,7 +95,7 @@ pub fn export_capture(
     let mut frame = Frame::default();
     while (names.len() as u64) < sel.frames {
         let Some(index) = next_readable(&mut reader, &mut frame, capture)? else { break };
-        let wanted = index % sel.every == 0;
+        let wanted = sel.wants(index);
         let predicted = match seg.as_mut() {
             Some(s) => Some(viewable(&s.process(&frame)?)),
             None => None,

@@ -53,6 +53,8 @@ pub enum LabelError {
     },
     #[error("frames to label: {0}")]
     Selection(String),
+    #[error("{path}: preprocessing: {message}")]
+    Preprocess { path: PathBuf, message: String },
     #[error("{dir} holds no photos (.png, .jpg, .jpeg) to label")]
     Empty { dir: PathBuf },
     #[error("no frame {index}: the folder has {len}")]

@@ -9,6 +9,7 @@ use super::server::{Predict, Prediction};
 use crate::capture::images::read_photo;
 use crate::classify::bundle::Bundle;
 use crate::frame::Frame;
+use crate::pixel::mask_to_png_value;
 use crate::segment::{Segmented, Segmenter};
 use crate::stages::StageSettings;
 
@@ -16,7 +17,8 @@ use crate::stages::StageSettings;
 /// all brick, as the daemon sends it, and says so.
 pub fn viewable(r: &Segmented<'_>) -> Prediction {
     Prediction {
-        mask: r.fused.iter().map(|&m| if m == 0 { 0 } else { 255 }).collect(),
+        // Anything but mortar shows as brick, the side the mill leaves alone.
+        mask: r.fused.iter().map(|&m| mask_to_png_value(m).filter(|&v| v == 0).unwrap_or(255)).collect(),
         note: r.implausible.map(|v| format!("the stages sent this frame as the fail-safe (all brick): {v}")),
     }
 }

@@ -12,7 +12,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::export::next_readable;
+use super::export::{Selection, next_readable};
 use super::{LabelError, Result};
 use crate::capture::CaptureReader;
 use crate::capture::images::color_as_rgb;
@@ -234,40 +234,36 @@ impl ProposalScore {
     }
 }
 
-/// Proposes labels for every `every`-th frame of `capture` (at most `max`), the preprocess stage
-/// (`pre`, which must compute plane heights) run over every frame in order up to the last.
+/// Proposes labels for the selected frames of `capture`, the preprocess stage (`pre`, which
+/// must compute plane heights) run over every frame in order up to the last.
 pub fn propose_capture(
     capture: &Path,
     pre: &PreprocessConfig,
     cfg: &ProposalConfig,
-    every: u64,
-    max: u64,
+    sel: Selection,
 ) -> Result<Vec<Proposed>> {
     cfg.validate()?;
+    sel.validate()?;
     if !pre.features.plane_height {
         return Err(LabelError::Selection(
             "labels from depth need the wall plane: set [features] plane_height = true in the preprocess config"
                 .to_string(),
         ));
     }
-    if every == 0 || max == 0 {
-        return Err(LabelError::Selection(format!(
-            "every {every} frames, at most {max}: both must be at least 1"
-        )));
-    }
     let open_err = |source| LabelError::Capture { path: capture.to_path_buf(), source };
     let mut reader = CaptureReader::open(capture).map_err(open_err)?;
     let desc = reader.description().clone();
-    let mut stage = PreprocessStage::new(pre, &desc).map_err(|e| LabelError::Selection(e.to_string()))?;
+    let preprocess_err = |message: String| LabelError::Preprocess { path: capture.to_path_buf(), message };
+    let mut stage = PreprocessStage::new(pre, &desc).map_err(|e| preprocess_err(e.to_string()))?;
     let mut products = Preprocessed::for_stream(&desc);
     let (w, h) = (desc.color.width as usize, desc.color.height as usize);
     let mut frame = Frame::default();
     let mut out = Vec::new();
-    while (out.len() as u64) < max {
+    while (out.len() as u64) < sel.frames {
         let Some(index) = next_readable(&mut reader, &mut frame, capture)? else { break };
         products.begin_frame();
-        stage.run(&frame, &mut products).map_err(|e| LabelError::Selection(format!("frame {index}: {e}")))?;
-        if index % every != 0 {
+        stage.run(&frame, &mut products).map_err(|e| preprocess_err(format!("frame {index}: {e}")))?;
+        if !sel.wants(index) {
             continue;
         }
         let mut labels = Vec::new();
@@ -315,6 +311,21 @@ mod tests {
         assert_eq!(out[w + 1], NONE, "beside no depth");
         assert_eq!(out[w], NONE, "no depth");
         assert_eq!(out, propose_reference(&heights, w, h, &cfg));
+    }
+
+    #[test]
+    fn a_file_that_is_no_capture_and_an_empty_selection_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let bad = dir.path().join("wall.bsc");
+        std::fs::write(&bad, b"not a capture at all").unwrap();
+        let mut pre = PreprocessConfig::author_default();
+        pre.features.plane_height = true;
+        let one = Selection { every: 1, frames: 1 };
+        let e = propose_capture(&bad, &pre, &ProposalConfig::default(), one).unwrap_err();
+        assert!(matches!(e, LabelError::Capture { .. }) && e.to_string().contains("wall.bsc"), "{e}");
+        let none = Selection { every: 1, frames: 0 };
+        let e = propose_capture(&bad, &pre, &ProposalConfig::default(), none).unwrap_err();
+        assert!(e.to_string().contains("at least 1"), "{e}");
     }
 
     #[test]

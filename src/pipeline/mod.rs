@@ -179,8 +179,6 @@ pub enum ReplaceError {
 pub struct Pipeline<P> {
     /// Per stage thread: how many stages it runs, and where its replacements go.
     swaps: Vec<(usize, Sender<Swap<P>>)>,
-    /// The stages' names, in order.
-    names: Vec<&'static str>,
     /// A receiver of every queue (into each stage, then into the sink), to read their depths.
     queues: Vec<Receiver<Box<Slot<P>>>>,
     stop: Arc<AtomicBool>,
@@ -337,16 +335,7 @@ impl<P: Products> Pipeline<P> {
             })
             .map_err(|e| SourceError::Camera(format!("spawning the source thread: {e}")))?;
         let queues = links.iter().map(|(_, rx)| rx.clone()).collect();
-        Ok(Pipeline {
-            swaps,
-            names,
-            queues,
-            stop,
-            source_stop,
-            stats,
-            threads,
-            source_thread: Some(source_thread),
-        })
+        Ok(Pipeline { swaps, queues, stop, source_stop, stats, threads, source_thread: Some(source_thread) })
     }
 
     /// Replaces stages between two frames: `new` has an entry per stage in order, `Some` with
@@ -355,14 +344,15 @@ impl<P: Products> Pipeline<P> {
     /// new stages, every frame it has through the old ones only; returns the first sequence
     /// number of the new ones. Nothing is replaced when the list does not match.
     pub fn replace_stages(&self, new: Vec<Option<Box<dyn Stage<P>>>>) -> Result<u64, ReplaceError> {
-        if new.len() != self.names.len() {
-            return Err(ReplaceError::Count { got: new.len(), running: self.names.len() });
+        let running = &self.stats.stages;
+        if new.len() != running.len() {
+            return Err(ReplaceError::Count { got: new.len(), running: running.len() });
         }
-        for (index, (n, &running)) in new.iter().zip(&self.names).enumerate() {
+        for (index, (n, stage)) in new.iter().zip(running).enumerate() {
             if let Some(s) = n
-                && s.name() != running
+                && s.name() != stage.name
             {
-                return Err(ReplaceError::Name { index, running, got: s.name() });
+                return Err(ReplaceError::Name { index, running: stage.name, got: s.name() });
             }
         }
         // The source begins frame `frames_in` at most before counting it: the next one up is
