@@ -143,6 +143,13 @@ pub struct RawFusion {
     /// Mortar within this many millimetres of brick goes out as brick (0: none).
     #[serde(default)]
     pub safety_margin_mm: f32,
+    /// Softmax temperature of the fusion weights (the paper's eq. 5: 1).
+    #[serde(default = "paper_temperature")]
+    pub score_temperature: f64,
+}
+
+fn paper_temperature() -> f64 {
+    crate::postprocess::fusion::PAPER_TEMPERATURE
 }
 
 fn default_threshold() -> f64 {
@@ -265,6 +272,7 @@ fn default_fusion() -> RawFusion {
         rectangle_fill: true,
         plausibility: crate::postprocess::PlausibilityConfig::default(),
         safety_margin_mm: 0.0,
+        score_temperature: paper_temperature(),
     }
 }
 
@@ -309,6 +317,8 @@ pub struct Config {
     pub plausibility: crate::postprocess::PlausibilityConfig,
     /// `[fusion] safety_margin_mm`.
     pub safety_margin_mm: f32,
+    /// `[fusion] score_temperature`.
+    pub score_temperature: f64,
     pub output: ServerConfig,
     pub health_interval: Duration,
     pub low_confidence_band: u8,
@@ -326,6 +336,7 @@ impl Config {
             unet: self.unet.clone(),
             adaptive: self.adaptive,
             safety_margin_mm: self.safety_margin_mm,
+            score_temperature: self.score_temperature,
         }
     }
 
@@ -511,6 +522,14 @@ impl Config {
                 format!("{margin} is not in 0..={max_margin} mm"),
             ));
         }
+        let temperature = raw.fusion.score_temperature;
+        let min_temperature = crate::postprocess::fusion::MIN_TEMPERATURE;
+        if !(temperature.is_finite() && (min_temperature..=100.0).contains(&temperature)) {
+            return Err(invalid(
+                "fusion.score_temperature",
+                format!("{temperature} is not in {min_temperature}..=100"),
+            ));
+        }
         let endpoint = match raw.output.endpoint.parse().map_err(|e: String| invalid("output.endpoint", e))? {
             // Like every other path here, a relative socket path is taken from the config's
             // folder, not from wherever the daemon was started.
@@ -562,6 +581,7 @@ impl Config {
             rectangles,
             plausibility: raw.fusion.plausibility,
             safety_margin_mm: margin,
+            score_temperature: temperature,
             output: ServerConfig {
                 endpoint,
                 client_queue: raw.output.client_queue,

@@ -241,6 +241,7 @@ mod tests {
             unet: None,
             adaptive: None,
             safety_margin_mm: 0.0,
+            score_temperature: 1.0,
         }
     }
 

@@ -29,7 +29,7 @@ use crate::classify::stage::{ClassifyStage, Votes};
 use crate::frame::StreamDescription;
 use crate::pipeline::{Products, Slot, Stage, StageError};
 use crate::postprocess::PostprocessError;
-use crate::postprocess::fusion::{Fuser, softmax_weights};
+use crate::postprocess::fusion::{Fuser, softmax_weights_at};
 use crate::postprocess::plausible::{Implausible, PlausibilityConfig};
 use crate::postprocess::regularise::RectangleFill;
 use crate::postprocess::stage::{FuseStage, Fused, SafetyMargin};
@@ -160,6 +160,9 @@ pub struct StageSettings {
     pub plausibility: PlausibilityConfig,
     /// `[fusion] safety_margin_mm` (0: none). Frames with depth only: a photo has no scale.
     pub safety_margin_mm: f32,
+    /// `[fusion] score_temperature`: the softmax temperature of the bundle's fusion weights
+    /// (the paper: 1).
+    pub score_temperature: f64,
     /// `[unet]`: the eighth classifier, after the bundle's models.
     pub unet: Option<UnetConfig>,
     /// `[adaptive]`: the per-frame adaptive vote, after the UNet.
@@ -223,7 +226,8 @@ impl DaemonStages {
         let fuser = if scores.is_empty() {
             None
         } else {
-            let mut weights = fusion_weights(&scores, share).map_err(BuildError::Fusion)?;
+            let mut weights =
+                fusion_weights(&scores, share, settings.score_temperature).map_err(BuildError::Fusion)?;
             if let Some(a) = &settings.adaptive {
                 let a = a.fusion_share;
                 weights.iter_mut().for_each(|w| *w *= 1.0 - a);
@@ -303,17 +307,24 @@ impl DaemonStages {
 }
 
 /// The fusion weight of each model from its test score (`scores`, the UNet's last): the paper's
-/// softmax over all of them (eq. 5), or, with `unet_share`, the UNet's weight `unet_share` and the
-/// others' softmax weights scaled to share `1 - unet_share`.
+/// softmax over all of them (eq. 5) at `temperature` (the paper's: 1), or, with `unet_share`, the
+/// UNet's weight `unet_share` and the others' softmax weights scaled to share `1 - unet_share`.
 ///
 /// Why a share: the seven models of a bundle all judge a pixel by its colour, and err together
 /// where a wall's colours are unlike their training walls; the UNet judges the joint network
 /// around the pixel. Softmax of test scores of 0.95-0.99 weighs all eight about equally, so the
 /// one vote that reads structure is outvoted seven to one (the README, "On real walls").
-pub fn fusion_weights(scores: &[ModelScore], unet_share: Option<f64>) -> Result<Vec<f64>, PostprocessError> {
-    let Some(share) = unet_share.filter(|_| scores.len() > 1) else { return softmax_weights(scores) };
+pub fn fusion_weights(
+    scores: &[ModelScore],
+    unet_share: Option<f64>,
+    temperature: f64,
+) -> Result<Vec<f64>, PostprocessError> {
+    let Some(share) = unet_share.filter(|_| scores.len() > 1) else {
+        return softmax_weights_at(scores, temperature);
+    };
     let (others, _) = scores.split_at(scores.len() - 1);
-    let mut weights: Vec<f64> = softmax_weights(others)?.iter().map(|w| w * (1.0 - share)).collect();
+    let mut weights: Vec<f64> =
+        softmax_weights_at(others, temperature)?.iter().map(|w| w * (1.0 - share)).collect();
     weights.push(share);
     Ok(weights)
 }

@@ -591,3 +591,62 @@ fn the_shipped_bundle_caches_the_daemons_lut_and_a_stale_cache_is_detected() {
     assert!(fresh == Lut::compile(&refs, spec).unwrap());
     assert!(fresh != cached, "moving QDA's mean changes some cells");
 }
+
+#[test]
+fn a_refit_learns_what_only_the_held_out_block_shows_and_keeps_the_first_scores() {
+    // One labelled photo: red brick and grey mortar everywhere, and an orange mortar (a stained
+    // joint, nearer the bricks' colour than the grey) only in the right fifth, the test block.
+    // The first fit never sees it; the refit, on every labelled pixel, does.
+    let (w, h) = (100usize, 40usize);
+    let mut color = Vec::with_capacity(w * h * 3);
+    let mut mask = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            let joint = y % 10 < 3 || x % 25 < 3;
+            let (rgb, m) = match (joint, x >= 80) {
+                (false, _) => ([200u8, 60, 40], 1u8),
+                (true, false) => ([180, 180, 180], 0),
+                (true, true) => ([235, 110, 70], 0),
+            };
+            color.extend_from_slice(&rgb);
+            mask.push(m);
+        }
+    }
+    let frame = LabelledFrame {
+        recording: "one photo".into(),
+        name: "wall".into(),
+        width: w,
+        height: h,
+        color,
+        mask,
+        depth: None,
+        depth_units_um: DEPTH_UNITS_UM as f32,
+        intrinsics: brickseg::frame::Intrinsics::pinhole(w as u32, h as u32, 60.0, 60.0, 50.0, 20.0),
+    };
+    assert_eq!(test_block_start(w), 80);
+    let mut cfg = TrainConfig::paper(false);
+    cfg.augment = false;
+    let first = train_bundle(std::slice::from_ref(&frame), &cfg, vec![]).unwrap();
+    cfg.refit = true;
+    let refit = train_bundle(std::slice::from_ref(&frame), &cfg, vec![]).unwrap();
+    assert!(refit.training.sampling.contains("refit"), "{}", refit.training.sampling);
+    let orange: Vec<usize> = (0..w * h).filter(|&i| frame.color[3 * i] == 235).collect();
+    let mortar_share = |c: &Classifier| {
+        let m = segment(c, &frame).unwrap();
+        orange.iter().filter(|&&i| m[i] == 0).count() as f64 / orange.len() as f64
+    };
+    let mut learned = Vec::new();
+    for (a, b) in first.entries.iter().zip(&refit.entries) {
+        // The scores are the first fit's, on the held-out block, which it never saw.
+        let (sa, sb) = (a.test_scores.unwrap(), b.test_scores.unwrap());
+        if !matches!(a.classifier.kind(), ModelKind::DecisionTree | ModelKind::RandomForest) {
+            assert_eq!(sa, sb, "{}", a.name);
+        }
+        let (before, after) = (mortar_share(&a.classifier), mortar_share(&b.classifier));
+        eprintln!("{}: orange mortar called mortar {before:.2} -> {after:.2}", a.name);
+        if after > 0.9 && before < 0.5 {
+            learned.push(a.name.as_str());
+        }
+    }
+    assert_eq!(learned.len(), 7, "models that learned the orange mortar from the refit: {learned:?}");
+}

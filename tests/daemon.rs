@@ -97,6 +97,9 @@ fn bad_configs_name_the_key() {
         ("safety_margin_mm = 0.5 ", "safety_margin_mm = 28.0 ", "fusion.safety_margin_mm"),
         ("safety_margin_mm = 0.5 ", "safety_margin_mm = -0.5 ", "fusion.safety_margin_mm"),
         ("safety_margin_mm = 0.5 ", "safety_margin_mm = nan ", "fusion.safety_margin_mm"),
+        ("score_temperature = 1.0 ", "score_temperature = 0.0 ", "fusion.score_temperature"),
+        ("score_temperature = 1.0 ", "score_temperature = -1.0 ", "fusion.score_temperature"),
+        ("score_temperature = 1.0 ", "score_temperature = inf ", "fusion.score_temperature"),
     ];
     for (from, to, key) in edits {
         let path = write_config(dir.path(), "127.0.0.1:0", "");

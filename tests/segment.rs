@@ -100,13 +100,51 @@ fn the_shipped_fusion_calls_mortar_only_where_the_unet_and_most_of_the_bundle_ag
     let scores: Vec<_> =
         [0.9, 0.95, 0.99].iter().map(|&v| brickseg::score::ModelScore { f1: v, accuracy: v }).collect();
     let paper = brickseg::postprocess::fusion::softmax_weights(&scores).unwrap();
-    assert_eq!(fusion_weights(&scores, None).unwrap(), paper);
-    let shared = fusion_weights(&scores, Some(0.25)).unwrap();
+    assert_eq!(fusion_weights(&scores, None, 1.0).unwrap(), paper);
+    let shared = fusion_weights(&scores, Some(0.25), 1.0).unwrap();
     let rest = brickseg::postprocess::fusion::softmax_weights(&scores[..2]).unwrap();
     assert!((shared[0] - 0.75 * rest[0]).abs() < 1e-12 && (shared[1] - 0.75 * rest[1]).abs() < 1e-12);
     assert_eq!(shared[2], 0.25);
     // One model alone takes all the weight, share or not.
-    assert_eq!(fusion_weights(&scores[..1], Some(0.25)).unwrap(), vec![1.0]);
+    assert_eq!(fusion_weights(&scores[..1], Some(0.25), 1.0).unwrap(), vec![1.0]);
+    // A low temperature gives the weight to the best test scores; the UNet's share stays.
+    let sharp = fusion_weights(&scores, None, 0.01).unwrap();
+    assert!(sharp[2] > 0.98 && sharp[0] < 1e-4, "{sharp:?}");
+    let sharp_shared = fusion_weights(&scores, Some(0.25), 0.01).unwrap();
+    assert!(sharp_shared[1] > 0.74 && sharp_shared[0] < 1e-4 && sharp_shared[2] == 0.25, "{sharp_shared:?}");
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert!(fusion_weights(&scores, None, bad).is_err(), "temperature {bad}");
+    }
+}
+
+#[test]
+fn the_score_temperature_reaches_the_segmenters_weights() {
+    // `[fusion] score_temperature` from the config to the fuse stage: without the UNet, the
+    // bundle's softmax at that temperature; with it, the same scaled to share 1 - fusion_share.
+    let capture = path("captures/red-clean.bsc");
+    let desc = CaptureReader::open(&capture).unwrap().description().clone();
+    let bundle_path = path("config/models-color.json");
+    let bundle = Bundle::load(&bundle_path).unwrap();
+    let scores: Vec<_> = bundle
+        .entries
+        .iter()
+        .map(|e| {
+            let m = e.test_scores.unwrap().confusion().metrics();
+            brickseg::score::ModelScore { f1: m.f1.unwrap(), accuracy: m.accuracy.unwrap() }
+        })
+        .collect();
+    let mut s = settings();
+    s.score_temperature = 0.01;
+    let with_unet = Segmenter::new(&s, Some((&bundle, &bundle_path)), &desc).unwrap();
+    let sharp = brickseg::postprocess::fusion::softmax_weights_at(&scores, 0.01).unwrap();
+    for (got, want) in with_unet.weights()[..7].iter().zip(&sharp) {
+        assert!((got - 0.6 * want).abs() < 1e-12, "{:?} against {sharp:?}", with_unet.weights());
+    }
+    s.unet = None;
+    let alone = Segmenter::new(&s, Some((&bundle, &bundle_path)), &desc).unwrap();
+    assert_eq!(alone.weights(), &sharp[..]);
+    let paper = brickseg::postprocess::fusion::softmax_weights(&scores).unwrap();
+    assert_ne!(sharp, paper, "the shipped bundle's scores differ, so the temperature matters");
 }
 
 fn read_mask(p: &Path, w: u32, h: u32) -> Vec<u8> {

@@ -72,6 +72,12 @@ pub struct TrainConfig {
     /// How the models see colour: frames (training and test) are normalised after augmentation,
     /// as the classify stage normalises each frame before its tables.
     pub colour: ColourInput,
+    /// After a model is scored on the test frames (or blocks), train it again on every labelled
+    /// pixel, the test side included, and keep that one with the first fit's scores. For a
+    /// single labelled frame the test block is a fifth of what a person labelled, often the
+    /// only place a shadow or a stain shows: the fusion weights still come from held-out
+    /// pixels, the models learn from all of them.
+    pub refit: bool,
 }
 
 impl TrainConfig {
@@ -97,6 +103,7 @@ impl TrainConfig {
             max_rows: 3000,
             seed: 0x6272_6963_6b73,
             colour: ColourInput::Absolute,
+            refit: false,
         }
     }
 }
@@ -191,22 +198,37 @@ pub fn train_bundle_with_progress(
         Ok(())
     };
     // Augmented training frames.
-    let mut train_frames = Vec::new();
-    for &i in &train_idx {
-        let augs = if cfg.augment { data::default_augmentations(i, cfg.seed) } else { vec![None] };
-        for aug in augs {
-            let mut f = frames[i].clone();
-            if blocks {
-                // Before augmenting, so a flipped copy leaves out the same pixels.
-                hold_out_block(&mut f, true);
+    let mut prepare = |indices: &[usize], hold_out: bool| -> Result<Vec<LabelledFrame>> {
+        let mut out = Vec::new();
+        for &i in indices {
+            let augs = if cfg.augment { data::default_augmentations(i, cfg.seed) } else { vec![None] };
+            for aug in augs {
+                let mut f = frames[i].clone();
+                if hold_out {
+                    // Before augmenting, so a flipped copy leaves out the same pixels.
+                    hold_out_block(&mut f, true);
+                }
+                if let Some(a) = aug {
+                    data::augment(a, f.width, f.height, &mut f.color, &mut f.mask, f.depth.as_deref_mut())?;
+                }
+                colour(&mut f)?;
+                out.push(f);
             }
-            if let Some(a) = aug {
-                data::augment(a, f.width, f.height, &mut f.color, &mut f.mask, f.depth.as_deref_mut())?;
-            }
-            colour(&mut f)?;
-            train_frames.push(f);
         }
-    }
+        Ok(out)
+    };
+    let train_frames = prepare(&train_idx, blocks)?;
+    // The refit sees every frame whole: with blocks the test frames are the training frames.
+    let refit_frames = if cfg.refit {
+        let mut all = train_idx.clone();
+        if !blocks {
+            all.extend_from_slice(&test_idx);
+            all.sort_unstable();
+        }
+        Some(prepare(&all, false)?)
+    } else {
+        None
+    };
     let mut test_frames = Vec::with_capacity(test_idx.len());
     for &i in &test_idx {
         let mut f = frames[i].clone();
@@ -219,50 +241,35 @@ pub fn train_bundle_with_progress(
     let mut entries = Vec::new();
     for (m, &(kind, domain)) in cfg.models.iter().enumerate() {
         progress(m, cfg.models.len(), kind.name());
-        let mut set = TrainingSet::new(domain.dim());
         let mut rng = data::rng(cfg.seed.wrapping_add(m as u64));
-        for f in &train_frames {
-            let feats = extract(domain, f.width, f.height, &f.color, f.depth_input())?;
-            data::sample_pixels(&feats, &f.mask, &cfg.sample, &mut rng, &mut set)?;
-        }
-        if set.is_empty() {
-            // Equal balance takes nothing from a frame that lacks a class: say which is missing.
-            let brick: usize =
-                train_frames.iter().map(|f| f.mask.iter().filter(|&&m| m == MASK_BRICK).count()).sum();
-            let mortar: usize =
-                train_frames.iter().map(|f| f.mask.iter().filter(|&&m| m == MASK_MORTAR).count()).sum();
-            return Err(match (brick, mortar) {
-                (b, 0) if b > 0 => ClassifyError::OneClass { class: "brick", count: b },
-                (0, m) if m > 0 => ClassifyError::OneClass { class: "mortar", count: m },
-                _ => ClassifyError::EmptyTrainingSet,
-            });
-        }
-        if set.len() > cfg.max_rows {
-            let mut idx: Vec<usize> = (0..set.len()).collect();
-            idx.shuffle(&mut rng);
-            idx.truncate(cfg.max_rows);
-            idx.sort_unstable();
-            let mut sub = TrainingSet::new(set.dim);
-            for i in idx {
-                sub.x.extend_from_slice(&set.x[i * set.dim..(i + 1) * set.dim]);
-                sub.y.push(set.y[i]);
-            }
-            set = sub;
-        }
+        let set = training_rows(&train_frames, domain, cfg, &mut rng)?;
         let train_rows = set.class_counts();
         let t = Instant::now();
-        let classifier = Classifier::train(kind, domain, &set, &cfg.params, cfg.seed)?;
-        let train_seconds = t.elapsed().as_secs_f64();
+        let mut classifier = Classifier::train(kind, domain, &set, &cfg.params, cfg.seed)?;
+        let mut train_seconds = t.elapsed().as_secs_f64();
         let mut total = Confusion::default();
         for f in &test_frames {
             total.add(&score(&segment(&classifier, f)?, f)?);
         }
         let test_scores = (!test_frames.is_empty()).then(|| Scores::from_confusion(&total));
+        let mut rows = set.len();
+        let train_rows = match &refit_frames {
+            Some(all) => {
+                let set = training_rows(all, domain, cfg, &mut rng)?;
+                let t = Instant::now();
+                classifier = Classifier::train(kind, domain, &set, &cfg.params, cfg.seed)?;
+                train_seconds += t.elapsed().as_secs_f64();
+                rows = set.len();
+                set.class_counts()
+            }
+            None => train_rows,
+        };
         tracing::info!(
             model = kind.name(),
             domain = domain.name(),
-            rows = set.len(),
+            rows,
             train_seconds,
+            refit = cfg.refit,
             "trained"
         );
         let name = if cfg.models.iter().filter(|(k, _)| *k == kind).count() > 1 {
@@ -279,7 +286,7 @@ pub fn train_bundle_with_progress(
             seed: cfg.seed,
             params: cfg.params,
             sampling: format!(
-                "{:?}, at most {} pixels per frame, {} rows per model, augmentation {}{}",
+                "{:?}, at most {} pixels per frame, {} rows per model, augmentation {}{}{}",
                 cfg.sample.balance,
                 cfg.sample.max_per_image,
                 cfg.max_rows,
@@ -288,7 +295,8 @@ pub fn train_bundle_with_progress(
                     "; tested on the right fifth of each frame's labelled columns, trained on the rest"
                 } else {
                     ""
-                }
+                },
+                if cfg.refit { "; then refit on every labelled pixel, test side included" } else { "" }
             ),
             train_frames: train_idx.len(),
             test_frames: test_idx.len(),
@@ -298,6 +306,44 @@ pub fn train_bundle_with_progress(
     );
     bundle.colour = cfg.colour;
     Ok(bundle)
+}
+
+/// One model's training rows from `frames`: each frame's pixels drawn as `cfg.sample` says, then
+/// at most `cfg.max_rows` of them at random.
+fn training_rows(
+    frames: &[LabelledFrame],
+    domain: FeatureDomain,
+    cfg: &TrainConfig,
+    rng: &mut rand_xoshiro::Xoshiro256PlusPlus,
+) -> Result<TrainingSet> {
+    let mut set = TrainingSet::new(domain.dim());
+    for f in frames {
+        let feats = extract(domain, f.width, f.height, &f.color, f.depth_input())?;
+        data::sample_pixels(&feats, &f.mask, &cfg.sample, rng, &mut set)?;
+    }
+    if set.is_empty() {
+        // Equal balance takes nothing from a frame that lacks a class: say which is missing.
+        let brick: usize = frames.iter().map(|f| f.mask.iter().filter(|&&m| m == MASK_BRICK).count()).sum();
+        let mortar: usize = frames.iter().map(|f| f.mask.iter().filter(|&&m| m == MASK_MORTAR).count()).sum();
+        return Err(match (brick, mortar) {
+            (b, 0) if b > 0 => ClassifyError::OneClass { class: "brick", count: b },
+            (0, m) if m > 0 => ClassifyError::OneClass { class: "mortar", count: m },
+            _ => ClassifyError::EmptyTrainingSet,
+        });
+    }
+    if set.len() > cfg.max_rows {
+        let mut idx: Vec<usize> = (0..set.len()).collect();
+        idx.shuffle(rng);
+        idx.truncate(cfg.max_rows);
+        idx.sort_unstable();
+        let mut sub = TrainingSet::new(set.dim);
+        for i in idx {
+            sub.x.extend_from_slice(&set.x[i * set.dim..(i + 1) * set.dim]);
+            sub.y.push(set.y[i]);
+        }
+        set = sub;
+    }
+    Ok(set)
 }
 
 /// Where a frame is split into a training and a test block: the first column of the test block,

@@ -104,6 +104,11 @@ pub struct TrainArgs {
     /// over the labelled pixels, each class at its share of the wall).
     #[arg(long, value_name = "MODE", default_value = "equal", value_parser = parse_balance)]
     pub balance: ClassBalance,
+    /// After scoring each model on the held-out frames or block, train it again on every
+    /// labelled pixel (the held-out ones included) and keep its first scores: for one labelled
+    /// frame of a wall, where the held-out fifth may be the only place a shadow shows.
+    #[arg(long)]
+    pub refit: bool,
     /// Most training rows per model (the SVM's kernel matrix is rows^2).
     #[arg(long, default_value_t = 3000)]
     pub max_rows: usize,
@@ -372,6 +377,7 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<()> {
     cfg.sample.max_per_image = args.per_frame;
     cfg.sample.balance = args.balance;
     cfg.max_rows = args.max_rows;
+    cfg.refit = args.refit;
     if let Some(s) = args.seed {
         cfg.seed = s;
     }

@@ -39,7 +39,30 @@ pub const MAX_MODELS: usize = 16;
 ///
 /// Errors for an empty list, more than [`MAX_MODELS`] models, or a score outside 0..=1.
 pub fn softmax_weights(scores: &[ModelScore]) -> Result<Vec<f64>, PostprocessError> {
+    softmax_weights_at(scores, PAPER_TEMPERATURE)
+}
+
+/// The paper's eq. 5 has no temperature: scores divided by 1.
+pub const PAPER_TEMPERATURE: f64 = 1.0;
+
+/// Lowest temperature [`softmax_weights_at`] takes: below it a score difference of 0.001 already
+/// weighs e^10 more, so nothing sharper means anything on test sets of a few thousand pixels.
+pub const MIN_TEMPERATURE: f64 = 1e-4;
+
+/// Eq. 5 at a temperature `t`: `w_i = exp(s_i / t) / sum_j exp(s_j / t)`.
+///
+/// At the paper's 1, test scores of 0.6 and 0.97 weigh 0.41 : 0.59, so a model that failed its
+/// test block keeps almost a full vote; at 0.02 the same gap is e^-18.5 and a model 0.02 behind
+/// the best keeps e^-1 of its weight. Errors as [`softmax_weights`], and for a temperature that
+/// is not finite or below [`MIN_TEMPERATURE`].
+pub fn softmax_weights_at(scores: &[ModelScore], temperature: f64) -> Result<Vec<f64>, PostprocessError> {
     check_model_count(scores.len())?;
+    if !(temperature.is_finite() && temperature >= MIN_TEMPERATURE) {
+        return Err(PostprocessError::Config {
+            what: "score temperature".to_string(),
+            reason: format!("{temperature} is not a number >= {MIN_TEMPERATURE}"),
+        });
+    }
     for (i, s) in scores.iter().enumerate() {
         for (name, v) in [("f1", s.f1), ("accuracy", s.accuracy)] {
             if !(0.0..=1.0).contains(&v) {
@@ -50,7 +73,7 @@ pub fn softmax_weights(scores: &[ModelScore]) -> Result<Vec<f64>, PostprocessErr
             }
         }
     }
-    let s: Vec<f64> = scores.iter().map(|m| 0.5 * (m.f1 + m.accuracy)).collect();
+    let s: Vec<f64> = scores.iter().map(|m| 0.5 * (m.f1 + m.accuracy) / temperature).collect();
     // Subtracting the maximum keeps exp() in range; it cancels in the ratio.
     let max = s.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let e: Vec<f64> = s.iter().map(|v| (v - max).exp()).collect();
@@ -314,6 +337,15 @@ mod tests {
         let s = [0.935f64, 0.875, 0.915, 0.93, 0.93, 0.94, 0.915, 0.93];
         let den: f64 = s.iter().map(|v| v.exp()).sum();
         assert!((w[0] - 0.935f64.exp() / den).abs() < 1e-15);
+        // At temperature 0.01 the same scores: exp(s_i / 0.01), random forest (0.94) first.
+        let t = softmax_weights_at(&scores, 0.01).unwrap();
+        let den: f64 = s.iter().map(|v| ((v - 0.94) / 0.01).exp()).sum();
+        assert!((t[5] - 1.0 / den).abs() < 1e-12 && (t[0] - (-0.5f64).exp() / den).abs() < 1e-12);
+        assert!(t[1] < 1e-2, "kNN, 0.065 behind: {}", t[1]);
+        assert_eq!(softmax_weights_at(&scores, 1.0).unwrap(), w);
+        for bad in [0.0, MIN_TEMPERATURE / 2.0, f64::NAN, -1.0] {
+            assert!(softmax_weights_at(&scores, bad).is_err(), "temperature {bad}");
+        }
     }
 
     #[test]

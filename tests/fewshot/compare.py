@@ -2,13 +2,16 @@
 """One labelled frame per wall: brickseg against scikit-learn's random forest on the same labels.
 
 For each photo (default: the 24 real patches of ../shared/real-photos with their masks in
-labels/), the left four fifths of its mask's labelled columns train and the right fifth scores, as `brickseg train`
-splits a single labelled frame (classify::train::labelled_test_block_start):
+labels/), the right fifth of its mask's labelled columns is the scored block
+(classify::train::labelled_test_block_start) and the left four fifths are the labels both sides
+get:
 
-- brickseg: `train --images` on the photo and its mask, then `segment` with a copy of the
-  daemon's config (fusion, cleaning, plausibility) and the new bundle; its fused mask is scored;
-- scikit-learn: RandomForestClassifier(n_estimators=10, max_depth=10) on the HSV of the same
-  training pixels (Pillow's HSV), predicting the test block; run only when scikit-learn is
+- brickseg: `train --images` on the photo with the scored block unlabelled, so it never sees
+  those pixels (`train` holds out the right fifth of what is left for the models' test scores,
+  the fusion weights), then `segment` with a copy of the daemon's config (fusion, cleaning,
+  plausibility) and the new bundle; its fused mask is scored;
+- scikit-learn: RandomForestClassifier(n_estimators=10, max_depth=10) on the HSV of every
+  training pixel (Pillow's HSV), predicting the scored block; run only when scikit-learn is
   installed (`pip install scikit-learn numpy pillow`), and the table says when it was not.
 
 Scored on the test block's labelled pixels (the mask's 128 left out): F1 with brick positive,
@@ -66,12 +69,17 @@ def scores(pred_brick, truth):
     return f1, fn / max(lab.sum(), 1), int(lab.sum())
 
 
-def brickseg_run(exe, config, photo, mask, work, train_args):
+def brickseg_run(exe, config, photo, truth, start, work, train_args):
+    """Trains on the photo with its mask's columns from `start` on unlabelled (128), so the
+    scored block is never seen: `train` holds out the right fifth of what is left for the
+    models' test scores (the fusion weights), then `segment` runs the new bundle."""
     folder = os.path.join(work, "wall")
     os.makedirs(folder)
     name = os.path.splitext(os.path.basename(photo))[0]
     shutil.copy(photo, os.path.join(folder, name + ".png"))
-    shutil.copy(mask, os.path.join(folder, name + ".mask.png"))
+    train = truth.copy()
+    train[:, start:] = 128
+    Image.fromarray(train).save(os.path.join(folder, name + ".mask.png"))
     bundle = os.path.join(work, "wall.json")
     t0 = time.monotonic()
     subprocess.run(
@@ -99,6 +107,52 @@ def sklearn_run(photo_rgb, truth, start):
     return pred.astype(bool)
 
 
+# The per-wall settings (`--per-wall`): the shipped UNet left out (it vetoes mortar of walls it
+# was not trained for), the paper's threshold, fusion weights from the held-out block's scores
+# at a low temperature, cleaning sized for a 224 px patch, no plausibility check.
+PER_WALL_DROP = ["unet"]
+PER_WALL_SET = ["fusion.threshold=140.0", "fusion.score_temperature=0.01",
+                "fusion.plausibility.enabled=false", "postprocess.kernel_size=3",
+                "postprocess.min_island_area=60", "postprocess.min_hole_area=60"]
+
+
+def edited_config(config, drops, sets, work):
+    """A copy of `config` (and the files beside it) in `work` with the sections in `drops` left
+    out and each `SECTION.KEY=VALUE` of `sets` written; the capture path made absolute."""
+    src = os.path.dirname(os.path.join(ROOT, config))
+    for f in os.listdir(src):
+        if f.endswith((".toml", ".json", ".onnx")):
+            shutil.copy(os.path.join(src, f), work)
+    lines = open(os.path.join(ROOT, config)).read().splitlines()
+    pending = {}
+    for s in sets:
+        key, _, value = s.partition("=")
+        section, _, name = key.rpartition(".")
+        if not section or not value:
+            sys.exit(f"--set {s!r}: expected SECTION.KEY=VALUE")
+        pending[(section, name)] = value
+    out, section = [], ""
+    for line in lines:
+        head = line.split("#")[0].strip()
+        if head.startswith("[") and head.endswith("]"):
+            section = head.strip("[]")
+        if section in drops or section.split(".")[0] in drops:
+            continue
+        name = head.partition("=")[0].strip()
+        if (section, name) in pending and "=" in head:
+            line = f"{name} = {pending.pop((section, name))}"
+        elif section == "source" and name == "path":
+            path = head.partition("=")[2].strip().strip('"')
+            line = f'path = "{os.path.normpath(os.path.join(src, path))}"'
+        out.append(line)
+    if pending:
+        sys.exit(f"--set: no such key in {config}: {', '.join(f'{a}.{b}' for a, b in pending)}")
+    path = os.path.join(work, os.path.basename(config))
+    with open(path, "w") as f:
+        f.write("\n".join(out) + "\n")
+    return path
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--brickseg", default=os.path.join(ROOT, "target/release/brickseg"))
@@ -106,11 +160,27 @@ def main():
     ap.add_argument("--masks", default=None, help="default: PHOTOS/labels")
     ap.add_argument("--config", default="config/brickseg.toml",
                     help="the daemon config segment runs with (from the repository root)")
+    ap.add_argument("--drop", action="append", default=[],
+                    help="a section of the config to leave out (repeatable), e.g. --drop unet")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="a setting of the config to change (repeatable), e.g. --set fusion.threshold=140.0")
+    ap.add_argument("--per-wall", action="store_true",
+                    help="the per-wall settings: --drop " + " --drop ".join(PER_WALL_DROP)
+                    + " --set " + " --set ".join(PER_WALL_SET))
     ap.add_argument("--only", action="append", help="photo stems (repeatable)")
     ap.add_argument("--json", help="also write the rows as JSON")
     ap.add_argument("--train-arg", action="append", default=[],
                     help="one more argument for brickseg train (repeatable), e.g. --train-arg=--per-frame=8000")
     args = ap.parse_args()
+    if args.per_wall:
+        args.drop += PER_WALL_DROP
+        args.set += PER_WALL_SET
+    config_dir = tempfile.TemporaryDirectory()
+    config = args.config
+    if args.drop or args.set:
+        config = edited_config(args.config, args.drop, args.set, config_dir.name)
+        print(f"config: {args.config}" + "".join(f" --drop {d}" for d in args.drop)
+              + "".join(f" --set {s}" for s in args.set))
     masks = args.masks or os.path.join(args.photos, "labels")
     stems = args.only or sorted(
         f[:-9] for f in os.listdir(masks) if f.endswith(".mask.png"))
@@ -127,7 +197,7 @@ def main():
         with tempfile.TemporaryDirectory() as work:
             try:
                 fused, seconds, failsafe = brickseg_run(
-                    args.brickseg, args.config, photo, mask, work, args.train_arg)
+                    args.brickseg, config, photo, truth, start, work, args.train_arg)
             except subprocess.CalledProcessError as e:
                 why = (e.stderr or b"").decode(errors="replace").strip().splitlines()[-1:]
                 print(f"{stem:>14} brickseg {e.cmd[1]} failed: {' '.join(why)}")
