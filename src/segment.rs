@@ -95,8 +95,9 @@ impl Segmenter {
     /// The stages for RGB8 photos of `width` x `height`: no preprocess stage, the bundle's
     /// models and, with `[unet]`, the UNet at the working size [`crate::unet::Unet::load`]
     /// picks for the photo's size (a model of free size; one of fixed size takes photos of its
-    /// aspect ratio only). Every model of the bundle must be colour-only; `photo` names the
-    /// input in that error.
+    /// aspect ratio only), the cleaning's pixel sizes in proportion to the photo's size
+    /// ([`StageSettings::for_image_size`]). Every model of the bundle must be colour-only;
+    /// `photo` names the input in that error.
     pub fn for_photo(
         settings: &StageSettings,
         bundle: (&Bundle, &Path),
@@ -106,7 +107,8 @@ impl Segmenter {
     ) -> Result<Segmenter> {
         check_colour_only(bundle.0, bundle.1, photo)?;
         let desc = StreamDescription::photo(width, height);
-        let stages = DaemonStages::build(settings, Some(bundle), &desc, false)?;
+        let settings = settings.for_image_size(width, height);
+        let stages = DaemonStages::build(&settings, Some(bundle), &desc, false)?;
         Ok(Segmenter::from_stages(stages, &desc))
     }
 
@@ -262,6 +264,58 @@ mod tests {
         assert_eq!(out.flags, 0);
         frame.color.pop();
         assert!(matches!(s.process(&frame), Err(SegmentError::FrameSize { index: 1, .. })));
+    }
+
+    #[test]
+    fn pixel_sizes_follow_the_image_size() {
+        let s = settings();
+        let sized = |w, h| {
+            let t = s.for_image_size(w, h);
+            let p = &t.postprocess;
+            (p.kernel_size, p.min_island_area, p.min_hole_area, t.rectangles.min_area, t.rectangles.max_box_area)
+        };
+        let (r, p) = (&s.rectangles, &s.postprocess);
+        let own = (p.kernel_size, p.min_island_area, p.min_hole_area, r.min_area, r.max_box_area);
+        assert_eq!(own, (5, 500, 500, 2000, 18_000));
+        assert_eq!(sized(848, 480), own, "the daemon's frame keeps them");
+        // A quarter of the pixels: half the side, 5 x 0.5 = 2.5 -> 3 (halves up).
+        assert_eq!(sized(424, 240), (3, 125, 125, 500, 4500));
+        // 224 x 224 = 0.1233 of the pixels: 5 x 0.351 = 1.76 -> 1, 61.6 -> 62.
+        assert_eq!(sized(224, 224), (1, 62, 62, 247, 2219));
+        // Twice the side: 10 -> 11 (the nearest odd at or above a half).
+        assert_eq!(sized(1696, 960).0, 11);
+        // Areas never fall to 1 or 0 (which switch a filter off), and off stays off.
+        assert_eq!(sized(8, 8), (1, 2, 2, 2, 3));
+        let mut off = s.clone();
+        off.postprocess.min_hole_area = 0;
+        off.postprocess.min_island_area = 1;
+        let t = off.for_image_size(224, 224);
+        assert_eq!((t.postprocess.min_island_area, t.postprocess.min_hole_area), (1, 0));
+    }
+
+    #[test]
+    fn a_photo_keeps_joints_thinner_than_the_daemons_kernel() {
+        // 224 x 224, red bricks 40 x 12 px between 3 px grey joints: the daemon's 5 x 5 closing
+        // at its own size would shut every joint; in proportion (1 px, no closing) they stay.
+        let path = Path::new(SHIPPED);
+        let bundle = Bundle::load(path).unwrap();
+        let (w, h) = (224usize, 224usize);
+        let joint = |x: usize, y: usize| y % 15 < 3 || (x + if (y / 15) % 2 == 0 { 0 } else { 21 }) % 43 < 3;
+        let color =
+            (0..w * h).flat_map(|p| if joint(p % w, p / w) { [185u8, 180, 170] } else { [180, 80, 60] }).collect();
+        let frame = Frame { color, ..Frame::default() };
+        let mut seg = Segmenter::for_photo(&settings(), (&bundle, path), w as u32, h as u32, "joints").unwrap();
+        let out = seg.process(&frame).unwrap();
+        let joints = (0..w * h).filter(|&p| joint(p % w, p / w)).count();
+        let found = (0..w * h).filter(|&p| joint(p % w, p / w) && out.fused[p] == MASK_MORTAR).count();
+        assert!(found * 10 > joints * 9, "{found} of {joints} joint pixels found");
+        // The same photo cleaned at the daemon's sizes loses them: what the scaling is for.
+        let desc = StreamDescription::photo(w as u32, h as u32);
+        let stages = DaemonStages::build(&settings(), Some((&bundle, path)), &desc, false).unwrap();
+        let mut unscaled = Segmenter::from_stages(stages, &desc);
+        let out = unscaled.process(&frame).unwrap();
+        let kept = (0..w * h).filter(|&p| joint(p % w, p / w) && out.fused[p] == MASK_MORTAR).count();
+        assert!(kept * 10 < joints, "{kept} of {joints} joint pixels kept by the 5 x 5 closing");
     }
 
     #[test]

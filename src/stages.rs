@@ -169,6 +169,33 @@ pub struct StageSettings {
     pub adaptive: Option<AdaptiveConfig>,
 }
 
+/// The frame the pixel sizes of the stage settings are given for (the closing kernel, the
+/// component areas, the rectangle fill's areas): the D435's colour stream as the daemon runs it.
+pub const SETTINGS_FRAME: (u32, u32) = (848, 480);
+
+impl StageSettings {
+    /// These settings for images of `width` x `height`: every pixel size in proportion, areas by
+    /// the ratio of pixel counts to [`SETTINGS_FRAME`]'s, the closing kernel by its square root
+    /// (to the nearest odd size, halves up; at least 1, no closing). A 848x480 image keeps them
+    /// as they are. For photos, whose size says nothing of the wall's scale but bounds it: a
+    /// 224x224 patch showing several bricks gets a 1 px kernel and 62 px areas where the
+    /// daemon's 5 and 500 would close its 3 px joints and fill its bricks' holes, and a
+    /// rectangle fill that would join two of its bricks across a joint at 18,000 px.
+    pub fn for_image_size(&self, width: u32, height: u32) -> StageSettings {
+        let ratio = f64::from(width) * f64::from(height)
+            / (f64::from(SETTINGS_FRAME.0) * f64::from(SETTINGS_FRAME.1));
+        let area = |a: u32| if a <= 1 { a } else { ((f64::from(a) * ratio).round() as u32).max(2) };
+        let mut s = self.clone();
+        let k = self.postprocess.kernel_size as f64 * ratio.sqrt();
+        s.postprocess.kernel_size = 2 * (((k - 1.0) / 2.0 + 0.5).floor().max(0.0) as usize) + 1;
+        s.postprocess.min_island_area = area(self.postprocess.min_island_area);
+        s.postprocess.min_hole_area = area(self.postprocess.min_hole_area);
+        s.rectangles.min_area = area(self.rectangles.min_area);
+        s.rectangles.max_box_area = area(self.rectangles.max_box_area);
+        s
+    }
+}
+
 /// The daemon's processing stages, in their order: preprocess (frames with depth), classify
 /// (with a bundle), UNet (with `[unet]`), adaptive (with `[adaptive]` and some other model),
 /// fuse (always, last). With neither classifier the fuse

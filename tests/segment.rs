@@ -109,9 +109,11 @@ fn the_shipped_fusion_calls_mortar_only_where_the_unet_and_most_of_the_bundle_ag
     assert_eq!(fusion_weights(&scores[..1], Some(0.25), 1.0).unwrap(), vec![1.0]);
     // A low temperature gives the weight to the best test scores; the UNet's share stays.
     let sharp = fusion_weights(&scores, None, 0.01).unwrap();
-    assert!(sharp[2] > 0.98 && sharp[0] < 1e-4, "{sharp:?}");
+    // exp(-9) and exp(-4) of the best's weight.
+    assert!(sharp[2] > 0.98 && sharp[0] < 2e-4, "{sharp:?}");
     let sharp_shared = fusion_weights(&scores, Some(0.25), 0.01).unwrap();
-    assert!(sharp_shared[1] > 0.74 && sharp_shared[0] < 1e-4 && sharp_shared[2] == 0.25, "{sharp_shared:?}");
+    // 0.75 x exp(-5) / (1 + exp(-5)) for the first.
+    assert!(sharp_shared[1] > 0.74 && sharp_shared[0] < 0.006 && sharp_shared[2] == 0.25, "{sharp_shared:?}");
     for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
         assert!(fusion_weights(&scores, None, bad).is_err(), "temperature {bad}");
     }

@@ -83,8 +83,9 @@ def brickseg_run(exe, config, photo, truth, start, work, train_args):
     bundle = os.path.join(work, "wall.json")
     t0 = time.monotonic()
     subprocess.run(
-        [exe, "train", "--images", folder, "--no-depth", "--colour", "frame-normalised",
-         "--seed", "1", "--out", bundle] + train_args,
+        [exe, "train", "--images", folder, "--no-depth", "--seed", "1", "--out", bundle]
+        + ([] if any(a.startswith("--colour") for a in train_args) else ["--colour", "frame-normalised"])
+        + train_args,
         check=True, capture_output=True, cwd=ROOT)
     seconds = time.monotonic() - t0
     out = os.path.join(work, "seg")
@@ -109,11 +110,11 @@ def sklearn_run(photo_rgb, truth, start):
 
 # The per-wall settings (`--per-wall`): the shipped UNet left out (it vetoes mortar of walls it
 # was not trained for), the paper's threshold, fusion weights from the held-out block's scores
-# at a low temperature, cleaning sized for a 224 px patch, no plausibility check.
+# at a low temperature, no plausibility check. (The cleaning is the daemon's, which `segment`
+# scales to the photo's size.)
 PER_WALL_DROP = ["unet"]
 PER_WALL_SET = ["fusion.threshold=140.0", "fusion.score_temperature=0.01",
-                "fusion.plausibility.enabled=false", "postprocess.kernel_size=3",
-                "postprocess.min_island_area=60", "postprocess.min_hole_area=60"]
+                "fusion.plausibility.enabled=false"]
 
 
 def edited_config(config, drops, sets, work):
