@@ -272,7 +272,13 @@ mod tests {
         let sized = |w, h| {
             let t = s.for_image_size(w, h);
             let p = &t.postprocess;
-            (p.kernel_size, p.min_island_area, p.min_hole_area, t.rectangles.min_area, t.rectangles.max_box_area)
+            (
+                p.kernel_size,
+                p.min_island_area,
+                p.min_hole_area,
+                t.rectangles.min_area,
+                t.rectangles.max_box_area,
+            )
         };
         let (r, p) = (&s.rectangles, &s.postprocess);
         let own = (p.kernel_size, p.min_island_area, p.min_hole_area, r.min_area, r.max_box_area);
@@ -300,11 +306,14 @@ mod tests {
         let path = Path::new(SHIPPED);
         let bundle = Bundle::load(path).unwrap();
         let (w, h) = (224usize, 224usize);
-        let joint = |x: usize, y: usize| y % 15 < 3 || (x + if (y / 15) % 2 == 0 { 0 } else { 21 }) % 43 < 3;
-        let color =
-            (0..w * h).flat_map(|p| if joint(p % w, p / w) { [185u8, 180, 170] } else { [180, 80, 60] }).collect();
+        let joint =
+            |x: usize, y: usize| y % 15 < 3 || (x + if (y / 15).is_multiple_of(2) { 0 } else { 21 }) % 43 < 3;
+        let color = (0..w * h)
+            .flat_map(|p| if joint(p % w, p / w) { [185u8, 180, 170] } else { [180, 80, 60] })
+            .collect();
         let frame = Frame { color, ..Frame::default() };
-        let mut seg = Segmenter::for_photo(&settings(), (&bundle, path), w as u32, h as u32, "joints").unwrap();
+        let mut seg =
+            Segmenter::for_photo(&settings(), (&bundle, path), w as u32, h as u32, "joints").unwrap();
         let out = seg.process(&frame).unwrap();
         let joints = (0..w * h).filter(|&p| joint(p % w, p / w)).count();
         let found = (0..w * h).filter(|&p| joint(p % w, p / w) && out.fused[p] == MASK_MORTAR).count();
