@@ -171,6 +171,8 @@ pub struct StageSettings {
 
 /// The frame the pixel sizes of the stage settings are given for (the closing kernel, the
 /// component areas, the rectangle fill's areas): the D435's colour stream as the daemon runs it.
+/// Only photos are rescaled ([`StageSettings::for_image_size`], from `Segmenter::for_photo`);
+/// the daemon and captures apply the sizes as given, at whatever size the camera streams.
 pub const SETTINGS_FRAME: (u32, u32) = (848, 480);
 
 impl StageSettings {
@@ -187,7 +189,8 @@ impl StageSettings {
         let area = |a: u32| if a <= 1 { a } else { ((f64::from(a) * ratio).round() as u32).max(2) };
         let mut s = self.clone();
         let k = self.postprocess.kernel_size as f64 * ratio.sqrt();
-        s.postprocess.kernel_size = 2 * (((k - 1.0) / 2.0 + 0.5).floor().max(0.0) as usize) + 1;
+        // The nearest odd size: round half-steps of 2 above 1 (f64::round takes halves up here).
+        s.postprocess.kernel_size = 2 * ((k - 1.0) / 2.0).round().max(0.0) as usize + 1;
         s.postprocess.min_island_area = area(self.postprocess.min_island_area);
         s.postprocess.min_hole_area = area(self.postprocess.min_hole_area);
         s.rectangles.min_area = area(self.rectangles.min_area);

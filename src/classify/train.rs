@@ -252,14 +252,12 @@ pub fn train_bundle_with_progress(
             total.add(&score(&segment(&classifier, f)?, f)?);
         }
         let test_scores = (!test_frames.is_empty()).then(|| Scores::from_confusion(&total));
-        let mut rows = set.len();
         let train_rows = match &refit_frames {
             Some(all) => {
                 let set = training_rows(all, domain, cfg, &mut rng)?;
                 let t = Instant::now();
                 classifier = Classifier::train(kind, domain, &set, &cfg.params, cfg.seed)?;
                 train_seconds += t.elapsed().as_secs_f64();
-                rows = set.len();
                 set.class_counts()
             }
             None => train_rows,
@@ -267,7 +265,7 @@ pub fn train_bundle_with_progress(
         tracing::info!(
             model = kind.name(),
             domain = domain.name(),
-            rows,
+            rows = train_rows.0 + train_rows.1,
             train_seconds,
             refit = cfg.refit,
             "trained"

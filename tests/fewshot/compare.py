@@ -132,11 +132,12 @@ def edited_config(config, drops, sets, work):
         if not section or not value:
             sys.exit(f"--set {s!r}: expected SECTION.KEY=VALUE")
         pending[(section, name)] = value
-    out, section = [], ""
+    out, section, dropped = [], "", set()
     for line in lines:
         head = line.split("#")[0].strip()
         if head.startswith("[") and head.endswith("]"):
             section = head.strip("[]")
+            dropped.update(d for d in drops if d in (section, section.split(".")[0]))
         if section in drops or section.split(".")[0] in drops:
             continue
         name = head.partition("=")[0].strip()
@@ -148,6 +149,8 @@ def edited_config(config, drops, sets, work):
         out.append(line)
     if pending:
         sys.exit(f"--set: no such key in {config}: {', '.join(f'{a}.{b}' for a, b in pending)}")
+    if set(drops) - dropped:
+        sys.exit(f"--drop: no such section in {config}: {', '.join(sorted(set(drops) - dropped))}")
     path = os.path.join(work, os.path.basename(config))
     with open(path, "w") as f:
         f.write("\n".join(out) + "\n")
