@@ -10,6 +10,7 @@ pub mod capture;
 pub mod classify;
 pub mod config;
 pub mod frame;
+pub mod geometry;
 pub mod label;
 pub mod output;
 pub mod pipeline;

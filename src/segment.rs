@@ -68,6 +68,9 @@ pub struct Segmented<'a> {
     pub failed_models: u32,
     /// Camera to wall-plane distance, mm (0 without depth or plane).
     pub wall_distance_mm: f32,
+    /// The depth aligned to the colour frame (Z16 in the stream's depth unit, 0 = none); empty
+    /// for photos.
+    pub aligned_depth: &'a [u16],
     /// Why the fused result was implausible for a brick wall and `fused` is the fail-safe (all
     /// brick, flagged degraded) instead; `None` for a plausible result.
     pub implausible: Option<Implausible>,
@@ -128,6 +131,11 @@ impl Segmenter {
         &self.stages.weights
     }
 
+    /// The stream it takes.
+    pub fn description(&self) -> &StreamDescription {
+        &self.desc
+    }
+
     /// Width and height of the frames it takes.
     pub fn size(&self) -> (usize, usize) {
         (self.desc.color.width as usize, self.desc.color.height as usize)
@@ -162,6 +170,7 @@ impl Segmenter {
             flags: p.fused.flags,
             failed_models: p.fused.failed_models,
             wall_distance_mm: p.pre.wall_distance_mm,
+            aligned_depth: &p.pre.aligned_depth,
             implausible: self.stages.last_verdict(),
         })
     }

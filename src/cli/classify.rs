@@ -55,7 +55,7 @@ use brickseg::synth::{Generator, SCENARIOS, Scenario};
 
 /// Frames between two synthetic training frames (one second of session: the rig has moved
 /// several centimetres, so the frames show different bricks).
-const SYNTH_FRAME_STEP: u32 = 30;
+pub(crate) const SYNTH_FRAME_STEP: u32 = 30;
 
 /// Where labelled frames come from.
 #[derive(Debug, Clone, Args)]
@@ -159,6 +159,14 @@ pub struct EvalArgs {
     /// comparing fusion settings.
     #[arg(long)]
     pub fused_only: bool,
+    /// Score the joint geometry (centre lines, widths, recess, corridors) of `--synth`
+    /// recordings against what synth drew, instead of the pixel table.
+    #[arg(long)]
+    pub geometry: bool,
+    /// With --geometry: measure the geometry on the ground-truth mask instead of the fused one
+    /// (the geometry's own error, without the classifiers').
+    #[arg(long, requires = "geometry")]
+    pub geometry_from_truth: bool,
 }
 
 /// A progress bar on stderr, hidden when stderr is not a terminal (tests, CI, logs); a
@@ -181,7 +189,7 @@ pub(crate) fn progress_bar(len: u64, what: &str) -> ProgressBar {
 }
 
 /// `SCENARIO[:SEED[:FRAMES]]`: the scenario, its seed (1) and how many frames (5).
-fn synth_spec(spec: &str) -> anyhow::Result<(Scenario, u64, u32)> {
+pub(crate) fn synth_spec(spec: &str) -> anyhow::Result<(Scenario, u64, u32)> {
     let mut parts = spec.split(':');
     let name = parts.next().unwrap_or_default();
     let scenario = Scenario::by_name(name)
@@ -459,6 +467,9 @@ fn frame_label(f: &LabelledFrame, photo_recordings: &[String]) -> String {
 }
 
 pub fn run_eval(args: &EvalArgs) -> anyhow::Result<()> {
+    if args.geometry {
+        return super::geometry::run(args);
+    }
     let bundle = Bundle::load(&args.models)?;
     // A depth bundle's fusion runs the daemon's stages on the raw synthetic frames: keep them
     // rather than render them twice.

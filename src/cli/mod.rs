@@ -7,6 +7,7 @@ mod camera;
 mod capture;
 mod classify;
 mod client;
+mod geometry;
 mod label;
 mod postprocess;
 mod preprocess;

@@ -43,6 +43,8 @@ mod render;
 mod texture;
 mod wall;
 
+pub use wall::{JointTruth, TruthKind};
+
 use thiserror::Error;
 
 use crate::frame::{
@@ -555,6 +557,21 @@ pub(crate) struct RigPose {
     pub o_d: [f64; 3],
 }
 
+/// The colour camera's pose from the rig's: `p_colour = R p_depth + t`, so colour-to-wall is
+/// `R_wd R^T` and the colour centre is `o_d - R_wd R^T t` (t in mm).
+pub(crate) fn colour_pose(pose: &RigPose, e: &Extrinsics) -> (camera::Mat3, [f64; 3]) {
+    let mut r = [[0.0; 3]; 3];
+    for (i, row) in r.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = e.rotation[3 * i + j] as f64;
+        }
+    }
+    let t = e.translation.map(|v| v as f64 * 1000.0);
+    let r_wc = camera::mul(&pose.r_wd, &camera::transpose(&r));
+    let off = camera::apply(&r_wc, t);
+    (r_wc, [pose.o_d[0] - off[0], pose.o_d[1] - off[1], pose.o_d[2] - off[2]])
+}
+
 /// The generator of one scenario and seed.
 pub struct Generator {
     scenario: Scenario,
@@ -645,6 +662,35 @@ impl Generator {
             -(sc.distance_mm + w(5, 1.0)),
         ];
         RigPose { r_wd, o_d }
+    }
+
+    /// Frame `index`'s colour camera pose: a point `p` in the colour camera's frame (mm) is
+    /// at wall point `o + R p`.
+    pub fn colour_to_wall(&self, index: u32) -> (camera::Mat3, [f64; 3]) {
+        colour_pose(&self.pose(index), &self.description.depth_to_color)
+    }
+
+    /// A point of frame `index`'s colour camera frame (mm) in wall coordinates.
+    pub fn wall_point(&self, index: u32, p: [f64; 3]) -> [f64; 3] {
+        let (r, o) = self.colour_to_wall(index);
+        let q = camera::apply(&r, p);
+        [o[0] + q[0], o[1] + q[1], o[2] + q[2]]
+    }
+
+    /// The true joint of `kind` nearest `p`, a point of frame `index`'s colour camera frame (mm),
+    /// taken straight onto the wall plane.
+    pub fn joint_truth(&self, index: u32, kind: TruthKind, p: [f64; 3]) -> JointTruth {
+        let q = self.wall_point(index, p);
+        self.wall.joint_truth(kind, q[0], q[1])
+    }
+
+    /// Whether the wall at `p` (frame `index`'s colour camera frame, mm, taken straight onto the
+    /// wall plane) is brick, as the ground-truth mask says: `Some` with the distance inside the
+    /// brick's footprint (mm), `None` for mortar.
+    pub fn brick_at(&self, index: u32, p: [f64; 3]) -> Option<f64> {
+        let q = self.wall_point(index, p);
+        let s = self.wall.surface(q[0], q[1]);
+        s.is_brick.then_some(s.d_in.max(0.0))
     }
 
     /// Renders frame `index` into `frame`: depth (Z16), colour (RGB8), mask (in the colour

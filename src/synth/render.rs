@@ -13,7 +13,7 @@
 //! the joints comes from a shadow ray towards the light (the bed joint under a brick lit from
 //! above is half in shadow, as in the photos).
 
-use super::camera::{apply, mul, transpose};
+use super::camera::apply;
 use super::detmath::{cos, exp, pow, rad, sin};
 use super::noise::{derive, gauss, hash3, smoothstep, value1};
 use super::texture::Texture;
@@ -162,19 +162,7 @@ pub(crate) fn render_color(ctx: &ColorContext, scratch: &mut ColorScratch, rgb: 
     let w = WIDTH as usize;
     let n = (WIDTH * HEIGHT) as usize;
 
-    // Colour camera pose: p_colour = R p_depth + t, so colour-to-wall is R_wd R^T and the colour
-    // centre is o_d - R_wd R^T t (t in mm).
-    let e = ctx.extrinsics;
-    let mut r = [[0.0; 3]; 3];
-    for (i, row) in r.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            *v = e.rotation[3 * i + j] as f64;
-        }
-    }
-    let t = e.translation.map(|v| v as f64 * 1000.0);
-    let r_wc = mul(&ctx.pose.r_wd, &transpose(&r));
-    let off = apply(&r_wc, t);
-    let o_c = [ctx.pose.o_d[0] - off[0], ctx.pose.o_d[1] - off[1], ctx.pose.o_d[2] - off[2]];
+    let (r_wc, o_c) = super::colour_pose(&ctx.pose, ctx.extrinsics);
 
     // Light: direction towards the light, in wall coordinates.
     let el = rad(sc.sun_elevation_deg);

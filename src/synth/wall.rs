@@ -84,6 +84,36 @@ impl Brick {
     }
 }
 
+/// Which joints [`Wall::joint_truth`] looks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TruthKind {
+    /// Between courses.
+    Bed,
+    /// Between the bricks of a course.
+    Head,
+}
+
+/// The true joint nearest a wall point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointTruth {
+    /// Distance of the point from the joint's centre line, across the joint, mm (the centre line
+    /// is midway between the two bricks' footprint edges).
+    pub offset_mm: f64,
+    /// Footprint edge to footprint edge across the joint, mm.
+    pub width_mm: f64,
+    /// Mortar surface behind the mean of the two bricks' face planes (face z and tilt, without
+    /// bow and twist), at the centre line, mm; `None` where a brick covers the centre line.
+    pub recess_mm: Option<f64>,
+    /// The centre-line point the recess was taken at (wall x, y), mm.
+    pub centre: [f64; 2],
+}
+
+/// The face plane of brick `b` at wall point (x, y): its face z and tilt, extended.
+pub fn face_plane_z(b: &Brick, x: f64, y: f64) -> f64 {
+    let (lx, ly) = b.local(x, y);
+    b.face_z + b.tilt_x * lx + b.tilt_y * ly
+}
+
 /// What a point of the surface is.
 #[derive(Debug, Clone, Copy)]
 pub struct Surf {
@@ -440,6 +470,63 @@ impl Wall {
             }
         }
         self.height(x, y)
+    }
+
+    /// The true joint of `kind` nearest the wall point (x, y): where its centre line runs, how
+    /// wide it is and how deep its mortar lies behind its bricks' faces (see [`JointTruth`]).
+    pub fn joint_truth(&self, kind: TruthKind, x: f64, y: f64) -> JointTruth {
+        let course = self.course_of(y);
+        let brick_at = |course: i64, x: f64| {
+            let (idx, start, len, header) = self.slot(course, x);
+            (self.brick_cached(course, idx, start, len, header), start, len)
+        };
+        // Each candidate: (signed offset of the point from the centre line, the width, the
+        // bricks either side, the centre point).
+        let mut best: Option<(f64, f64, Brick, Brick, [f64; 2])> = None;
+        let mut consider = |offset: f64, width: f64, a: Brick, b: Brick, c: [f64; 2]| {
+            if best.is_none_or(|(o, ..)| offset.abs() < o.abs()) {
+                best = Some((offset, width, a, b, c));
+            }
+        };
+        match kind {
+            TruthKind::Bed => {
+                for c in [course - 1, course] {
+                    let (a, _, _) = brick_at(c, x);
+                    let (b, _, _) = brick_at(c + 1, x);
+                    // Edge lines of a brick rotated by asin(sin): local y = +-hy.
+                    let bottom_a = a.cy + (a.hy + a.sin * (x - a.cx)) / a.cos;
+                    let top_b = b.cy + (-b.hy + b.sin * (x - b.cx)) / b.cos;
+                    let centre = 0.5 * (bottom_a + top_b);
+                    let slope = 0.5 * (a.sin / a.cos + b.sin / b.cos);
+                    let cos = 1.0 / (1.0 + slope * slope).sqrt();
+                    consider((y - centre) * cos, (top_b - bottom_a) * cos, a, b, [x, centre]);
+                }
+            }
+            TruthKind::Head => {
+                let (s, start, len) = brick_at(course, x);
+                let (l, _, _) = brick_at(course, start - 0.5 * self.joint - 1e-6);
+                let (r, _, _) = brick_at(course, start + len + 0.5 * self.joint + 1e-6);
+                // Edge lines: local x = +-hx.
+                let right = |b: &Brick| b.cx + (b.hx - b.sin * (y - b.cy)) / b.cos;
+                let left = |b: &Brick| b.cx + (-b.hx - b.sin * (y - b.cy)) / b.cos;
+                for (a, b) in [(l, s), (s, r)] {
+                    let (ea, eb) = (right(&a), left(&b));
+                    let centre = 0.5 * (ea + eb);
+                    let slope = 0.5 * (a.sin / a.cos + b.sin / b.cos);
+                    let cos = 1.0 / (1.0 + slope * slope).sqrt();
+                    consider((x - centre) * cos, (eb - ea) * cos, a, b, [centre, y]);
+                }
+            }
+        }
+        let (offset_mm, width_mm, a, b, [cx, cy]) = best.expect("two candidates were considered");
+        let surf = self.surface(cx, cy);
+        let face = 0.5 * (face_plane_z(&a, cx, cy) + face_plane_z(&b, cx, cy));
+        JointTruth {
+            offset_mm,
+            width_mm,
+            recess_mm: if surf.is_brick { None } else { Some(surf.z - face) },
+            centre: [cx, cy],
+        }
     }
 
     /// The coarse surface at (x, y): what the ray caster and the ground truth use.
