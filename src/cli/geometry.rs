@@ -141,7 +141,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             let index = k * SYNTH_FRAME_STEP;
             g.render(index, &mut frame);
             let r = seg.process(&frame).with_context(|| format!("{spec} frame {index}"))?;
-            if r.implausible.is_some() || r.aligned_depth.is_empty() {
+            if (r.implausible.is_some() && !args.geometry_from_truth) || r.aligned_depth.is_empty() {
                 errors.degraded += 1;
                 errors.frames += 1;
                 continue;

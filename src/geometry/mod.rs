@@ -51,6 +51,15 @@ const NONE: u32 = u32::MAX;
 /// Samples of one joint lie at most this many steps apart (a few mortar pixels read as brick
 /// across the joint break it for a step or two).
 const MAX_GAP_STEPS: u32 = 4;
+/// The plane fits take every third pixel of every third row (a face has thousands of pixels;
+/// a ninth of them fit its plane to well under the depth noise).
+const FIT_STRIDE: usize = 3;
+/// A face's fitted points spread at least this much (standard deviation, mm) along both axes of
+/// its plane.
+const MIN_FACE_SPREAD_MM: f64 = 1.5;
+/// A face's plane is turned at most acos(0.8) = 37 degrees from the camera's axis (the rig holds
+/// the camera square to the wall to within ~10 degrees).
+const MIN_FACE_COS: f64 = 0.8;
 /// A brick pixel of a component too small to be a face.
 const SMALL: u32 = u32::MAX - 1;
 
@@ -266,6 +275,15 @@ struct Candidate {
     recess: Option<f32>,
 }
 
+/// A run of brick pixels along a row: `u0..u1` of row `v`.
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    v: u32,
+    u0: u32,
+    u1: u32,
+    label: u32,
+}
+
 /// What is summed over one face's pixels.
 #[derive(Debug, Clone, Copy, Default)]
 struct FaceSums {
@@ -340,6 +358,13 @@ impl PointSums {
         if !n.iter().all(|v| v.is_finite()) || n.norm() < 0.5 {
             return None;
         }
+        // A sliver (a face cut by the border, a strip of brick between joints) fits no plane
+        // across its narrow side; a plane turned away from the camera is no wall's face.
+        let mid =
+            e.eigenvalues.iter().copied().filter(|&v| v > e.eigenvalues[k]).fold(f64::INFINITY, f64::min);
+        if mid < MIN_FACE_SPREAD_MM * MIN_FACE_SPREAD_MM || n.z > -MIN_FACE_COS {
+            return None;
+        }
         let offset = -(n.x * m[0] + n.y * m[1] + n.z * m[2]);
         let rms = e.eigenvalues[k].max(0.0).sqrt() as f32;
         Some((Plane { normal: [n.x as f32, n.y as f32, n.z as f32], offset: offset as f32 }, rms))
@@ -352,7 +377,9 @@ pub struct GeometryWorkspace {
     intrinsics: Option<Intrinsics>,
     /// [`pixel_ray`] of every pixel centre (NaN where it is not finite).
     rays: Vec<[f32; 2]>,
+    /// Face index of every pixel, [`NONE`] for mortar, [`SMALL`] for brick of no face.
     labels: Vec<u32>,
+    runs: Vec<Run>,
     parent: Vec<u32>,
     /// Root label -> face index (or [`NONE`]).
     face_of: Vec<u32>,
@@ -425,95 +452,88 @@ impl GeometryWorkspace {
         self.intrinsics = Some(*intr);
     }
 
-    /// 4-connected brick components (two passes with union-find); faces of at least
-    /// `min_face_px` pixels get an index, their pixel moments summed.
+    /// 4-connected brick components: runs of brick along each row, joined by union-find to
+    /// the runs they overlap on the row above; components of at least `min_face_px` pixels are
+    /// faces, each with its pixel count, its corners and whether it touches the border.
     fn label_faces(&mut self, cfg: &GeometryConfig, mask: &[u8], w: usize, h: usize) {
-        let n = w * h;
-        self.labels.clear();
-        self.labels.resize(n, NONE);
+        self.runs.clear();
         self.parent.clear();
+        let mut above = 0..0;
         for v in 0..h {
-            for u in 0..w {
-                let i = v * w + u;
-                if mask[i] != 1 {
+            let row = &mask[v * w..(v + 1) * w];
+            let start = self.runs.len();
+            let mut u = 0;
+            while u < w {
+                if row[u] != 1 {
+                    u += 1;
                     continue;
                 }
-                let left = if u > 0 { self.labels[i - 1] } else { NONE };
-                let up = if v > 0 { self.labels[i - w] } else { NONE };
-                self.labels[i] = match (left, up) {
-                    (NONE, NONE) => {
-                        self.parent.push(self.parent.len() as u32);
-                        self.parent.len() as u32 - 1
-                    }
-                    (l, NONE) => l,
-                    (NONE, t) => t,
-                    (l, t) => {
-                        let (a, b) = (find(&mut self.parent, l), find(&mut self.parent, t));
-                        if a != b {
-                            self.parent[a.max(b) as usize] = a.min(b);
-                        }
-                        a.min(b)
-                    }
-                };
+                let u0 = u;
+                while u < w && row[u] == 1 {
+                    u += 1;
+                }
+                let label = self.parent.len() as u32;
+                self.parent.push(label);
+                self.runs.push(Run { v: v as u32, u0: u0 as u32, u1: u as u32, label });
             }
+            // Two pointers over this row's runs and the row above's.
+            let (mut i, mut j) = (above.start, start);
+            while i < above.end && j < self.runs.len() {
+                let (a, b) = (self.runs[i], self.runs[j]);
+                if a.u1 > b.u0 && b.u1 > a.u0 {
+                    let (ra, rb) = (find(&mut self.parent, a.label), find(&mut self.parent, b.label));
+                    if ra != rb {
+                        self.parent[ra.max(rb) as usize] = ra.min(rb);
+                    }
+                }
+                if a.u1 < b.u1 { i += 1 } else { j += 1 }
+            }
+            above = start..self.runs.len();
         }
-        // Flatten: every label points at its root.
-        for k in 0..self.parent.len() {
-            let r = find(&mut self.parent, k as u32);
-            self.parent[k] = r;
+        // Pixels per root, then the faces.
+        let mut counts = std::mem::take(&mut self.scratch);
+        counts.clear();
+        counts.resize(self.parent.len(), 0.0);
+        for k in 0..self.runs.len() {
+            let r = find(&mut self.parent, self.runs[k].label);
+            self.runs[k].label = r;
+            counts[r as usize] += (self.runs[k].u1 - self.runs[k].u0) as f32;
         }
         self.face_of.clear();
         self.face_of.resize(self.parent.len(), NONE);
         self.sums.clear();
-        let mut counts = std::mem::take(&mut self.scratch);
-        counts.clear();
-        counts.resize(self.parent.len(), 0.0);
-        for i in 0..n {
-            let l = self.labels[i];
-            if l != NONE {
-                let r = self.parent[l as usize];
-                self.labels[i] = r;
-                counts[r as usize] += 1.0;
-            }
-        }
         for (r, &c) in counts.iter().enumerate() {
             if c >= cfg.min_face_px as f32 {
                 self.face_of[r] = self.sums.len() as u32;
-                self.sums.push(FaceSums::default());
+                self.sums.push(FaceSums { corner: [(f32::INFINITY, [0, 0]); 4], ..FaceSums::default() });
             }
         }
         self.scratch = counts;
-        // Labels now hold face indices.
-        for v in 0..h {
-            for u in 0..w {
-                let i = v * w + u;
-                let l = self.labels[i];
-                if l == NONE {
-                    continue;
-                }
-                let f = self.face_of[l as usize];
-                if f == NONE {
-                    self.labels[i] = SMALL;
-                    continue;
-                }
-                self.labels[i] = f;
-                let finite = self.rays[i][0].is_finite() && self.rays[i][1].is_finite();
-                let s = &mut self.sums[f as usize];
-                if s.n == 0 {
-                    s.corner = [(f32::INFINITY, [0, 0]); 4];
-                }
-                s.n += 1;
-                if u == 0 || v == 0 || u == w - 1 || v == h - 1 {
-                    s.clipped = true;
-                }
-                if finite {
-                    let (uf, vf) = (u as f32, v as f32);
-                    // Top left, top right, bottom right, bottom left: minimise each key.
-                    for (c, key) in s.corner.iter_mut().zip([uf + vf, vf - uf, -uf - vf, uf - vf]) {
-                        if key < c.0 {
-                            *c = (key, [u as u32, v as u32]);
-                        }
-                    }
+        self.labels.clear();
+        self.labels.resize(w * h, NONE);
+        for run in &self.runs {
+            let f = self.face_of[run.label as usize];
+            let (v, u0, u1) = (run.v as usize, run.u0 as usize, run.u1 as usize);
+            self.labels[v * w + u0..v * w + u1].fill(if f == NONE { SMALL } else { f });
+            if f == NONE {
+                continue;
+            }
+            let s = &mut self.sums[f as usize];
+            s.n += (u1 - u0) as u64;
+            s.clipped |= u0 == 0 || u1 == w || v == 0 || v == h - 1;
+            // The run's first and last pixels with a finite ray are its candidates for the
+            // corners: top left and bottom left minimise u + v and u - v at its start, top right
+            // and bottom right at its end.
+            let finite = |u: &usize| self.rays[v * w + u].iter().all(|c| c.is_finite());
+            let (Some(first), Some(last)) = ((u0..u1).find(finite), (u0..u1).rev().find(finite)) else {
+                continue;
+            };
+            let (vf, uf, ul) = (v as f32, first as f32, last as f32);
+            // Top left, top right, bottom right, bottom left: minimise each key.
+            let keys = [(uf + vf, first), (vf - ul, last), (-ul - vf, last), (uf - vf, first)];
+            for (c, (key, u)) in s.corner.iter_mut().zip(keys) {
+                if key < c.0 {
+                    *c = (key, [u as u32, v as u32]);
                 }
             }
         }
@@ -536,15 +556,16 @@ impl GeometryWorkspace {
         [x * z_mm, y * z_mm, z_mm]
     }
 
-    /// Plane fits on every other pixel of every other row, then again without the outliers.
+    /// Plane fits on every [`FIT_STRIDE`]-th pixel of every `FIT_STRIDE`-th row, then again
+    /// without the outliers.
     fn fit_planes(&mut self, cfg: &GeometryConfig, depth: &[u16], mm: f32, w: usize, h: usize) {
         let inset = cfg.inset_px as usize;
         for pass in 0..2 {
             for s in self.sums.iter_mut() {
                 s.pts = PointSums::default();
             }
-            for v in (0..h).step_by(2) {
-                for u in (0..w).step_by(2) {
+            for v in (0..h).step_by(FIT_STRIDE) {
+                for u in (0..w).step_by(FIT_STRIDE) {
                     let i = v * w + u;
                     let f = self.labels[i];
                     if f >= SMALL || depth[i] == 0 || !self.inner(f, u, v, inset, w, h) {
@@ -565,7 +586,7 @@ impl GeometryWorkspace {
                 }
             }
             for s in self.sums.iter_mut() {
-                // Too few points: no plane (fewer than 30 of the fit's grid, 120 pixels).
+                // Too few points: no plane (fewer than 30 of the fit's grid, 270 pixels).
                 let fit = if s.pts.n >= 30.0 { s.pts.plane() } else { None };
                 match fit {
                     Some((plane, rms)) => {
@@ -698,7 +719,7 @@ impl GeometryWorkspace {
                 }
             }
         }
-        let recess = median(&mut self.scratch);
+        let recess = quantile(&mut self.scratch, 0.75);
         let mid = at(0.5 * (ka + kb) as f32);
         self.candidates.push(Candidate {
             kind,
@@ -919,6 +940,16 @@ fn add(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 
 fn norm(a: [f32; 3]) -> f32 {
     dot(a, a).sqrt()
+}
+
+/// The `q`-quantile of `v` (reordered), `None` when empty.
+fn quantile(v: &mut [f32], q: f32) -> Option<f32> {
+    if v.is_empty() {
+        return None;
+    }
+    let k = ((v.len() - 1) as f32 * q).round() as usize;
+    let (_, m, _) = v.select_nth_unstable_by(k, f32::total_cmp);
+    Some(*m)
 }
 
 /// The median of `v` (reordered), `None` when empty.
