@@ -37,6 +37,8 @@
 //! [`GeometryWorkspace::extract`]; a frame whose depth is missing on a face gets no joints
 //! beside that face.
 
+pub mod score;
+
 use std::ops::Range;
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
@@ -960,4 +962,193 @@ fn median(v: &mut [f32]) -> Option<f32> {
     let mid = v.len() / 2;
     let (_, m, _) = v.select_nth_unstable_by(mid, f32::total_cmp);
     Some(*m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const W: u32 = 320;
+    const H: u32 = 240;
+    const FACE_Z: f32 = 200.0;
+    const RECESS: f32 = 5.0;
+
+    fn intr() -> Intrinsics {
+        Intrinsics::pinhole(W, H, 300.0, 300.0, 159.5, 119.5)
+    }
+
+    /// Brick footprints (x0, x1, y0, y1), mm on the face plane z = 200: two courses beyond the
+    /// view with a 12 mm bed joint centred on y = 0 and a 12 mm head joint in each.
+    const BRICKS: [[f32; 4]; 4] = [
+        [-500.0, -10.0, -500.0, -6.0],
+        [2.0, 500.0, -500.0, -6.0],
+        [-500.0, 40.0, 6.0, 500.0],
+        [52.0, 500.0, 6.0, 500.0],
+    ];
+
+    fn inside(b: &[f32; 4], x: f32, y: f32) -> bool {
+        x >= b[0] && x <= b[1] && y >= b[2] && y <= b[3]
+    }
+
+    /// The scene ray-cast at every pixel centre: bricks are boxes standing 5 mm proud of flat
+    /// mortar, so a ray can meet a brick's side; depth in 0.1 mm steps.
+    fn scene() -> (Vec<u8>, Vec<u16>) {
+        let i = intr();
+        let (mut mask, mut depth) = (Vec::new(), Vec::new());
+        for v in 0..H {
+            for u in 0..W {
+                let (x, y) = ((u as f32 - i.ppx) / i.fx, (v as f32 - i.ppy) / i.fy);
+                let at = |z: f32| BRICKS.iter().any(|b| inside(b, x * z, y * z));
+                let z = if at(FACE_Z) {
+                    Some(FACE_Z)
+                } else if at(FACE_Z + RECESS) {
+                    // A side: where the ray crosses into the footprint, found by bisection.
+                    let (mut lo, mut hi) = (FACE_Z, FACE_Z + RECESS);
+                    for _ in 0..30 {
+                        let mid = 0.5 * (lo + hi);
+                        if at(mid) { hi = mid } else { lo = mid }
+                    }
+                    Some(hi)
+                } else {
+                    None
+                };
+                mask.push(z.is_some() as u8);
+                depth.push((z.unwrap_or(FACE_Z + RECESS) * 10.0).round() as u16);
+            }
+        }
+        (mask, depth)
+    }
+
+    fn extract(mask: &[u8], depth: &[u16], cfg: &GeometryConfig) -> WallGeometry {
+        let mut geo = WallGeometry::default();
+        GeometryWorkspace::new().extract(cfg, mask, depth, 100.0, &intr(), &mut geo).unwrap();
+        geo
+    }
+
+    #[test]
+    fn a_ray_cast_wall_gives_its_joints_to_a_fraction_of_a_millimetre() {
+        let (mask, depth) = scene();
+        let cfg = GeometryConfig::default();
+        let geo = extract(&mask, &depth, &cfg);
+        assert_eq!(geo.faces.len(), 4);
+        for f in &geo.faces {
+            assert!((f.plane.distance([0.0, 0.0, FACE_Z])).abs() < 0.05, "{f:?}");
+            assert!(f.plane.normal[2] < -0.999 && f.rms_mm < 0.05, "{f:?}");
+        }
+        // Bed joints between (top left, bottom left), (top right, bottom left) and (top right,
+        // bottom right); head joints in each course.
+        assert_eq!((geo.count(JointKind::Bed), geo.count(JointKind::Head)), (3, 2), "{:?}", geo.joints);
+        for j in &geo.joints {
+            let (axis, centre) = match j.kind {
+                JointKind::Bed => (1, 0.0),
+                // Head joints: the top course's between x = -10 and 2, the bottom's 40 and 52.
+                JointKind::Head => (0, if geo.samples_of(j)[0].centre[1] < 0.0 { -4.0 } else { 46.0 }),
+            };
+            let d = j.direction;
+            assert!(d[axis].abs() < 0.01, "{:?} runs along {d:?}", j.kind);
+            for s in geo.samples_of(j) {
+                assert!((s.centre[axis] - centre).abs() < 0.25, "{:?} {s:?}", j.kind);
+                assert!((s.width_mm - 12.0).abs() < 0.4, "{:?} {s:?}", j.kind);
+                assert!((s.recess_mm.unwrap() - RECESS).abs() < 0.1, "{:?} {s:?}", j.kind);
+                let [lo, hi] = s.corridor.unwrap();
+                // The corridor keeps at least the margin from the true edges.
+                assert!(lo[axis] >= centre - 6.0 + cfg.safety_margin_mm - 0.05, "{s:?}");
+                assert!(hi[axis] <= centre + 6.0 - cfg.safety_margin_mm + 0.05, "{s:?}");
+                assert!(lo[axis] < hi[axis]);
+            }
+        }
+    }
+
+    #[test]
+    fn a_margin_wider_than_half_the_joint_leaves_no_corridor() {
+        let (mask, depth) = scene();
+        let geo =
+            extract(&mask, &depth, &GeometryConfig { safety_margin_mm: 6.5, ..GeometryConfig::default() });
+        assert!(!geo.samples.is_empty());
+        assert!(geo.samples.iter().all(|s| s.corridor.is_none()));
+    }
+
+    #[test]
+    fn no_depth_no_geometry_and_no_depth_in_the_joint_no_recess() {
+        let (mask, depth) = scene();
+        let geo = extract(&mask, &vec![0; depth.len()], &GeometryConfig::default());
+        assert!(geo.faces.is_empty() && geo.joints.is_empty() && geo.samples.is_empty(), "{geo:?}");
+        // Depth on the faces only: joints, but none of them with a recess.
+        let faces_only: Vec<u16> =
+            depth.iter().zip(&mask).map(|(&d, &m)| if m == 1 { d } else { 0 }).collect();
+        let geo = extract(&mask, &faces_only, &GeometryConfig::default());
+        assert!(!geo.samples.is_empty());
+        assert!(geo.samples.iter().all(|s| s.recess_mm.is_none()));
+        assert_eq!(geo.median_recess_mm(), None);
+    }
+
+    #[test]
+    fn an_all_brick_or_all_mortar_frame_has_no_joints() {
+        let depth = vec![2000u16; (W * H) as usize];
+        for v in [0u8, 1] {
+            let geo = extract(&vec![v; depth.len()], &depth, &GeometryConfig::default());
+            assert!(geo.joints.is_empty() && geo.samples.is_empty());
+            assert_eq!(geo.faces.len(), v as usize);
+        }
+    }
+
+    #[test]
+    fn bad_input_is_refused_naming_what() {
+        let (mask, depth) = scene();
+        let mut ws = GeometryWorkspace::new();
+        let mut geo = WallGeometry::default();
+        let cfg = GeometryConfig::default();
+        let e = ws.extract(&cfg, &mask[1..], &depth, 100.0, &intr(), &mut geo).unwrap_err();
+        assert!(e.to_string().contains("the mask has 76799 values"), "{e}");
+        let e = ws.extract(&cfg, &mask, &depth[..10], 100.0, &intr(), &mut geo).unwrap_err();
+        assert!(e.to_string().contains("the depth has 10 values"), "{e}");
+        let mut bad = mask.clone();
+        bad[3 * W as usize + 7] = 255;
+        let e = ws.extract(&cfg, &bad, &depth, 100.0, &intr(), &mut geo).unwrap_err();
+        assert_eq!(e, GeometryError::NonBinary { x: 7, y: 3, value: 255 });
+        for bad in [
+            GeometryConfig { safety_margin_mm: f32::NAN, ..cfg },
+            GeometryConfig { max_joint_mm: 0.0, ..cfg },
+            GeometryConfig { step_px: 0, ..cfg },
+            GeometryConfig { min_samples: 1, ..cfg },
+            GeometryConfig { arris_radius_mm: -1.0, ..cfg },
+        ] {
+            assert!(matches!(
+                ws.extract(&bad, &mask, &depth, 100.0, &intr(), &mut geo),
+                Err(GeometryError::Config { .. })
+            ));
+        }
+    }
+
+    #[test]
+    fn the_arris_overhang_is_nothing_head_on_and_grows_with_the_angle() {
+        assert_eq!(arris_overhang(2.5, 0.0), 0.0);
+        let mut last = 0.0;
+        for k in 1..10 {
+            let o = arris_overhang(2.5, k as f32 * 0.07);
+            assert!(o > last && o < 2.5, "{k}: {o}");
+            last = o;
+        }
+        // 30 degrees: 1 - cos + (1 - sin) tan = 0.134 + 0.289.
+        assert!((arris_overhang(1.0, 30f32.to_radians().tan()) - 0.4226).abs() < 1e-3);
+    }
+
+    #[test]
+    fn pixel_rays_are_the_synthetic_cameras() {
+        // The generator renders colour through the model as librealsense documents it; the
+        // geometry deprojects the same way, so its points are where synth put them.
+        let ci = crate::synth::color_intrinsics();
+        for (u, v) in [(0.0, 0.0), (421.0, 244.0), (847.0, 479.0), (100.5, 300.25), (800.0, 20.0)] {
+            let a = pixel_ray(&ci, [u as f32, v as f32]);
+            let b = crate::synth::camera::deproject(&ci, [u, v]);
+            assert!(
+                (a[0] as f64 - b[0]).abs() < 1e-5 && (a[1] as f64 - b[1]).abs() < 1e-5,
+                "({u}, {v}): {a:?} {b:?}"
+            );
+        }
+        let di = crate::synth::depth_intrinsics();
+        let a = pixel_ray(&di, [10.0, 400.0]);
+        let b = crate::synth::camera::deproject(&di, [10.0, 400.0]);
+        assert!((a[0] as f64 - b[0]).abs() < 1e-5 && (a[1] as f64 - b[1]).abs() < 1e-5);
+    }
 }

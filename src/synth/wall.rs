@@ -712,6 +712,45 @@ mod tests {
     }
 
     #[test]
+    fn joint_truth_lies_between_the_bricks_the_surface_shows() {
+        // Across each true joint: mortar on its centre line, brick just beyond its edges (but
+        // where a crossing joint or a corner's rounding lies there: a head joint's points in
+        // the bed joints' band, 27 % of a course with 20 mm joints); the recess within what the
+        // scenario's mortar allows.
+        for name in ["red-clean", "multicolor", "tilted", "thin-joints", "wide-joints"] {
+            let w = wall(name);
+            for kind in [TruthKind::Bed, TruthKind::Head] {
+                let (mut beyond, mut brick) = (0, 0);
+                for k in 0..200 {
+                    let (x, y) = (37.0 + 13.7 * k as f64, 11.0 + 3.9 * k as f64);
+                    let t = w.joint_truth(kind, x, y);
+                    let [cx, cy] = t.centre;
+                    assert!(w.joint_truth(kind, cx, cy).offset_mm.abs() < 1e-6, "{name} {kind:?} ({x}, {y})");
+                    assert!(t.width_mm > 1.0, "{name} {kind:?} ({x}, {y}): {t:?}");
+                    let at = |d: f64| match kind {
+                        TruthKind::Bed => w.surface(cx, cy + d),
+                        TruthKind::Head => w.surface(cx + d, cy),
+                    };
+                    assert!(!at(0.0).is_brick, "{name} {kind:?} ({cx}, {cy}): {t:?}");
+                    // 0.8 mm beyond the edge: past the arrises' 0.6 mm wander.
+                    for d in [-(0.5 * t.width_mm + 0.8), 0.5 * t.width_mm + 0.8] {
+                        beyond += 1;
+                        brick += at(d).is_brick as usize;
+                    }
+                    if let Some(r) = t.recess_mm {
+                        let (lo, hi) = w.recess;
+                        assert!(r > lo - 3.5 && r < hi + 2.5, "{name} {kind:?} ({cx}, {cy}): recess {r}");
+                    }
+                }
+                assert!(
+                    brick * 10 >= beyond * 6,
+                    "{name} {kind:?}: {brick} of {beyond} points beyond the edges are brick"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn bricks_stay_in_their_slots() {
         // Jitter and skew must never push a brick across the joint centre, or the slot lookup
         // would miss parts of it.
