@@ -60,6 +60,8 @@ pub struct Segmented<'a> {
     pub cleaned_masks: &'a [Vec<u8>],
     /// The fused mask the daemon sends (1 brick, 0 mortar).
     pub fused: &'a [u8],
+    /// The same before the safety margin grew its bricks (`fused` itself without a margin).
+    pub before_margin: &'a [u8],
     /// Fused brick confidence 0..=255.
     pub confidence: &'a [u8],
     /// Output flags (`output::protocol`), e.g. degraded.
@@ -166,6 +168,7 @@ impl Segmenter {
             model_masks: &raw[..n.min(raw.len())],
             cleaned_masks: &p.votes.masks[..n.min(p.votes.masks.len())],
             fused: &p.fused.mask,
+            before_margin: self.stages.before_margin().unwrap_or(&p.fused.mask),
             confidence: &p.fused.confidence,
             flags: p.fused.flags,
             failed_models: p.fused.failed_models,

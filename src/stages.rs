@@ -330,6 +330,14 @@ impl DaemonStages {
         })
     }
 
+    /// The fuse stage's last mask before the safety margin, when it applied one.
+    pub fn before_margin(&self) -> Option<&[u8]> {
+        self.list.iter().find_map(|s| match s {
+            DaemonStage::Fuse(f) => f.before_margin(),
+            _ => None,
+        })
+    }
+
     /// The stages as the pipeline takes them, in the same order.
     pub fn into_stages(self) -> Vec<Box<dyn Stage<FrameProducts>>> {
         self.list.into_iter().map(|s| Box::new(s) as Box<dyn Stage<FrameProducts>>).collect()

@@ -28,6 +28,7 @@ use brickseg::classify::model::{Classifier, ModelKind, TrainParams, TrainingSet}
 use brickseg::classify::stage::DAEMON_RGB_BITS;
 use brickseg::config::Config;
 use brickseg::frame::{Frame, MASK_BRICK, MASK_MORTAR};
+use brickseg::geometry::{GeometryConfig, GeometryWorkspace, JointKind, WallGeometry};
 use brickseg::output::protocol::FLAG_DEGRADED;
 use brickseg::pipeline::{Pipeline, PipelineConfig, Sink, Slot};
 use brickseg::postprocess::fusion::Fuser;
@@ -203,6 +204,7 @@ fn segmenter_equals_the_daemon_pipeline_and_the_cli_writes_it() {
     let mut fused = Vec::new();
     let mut confidences = Vec::new();
     let mut models = Vec::new();
+    let mut geometries = Vec::new();
     while reader.next_frame(&mut frame).unwrap() {
         let r = seg.process(&frame).unwrap();
         let i = fused.len();
@@ -219,6 +221,25 @@ fn segmenter_equals_the_daemon_pipeline_and_the_cli_writes_it() {
         let truth = frame.mask.as_ref().unwrap();
         let agree = r.fused.iter().zip(truth).filter(|(a, b)| a == b).count();
         assert!(agree as f64 > 0.8 * (w * h) as f64, "{agree} of {} pixels agree", w * h);
+        // The margin only grows bricks: every brick pixel before it is brick after it.
+        assert!(s.safety_margin_mm > 0.0);
+        assert!(r.before_margin.iter().zip(r.fused).all(|(&b, &f)| f >= b));
+        assert!(r.before_margin.iter().zip(r.fused).any(|(&b, &f)| f > b), "the margin grew no brick");
+        // The joints `segment` writes: measured on the mask before the margin.
+        let cfg = GeometryConfig { safety_margin_mm: s.safety_margin_mm, ..GeometryConfig::default() };
+        let mut geo = WallGeometry::default();
+        GeometryWorkspace::new()
+            .extract(
+                &cfg,
+                r.before_margin,
+                r.aligned_depth,
+                desc.depth_units_um,
+                &desc.color_intrinsics,
+                &mut geo,
+            )
+            .unwrap();
+        assert!(geo.count(JointKind::Bed) >= 2 && geo.count(JointKind::Head) >= 1, "{:?}", geo.joints);
+        geometries.push(serde_json::to_value(&geo).unwrap());
         fused.push(r.fused.to_vec());
         confidences.push(r.confidence.to_vec());
         models.push(r.model_masks.to_vec());
@@ -248,6 +269,14 @@ fn segmenter_equals_the_daemon_pipeline_and_the_cli_writes_it() {
         }
         let conf = image::open(out.path().join(format!("{stem}.confidence.png"))).unwrap().into_luma8();
         assert_eq!(conf.into_raw(), confidences[i]);
+        let joints: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.path().join(format!("{stem}.joints.json"))).unwrap())
+                .unwrap();
+        assert_eq!(joints["frame"], stem);
+        assert_eq!(joints["degraded"], false);
+        assert_eq!(joints["geometry"], geometries[i], "{stem}");
+        let drawing = image::open(out.path().join(format!("{stem}.joints.png"))).unwrap();
+        assert_eq!((drawing.width(), drawing.height()), (w as u32, h as u32));
     }
 }
 

@@ -24,11 +24,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let bundle = Bundle::load(&args.models)?;
     let config = Config::load(&args.config)
         .with_context(|| format!("the stages' settings come from --config {}", args.config.display()))?;
-    let mut settings = config.stage_settings();
-    // The geometry takes the mask before the margin: it measures the joint the mortar fills
-    // and narrows only the corridor by the margin.
+    let settings = config.stage_settings();
+    // The geometry takes the mask before the margin (`Segmented::before_margin`): it measures
+    // the joint the mortar fills and narrows only the corridor by the margin.
     let cfg = GeometryConfig { safety_margin_mm: settings.safety_margin_mm, ..GeometryConfig::default() };
-    settings.safety_margin_mm = 0.0;
     println!(
         "geometry: the fused mask{} of each frame, safety margin {} mm on the corridors",
         if args.geometry_from_truth { " replaced by the ground truth" } else { "" },
@@ -66,7 +65,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                 truth_mask.extend(frame.mask.as_deref().unwrap_or_default().iter().map(|&m| (m == 1) as u8));
                 &truth_mask[..]
             } else {
-                r.fused
+                r.before_margin
             };
             ws.extract(&cfg, mask, r.aligned_depth, desc.depth_units_um, &desc.color_intrinsics, &mut geo)
                 .with_context(|| format!("{spec} frame {index}"))?;

@@ -8,7 +8,11 @@
 //! - `<frame>.confidence.png`: the fused brick confidence, 0..255 grey;
 //! - `<frame>.<model>.png`: each model's mask from the classify stage (its own decision);
 //! - with `--cleaned`, `<frame>.<model>.clean.png`: the same after closing and component
-//!   cleaning, the masks that were fused.
+//!   cleaning, the masks that were fused;
+//! - for a capture's frames (they have depth), `<frame>.joints.json`: the joint geometry
+//!   (`brickseg::geometry`: faces, joints, samples, corridors in the colour camera's frame, mm;
+//!   none for a frame sent as the fail-safe or without depth), and `<frame>.joints.png`: it
+//!   drawn on the colour frame (faces blue, centre lines yellow, corridors green).
 //!
 //! Photos have no depth: the preprocess stage is skipped and the bundle must be colour-only.
 
@@ -18,11 +22,15 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use clap::Args;
 
-use brickseg::capture::images::{is_photo, list_photos, read_photo, write_grey_png, write_mask_png};
+use brickseg::capture::images::{
+    is_photo, list_photos, read_photo, write_grey_png, write_mask_png, write_rgb_png,
+};
 use brickseg::capture::{CaptureReader, IndexedReader};
 use brickseg::classify::bundle::Bundle;
 use brickseg::config::Config;
-use brickseg::frame::Frame;
+use brickseg::frame::{Frame, PixelFormat};
+use brickseg::geometry::{GeometryConfig, GeometryWorkspace, WallGeometry, draw};
+use brickseg::pixel::yuyv_to_rgb;
 use brickseg::segment::{Segmented, Segmenter};
 use brickseg::stages::StageSettings;
 
@@ -105,6 +113,8 @@ fn segment_capture(
     let mut seg = Segmenter::new(settings, Some((bundle, bundle_path)), reader.description())
         .with_context(|| format!("{} on {}", bundle_path.display(), path.display()))?;
     let names = seg.model_names().to_vec();
+    let desc = reader.description().clone();
+    let mut joints = Joints::new(settings);
     let total = IndexedReader::open(path).map(|r| r.len()).ok();
     let bar = progress_bar(args.frames.or(total).unwrap_or(0), "segment");
     let mut frame = Frame::default();
@@ -130,6 +140,7 @@ fn segment_capture(
             bar.suspend(|| println!("{stem}: sent as the fail-safe (all brick): {v}"));
         }
         write_outputs(&args.out, &stem, &names, size, &r, args.cleaned)?;
+        joints.write(&args.out, &stem, &frame, &desc, &r)?;
         n += 1;
         bar.inc(1);
     }
@@ -144,6 +155,69 @@ fn segment_capture(
         println!("skipped {} damaged frames: {skipped:?}", skipped.len());
     }
     Ok(())
+}
+
+/// The joint geometry of a capture's frames and where it is written.
+struct Joints {
+    cfg: GeometryConfig,
+    ws: GeometryWorkspace,
+    geo: WallGeometry,
+    rgb: Vec<u8>,
+}
+
+impl Joints {
+    fn new(settings: &StageSettings) -> Joints {
+        Joints {
+            cfg: GeometryConfig { safety_margin_mm: settings.safety_margin_mm, ..GeometryConfig::default() },
+            ws: GeometryWorkspace::new(),
+            geo: WallGeometry::default(),
+            rgb: Vec::new(),
+        }
+    }
+
+    /// `<stem>.joints.json` and `<stem>.joints.png`; a frame sent as the fail-safe or without
+    /// depth gets an empty geometry, never a guessed one.
+    fn write(
+        &mut self,
+        out: &Path,
+        stem: &str,
+        frame: &Frame,
+        desc: &brickseg::frame::StreamDescription,
+        r: &Segmented<'_>,
+    ) -> anyhow::Result<()> {
+        let intr = &desc.color_intrinsics;
+        let degraded = r.implausible.is_some() || r.aligned_depth.is_empty();
+        if degraded {
+            self.geo.clear();
+        } else {
+            self.ws
+                .extract(
+                    &self.cfg,
+                    r.before_margin,
+                    r.aligned_depth,
+                    desc.depth_units_um,
+                    intr,
+                    &mut self.geo,
+                )
+                .with_context(|| format!("the joints of {stem}"))?;
+        }
+        let json = serde_json::json!({ "frame": stem, "degraded": degraded, "geometry": &self.geo });
+        let path = out.join(format!("{stem}.joints.json"));
+        std::fs::write(&path, json.to_string()).with_context(|| format!("writing {}", path.display()))?;
+        let (w, h) = (intr.width as usize, intr.height as usize);
+        let rgb: &[u8] = match desc.color.format {
+            PixelFormat::Yuyv => {
+                self.rgb.resize(w * h * 3, 0);
+                yuyv_to_rgb(&frame.color, w, h, &mut self.rgb)
+                    .with_context(|| format!("the colour of {stem}"))?;
+                &self.rgb
+            }
+            _ => &frame.color,
+        };
+        let path = out.join(format!("{stem}.joints.png"));
+        write_rgb_png(&path, &draw::draw(rgb, intr, &self.geo), w as u32, h as u32)?;
+        Ok(())
+    }
 }
 
 fn segment_photos(

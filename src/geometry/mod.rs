@@ -37,6 +37,7 @@
 //! [`GeometryWorkspace::extract`]; a frame whose depth is missing on a face gets no joints
 //! beside that face.
 
+pub mod draw;
 pub mod score;
 
 use std::ops::Range;
@@ -779,14 +780,19 @@ impl GeometryWorkspace {
                 let drift = c.rays.map(|r| dot(r, a) / dot(r, into));
                 let side_in_view = [drift[0] < 0.0, drift[1] > 0.0];
                 // Where a brick's side is in view, the mask's edge is the foot of that side, at
-                // the mortar: the edge is where that ray meets the mortar's level, taken back
-                // onto the face.
+                // the mortar: the edge lies across the joint where that ray meets the mortar's
+                // level (taken back onto the face, and only across: along the joint the ray's
+                // drift is no error).
                 let edges: [[f32; 3]; 2] = std::array::from_fn(|k| match c.recess {
                     Some(rho) if side_in_view[k] && rho > 0.0 => {
                         let p = planes[k];
-                        Plane { normal: p.normal, offset: p.offset + rho }
-                            .meet(c.rays[k])
-                            .map_or(c.edges[k], |q| add(q, scale(p.normal, rho)))
+                        Plane { normal: p.normal, offset: p.offset + rho }.meet(c.rays[k]).map_or(
+                            c.edges[k],
+                            |q| {
+                                let foot = add(q, scale(p.normal, rho));
+                                add(c.edges[k], scale(a, dot(sub(foot, c.edges[k]), a)))
+                            },
+                        )
                     }
                     _ => c.edges[k],
                 });

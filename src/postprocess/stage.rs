@@ -108,6 +108,8 @@ pub struct FuseStage {
     margin: Option<SafetyMargin>,
     margin_ws: MarginWorkspace,
     unmargined: Vec<u8>,
+    /// Whether `unmargined` holds this frame's mask before the margin.
+    margin_applied: bool,
 }
 
 impl FuseStage {
@@ -140,6 +142,7 @@ impl FuseStage {
             margin: None,
             margin_ws: MarginWorkspace::new(),
             unmargined: Vec::new(),
+            margin_applied: false,
         })
     }
 
@@ -168,6 +171,13 @@ impl FuseStage {
     pub fn last_verdict(&self) -> Option<Implausible> {
         self.last_verdict
     }
+
+    /// The last result's mask before the safety margin grew its bricks, when a margin was
+    /// applied (`None`: the fused mask is that mask). What the joint geometry measures: the
+    /// joint the mortar fills, the margin narrowing only its corridor.
+    pub fn before_margin(&self) -> Option<&[u8]> {
+        self.margin_applied.then_some(&self.unmargined[..])
+    }
 }
 
 impl FuseStage {
@@ -190,6 +200,7 @@ impl FuseStage {
         let abstained = all_models & votes.abstained & !present;
         out.failed_models = all_models & !present & !abstained;
         self.last_verdict = None;
+        self.margin_applied = false;
         let Some(fuser) = self.fuser.as_mut().filter(|_| present != 0) else {
             out.fail_safe(pixels);
             return Ok(());
@@ -246,6 +257,7 @@ impl FuseStage {
                 m.near_mm
             };
             self.unmargined.clone_from(&out.mask);
+            self.margin_applied = true;
             self.margin_ws
                 .grow_bricks(
                     self.width,
