@@ -553,3 +553,37 @@ fn record_stopped_by_a_signal_finishes_the_file_and_stops_the_camera() {
         assert!(after.contains("attach kernel driver 0 -> ok"), "{signal}:\n{after}");
     }
 }
+
+/// `eval --geometry` scores synthetic recordings only (nothing else knows the true joints), and
+/// `--geometry-from-truth` needs `--geometry`: both refused with a message, nothing scored.
+#[test]
+fn eval_geometry_refuses_what_has_no_true_joints() {
+    let out = brickseg()
+        .args([
+            "eval",
+            "--geometry",
+            "--models",
+            "config/models-depth.json",
+            "--images",
+            "../shared/real-photos",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--geometry scores synthetic recordings only"), "{err}");
+    let out = brickseg()
+        .args([
+            "eval",
+            "--geometry-from-truth",
+            "--models",
+            "config/models-depth.json",
+            "--synth",
+            "red-clean:1:1",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--geometry"), "{err}");
+}

@@ -3,7 +3,9 @@
 //! edges in green; every 3-D point projected back through the colour intrinsics
 //! ([`pixel_of`], the inverse of [`super::pixel_ray`]).
 
-use super::{WallGeometry, pixel_ray};
+use super::WallGeometry;
+#[cfg(test)]
+use super::pixel_ray;
 use crate::frame::{DistortionModel, Intrinsics};
 use crate::preprocess::align::project_point_to_pixel;
 
@@ -12,34 +14,13 @@ const CENTRE: [u8; 3] = [255, 230, 0];
 const CORRIDOR: [u8; 3] = [0, 230, 60];
 
 /// The pixel of point `p` (mm, z > 0): for inverse Brown-Conrady the pixel whose
-/// [`pixel_ray`] is p's ray (Newton's method from the pinhole pixel), otherwise librealsense's
-/// `rs2_project_point_to_pixel`.
+/// [`super::pixel_ray`] is p's ray (`synth::camera::project`, the exact inverse of the deprojection
+/// `pixel_ray` uses), otherwise librealsense's `rs2_project_point_to_pixel`.
 pub fn pixel_of(intr: &Intrinsics, p: [f32; 3]) -> [f32; 2] {
     if intr.model != DistortionModel::InverseBrownConrady {
         return project_point_to_pixel(intr, p);
     }
-    let target = [p[0] / p[2], p[1] / p[2]];
-    let mut px = [target[0] * intr.fx + intr.ppx, target[1] * intr.fy + intr.ppy];
-    for _ in 0..8 {
-        let r = pixel_ray(intr, px);
-        let (ex, ey) = (r[0] - target[0], r[1] - target[1]);
-        if ex.abs() < 1e-7 && ey.abs() < 1e-7 {
-            break;
-        }
-        // The Jacobian by differences over a tenth of a pixel.
-        let h = 0.1;
-        let rx = pixel_ray(intr, [px[0] + h, px[1]]);
-        let ry = pixel_ray(intr, [px[0], px[1] + h]);
-        let (a, b) = ((rx[0] - r[0]) / h, (ry[0] - r[0]) / h);
-        let (c, d) = ((rx[1] - r[1]) / h, (ry[1] - r[1]) / h);
-        let det = a * d - b * c;
-        if det.abs() < 1e-12 {
-            break;
-        }
-        px[0] -= (d * ex - b * ey) / det;
-        px[1] -= (-c * ex + a * ey) / det;
-    }
-    px
+    crate::synth::camera::project(intr, p.map(|v| v as f64)).map(|v| v as f32)
 }
 
 /// `rgb` (RGB8, `intr`'s size) with `geo` drawn on it.
